@@ -1,0 +1,11 @@
+"""helmetcam: CAM toolkit for robotic grinding of scanned free-form shells.
+
+Scan -> repair -> surface -> toolpath -> joint trajectory -> robot programs, with a meshcat
+preview.  ``import helmetcam`` is light: open3d, meshcat, pinocchio and matplotlib are imported
+only by the stages that need them.
+"""
+
+__version__ = "0.1.0"
+
+from .errors import HelmetcamError, InfeasibleError, InputError  # noqa: F401
+from .types import Cloud, JointTrajectory, ProgramFiles, Surface, ToolPath  # noqa: F401

@@ -1,0 +1,243 @@
+"""The ``helmetcam`` command: parses options, calls the stages, maps errors to exit codes.
+
+Exit codes: 0 success; 2 bad input or usage (one line naming the problem and the fix);
+3 planned but infeasible on the robot (what failed and where).  Lengths on the command line are
+millimetres, with the unit in the option name; everything inside is SI.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from . import __version__
+from .errors import HelmetcamError, InputError
+
+EXIT_OK, EXIT_INPUT, EXIT_INFEASIBLE = 0, 2, 3
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors as one line and exit code 2."""
+
+    def error(self, message):  # noqa: D401
+        raise InputError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+
+def _positive(kind=float):
+    def conv(text):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not v > 0:
+            raise argparse.ArgumentTypeError(f"{text} must be > 0")
+        return v
+    return conv
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="print a machine-readable summary on stdout")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
+
+
+def _add_input(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--units", choices=["mm", "m", "auto"], default="auto",
+                   help="units of the input file (auto: decided from its extent; the report says which)")
+    p.add_argument("--mesh-points", choices=["vertices", "sample"], default="vertices",
+                   help="for a mesh input: use its vertices or sample points on its faces")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .plan.options import add_plan_arguments
+    from .repair.options import add_repair_arguments
+    from .robot.options import add_robot_arguments
+    from .synth import SynthOptions
+
+    parser = _Parser(prog="helmetcam", description=__doc__.splitlines()[0],
+                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"helmetcam {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+
+    d = SynthOptions()
+    p = sub.add_parser("synth", help="simulate a scanner scan of a shape, with ground truth", formatter_class=fmt,
+                       description="Simulate a structured-light scan (markers, bracket, table, noise) of a "
+                                   "hemisphere or a helmet; writes SCAN.ply, SCAN.truth.json, SCAN.labels.npy.")
+    p.add_argument("shape", help="hemisphere, m1, pasgt or stahlhelm")
+    p.add_argument("-o", "--output", required=True, type=Path, help="output scan file (.ply)")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--points", type=_positive(int), default=d.n_points, help="points in the whole scan")
+    p.add_argument("--noise-mm", type=float, default=d.noise_mm, help="scanner noise, 1 sigma")
+    p.add_argument("--markers", type=int, default=d.n_markers, help="number of marker stickers")
+    p.add_argument("--marker-min-mm", type=_positive(), default=d.marker_min_mm, help="smallest sticker diameter")
+    p.add_argument("--marker-max-mm", type=_positive(), default=d.marker_max_mm, help="largest sticker diameter")
+    p.add_argument("--near-rim-markers", type=int, default=d.near_rim_markers,
+                   help="how many stickers sit close to the part's real rim")
+    p.add_argument("--no-clutter", action="store_true", help="no bracket and table")
+    p.add_argument("--pose", choices=["turntable", "identity"], default=d.pose)
+    _add_common(p)
+
+    p = sub.add_parser("repair", help="clean and repair a scan (segment, markers, smooth, fill holes)",
+                       formatter_class=fmt, description="Scan repair (paper section II): writes "
+                       "OUT/cloud_repaired.ply, OUT/hole_fill.ply and the repair section of OUT/report.json.")
+    p.add_argument("scan", type=Path)
+    p.add_argument("-o", "--output", required=True, type=Path, help="output folder")
+    _add_input(p)
+    add_repair_arguments(p)
+    _add_common(p)
+
+    p = sub.add_parser("plan", help="plan grinding passes on a repaired cloud or a mesh", formatter_class=fmt,
+                       description="Toolpath planning (paper section III): writes OUT/surface.ply, "
+                       "OUT/toolpath.csv and the plan section of OUT/report.json.  INPUT is a cloud, a mesh, "
+                       "or an output folder of `helmetcam repair`.")
+    p.add_argument("input", type=Path)
+    p.add_argument("-o", "--output", required=True, type=Path, help="output folder")
+    _add_input(p)
+    add_plan_arguments(p)
+    _add_common(p)
+
+    p = sub.add_parser("run", help="the whole job: scan -> repair -> plan -> robot -> programs (-> preview)",
+                       formatter_class=fmt, description="Run every stage on a scan and write the output "
+                       "contract into OUT (see README, 'Output contract').")
+    p.add_argument("scan", type=Path)
+    p.add_argument("-o", "--output", required=True, type=Path, help="output folder")
+    _add_input(p)
+    add_repair_arguments(p)
+    add_plan_arguments(p)
+    add_robot_arguments(p)
+    p.add_argument("--post", default="auto",
+                   help="post-processor(s): a name, a comma list, 'all', or 'auto' (the robot's own brand)")
+    p.add_argument("--html", type=Path, default=None, help="also write a self-contained preview page here")
+    p.add_argument("--no-report", action="store_true", help="skip the plots and report.html")
+    _add_common(p)
+
+    p = sub.add_parser("post", help="render robot programs from a finished run", formatter_class=fmt,
+                       description="Re-render OUT/programs/<post>/ from OUT/toolpath.csv, OUT/trajectory.csv "
+                                   "and OUT/report.json.")
+    p.add_argument("output", type=Path, help="an output folder of `helmetcam run`")
+    p.add_argument("--post", default="auto", help="a name, a comma list, 'all' or 'auto'")
+    _add_common(p)
+
+    p = sub.add_parser("preview", help="show a run in meshcat, or write a static page", formatter_class=fmt)
+    p.add_argument("output", type=Path, help="an output folder (any stage)")
+    p.add_argument("--html", type=Path, default=None, help="write a self-contained page instead of serving")
+    p.add_argument("--port", type=int, default=7000, help="first port to try for the meshcat server")
+    p.add_argument("--no-robot", action="store_true", help="leave the robot out of the scene")
+    _add_common(p)
+
+    p = sub.add_parser("robots", help="list the installed robot models", formatter_class=fmt)
+    _add_common(p)
+    p = sub.add_parser("posts", help="list the available post-processors", formatter_class=fmt)
+    _add_common(p)
+
+    p = sub.add_parser("bench", help="measure accuracy and speed against the targets", formatter_class=fmt,
+                       description="Benchmarks: synth, repair, plan, robot, post, or all.  Each prints a "
+                                   "table and writes JSON (and plots where useful) to --out.")
+    p.add_argument("which", choices=["synth", "repair", "plan", "robot", "post", "all"])
+    p.add_argument("--out", type=Path, default=Path("out/bench"), help="folder for the JSON and plots")
+    p.add_argument("--quick", action="store_true", help="fewer cases (a smoke run)")
+    p.add_argument("--seed", type=int, default=0)
+    _add_common(p)
+    return parser
+
+
+def _emit(args, summary: dict) -> None:
+    if getattr(args, "json", False):
+        from .io import to_jsonable
+        print(json.dumps(to_jsonable(summary), indent=2))
+
+
+def _cmd_synth(args, progress):
+    from .synth import SynthOptions, simulate, write_scan
+    opt = SynthOptions(shape=args.shape, seed=args.seed, n_points=args.points, noise_mm=args.noise_mm,
+                       n_markers=args.markers, marker_min_mm=args.marker_min_mm,
+                       marker_max_mm=args.marker_max_mm, near_rim_markers=args.near_rim_markers,
+                       clutter=not args.no_clutter, pose=args.pose)
+    scan = simulate(opt, progress)
+    paths = write_scan(scan, args.output)
+    progress.say(f"wrote {', '.join(str(p) for p in paths)} ({len(scan.points_m)} points)")
+    return {"files": [str(p) for p in paths], "n_points": len(scan.points_m), "counts": scan.truth["counts"]}
+
+
+def _cmd_robots(args, progress):
+    from .robot.models import list_robots
+    robots = list_robots()
+    if not args.json:
+        for r in robots:
+            print(f"{r['name']:<16} {r['controller']:<28} {r['joints']} joints  {r['path']}")
+    return {"robots": robots}
+
+
+def _cmd_posts(args, progress):
+    from postprocessors.registry import describe_all
+    posts = describe_all()
+    if not args.json:
+        for p in posts:
+            print(f"{p['name']:<12} {p['controller']:<32} {', '.join(p['file_types']):<14} {p['source']}")
+    return {"posts": posts}
+
+
+def _cmd_bench(args, progress):
+    import importlib
+    names = ["synth", "repair", "plan", "robot", "post"] if args.which == "all" else [args.which]
+    results = {}
+    for name in names:
+        mod = importlib.import_module(f"helmetcam.bench.{name}")
+        results[name] = mod.run(args, progress)
+    return results
+
+
+def dispatch(args, progress) -> dict:
+    from . import pipeline
+    cmd = args.command
+    if cmd == "synth":
+        return _cmd_synth(args, progress)
+    if cmd == "repair":
+        return pipeline.repair_command(args, progress)
+    if cmd == "plan":
+        return pipeline.plan_command(args, progress)
+    if cmd == "run":
+        return pipeline.run_command(args, progress)
+    if cmd == "post":
+        return pipeline.post_command(args, progress)
+    if cmd == "preview":
+        return pipeline.preview_command(args, progress)
+    if cmd == "robots":
+        return _cmd_robots(args, progress)
+    if cmd == "posts":
+        return _cmd_posts(args, progress)
+    if cmd == "bench":
+        return _cmd_bench(args, progress)
+    raise InputError("no command given; see helmetcam --help")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .progress import Progress
+    from .errors import InfeasibleError
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return EXIT_INPUT
+        progress = Progress(quiet=args.quiet)
+        summary = dispatch(args, progress)
+        _emit(args, summary or {})
+        return EXIT_OK
+    except InfeasibleError as exc:
+        print(f"helmetcam: infeasible: {exc}", file=sys.stderr)
+        for f in exc.failures[:10]:
+            print(f"  pass {f.get('pass')} index {f.get('index')}: {f.get('reason')}", file=sys.stderr)
+        return EXIT_INFEASIBLE
+    except HelmetcamError as exc:
+        print(f"helmetcam: error: {exc}", file=sys.stderr)
+        return exc.exit_code if exc.exit_code in (EXIT_INPUT, EXIT_INFEASIBLE) else 1
+    except KeyboardInterrupt:
+        print("helmetcam: interrupted; nothing was written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

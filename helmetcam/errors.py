@@ -1,0 +1,44 @@
+"""Errors that the CLI maps to exit codes and one-line messages.
+
+``InputError`` (exit 2): bad input or usage; the message names the problem and the fix.
+``InfeasibleError`` (exit 3): the path was planned but the robot cannot run it; the message
+says what failed and where (pass/index).
+Any other exception is a bug and is shown with its traceback.
+"""
+
+from __future__ import annotations
+
+
+class HelmetcamError(Exception):
+    """Base class of the errors the CLI reports as one line."""
+
+    exit_code = 1
+
+
+class InputError(HelmetcamError, ValueError):
+    """Bad input file, option or cell file (exit code 2)."""
+
+    exit_code = 2
+
+
+class InfeasibleError(HelmetcamError):
+    """The planned path is not feasible on the robot (exit code 3).
+
+    failures: list of dicts ``{"pass": int, "index": int, "reason": str}`` (may be empty).
+    """
+
+    exit_code = 3
+
+    def __init__(self, message: str, failures: list | None = None):
+        super().__init__(message)
+        self.failures = list(failures or [])
+
+
+class StageError(HelmetcamError):
+    """A pipeline stage failed: wraps the original error and names the stage."""
+
+    def __init__(self, stage: str, error: HelmetcamError):
+        super().__init__(f"{stage}: {error}")
+        self.stage = stage
+        self.error = error
+        self.exit_code = error.exit_code

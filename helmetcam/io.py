@@ -1,0 +1,389 @@
+"""File edges of the pipeline: scan loading (with units), the output contract, atomic writes.
+
+Inside helmetcam everything is metres; files follow the output contract (README, "Output
+contract"): clouds, meshes and tool paths in millimetres in the input scan's frame, joint values
+in radians, 4x4 transforms in metres.
+
+Writers never leave a half-written output: ``staged_output(OUT)`` gives a temporary folder
+beside OUT; its files are moved into OUT only when the block finishes without error.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from .errors import InputError
+from .types import KIND_NAMES, Cloud, JointTrajectory, Surface, ToolPath, require_finite
+
+MM = 1e-3  # metres per millimetre
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+CLOUD_SUFFIXES = (".ply", ".pcd", ".xyz", ".xyzn", ".pts", ".txt")
+MESH_SUFFIXES = (".stl", ".obj", ".off", ".glb", ".ply")
+TOOLPATH_HEADER = ["pass", "index", "kind", "x_mm", "y_mm", "z_mm", "nx", "ny", "nz", "fx", "fy", "fz"]
+
+
+# ----------------------------------------------------------------------------- loading scans
+@dataclass(frozen=True)
+class LoadedScan:
+    """A scan read from disk.
+
+    cloud: the points in metres (scan frame).
+    units: the units the file was read in ("mm" or "m").
+    units_reason: why ("given", or the extent that decided it for ``auto``).
+    source: "points", "mesh vertices" or "mesh samples".
+    mesh: (vertices_m, faces) when the file was a mesh, else None.
+    """
+
+    cloud: Cloud
+    units: str
+    units_reason: str
+    source: str
+    mesh: tuple[np.ndarray, np.ndarray] | None = None
+
+
+def decide_units(extent: float, units: str) -> tuple[str, str]:
+    """Pick "mm" or "m" for a file whose bounding-box diagonal is ``extent`` (file units).
+
+    units: "mm", "m" or "auto".  A part to be ground on a robot is between ~1 cm and ~3 m, so a
+    diagonal under 5 file units means metres, otherwise millimetres.
+    """
+    if units in ("mm", "m"):
+        return units, "given"
+    if units != "auto":
+        raise InputError(f"unknown units {units!r}: use --units mm, m or auto")
+    if extent < 5.0:
+        return "m", f"auto: bounding-box diagonal {extent:.3g} < 5, read as metres"
+    return "mm", f"auto: bounding-box diagonal {extent:.4g} >= 5, read as millimetres"
+
+
+def _read_xyz_text(path: Path) -> np.ndarray:
+    try:
+        data = np.loadtxt(path, comments=("#", "//"), ndmin=2, delimiter=None)
+    except ValueError:
+        data = np.loadtxt(path, comments=("#", "//"), ndmin=2, delimiter=",")
+    if data.shape[1] < 3:
+        raise InputError(f"{path}: expected at least 3 columns x y z per line, found {data.shape[1]}")
+    return data[:, :3]
+
+
+def load_scan(path: str | os.PathLike, units: str = "auto", mesh_points: str = "vertices",
+              sample_count: int = 200_000, min_points: int = 100) -> LoadedScan:
+    """Read a point cloud (PLY/PCD/XYZ) or a mesh (STL/OBJ/PLY with faces) as a Cloud in metres.
+
+    units: "mm", "m" or "auto" (decided from the extent; ``LoadedScan.units_reason`` says how).
+    mesh_points: for meshes, "vertices" (use the scanner's vertices) or "sample" (``sample_count``
+        points sampled uniformly on the faces).
+    Raises InputError for a missing, empty, unreadable or non-finite file or fewer than
+    ``min_points`` points.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: no such file; give the path of a PLY, PCD, XYZ, STL or OBJ scan")
+    if p.stat().st_size == 0:
+        raise InputError(f"{p}: the file is empty; export the scan again")
+    suffix = p.suffix.lower()
+    if suffix not in CLOUD_SUFFIXES + MESH_SUFFIXES:
+        raise InputError(f"{p}: unsupported format {suffix!r}; use .ply, .pcd, .xyz, .stl or .obj")
+    mesh = None
+    source = "points"
+    try:
+        if suffix in (".xyz", ".xyzn", ".pts", ".txt"):
+            pts = _read_xyz_text(p)
+        elif suffix == ".pcd":
+            import open3d as o3d  # lazy: heavy
+            pc = o3d.io.read_point_cloud(str(p), format="pcd")
+            pts = np.asarray(pc.points, dtype=np.float64)
+        else:
+            import trimesh
+            loaded = trimesh.load(str(p), process=False, force=None)
+            if isinstance(loaded, trimesh.Scene):
+                geoms = list(loaded.geometry.values())
+                if not geoms:
+                    raise InputError(f"{p}: the file holds no geometry")
+                loaded = trimesh.util.concatenate(geoms) if len(geoms) > 1 else geoms[0]
+            if isinstance(loaded, trimesh.Trimesh) and len(loaded.faces):
+                mesh = (np.asarray(loaded.vertices, np.float64), np.asarray(loaded.faces, np.int64))
+                if mesh_points == "sample":
+                    pts, _ = trimesh.sample.sample_surface_even(loaded, sample_count, seed=0)
+                    source = "mesh samples"
+                elif mesh_points == "vertices":
+                    pts = mesh[0]
+                    source = "mesh vertices"
+                else:
+                    raise InputError(f"unknown --mesh-points {mesh_points!r}: use vertices or sample")
+            else:
+                pts = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), np.float64)
+    except InputError:
+        raise
+    except Exception as exc:  # the readers raise many types; all mean "cannot read"
+        raise InputError(f"{p}: cannot read the file ({type(exc).__name__}: {str(exc)[:120]}); "
+                         "check that it is a valid point cloud or mesh") from None
+    pts = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
+    if len(pts) == 0:
+        raise InputError(f"{p}: the file holds no points; export the scan again")
+    require_finite(pts, str(p))
+    if len(pts) < min_points:
+        raise InputError(f"{p}: only {len(pts)} points, at least {min_points} are needed for a scan")
+    extent = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+    u, reason = decide_units(extent, units)
+    scale = MM if u == "mm" else 1.0
+    if mesh is not None:
+        mesh = (mesh[0] * scale, mesh[1])
+    return LoadedScan(Cloud(pts * scale), u, reason, source, mesh)
+
+
+# ----------------------------------------------------------------------------- PLY writing/reading
+def _ply_header(n_vertex: int, props: list[tuple[str, str]], n_face: int = 0, comments=()) -> bytes:
+    lines = ["ply", "format binary_little_endian 1.0"]
+    lines += [f"comment {c}" for c in comments]
+    lines.append(f"element vertex {n_vertex}")
+    lines += [f"property {t} {name}" for name, t in props]
+    if n_face:
+        lines.append(f"element face {n_face}")
+        lines.append("property uchar int vertex_indices")
+    lines.append("end_header")
+    return ("\n".join(lines) + "\n").encode("ascii")
+
+
+def ply_bytes(points_m: np.ndarray, normals: np.ndarray | None = None, faces: np.ndarray | None = None,
+              colors: np.ndarray | None = None, comments=("units mm",), single: bool = False) -> bytes:
+    """Binary little-endian PLY of points (written in millimetres), optional normals, colours, faces.
+
+    points_m: (N, 3) metres.  normals: (N, 3) unit.  colors: (N, 3) uint8.  faces: (F, 3) int.
+    single: coordinates as 32-bit floats (scanner-like files, half the size) instead of doubles.
+    """
+    pts = np.asarray(points_m, np.float64) / MM
+    ft, pt = ("<f4", "float") if single else ("<f8", "double")
+    fields = [("x", ft), ("y", ft), ("z", ft)]
+    props = [("x", pt), ("y", pt), ("z", pt)]
+    if normals is not None:
+        fields += [("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4")]
+        props += [("nx", "float"), ("ny", "float"), ("nz", "float")]
+    if colors is not None:
+        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+        props += [("red", "uchar"), ("green", "uchar"), ("blue", "uchar")]
+    v = np.empty(len(pts), dtype=fields)
+    v["x"], v["y"], v["z"] = pts.T
+    if normals is not None:
+        v["nx"], v["ny"], v["nz"] = np.asarray(normals, np.float32).T
+    if colors is not None:
+        v["red"], v["green"], v["blue"] = np.asarray(colors, np.uint8).T
+    n_face = 0 if faces is None else len(faces)
+    out = [_ply_header(len(pts), props, n_face, comments), v.tobytes()]
+    if n_face:
+        f = np.empty(n_face, dtype=[("n", "u1"), ("i", "<i4", (3,))])
+        f["n"] = 3
+        f["i"] = np.asarray(faces, np.int32)
+        out.append(f.tobytes())
+    return b"".join(out)
+
+
+def write_cloud_ply(path: str | os.PathLike, cloud: Cloud, colors: np.ndarray | None = None) -> None:
+    """Write a cloud as binary PLY in millimetres (contract: scan frame, mm)."""
+    atomic_write_bytes(path, ply_bytes(cloud.points_m, cloud.normals, colors=colors))
+
+
+def write_surface_ply(path: str | os.PathLike, surface: Surface) -> None:
+    """Write a triangle mesh as binary PLY in millimetres with vertex normals."""
+    atomic_write_bytes(path, ply_bytes(surface.vertices_m, surface.vertex_normals, faces=surface.faces))
+
+
+def read_cloud_ply(path: str | os.PathLike) -> Cloud:
+    """Read a PLY written by helmetcam (millimetres) back as a Cloud in metres."""
+    scan = load_scan(path, units="mm", min_points=1)
+    return scan.cloud
+
+
+def read_surface_ply(path: str | os.PathLike) -> Surface:
+    """Read ``surface.ply`` (millimetres) back as a Surface in metres."""
+    import trimesh
+    m = trimesh.load(str(path), process=False)
+    normals = np.asarray(m.vertex_normals, np.float64)
+    return Surface(np.asarray(m.vertices) * MM, np.asarray(m.faces), normals)
+
+
+# ----------------------------------------------------------------------------- CSV contract
+def toolpath_csv_text(path: ToolPath) -> str:
+    """The text of ``toolpath.csv`` (contract header, mm, unit vectors), rows in execution order."""
+    idx = path.index_in_pass()
+    pos = path.positions_m / MM
+    lines = [",".join(TOOLPATH_HEADER)]
+    for i in range(len(path)):
+        x, y, z = pos[i]
+        nx, ny, nz = path.normals[i]
+        fx, fy, fz = path.feeds[i]
+        lines.append(f"{path.pass_index[i]},{idx[i]},{KIND_NAMES[path.kind[i]]},"
+                     f"{x:.6f},{y:.6f},{z:.6f},{nx:.9f},{ny:.9f},{nz:.9f},{fx:.9f},{fy:.9f},{fz:.9f}")
+    return "\n".join(lines) + "\n"
+
+
+def write_toolpath_csv(path: str | os.PathLike, toolpath: ToolPath) -> None:
+    """Write ``toolpath.csv`` atomically."""
+    atomic_write_text(path, toolpath_csv_text(toolpath))
+
+
+def read_toolpath_csv(path: str | os.PathLike, feed_mps: float = 0.02) -> ToolPath:
+    """Read ``toolpath.csv`` back as a ToolPath in metres (scan frame)."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: no such file; run `helmetcam plan` or `helmetcam run` first")
+    with p.open(newline="") as fh:
+        reader = csv.reader(fh)
+        header = next(reader, None)
+        if header != TOOLPATH_HEADER:
+            raise InputError(f"{p}: not a helmetcam tool path (header must be {','.join(TOOLPATH_HEADER)})")
+        rows = list(reader)
+    if not rows:
+        raise InputError(f"{p}: the tool path has no points")
+    kinds = {name: i for i, name in enumerate(KIND_NAMES)}
+    try:
+        num = np.array([[float(v) for v in r[3:12]] for r in rows], np.float64)
+        pass_index = np.array([int(r[0]) for r in rows], np.int32)
+        kind = np.array([kinds[r[2]] for r in rows], np.int8)
+    except (ValueError, KeyError, IndexError) as exc:
+        raise InputError(f"{p}: malformed row ({exc}); regenerate the tool path") from None
+    return ToolPath(num[:, 0:3] * MM, num[:, 3:6], num[:, 6:9], pass_index, kind, feed_mps)
+
+
+def trajectory_header(n_joints: int) -> list[str]:
+    return ["t_s", "pass", "index", "kind"] + [f"q{j + 1}_rad" for j in range(n_joints)]
+
+
+def trajectory_csv_text(traj: JointTrajectory) -> str:
+    """The text of ``trajectory.csv``: one row per tool-path row, same order."""
+    idx = ToolPath(np.zeros((len(traj), 3)), np.tile([0, 0, 1.0], (len(traj), 1)),
+                   np.tile([1.0, 0, 0], (len(traj), 1)), traj.pass_index, traj.kind).index_in_pass()
+    lines = [",".join(trajectory_header(traj.q_rad.shape[1]))]
+    for i in range(len(traj)):
+        q = ",".join(f"{v:.9f}" for v in traj.q_rad[i])
+        lines.append(f"{traj.t_s[i]:.6f},{traj.pass_index[i]},{idx[i]},{KIND_NAMES[traj.kind[i]]},{q}")
+    return "\n".join(lines) + "\n"
+
+
+@dataclass(frozen=True)
+class TrajectoryTable:
+    """``trajectory.csv`` read back: t_s (N,), pass_index (N,), index (N,), kind (N,), q_rad (N, J)."""
+
+    t_s: np.ndarray
+    pass_index: np.ndarray
+    index: np.ndarray
+    kind: np.ndarray
+    q_rad: np.ndarray
+
+
+def read_trajectory_csv(path: str | os.PathLike) -> TrajectoryTable:
+    """Read ``trajectory.csv``."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: no such file; run `helmetcam run` first")
+    with p.open(newline="") as fh:
+        reader = csv.reader(fh)
+        header = next(reader, None) or []
+        rows = list(reader)
+    if header[:4] != ["t_s", "pass", "index", "kind"] or not rows:
+        raise InputError(f"{p}: not a helmetcam trajectory (header t_s,pass,index,kind,q1_rad,...)")
+    kinds = {name: i for i, name in enumerate(KIND_NAMES)}
+    t = np.array([float(r[0]) for r in rows])
+    pi = np.array([int(r[1]) for r in rows], np.int32)
+    ix = np.array([int(r[2]) for r in rows], np.int32)
+    k = np.array([kinds[r[3]] for r in rows], np.int8)
+    q = np.array([[float(v) for v in r[4:]] for r in rows])
+    return TrajectoryTable(t, pi, ix, k, q)
+
+
+# ----------------------------------------------------------------------------- report.json
+def to_jsonable(obj):
+    """Convert numpy scalars/arrays (recursively) to plain JSON types."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def json_text(obj) -> str:
+    return json.dumps(to_jsonable(obj), indent=2) + "\n"
+
+
+def read_report(out_dir: str | os.PathLike) -> dict:
+    """``OUT/report.json`` as a dict ({} when absent)."""
+    p = Path(out_dir) / "report.json"
+    if not p.is_file():
+        return {}
+    try:
+        return json.loads(p.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{p}: not valid JSON ({exc}); run the job again") from None
+
+
+# ----------------------------------------------------------------------------- atomic writes
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary file in the same folder and a rename."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.chmod(tmp, 0o666 & ~_UMASK)
+        os.replace(tmp, p)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+@contextlib.contextmanager
+def staged_output(out_dir: str | os.PathLike, replace_dirs: tuple[str, ...] = ()) -> Iterator[Path]:
+    """Yield a temporary folder beside ``out_dir``; on success move its contents into ``out_dir``.
+
+    On an exception nothing in ``out_dir`` changes and the temporary folder is removed.
+    replace_dirs: sub-folders (relative) that are replaced whole rather than merged, so that stale
+    files of an earlier run (e.g. ``programs/kuka_krl``) do not survive.
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder; choose another -o")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for rel in replace_dirs:
+            if (tmp / rel).is_dir() and (out / rel).is_dir():
+                shutil.rmtree(out / rel)
+        for src in sorted(tmp.rglob("*")):
+            if src.is_file():
+                dst = out / src.relative_to(tmp)
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(src, dst)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)

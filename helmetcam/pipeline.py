@@ -1,0 +1,251 @@
+"""The pipeline: runs the stages in order, times them, names the stage that failed, writes OUT.
+
+One run::
+
+    load_scan -> Cloud --repair--> RepairResult.cloud --surface--> Surface --plan--> ToolPath
+      --robot (IK, branches, feasibility, TOPP-RA)--> JointTrajectory
+      --postprocessor.render--> ProgramFiles --(atomic)--> OUT/programs/<post>/
+    preview/report read OUT.
+
+Stage interfaces (each a plain function returning new data):
+
+* ``helmetcam.repair.repair(cloud, RepairOptions, progress) -> RepairResult``
+* ``helmetcam.plan.make_surface(cloud, mesh | None, PlanOptions, progress) -> Surface``
+* ``helmetcam.plan.plan(surface, PlanOptions, progress) -> PlanResult``
+* ``helmetcam.robot.solve(toolpath, Cell, progress) -> RobotResult``
+* ``postprocessors.registry.load(name).render(PostJob) -> ProgramFiles``
+
+All outputs of one command are written into a temporary folder and moved into OUT at the end
+(``io.staged_output``), so a failing stage leaves OUT as it was.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from pathlib import Path
+
+from . import __version__
+from .errors import HelmetcamError, InputError, StageError
+from .io import (LoadedScan, atomic_write_text, json_text, load_scan, read_report, read_toolpath_csv,
+                 staged_output, toolpath_csv_text, trajectory_csv_text, write_cloud_ply, write_surface_ply)
+from .progress import Progress
+
+
+@contextlib.contextmanager
+def stage(name: str, progress: Progress):
+    """Time a stage and re-raise its errors as ``StageError`` naming it."""
+    try:
+        with progress.stage(name):
+            yield
+    except StageError:
+        raise
+    except HelmetcamError as exc:
+        raise StageError(name, exc) from exc
+
+
+# ----------------------------------------------------------------------------- stages
+def load_input(args, progress: Progress) -> LoadedScan:
+    with stage("load", progress):
+        loaded = load_scan(args.scan if hasattr(args, "scan") else args.input, units=args.units,
+                           mesh_points=getattr(args, "mesh_points", "vertices"))
+    progress.say(f"loaded {len(loaded.cloud)} points ({loaded.source}); units {loaded.units} ({loaded.units_reason})")
+    return loaded
+
+
+def input_summary(path, loaded: LoadedScan) -> dict:
+    return {"path": str(path), "units": loaded.units, "units_reason": loaded.units_reason,
+            "source": loaded.source, "n_points": len(loaded.cloud)}
+
+
+def run_repair(loaded: LoadedScan, args, progress: Progress):
+    from .repair import repair
+    from .repair.options import repair_options
+    opts = repair_options(args)
+    with stage("repair", progress):
+        return repair(loaded.cloud, opts, progress)
+
+
+def run_plan(cloud, mesh, args, progress: Progress):
+    from .plan import make_surface, plan
+    from .plan.options import plan_options
+    opts = plan_options(args)
+    with stage("surface", progress):
+        surface = make_surface(cloud, mesh, opts, progress)
+    with stage("plan", progress):
+        result = plan(surface, opts, progress)
+    return surface, result
+
+
+def run_robot(toolpath, args, progress: Progress):
+    from .robot import solve
+    from .robot.options import cell_from_args
+    with stage("robot", progress):
+        cell = cell_from_args(args)
+        return solve(toolpath, cell, progress)
+
+
+def resolve_posts(spec: str, robot_name: str | None) -> list[str]:
+    """Post-processor names from ``--post`` (name, comma list, 'all', 'auto')."""
+    from postprocessors.registry import available
+    names = sorted(available())
+    if spec == "all":
+        builtin = [n for n in ("kuka_krl", "abb_rapid", "ur_script") if n in names]
+        return builtin or names
+    if spec == "auto":
+        if robot_name is None:
+            raise InputError("--post auto needs the robot; give --post NAME (one of: " + ", ".join(names) + ")")
+        from .robot.models import load_robot
+        return [load_robot(robot_name).default_post]
+    wanted = [s.strip() for s in spec.split(",") if s.strip()]
+    unknown = [w for w in wanted if w not in names]
+    if unknown:
+        raise InputError(f"unknown post-processor {unknown[0]!r}; available: {', '.join(names)}")
+    return wanted
+
+
+def render_posts(names: list[str], job, progress: Progress) -> dict:
+    """Render each post-processor; returns name -> ProgramFiles.  Nothing is written here."""
+    from postprocessors.registry import load
+    out = {}
+    for name in names:
+        with stage(f"post.{name}", progress):
+            post = load(name)
+            try:
+                out[name] = post.render(job)
+            except HelmetcamError:
+                raise
+            except Exception as exc:  # a plugin's bug: name it, write nothing
+                raise InputError(f"post-processor {name!r} failed: {type(exc).__name__}: {exc}") from exc
+    return out
+
+
+def write_programs(tmp: Path, programs: dict) -> dict:
+    """Write rendered programs under ``tmp/programs/<post>/``; returns name -> list of files."""
+    listing = {}
+    for name, pf in programs.items():
+        for rel, text in pf.files.items():
+            atomic_write_text(tmp / "programs" / name / rel, text)
+        listing[name] = {"main": pf.main, "files": sorted(pf.files)}
+    return listing
+
+
+# ----------------------------------------------------------------------------- commands
+def repair_command(args, progress: Progress) -> dict:
+    t0 = time.perf_counter()
+    loaded = load_input(args, progress)
+    result = run_repair(loaded, args, progress)
+    report = {"version": __version__, "input": input_summary(args.scan, loaded), "units": "mm",
+              "repair": result.summary}
+    with staged_output(args.output) as tmp:
+        write_cloud_ply(tmp / "cloud_repaired.ply", result.cloud)
+        write_cloud_ply(tmp / "hole_fill.ply", result.filled)
+        if len(result.removed):
+            write_cloud_ply(tmp / "removed.ply", result.removed, colors=result.removed_colors())
+        report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
+        atomic_write_text(tmp / "report.json", json_text(report))
+    progress.say(f"wrote {args.output}/cloud_repaired.ply, hole_fill.ply, report.json")
+    return report
+
+
+def _plan_input(args, progress):
+    """A plan input: an OUT folder of `repair`, a cloud file or a mesh file."""
+    src = Path(args.input)
+    if src.is_dir():
+        p = src / "cloud_repaired.ply"
+        if not p.is_file():
+            raise InputError(f"{src}: no cloud_repaired.ply in this folder; run `helmetcam repair` first "
+                             "or give a cloud or mesh file")
+        with stage("load", progress):
+            loaded = load_scan(p, units="mm")
+        return loaded, p
+    return load_input(args, progress), src
+
+
+def plan_command(args, progress: Progress) -> dict:
+    t0 = time.perf_counter()
+    loaded, src = _plan_input(args, progress)
+    surface, result = run_plan(loaded.cloud, loaded.mesh, args, progress)
+    report = read_report(args.output) if Path(args.input).resolve() == Path(args.output).resolve() else {}
+    report.update({"version": __version__, "units": "mm", "plan": result.summary})
+    report.setdefault("input", input_summary(src, loaded))
+    with staged_output(args.output) as tmp:
+        write_surface_ply(tmp / "surface.ply", surface)
+        atomic_write_text(tmp / "toolpath.csv", toolpath_csv_text(result.toolpath))
+        report["stages"] = {**report.get("stages", {}), **progress.times_s, "total": time.perf_counter() - t0}
+        atomic_write_text(tmp / "report.json", json_text(report))
+    progress.say(f"wrote {args.output}/surface.ply, toolpath.csv, report.json "
+                 f"({result.toolpath.n_passes} passes, {int(result.toolpath.is_contact.sum())} contact points)")
+    return report
+
+
+def run_command(args, progress: Progress) -> dict:
+    from postprocessors.base import PostJob
+    t0 = time.perf_counter()
+    loaded = load_input(args, progress)
+    rep = run_repair(loaded, args, progress)
+    surface, planned = run_plan(rep.cloud, None, args, progress)
+    robot = run_robot(planned.toolpath, args, progress)
+    names = resolve_posts(args.post, robot.trajectory.robot)
+    job = PostJob.from_stages(planned.toolpath, robot.trajectory, robot.summary.get("cell", {}))
+    programs = render_posts(names, job, progress)
+    report = {"version": __version__, "input": input_summary(args.scan, loaded), "units": "mm",
+              "repair": rep.summary, "plan": planned.summary,
+              "feasibility": robot.summary.get("feasibility", {}), "timing": robot.summary.get("timing", {}),
+              "cell": robot.summary.get("cell", {})}
+    with staged_output(args.output, replace_dirs=tuple(f"programs/{n}" for n in names)) as tmp:
+        write_cloud_ply(tmp / "cloud_repaired.ply", rep.cloud)
+        write_cloud_ply(tmp / "hole_fill.ply", rep.filled)
+        if len(rep.removed):
+            write_cloud_ply(tmp / "removed.ply", rep.removed, colors=rep.removed_colors())
+        write_surface_ply(tmp / "surface.ply", surface)
+        atomic_write_text(tmp / "toolpath.csv", toolpath_csv_text(planned.toolpath))
+        atomic_write_text(tmp / "trajectory.csv", trajectory_csv_text(robot.trajectory))
+        report["programs"] = write_programs(tmp, programs)
+        report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
+        atomic_write_text(tmp / "report.json", json_text(report))
+    progress.say(f"wrote {args.output}/ (programs: {', '.join(names)})")
+    if not args.no_report:
+        from .preview.report import write_report
+        with stage("report", progress):
+            write_report(args.output, progress)
+    if args.html is not None:
+        from .preview.html import write_static_html
+        with stage("preview", progress):
+            write_static_html(args.output, args.html, progress=progress)
+    return report
+
+
+def post_command(args, progress: Progress) -> dict:
+    from postprocessors.base import job_from_output
+    out = Path(args.output)
+    if not out.is_dir():
+        raise InputError(f"{out}: no such folder; give the output folder of `helmetcam run`")
+    report = read_report(out)
+    job = job_from_output(out)
+    names = resolve_posts(args.post, report.get("cell", {}).get("robot"))
+    programs = render_posts(names, job, progress)
+    with staged_output(out, replace_dirs=tuple(f"programs/{n}" for n in names)) as tmp:
+        listing = write_programs(tmp, programs)
+        report.setdefault("programs", {}).update(listing)
+        atomic_write_text(tmp / "report.json", json_text(report))
+    progress.say(f"wrote {', '.join(f'{out}/programs/{n}/' for n in names)}")
+    return {"programs": listing}
+
+
+def preview_command(args, progress: Progress) -> dict:
+    out = Path(args.output)
+    if not out.is_dir():
+        raise InputError(f"{out}: no such folder; give an output folder of `helmetcam run`, `repair` or `plan`")
+    if args.html is not None:
+        from .preview.html import write_static_html
+        info = write_static_html(out, args.html, include_robot=not args.no_robot, progress=progress)
+        progress.say(f"wrote {args.html}")
+        return info
+    from .preview.scene import serve
+    return serve(out, port=args.port, include_robot=not args.no_robot, progress=progress)
+
+
+def read_saved_toolpath(out: Path):
+    """The tool path of a finished run (scan frame, metres)."""
+    return read_toolpath_csv(Path(out) / "toolpath.csv")
