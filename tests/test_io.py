@@ -1,0 +1,127 @@
+"""File edges: units, loaders, the CSV contract, atomic outputs."""
+
+import numpy as np
+import pytest
+
+from helmetcam.errors import InputError
+from helmetcam.io import (MM, TOOLPATH_HEADER, decide_units, load_scan, ply_bytes, read_toolpath_csv,
+                          read_trajectory_csv, staged_output, toolpath_csv_text, trajectory_csv_text)
+from helmetcam.types import CONTACT, TRANSITION, JointTrajectory, ToolPath
+
+
+def _toolpath(n=7):
+    t = np.linspace(0, 1, n)
+    pos = np.stack([t * 0.01, np.zeros(n), 0.1 + 0 * t], 1)
+    nrm = np.tile([0, 0, 1.0], (n, 1))
+    feed = np.tile([1.0, 0, 0], (n, 1))
+    pi = np.array([0, 0, 0, 1, 1, 1, 1][:n])
+    kind = np.array([CONTACT, CONTACT, CONTACT, TRANSITION, TRANSITION, CONTACT, CONTACT][:n])
+    return ToolPath(pos, nrm, feed, pi, kind, 0.02)
+
+
+def test_units_auto_decides_from_extent():
+    assert decide_units(0.3, "auto")[0] == "m"
+    assert decide_units(300.0, "auto")[0] == "mm"
+    assert decide_units(0.3, "mm") == ("mm", "given")
+    with pytest.raises(InputError):
+        decide_units(1.0, "inch")
+
+
+def test_ply_roundtrip_in_millimetres(tmp_path, rng):
+    pts = rng.uniform(-0.1, 0.1, (500, 3))
+    (tmp_path / "a.ply").write_bytes(ply_bytes(pts))
+    scan = load_scan(tmp_path / "a.ply", units="auto")
+    assert scan.units == "mm"
+    np.testing.assert_allclose(scan.cloud.points_m, pts, atol=1e-12)
+
+
+def test_xyz_and_mesh_inputs(tmp_path, rng):
+    pts = rng.uniform(0, 0.2, (300, 3))
+    np.savetxt(tmp_path / "a.xyz", pts)  # metres
+    s = load_scan(tmp_path / "a.xyz", units="auto")
+    assert s.units == "m"
+    np.testing.assert_allclose(s.cloud.points_m, pts)
+    import trimesh
+    box = trimesh.creation.icosphere(subdivisions=3, radius=50.0)  # mm
+    box.export(tmp_path / "s.stl")
+    v = load_scan(tmp_path / "s.stl", units="auto", mesh_points="vertices")
+    assert v.source == "mesh vertices" and v.mesh is not None
+    np.testing.assert_allclose(np.linalg.norm(v.cloud.points_m, axis=1), 0.05, atol=1e-6)
+    smp = load_scan(tmp_path / "s.stl", units="mm", mesh_points="sample", sample_count=2000)
+    assert smp.source == "mesh samples" and len(smp.cloud) == 2000
+
+
+@pytest.mark.parametrize("content,match", [
+    (b"", "empty"),
+    (b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nend_header\n1\n", "cannot read"),
+    (b"\x00\x01garbage", "cannot read"),
+])
+def test_bad_files_are_one_line_input_errors(tmp_path, content, match):
+    p = tmp_path / "bad.ply"
+    p.write_bytes(content)
+    with pytest.raises(InputError, match=match) as e:
+        load_scan(p)
+    assert "\n" not in str(e.value)
+
+
+def test_nan_missing_few_points_and_wrong_suffix(tmp_path):
+    p = tmp_path / "n.xyz"
+    p.write_text("0 0 0\n1 nan 0\n" * 100)
+    with pytest.raises(InputError, match="NaN"):
+        load_scan(p)
+    with pytest.raises(InputError, match="no such file"):
+        load_scan(tmp_path / "missing.ply")
+    q = tmp_path / "few.xyz"
+    q.write_text("0 0 0\n1 1 1\n")
+    with pytest.raises(InputError, match="only 2 points"):
+        load_scan(q)
+    r = tmp_path / "a.docx"
+    r.write_text("x")
+    with pytest.raises(InputError, match="unsupported"):
+        load_scan(r)
+
+
+def test_toolpath_csv_contract_roundtrip(tmp_path):
+    tp = _toolpath()
+    text = toolpath_csv_text(tp)
+    lines = text.splitlines()
+    assert lines[0] == ",".join(TOOLPATH_HEADER)
+    assert lines[4].split(",")[:3] == ["1", "0", "transition"]
+    assert lines[1].split(",")[3] == "0.000000"  # x in mm
+    (tmp_path / "toolpath.csv").write_text(text)
+    back = read_toolpath_csv(tmp_path / "toolpath.csv")
+    np.testing.assert_allclose(back.positions_m, tp.positions_m, atol=1e-9)
+    np.testing.assert_array_equal(back.kind, tp.kind)
+    np.testing.assert_array_equal(back.pass_index, tp.pass_index)
+
+
+def test_trajectory_csv_contract(tmp_path):
+    tp = _toolpath()
+    n = len(tp)
+    traj = JointTrajectory(np.linspace(0, 3, n), np.zeros((n, 6)) + 0.1, tp.pass_index, tp.kind,
+                           tuple(f"a{i}" for i in range(1, 7)), "kuka_kr16_2", np.full(n, 0.02), np.zeros(n))
+    text = trajectory_csv_text(traj)
+    assert text.splitlines()[0] == "t_s,pass,index,kind,q1_rad,q2_rad,q3_rad,q4_rad,q5_rad,q6_rad"
+    (tmp_path / "trajectory.csv").write_text(text)
+    back = read_trajectory_csv(tmp_path / "trajectory.csv")
+    np.testing.assert_allclose(back.q_rad, 0.1)
+    np.testing.assert_array_equal(back.index, tp.index_in_pass())
+
+
+def test_staged_output_writes_all_or_nothing(tmp_path):
+    out = tmp_path / "OUT"
+    with staged_output(out) as tmp:
+        (tmp / "a.txt").write_text("first")
+    assert (out / "a.txt").read_text() == "first"
+    with pytest.raises(RuntimeError):
+        with staged_output(out) as tmp:
+            (tmp / "a.txt").write_text("second")
+            (tmp / "b.txt").write_text("half")
+            raise RuntimeError("stage failed")
+    assert (out / "a.txt").read_text() == "first"
+    assert not (out / "b.txt").exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["OUT"]  # no temporary folder left
+
+
+def test_units_constant():
+    assert MM == 1e-3
