@@ -161,12 +161,20 @@ def _cmd_synth(args, progress):
     return {"files": [str(p) for p in paths], "n_points": len(scan.points_m), "counts": scan.truth["counts"]}
 
 
+def _print_rows(rows: list[list[str]]) -> None:
+    """Print rows as left-aligned columns."""
+    if not rows:
+        return
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
+    for r in rows:
+        print("  ".join(f"{c:<{w}}" for c, w in zip(r, widths)) + "  " + r[-1])
+
+
 def _cmd_robots(args, progress):
     from .robot.models import list_robots
     robots = list_robots()
     if not args.json:
-        for r in robots:
-            print(f"{r['name']:<16} {r['controller']:<28} {r['joints']} joints  {r['path']}")
+        _print_rows([[r["name"], r["controller"], f"{r['joints']} joints", str(r["path"])] for r in robots])
     return {"robots": robots}
 
 
@@ -174,8 +182,7 @@ def _cmd_posts(args, progress):
     from postprocessors.registry import describe_all
     posts = describe_all()
     if not args.json:
-        for p in posts:
-            print(f"{p['name']:<12} {p['controller']:<32} {', '.join(p['file_types']):<14} {p['source']}")
+        _print_rows([[p["name"], p["controller"], ", ".join(p["file_types"]), p["source"]] for p in posts])
     return {"posts": posts}
 
 

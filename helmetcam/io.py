@@ -152,7 +152,7 @@ def _ply_header(n_vertex: int, props: list[tuple[str, str]], n_face: int = 0, co
     lines += [f"property {t} {name}" for name, t in props]
     if n_face:
         lines.append(f"element face {n_face}")
-        lines.append("property uchar int vertex_indices")
+        lines.append("property list uchar int vertex_indices")
     lines.append("end_header")
     return ("\n".join(lines) + "\n").encode("ascii")
 

@@ -54,7 +54,7 @@ def load_input(args, progress: Progress) -> LoadedScan:
 
 
 def input_summary(path, loaded: LoadedScan) -> dict:
-    return {"path": str(path), "units": loaded.units, "units_reason": loaded.units_reason,
+    return {"path": str(Path(path).resolve()), "units": loaded.units, "units_reason": loaded.units_reason,
             "source": loaded.source, "n_points": len(loaded.cloud)}
 
 
@@ -77,11 +77,15 @@ def run_plan(cloud, mesh, args, progress: Progress):
     return surface, result
 
 
-def run_robot(toolpath, args, progress: Progress):
-    from .robot import solve
+def load_cell_early(args):
+    """Read and check the cell (robot name, cell file) before any long work starts."""
     from .robot.options import cell_from_args
+    return cell_from_args(args)
+
+
+def run_robot(toolpath, cell, progress: Progress):
+    from .robot import solve
     with stage("robot", progress):
-        cell = cell_from_args(args)
         return solve(toolpath, cell, progress)
 
 
@@ -182,11 +186,12 @@ def plan_command(args, progress: Progress) -> dict:
 def run_command(args, progress: Progress) -> dict:
     from postprocessors.base import PostJob
     t0 = time.perf_counter()
+    cell = load_cell_early(args)            # bad robot/cell/post names fail before the long work
+    names = resolve_posts(args.post, cell.robot.name)
     loaded = load_input(args, progress)
     rep = run_repair(loaded, args, progress)
     surface, planned = run_plan(rep.cloud, None, args, progress)
-    robot = run_robot(planned.toolpath, args, progress)
-    names = resolve_posts(args.post, robot.trajectory.robot)
+    robot = run_robot(planned.toolpath, cell, progress)
     job = PostJob.from_stages(planned.toolpath, robot.trajectory, robot.summary.get("cell", {}))
     programs = render_posts(names, job, progress)
     report = {"version": __version__, "input": input_summary(args.scan, loaded), "units": "mm",

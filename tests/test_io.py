@@ -125,3 +125,17 @@ def test_staged_output_writes_all_or_nothing(tmp_path):
 
 def test_units_constant():
     assert MM == 1e-3
+
+
+def test_surface_ply_roundtrip(tmp_path):
+    from helmetcam.io import read_surface_ply, write_surface_ply
+    from helmetcam.shapes import true_surface
+    from helmetcam.types import Surface
+    import trimesh
+    v, f = true_surface("hemisphere").mesh(10, 36)
+    m = trimesh.Trimesh(v, f, process=False)
+    s = Surface(v, f, m.vertex_normals)
+    write_surface_ply(tmp_path / "surface.ply", s)
+    back = read_surface_ply(tmp_path / "surface.ply")
+    np.testing.assert_allclose(back.vertices_m, v, atol=1e-12)
+    np.testing.assert_array_equal(back.faces, f)

@@ -13,14 +13,41 @@ MM = 1e-3
 
 @dataclass(frozen=True)
 class RepairOptions:
-    """Scan repair settings (SI units)."""
+    """Scan repair settings (SI units).
 
-    voxel_m: float = 0.0              # working resolution; 0: keep the scanner's points
-    cluster_m: float = 1.5 * MM       # Euclidean clustering threshold (paper: 1.5 mm)
+    voxel_m:            working resolution of the voxel down-sampling (II-A); 0 keeps every point.
+    cluster_m:          Euclidean clustering threshold (II-A, paper 1.5 mm); raised to
+                        ``cluster_spacing_factor`` x the median point spacing for sparse scans.
+    boundary_radius_m:  search radius of the maximum-angle boundary test (II-B, paper 3 mm).
+    boundary_angle_deg: a point is on a boundary when its neighbours leave an angular gap larger
+                        than this (maximum-angle criterion).
+    marker_k_m:         scale k of the dynamic removal radius r_i = k * mean(n) / n_i (eq. 1).
+    marker_min_m / marker_max_m: clamp of r_i (the raised sticker edge is ~1.5-2 mm wide).
+    ring_m:             width of the ring of points around a hole used for the B-spline fit (II-D).
+    max_hole_m:         holes wider than this are reported and left open.
+    neighbours:         size k of the shared k-nearest-neighbour graph (on the working grid).
+    grid_m:             working grid of the neighbour graph (voxel centroids); at least 2 spacings.
+    remove_support_plane: drop a dominant plane that the part stands on (the table).
+    """
+
+    voxel_m: float = 0.0
+    cluster_m: float = 1.5 * MM
+    cluster_spacing_factor: float = 2.5
     boundary_radius_m: float = 3.0 * MM
-    boundary_angle_deg: float = 90.0  # maximum-angle criterion threshold
-    marker_k: float = 1.0             # scale k of the dynamic removal radius r_i = k * mean(n) / n_i
-    max_hole_m: float = 30.0 * MM     # holes wider than this are reported and left open
+    boundary_angle_deg: float = 90.0
+    marker_k_m: float = 2.0 * MM
+    marker_min_m: float = 2.2 * MM
+    marker_max_m: float = 4.0 * MM
+    ring_m: float = 5.0 * MM
+    max_hole_m: float = 30.0 * MM
+    neighbours: int = 16
+    grid_m: float = 1.0 * MM
+    remove_support_plane: bool = True
+
+    @property
+    def marker_k(self) -> float:
+        """Backward-compatible alias of ``marker_k_m``."""
+        return self.marker_k_m
 
 
 def add_repair_arguments(p) -> None:
@@ -32,13 +59,21 @@ def add_repair_arguments(p) -> None:
                    help="boundary detection search radius")
     g.add_argument("--boundary-angle-deg", type=float, default=d.boundary_angle_deg,
                    help="maximum-angle criterion threshold")
-    g.add_argument("--marker-k", type=float, default=d.marker_k, help="scale of the marker removal radius")
+    g.add_argument("--marker-k", type=float, default=d.marker_k_m / MM,
+                   help="scale k (mm) of the marker removal radius r_i = k * mean(n) / n_i")
+    g.add_argument("--ring-mm", type=float, default=d.ring_m / MM,
+                   help="width of the ring of points fitted around each hole")
     g.add_argument("--max-hole-mm", type=float, default=d.max_hole_m / MM,
                    help="holes wider than this are reported and left open")
+    g.add_argument("--keep-support-plane", action="store_true",
+                   help="do not drop the dominant plane (table) under the part")
 
 
 def repair_options(args) -> RepairOptions:
+    d = RepairOptions()
     return RepairOptions(voxel_m=args.voxel_mm * MM, cluster_m=args.cluster_mm * MM,
                          boundary_radius_m=args.boundary_radius_mm * MM,
-                         boundary_angle_deg=args.boundary_angle_deg, marker_k=args.marker_k,
-                         max_hole_m=args.max_hole_mm * MM)
+                         boundary_angle_deg=args.boundary_angle_deg, marker_k_m=args.marker_k * MM,
+                         ring_m=getattr(args, "ring_mm", d.ring_m / MM) * MM,
+                         max_hole_m=args.max_hole_mm * MM,
+                         remove_support_plane=not getattr(args, "keep_support_plane", False))

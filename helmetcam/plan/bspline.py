@@ -1,0 +1,259 @@
+"""The project's planner (paper III-B/C, improved): shards by E1/E2, a B-spline seed curve on
+E1 resampled equidistantly, then passes offset by exactly d_w from the previous one.
+
+Improvements over the paper, each measured by ``helmetcam bench plan``:
+* the offset p' = p + d_w n_x (III-C-2) is only the first guess; Newton steps on the exact
+  Euclidean distance to the previous pass's contact polyline, each projected onto the mesh, put
+  every new point at d_w (no tangent approximation, so large line widths stay accurate);
+* the step is made exact per chord (``passes.finalize``) instead of per arc length;
+* error points (eq. 21) are removed by a distance band and an order test on the new curve.
+
+Work frame (``pose``): E1 is the plane x = x_c, E2 the plane y = y_c through the box centre.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import splev, splprep
+from scipy.spatial import cKDTree
+
+from .meshquery import MeshQuery
+from .passes import Pass, extend_ends, finalize_many, offset_correct
+from .polyline import PolylineSet, arc_length, plane_section
+
+
+@dataclass(frozen=True)
+class Region:
+    """A shard side: offsets move towards side * X; half (+1/-1/0) keeps y on one side of E2."""
+
+    side: int
+    half: int
+
+    def inside(self, X: np.ndarray, xc: float, yc: float) -> np.ndarray:
+        """(N,) signed margin, >= 0 inside the region (metres)."""
+        g = self.side * (X[:, 0] - xc) + 1e-9
+        if self.half:
+            g = np.minimum(g, self.half * (X[:, 1] - yc))
+        return g
+
+
+def regions_for(shards: int) -> list[Region]:
+    """Regions in execution order (a continuous sweep from +X to -X, E2 halves alternating)."""
+    if shards == 4:
+        return [Region(1, 1), Region(-1, 1), Region(-1, -1), Region(1, -1)]
+    return [Region(1, 0), Region(-1, 0)]
+
+
+def _clip_runs(X: np.ndarray, valid: np.ndarray, g: np.ndarray, rim: np.ndarray | None = None,
+               min_len: float = 0.0, split_jumps: bool = False) -> list[np.ndarray]:
+    """Split the ordered candidates X (N, 3) into runs of valid points inside (g >= 0); a run is
+    closed at a region boundary by the linear crossing point and at the rim by the boundary point
+    ``rim`` of the first outside candidate."""
+    ok = valid & (g >= 0)
+    n = len(X)
+    if not ok.any():
+        return []
+    gaps = np.linalg.norm(np.diff(X, axis=0), axis=1)
+    h = float(np.median(gaps[ok[1:] & ok[:-1]])) if (ok[1:] & ok[:-1]).any() else np.inf
+    d = np.diff(np.r_[0, ok.astype(np.int8), 0])
+    jump = np.flatnonzero(ok[1:] & ok[:-1] & (gaps > 3.0 * h)) if split_jumps else np.zeros(0, int)
+    first = np.sort(np.r_[np.flatnonzero(d == 1), jump + 1])
+    last = np.sort(np.r_[np.flatnonzero(d == -1) - 1, jump])
+    runs = []
+    for i, j in zip(first, last):
+        head, tail = [], []
+        for end, nb, lst in ((i, i - 1, head), (j, j + 1, tail)):
+            if not 0 <= nb < n:
+                continue
+            if valid[nb] and g[nb] < 0:                          # region boundary: crossing point
+                t = g[end] / (g[end] - g[nb])
+                lst.append(X[end] + t * (X[nb] - X[end]))
+            elif rim is not None and not valid[nb] and np.isfinite(rim[nb]).all():
+                # rim: the curve continued along its end tangent up to the boundary point's foot
+                inner = end + 1 if end == i else end - 1
+                if i <= inner <= j:
+                    u = X[end] - X[inner]
+                    u /= max(np.linalg.norm(u), 1e-15)
+                    t = float(np.dot(rim[nb] - X[end], u))
+                    if 1e-6 < t <= 2.0 * h:
+                        lst.append(X[end] + t * u)
+        run = np.concatenate([np.array(head).reshape(-1, 3), X[i:j + 1], np.array(tail).reshape(-1, 3)])
+        run = run[np.r_[True, np.linalg.norm(np.diff(run, axis=0), axis=1) > 1e-7]]
+        if len(run) >= 2 and np.sum(np.linalg.norm(np.diff(run, axis=0), axis=1)) >= min_len:
+            runs.append(run)
+    return runs
+
+
+def seed_curves(chains: list[np.ndarray], yc: float, region: Region, step_m: float) -> list[np.ndarray]:
+    """The section of the region's shard with E1 (``chains``: section of the mesh with x = x_c),
+    fitted with a cubic B-spline (eq. 11-13) and evaluated densely; ordered with increasing y.
+    List of dense (M, 3) curves."""
+    out = []
+    for C in chains:
+        if len(C) > 2 and np.allclose(C[0], C[-1]):
+            C = C[:-1]
+        if C[-1, 1] < C[0, 1]:
+            C = C[::-1]
+        g = np.full(len(C), 1.0) if not region.half else region.half * (C[:, 1] - yc)
+        for run in _clip_runs(C, np.ones(len(C), bool), g, min_len=0.5 * step_m):
+            out.append(_bspline_dense(run, step_m))
+    return out
+
+
+def _bspline_dense(C: np.ndarray, step_m: float) -> np.ndarray:
+    """Interpolating cubic B-spline through C (K, 3), evaluated at ~step/8 spacing."""
+    keep = np.r_[True, np.linalg.norm(np.diff(C, axis=0), axis=1) > 1e-7]
+    C = C[keep]
+    if len(C) < 4:
+        return C
+    s = arc_length(C)
+    tck, _ = splprep(C.T, u=s / s[-1], k=3, s=0)
+    m = max(8, int(np.ceil(s[-1] / (step_m / 8))))
+    return np.stack(splev(np.linspace(0, 1, m + 1), tck), axis=1)
+
+
+def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, shards: int,
+                tolerance_m: float, max_passes: int = 5000) -> list[Pass]:
+    """All passes of the bspline planner.  The regions advance together (one batched projection
+    per Newton step for all of them); each pass records its region, offset count k and the pass
+    it was offset from."""
+    xc, yc = 0.5 * extent_m[0], 0.5 * extent_m[1]
+    passes: list[Pass] = []
+    regions = regions_for(shards)
+    seed_ids: dict[int, list[int]] = {}
+    chains = plane_section(mq.vertices, mq.faces, np.array([xc, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]))
+    for half in sorted({r.half for r in regions}, reverse=True):
+        seeds = seed_curves(chains, yc, Region(1, half), step_m)
+        ids = []
+        for X, N in finalize_many(seeds, step_m, tolerance_m, mq):
+            if len(X) >= 2:
+                passes.append(Pass(X, N, region=-1, k=0, ref=-1))
+                ids.append(len(passes) - 1)
+        seed_ids[half] = ids
+    current, sigma = {}, {}
+    for ri, region in enumerate(regions):
+        current[ri] = list(seed_ids[region.half])
+        if region.side > 0:                                  # the seed is ground on the +X side
+            for i in current[ri]:
+                passes[i].region = ri
+        # offset direction sign: n_x = sigma * (n_y x n_z) points to side * X
+        tot = 0.0
+        for i in current[ri]:
+            P, N = passes[i].points, passes[i].normals
+            tot += np.sum(np.cross(np.gradient(P, axis=0), N)[:, 0])
+        sigma[ri] = float(np.sign(tot) or 1.0) * region.side
+    # fronts: (region, sigma, pass ids, shadow); forward fronts first, then the shadow phase:
+    # offsets backwards from every pass into ground no pass has reached (behind a hole, where the
+    # forward offsets were cut off), continued until they die out.
+    fronts = [(ri, regions[ri], sigma[ri], ids, False) for ri, ids in current.items() if ids]
+    k = 0
+    phase_shadow = False
+    while len(passes) < max_passes:
+        if not fronts:
+            if phase_shadow:
+                break
+            phase_shadow = True
+            fronts = [(ri, regions[ri], -sigma[ri], [i for i, p in enumerate(passes) if p.region == ri], True)
+                      for ri in range(len(regions))]
+            fronts = [f for f in fronts if f[3]]
+            if not fronts:
+                break
+        k += 1
+        older = []
+        for ri, region, sg, ids, shadow in fronts:
+            if shadow:                                       # all passes of the region
+                pts = [p.points for p in passes if p.region == ri]
+                lim = 0.75 * d_w
+            else:                                            # passes two or more rounds back
+                pts = [p.points for p in passes if p.region == ri and p.k <= k - 2]
+                lim = 1.5 * d_w
+            older.append((cKDTree(np.concatenate(pts)), lim) if pts else None)
+        new = _offset_round(mq, passes, fronts, xc, yc, step_m, d_w, tolerance_m, older)
+        nxt: dict[int, list[int]] = {}
+        for ji, p in new:
+            p.k = k
+            passes.append(p)
+            nxt.setdefault(ji, []).append(len(passes) - 1)
+        fronts = [(f[0], f[1], f[2], nxt[ji], f[4]) for ji, f in enumerate(fronts) if ji in nxt]
+    return passes
+
+
+def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m, older=None):
+    """The passes at d_w beyond the passes of every front (paper III-C-2, 3); returns a list of
+    (front index, Pass).  ``older``: per front (KD-tree, distance) or None: a new point nearer
+    to those passes than the distance would run over ground already covered (an offset folding
+    round an end, or a shadow offset running back over the forward passes)."""
+    ext_len = d_w + 2 * step_m
+    srcs, nrms, grp, owner, sig = [], [], [], [], []
+    ext = []
+    for ji, (ri, region, sigma, ids, _) in enumerate(jobs):
+        for pid in ids:
+            E, m = extend_ends(passes[pid].points, ext_len, step_m)
+            ext.append((ri, region, sigma, pid, E, m, ji))
+    # the extensions follow the surface (projected) and stop at its boundary
+    allE = np.concatenate([np.r_[e[4][:e[5]], e[4][len(e[4]) - e[5]:]] for e in ext])
+    pr = mq.project(allE)
+    a = 0
+    for ri, region, sigma, pid, E, m, ji in ext:
+        p = passes[pid]
+        head_p, tail_p = pr.points[a:a + m], pr.points[a + m:a + 2 * m]
+        head_n, tail_n = pr.normals[a:a + m], pr.normals[a + m:a + 2 * m]
+        far = pr.residual_m > 0.5e-3                              # the paper's 0.5 mm rule
+        head_o = pr.outside[a:a + m] | far[a:a + m]
+        tail_o = pr.outside[a + m:a + 2 * m] | far[a + m:a + 2 * m]
+        a += 2 * m
+        nh = np.flatnonzero(head_o[::-1])[0] if head_o.any() else m         # head: far -> near
+        nt = np.flatnonzero(tail_o)[0] if tail_o.any() else m
+        Ek = np.concatenate([head_p[m - nh:], p.points, tail_p[:nt]])
+        Nk = np.concatenate([head_n[m - nh:], p.normals, tail_n[:nt]])
+        srcs.append(Ek)
+        nrms.append(Nk)
+        grp.append(ri)
+        owner.append((ri, region, pid, ji))
+        sig.append(np.full(len(Ek), sigma))
+    ref = PolylineSet(srcs, groups=grp)                      # the neighbouring passes (+ extensions)
+    S = np.concatenate(srcs)
+    Nz = np.concatenate(nrms)
+    G = np.concatenate([np.full(len(s), g) for s, g in zip(srcs, grp)])
+    starts = np.cumsum([0] + [len(s) for s in srcs])
+    Ny = np.concatenate([np.gradient(s, axis=0) for s in srcs])
+    Ny /= np.maximum(np.linalg.norm(Ny, axis=1, keepdims=True), 1e-15)
+    Nx = np.concatenate(sig)[:, None] * np.cross(Ny, Nz)     # offset direction n_x = n_y x n_z
+    Nx /= np.maximum(np.linalg.norm(Nx, axis=1, keepdims=True), 1e-15)
+    X0 = S + d_w * Nx                                        # p' = p + d_w n_x (first guess)
+    X, N, outside, dist, feet, first = offset_correct(X0, ref, d_w, mq, G)
+    side_ok = np.sum((X - feet.foot) * Nx, axis=1) > 0.5 * d_w
+    valid = (~outside) & (np.abs(dist - d_w) < 0.01 * d_w + 1e-5) & side_ok & ~feet.at_end
+    rim = np.where(outside[:, None], first.points, np.nan)   # boundary points of off-mesh guesses
+    runs, meta = [], []
+    accepted: dict[int, list[np.ndarray]] = {}
+    for (ri, region, pid, ji), a, b in zip(owner, starts[:-1], starts[1:]):
+        Xs, vs = X[a:b], valid[a:b].copy()
+        adv = np.sum(np.diff(Xs, axis=0) * Ny[a:b - 1], axis=1)   # error points: order test
+        vs[1:] &= adv > 0
+        if older is not None and older[ji] is not None:
+            vs &= older[ji][0].query(Xs)[0] > older[ji][1]
+        if accepted.get(ri):                                     # overlap with a sibling's offset
+            near = cKDTree(np.concatenate(accepted[ri])).query(Xs)[0] < 0.5 * d_w
+            vs &= ~near
+        keep = vs & (region.inside(Xs, xc, yc) >= 0)
+        if keep.any():
+            accepted.setdefault(ri, []).append(Xs[keep])
+        # the neighbouring pass: the one most of these points were brought to d_w from
+        near_pid = pid
+        if vs.any():
+            src = np.searchsorted(starts, feet.seg[a:b][vs], side="right") - 1
+            near_pid = owner[int(np.bincount(src).argmax())][2]
+        for run in _clip_runs(Xs, vs, region.inside(Xs, xc, yc), rim[a:b], min_len=step_m,
+                              split_jumps=True):
+            runs.append(run)
+            meta.append((ri, near_pid, ji))
+    out = []
+    plain = PolylineSet([passes[o[2]].points for o in owner], groups=[o[0] for o in owner])
+    for (P, NN), (ri, pid, ji) in zip(finalize_many(runs, step_m, tolerance_m, mq, ref, d_w, [m[0] for m in meta],
+                                                    ref_plain=plain), meta):
+        if len(P) >= 2:
+            out.append((ji, Pass(P, NN, region=ri, ref=pid, neighbours=tuple(jobs[ji][3]))))
+    return out

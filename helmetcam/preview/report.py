@@ -1,0 +1,545 @@
+"""The run report: PNG plots beside report.json and one ``OUT/report.html`` with the key numbers.
+
+Plots (matplotlib, Agg canvas, no pyplot state), each only when its inputs exist:
+
+* ``report_step_linewidth.png`` - step and line-width deviation along each pass, as the paper's
+  figures 19-20: step = Euclidean distance between consecutive contact points of a pass; line
+  width = distance from each contact point to the polyline of the nearest neighbouring pass (points whose
+  nearest point is an end of that polyline are left out: they measure the pass ends, not the
+  spacing).  Deviations from the set values in report.json ``plan`` (else from the mean).
+* ``report_hole_fill.png`` - signed distance of the hole-fill points to the fitted surface
+  (surface.ply; without it, to a plane fitted to the 16 nearest kept points of the repaired cloud).
+* ``report_joints.png`` - joint positions, velocities and accelerations (finite differences of
+  trajectory.csv) against the robot's limits over time.
+* ``report_stages.png`` - wall time of each stage (report.json ``stages``).
+"""
+
+from __future__ import annotations
+
+import html as _html
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..io import MM, atomic_write_bytes, atomic_write_text, read_cloud_ply, read_report, read_surface_ply, \
+    read_toolpath_csv, read_trajectory_csv
+from ..progress import QUIET, Progress
+from ..types import ToolPath
+
+DPI = 110
+
+
+# ----------------------------------------------------------------------------- measurements
+def point_polyline_distance(points: np.ndarray, polyline: np.ndarray, block: int = 512):
+    """Distance of each point (N, 3) to a polyline (M, 3), metres, and whether the nearest point
+    is an end of the polyline: ``(dist (N,), at_end (N,) bool)``."""
+    a, b = polyline[:-1], polyline[1:]
+    ab = b - a
+    L2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-30)
+    dist = np.empty(len(points))
+    at_end = np.empty(len(points), bool)
+    for s in range(0, len(points), block):
+        p = points[s:s + block, None, :]
+        t = np.clip(np.einsum("nmj,mj->nm", p - a[None], ab) / L2[None], 0.0, 1.0)
+        d = np.linalg.norm(a[None] + t[..., None] * ab[None] - p, axis=2)
+        k = np.argmin(d, axis=1)
+        r = np.arange(len(k))
+        dist[s:s + block] = d[r, k]
+        at_end[s:s + block] = ((k == 0) & (t[r, k] <= 0)) | ((k == len(ab) - 1) & (t[r, k] >= 1))
+    return dist, at_end
+
+
+@dataclass(frozen=True)
+class PassMetrics:
+    """Step and line width along each pass (metres); index p is pass p.
+
+    steps: per pass (n_p - 1,) distances between consecutive contact points.
+    widths: per pass (n_p,) distance to the nearest neighbouring pass polyline, NaN where not
+        measured (no pass within reach, or every nearest point is a polyline end).
+    neighbour: per pass the neighbour most of its widths were measured against (-1: none).
+    """
+
+    steps: list
+    widths: list
+    neighbour: list
+
+
+def pass_metrics(tp: ToolPath, line_width_m: float | None = None, k: int = 24) -> PassMetrics:
+    """Step and line width of every pass of ``tp`` (see ``PassMetrics``).
+
+    toolpath.csv does not say which pass a pass was planned from, so the neighbour of each
+    contact point is the nearest other pass (by the point-to-polyline distance, interior feet
+    only) among the passes with a contact point within 2.5 x the set line width (the ``k``
+    nearest contact points are searched; without a set width, 2.5 x the median spacing).
+    """
+    from scipy.spatial import cKDTree
+    passes = [tp.positions_m[i] for i in tp.contact_passes()]
+    steps = [np.linalg.norm(np.diff(p, axis=0), axis=1) if len(p) > 1 else np.zeros(0) for p in passes]
+    widths = [np.full(len(p), np.nan) for p in passes]
+    neighbour = [-1] * len(passes)
+    labels = np.concatenate([np.full(len(p), i) for i, p in enumerate(passes)]) if passes else np.zeros(0, int)
+    if len(set(labels.tolist())) < 2:
+        return PassMetrics(steps, widths, neighbour)
+    pts = np.concatenate(passes)
+    tree = cKDTree(pts)
+    k = min(k, len(pts))
+    dist, idx = tree.query(pts, k=k)
+    other = labels[idx] != labels[:, None]
+    if line_width_m is None:
+        nearest = np.where(other, dist, np.inf).min(axis=1)
+        line_width_m = float(np.median(nearest[np.isfinite(nearest)])) if np.isfinite(nearest).any() else 0.0
+    reach = 2.5 * line_width_m
+    start = 0
+    for p, P in enumerate(passes):
+        rows = slice(start, start + len(P))
+        start += len(P)
+        ok = other[rows] & (dist[rows] <= reach)
+        cands = np.unique(labels[idx[rows]][ok])
+        if not len(cands):
+            continue
+        best = np.full(len(P), np.inf)
+        who = np.full(len(P), -1)
+        for c in cands:
+            if len(passes[c]) < 2:
+                continue
+            d, at_end = point_polyline_distance(P, passes[c])
+            d[at_end] = np.inf
+            better = d < best
+            best[better], who[better] = d[better], c
+        found = np.isfinite(best)
+        if found.any():
+            widths[p] = np.where(found, best, np.nan)
+            neighbour[p] = int(np.bincount(who[found]).argmax())
+    return PassMetrics(steps, widths, neighbour)
+
+
+def hole_fill_distances(fill_m: np.ndarray, surface=None, cloud_m: np.ndarray | None = None) -> np.ndarray:
+    """(N,) signed distance (m, + outside) of hole-fill points to ``surface`` (a Surface), or to a
+    plane through the 16 nearest repaired-cloud points that are not fill points."""
+    fill_m = np.asarray(fill_m, np.float64)
+    if surface is not None:
+        import open3d as o3d
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(o3d.core.Tensor(surface.vertices_m.astype(np.float32)),
+                            o3d.core.Tensor(surface.faces.astype(np.uint32)))
+        q = scene.compute_closest_points(o3d.core.Tensor(fill_m.astype(np.float32)))
+        closest = q["points"].numpy().astype(np.float64)
+        tri = q["primitive_ids"].numpy()
+        # side from the mesh's vertex normals at the closest triangle
+        n = surface.vertex_normals[surface.faces[tri]].sum(axis=1)
+        d = np.linalg.norm(fill_m - closest, axis=1)
+        return d * np.where(np.einsum("ij,ij->i", fill_m - closest, n) < 0, -1.0, 1.0)
+    from scipy.spatial import cKDTree
+    if cloud_m is None or len(cloud_m) < 16:
+        raise InputError("no surface.ply and no repaired cloud to measure the hole fill against")
+    is_fill = cKDTree(fill_m).query(cloud_m, k=1)[0] < 1e-9
+    kept = cloud_m[~is_fill]
+    _, idx = cKDTree(kept).query(fill_m, k=16)
+    nb = kept[idx]
+    c = nb.mean(axis=1)
+    _, _, vt = np.linalg.svd(nb - c[:, None, :])
+    normal = vt[:, 2, :]
+    return np.einsum("ij,ij->i", fill_m - c, normal)
+
+
+def finite_differences(t_s: np.ndarray, q: np.ndarray):
+    """Velocity and acceleration of a sampled trajectory.
+
+    Returns ``(t_v (K-1,), v (K-1, J), t_a (K-2,), a (K-2, J))``: v at interval midpoints
+    (dq/dt), a at the inner samples (dv / half the two intervals).  Repeated stamps are merged.
+    """
+    t = np.asarray(t_s, np.float64)
+    keep = np.r_[True, np.diff(t) > 1e-9]
+    t, q = t[keep], np.asarray(q, np.float64)[keep]
+    if len(t) < 3:
+        return t[:0], q[:0], t[:0], q[:0]
+    dt = np.diff(t)
+    v = np.diff(q, axis=0) / dt[:, None]
+    tv = t[:-1] + dt / 2
+    a = np.diff(v, axis=0) / ((dt[:-1] + dt[1:]) / 2)[:, None]
+    return tv, v, t[1:-1], a
+
+
+def _set_value(section: dict, names: tuple[str, ...]) -> float | None:
+    """A set value in mm from a report section (top level or ``options``/``settings``)."""
+    for d in (section, section.get("options") or {}, section.get("settings") or {}):
+        if isinstance(d, dict):
+            for n in names:
+                v = d.get(n)
+                if isinstance(v, (int, float)) and not isinstance(v, bool):
+                    return float(v)
+    return None
+
+
+# ----------------------------------------------------------------------------- plotting
+def _figure(w_in: float, h_in: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(w_in, h_in), dpi=DPI)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig, path: Path) -> Path:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI)
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
+def _pass_colors(n: int):
+    from .scene import pass_color
+    return [tuple(c / 255 for c in pass_color(p)) for p in range(n)]
+
+
+def plot_pass_metrics(m: PassMetrics, step_set_mm: float, width_set_mm: float | None, path: Path) -> dict:
+    """Figure 19-20 style plot; returns the key numbers (mm)."""
+    fig = _figure(11, 7)
+    axes = fig.subplots(2, 2, gridspec_kw={"width_ratios": [2.2, 1]})
+    cols = _pass_colors(len(m.steps))
+    numbers = {"step_set_mm": step_set_mm, "line_width_set_mm": width_set_mm}
+    for row, (vals, set_mm, what) in enumerate(((m.steps, step_set_mm, "step"),
+                                                (m.widths, width_set_mm, "line width"))):
+        ax, axp = axes[row]
+        x0 = 0
+        per_max, per_mean, ids = [], [], []
+        all_dev = []
+        for p, v in enumerate(vals):
+            dev = v / MM - (set_mm if set_mm is not None else 0.0)
+            x = x0 + np.arange(len(dev))
+            x0 += len(dev) + 1
+            ok = np.isfinite(dev)
+            if not ok.any():
+                continue
+            ax.plot(x[ok], dev[ok], ".", ms=2.5, color=cols[p])
+            ids.append(p)
+            per_max.append(float(np.max(np.abs(dev[ok]))))
+            per_mean.append(float(np.mean(dev[ok])))
+            all_dev.append(dev[ok])
+        unit = "mm" if set_mm is not None else "mm (no set value)"
+        ax.axhline(0, color="k", lw=0.6)
+        ax.set_xlabel("contact point along the passes (coloured by pass)")
+        ax.set_ylabel(f"{what} - set [{unit}]" if set_mm is not None else f"{what} [mm]")
+        if all_dev:
+            dv = np.concatenate(all_dev)
+            title = (f"{what}: set {set_mm:g} mm, max |dev| {np.max(np.abs(dv)):.4f} mm, mean dev {np.mean(dv):+.4f} mm"
+                     if set_mm is not None else f"{what}: mean {np.mean(dv):.4f} mm")
+            key = "step" if row == 0 else "line_width"
+            numbers[f"{key}_max_dev_mm"] = float(np.max(np.abs(dv))) if set_mm is not None else None
+            numbers[f"{key}_mean_mm"] = float(np.mean(dv) + (set_mm or 0.0))
+            numbers[f"{key}_n"] = int(len(dv))
+        else:
+            title = f"{what}: nothing to measure"
+        ax.set_title(title, fontsize=10)
+        axp.bar(ids, per_max, color=[cols[i] for i in ids], label="max |dev|")
+        axp.plot(ids, np.abs(per_mean), "k.", ms=4, label="|mean dev|")
+        axp.set_xlabel("pass (curve ID)")
+        axp.set_ylabel(f"{what} deviation [mm]")
+        axp.legend(fontsize=8, loc="upper right")
+        ax.grid(alpha=0.3)
+        axp.grid(alpha=0.3)
+    fig.suptitle("Step and line-width deviation along each pass (cf. paper figs. 19-20)", fontsize=11)
+    fig.tight_layout()
+    _save(fig, path)
+    return numbers
+
+
+def plot_hole_fill(d_m: np.ndarray, against: str, path: Path) -> dict:
+    d = d_m / MM
+    fig = _figure(7, 4.2)
+    ax = fig.subplots()
+    ax.hist(d, bins=min(60, max(10, len(d) // 10)), color=(0.1, 0.7, 0.2), edgecolor="k", lw=0.3)
+    ax.axvline(0, color="k", lw=0.8)
+    ax.set_xlabel(f"signed distance to {against} [mm] (+ outside)")
+    ax.set_ylabel("hole-fill points")
+    numbers = {"n": int(len(d)), "mean_mm": float(np.mean(d)), "mean_abs_mm": float(np.mean(np.abs(d))),
+               "p95_abs_mm": float(np.percentile(np.abs(d), 95)), "max_abs_mm": float(np.max(np.abs(d))),
+               "against": against}
+    ax.set_title(f"{len(d)} filled points: mean |d| {numbers['mean_abs_mm']:.4f} mm, "
+                 f"95% {numbers['p95_abs_mm']:.4f} mm, max {numbers['max_abs_mm']:.4f} mm", fontsize=10)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+    return numbers
+
+
+def _joint_kinds(robot, n: int) -> list[bool]:
+    """True for a prismatic joint (metres), from the pinocchio model when there is one."""
+    try:
+        kinds = [robot.pin_model.joints[j + 1].shortname() for j in range(n)]
+        return [k.startswith("JointModelP") and not k.startswith("JointModelPlanar") for k in kinds]
+    except Exception:
+        return [False] * n
+
+
+def robot_limits(robot, n: int) -> dict:
+    """q_min, q_max, qd_max, qdd_max (J,) of a robot model (NaN when unknown)."""
+    nan = np.full(n, np.nan)
+    out = {}
+    for key, names in (("q_min", ("q_min_rad",)), ("q_max", ("q_max_rad",)),
+                       ("qd_max", ("qd_max_rad_s",)), ("qdd_max", ("qdd_max_rad_s2",))):
+        v = None
+        for nm in names:
+            if getattr(robot, nm, None) is not None:
+                v = np.asarray(getattr(robot, nm), np.float64).reshape(-1)
+        out[key] = v if v is not None and len(v) == n else nan
+    return out
+
+
+def plot_joints(traj, robot, robot_name: str | None, path: Path) -> dict:
+    """Joint positions/velocities/accelerations against the limits; returns the key numbers."""
+    q = traj.q_rad
+    n = q.shape[1]
+    lim = robot_limits(robot, n) if robot is not None else {k: np.full(n, np.nan) for k in ("q_min", "q_max", "qd_max", "qdd_max")}
+    prism = _joint_kinds(robot, n) if robot is not None else [False] * n
+    tv, v, ta, a = finite_differences(traj.t_s, q)
+    fig = _figure(12, 1.55 * n + 1.2)
+    axes = fig.subplots(n, 3, sharex=True, squeeze=False)
+    contact = traj.kind == 0
+    numbers = {"duration_s": float(traj.t_s[-1] - traj.t_s[0]), "robot": robot_name}
+    ratios = {"q": [], "qd": [], "qdd": []}
+    names = list(getattr(robot, "joint_names", None) or [f"q{j + 1}" for j in range(n)])
+    for j in range(n):
+        s, unit = (1 / MM, "mm") if prism[j] else (180 / np.pi, "deg")
+        for c, (t, y, lo, hi, what, r) in enumerate((
+                (traj.t_s, q[:, j], lim["q_min"][j], lim["q_max"][j], "", "q"),
+                (tv, v[:, j], -lim["qd_max"][j], lim["qd_max"][j], "/s", "qd"),
+                (ta, a[:, j], -lim["qdd_max"][j], lim["qdd_max"][j], "/s²", "qdd"))):
+            ax = axes[j, c]
+            ax.plot(t, y * s, lw=0.8, color="C0")
+            for bound in (lo, hi):
+                if np.isfinite(bound):
+                    ax.axhline(bound * s, color="r", ls="--", lw=0.8)
+            if np.isfinite(hi) and len(y):
+                if r == "q":  # 1.0: at a limit
+                    half = (hi - lo) / 2
+                    ratios[r].append(float(np.max(np.abs(y - (hi + lo) / 2)) / half) if half > 0 else np.nan)
+                else:
+                    ratios[r].append(float(np.max(np.abs(y)) / hi) if hi > 0 else np.nan)
+            ax.set_ylabel(f"{names[j]} [{unit}{what}]", fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.grid(alpha=0.3)
+    if len(traj.t_s) > 1 and contact.any():
+        grind = contact[1:] & contact[:-1]  # intervals between two contact rows
+        tt = np.repeat(traj.t_s, 2)[1:-1]
+        mask = np.repeat(grind, 2)
+        for ax in axes.ravel():  # shade the grinding (contact) stretches: one patch collection
+            ax.fill_between(tt, 0, 1, where=mask, color="0.92", lw=0, zorder=0,
+                            transform=ax.get_xaxis_transform())
+    for c, title in enumerate(("position", "velocity (finite diff.)", "acceleration (finite diff.)")):
+        axes[0, c].set_title(title, fontsize=10)
+        axes[-1, c].set_xlabel("t [s]")
+    fig.suptitle(f"Joints of {robot_name or 'the robot'} along trajectory.csv; red dashed: limits; "
+                 "grey: grinding", fontsize=10)
+    fig.subplots_adjust(left=0.07, right=0.99, top=1 - 0.75 / fig.get_figheight(),
+                        bottom=0.45 / fig.get_figheight(), wspace=0.28, hspace=0.15)  # tight_layout is slow here
+    _save(fig, path)
+    for r, key in (("q", "position_use"), ("qd", "velocity_max_ratio"), ("qdd", "acceleration_max_ratio")):
+        vals = [x for x in ratios[r] if np.isfinite(x)]
+        numbers[key] = float(max(vals)) if vals else None
+    return numbers
+
+
+def plot_stages(stages: dict, path: Path) -> dict:
+    items = [(k, float(v)) for k, v in stages.items() if k != "total" and isinstance(v, (int, float))]
+    total = stages.get("total")
+    fig = _figure(7, 0.32 * len(items) + 1.4)
+    ax = fig.subplots()
+    names = [k for k, _ in items][::-1]
+    vals = [v for _, v in items][::-1]
+    ax.barh(names, vals, color="C0")
+    for y, v in enumerate(vals):
+        ax.text(v, y, f" {v:.3g} s", va="center", fontsize=8)
+    ax.set_xlabel("wall time [s]")
+    ax.set_title(f"Stage times (total {total:.3g} s)" if isinstance(total, (int, float)) else "Stage times", fontsize=10)
+    ax.set_xlim(0, max(vals) * 1.25 if vals else 1)
+    ax.tick_params(labelsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+    return {"total_s": total, "n_stages": len(items)}
+
+
+# ----------------------------------------------------------------------------- report.html
+def _flat(d, prefix: str = "", depth: int = 0, limit: int = 40) -> list[tuple[str, str]]:
+    rows = []
+    if not isinstance(d, dict):
+        return rows
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict) and depth < 1:
+            rows += _flat(v, name + ".", depth + 1, limit)
+        elif isinstance(v, bool) or isinstance(v, (int, str)):
+            rows.append((name, str(v)))
+        elif isinstance(v, float):
+            rows.append((name, f"{v:.6g}"))
+        elif isinstance(v, list) and len(v) <= 6 and all(isinstance(x, (int, float)) for x in v):
+            rows.append((name, ", ".join(f"{x:.4g}" for x in v)))
+        if len(rows) >= limit:
+            break
+    return rows
+
+
+def _table(rows) -> str:
+    return "<table>" + "".join(f"<tr><th>{_html.escape(k)}</th><td>{_html.escape(v)}</td></tr>" for k, v in rows) + "</table>"
+
+
+def report_html(out: Path, report: dict, numbers: dict, plots: list[tuple[str, Path]], notes: dict) -> str:
+    inp = report.get("input") or {}
+    key = []
+    if inp:
+        key.append(("input", f"{inp.get('path')} ({inp.get('n_points', '?')} points, {inp.get('units', '?')})"))
+    m = numbers.get("pass_metrics") or {}
+    if m:
+        for k in ("step_set_mm", "step_mean_mm", "step_max_dev_mm", "line_width_set_mm", "line_width_mean_mm",
+                  "line_width_max_dev_mm"):
+            if m.get(k) is not None:
+                key.append((k.replace("_", " "), f"{m[k]:.4f}"))
+    h = numbers.get("hole_fill") or {}
+    if h:
+        key.append(("hole fill", f"{h['n']} points; mean |d| {h['mean_abs_mm']:.4f} mm, max {h['max_abs_mm']:.4f} mm "
+                                 f"to the {h['against']}"))
+    j = numbers.get("joints") or {}
+    if j:
+        key.append(("motion", f"{j['duration_s']:.2f} s on {j.get('robot')}"))
+        for k, label in (("velocity_max_ratio", "max |joint velocity| / limit (finite diff. of the rows)"),
+                         ("acceleration_max_ratio", "max |joint acceleration| / limit (finite diff. of the rows)")):
+            if j.get(k) is not None:
+                key.append((label, f"{j[k]:.3f}"))
+    timing = report.get("timing") or {}
+    for k, label, fmt in (("cycle_time_s", "cycle time [s]", "{:.2f}"),
+                          ("max_velocity_ratio_grid", "max joint velocity / limit (robot stage, fine grid)", "{:.3f}"),
+                          ("max_acceleration_ratio_grid", "max joint acceleration / limit (robot stage, fine grid)",
+                           "{:.3f}")):
+        if isinstance(timing.get(k), (int, float)):
+            key.append((label, fmt.format(timing[k])))
+    feas = report.get("feasibility") or {}
+    if "feasible" in feas:
+        key.append(("feasible", f"{feas['feasible']} ({len(feas.get('failures') or [])} failures listed)"))
+    st = report.get("stages") or {}
+    if isinstance(st.get("total"), (int, float)):
+        key.append(("total time", f"{st['total']:.3f} s"))
+    links = ['3D preview: <a href="preview.html">preview.html</a> (written by <code>--html OUT/preview.html</code>, '
+             f"or <code>helmetcam preview {_html.escape(str(out))}</code> to serve it)"]
+    for name in ( "report.json", "toolpath.csv", "trajectory.csv", "surface.ply", "cloud_repaired.ply"):
+        if (out / name).is_file():
+            links.append(f'<a href="{name}">{name}</a>')
+    for post, info in (report.get("programs") or {}).items():
+        if isinstance(info, dict) and info.get("main"):
+            links.append(f'<a href="programs/{_html.escape(post)}/{_html.escape(info["main"])}">{_html.escape(post)}: '
+                         f'{_html.escape(info["main"])}</a>')
+    sections = []
+    for title in ("repair", "plan", "feasibility", "timing", "cell"):
+        rows = _flat(report.get(title) or {})
+        if rows:
+            sections.append(f"<details><summary>{title}</summary>{_table(rows)}</details>")
+    figs = "".join(f'<figure><a href="{p.name}"><img src="{p.name}" alt="{_html.escape(t)}"></a>'
+                   f"<figcaption>{_html.escape(t)}</figcaption></figure>" for t, p in plots)
+    missing = "".join(f"<li><b>{_html.escape(k)}</b>: {_html.escape(v)}</li>" for k, v in notes.items())
+    return f"""<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>helmetcam report: {_html.escape(out.name)}</title>
+<style>
+body {{ font: 14px/1.4 sans-serif; margin: 1.5em auto; max-width: 1200px; padding: 0 1em; color: #222; }}
+table {{ border-collapse: collapse; margin: 0.4em 0; }}
+th, td {{ border: 1px solid #ccc; padding: 3px 8px; text-align: left; }}
+th {{ background: #f3f3f3; font-weight: normal; }}
+img {{ max-width: 100%; height: auto; box-sizing: border-box; border: 1px solid #ddd; }}
+figure {{ margin: 1em 0; }}
+</style></head><body>
+<h1>helmetcam report: {_html.escape(str(out))}</h1>
+<h2>Key numbers</h2>
+{_table(key)}
+<p>{' &middot; '.join(links)}</p>
+{f'<h2>Not plotted</h2><ul>{missing}</ul>' if missing else ''}
+<h2>Plots</h2>
+{figs}
+<h2>Report sections</h2>
+{''.join(sections)}
+</body></html>
+"""
+
+
+def write_report(out_dir, progress: Progress = QUIET, robot_loader=None) -> list[Path]:
+    """Write the plots and ``OUT/report.html`` for an output folder; returns the files written.
+
+    Each plot is made when its inputs exist; what could not be plotted is listed in report.html.
+    robot_loader: name -> robot model (default ``helmetcam.robot.models.load_robot``), for tests.
+    Raises InputError when ``out_dir`` is not a folder.
+    """
+    out = Path(out_dir)
+    if not out.is_dir():
+        raise InputError(f"{out}: no such folder; give the output folder of `helmetcam run`")
+    report = read_report(out)
+    numbers: dict = {}
+    notes: dict = {}
+    plots: list[tuple[str, Path]] = []
+    plan = report.get("plan") or {}
+
+    if (out / "toolpath.csv").is_file():
+        with progress.stage("report.passes"):
+            tp = read_toolpath_csv(out / "toolpath.csv")
+            step = _set_value(plan, ("step_mm", "step_set_mm", "d_mm"))
+            width = _set_value(plan, ("line_width_mm", "line_width_set_mm", "dw_mm"))
+            m = pass_metrics(tp, None if width is None else width * MM)
+            p = out / "report_step_linewidth.png"
+            numbers["pass_metrics"] = plot_pass_metrics(m, step, width, p)
+            plots.append(("step and line-width deviation along each pass", p))
+    else:
+        notes["step and line width"] = "no toolpath.csv"
+
+    fill_p = out / "hole_fill.ply"
+    if fill_p.is_file():
+        try:
+            fill = read_cloud_ply(fill_p).points_m
+        except InputError:
+            fill = np.zeros((0, 3))
+        if len(fill):
+            with progress.stage("report.hole_fill"):
+                if (out / "surface.ply").is_file():
+                    d, against = hole_fill_distances(fill, surface=read_surface_ply(out / "surface.ply")), "fitted surface"
+                else:
+                    cloud = read_cloud_ply(out / "cloud_repaired.ply").points_m
+                    d, against = hole_fill_distances(fill, cloud_m=cloud), "local plane of the repaired cloud"
+                p = out / "report_hole_fill.png"
+                numbers["hole_fill"] = plot_hole_fill(d, against, p)
+                plots.append(("distance of the hole-fill points to the fitted surface", p))
+        else:
+            notes["hole fill"] = "no holes were filled (hole_fill.ply holds no points)"
+    else:
+        notes["hole fill"] = "no hole_fill.ply"
+
+    if (out / "trajectory.csv").is_file():
+        with progress.stage("report.joints"):
+            traj = read_trajectory_csv(out / "trajectory.csv")
+            name = (report.get("cell") or {}).get("robot")
+            robot = None
+            if name:
+                try:
+                    loader = robot_loader
+                    if loader is None:
+                        from ..robot.models import load_robot as loader
+                    robot = loader(name)
+                except (ImportError, InputError) as exc:
+                    notes["joint limits"] = f"robot {name!r} not available ({exc}); limits not drawn"
+            else:
+                notes["joint limits"] = "report.json names no robot; limits not drawn"
+            p = out / "report_joints.png"
+            numbers["joints"] = plot_joints(traj, robot, name, p)
+            plots.append(("joint positions, velocities and accelerations against their limits", p))
+    else:
+        notes["joints"] = "no trajectory.csv"
+
+    stages = report.get("stages") or {}
+    if any(k != "total" for k in stages):
+        p = out / "report_stages.png"
+        numbers["stages"] = plot_stages(stages, p)
+        plots.append(("stage times", p))
+    else:
+        notes["stage times"] = "report.json has no stages"
+
+    html_p = out / "report.html"
+    atomic_write_text(html_p, report_html(out, report, numbers, plots, notes))
+    progress.say(f"wrote {html_p} ({len(plots)} plots)")
+    return [p for _, p in plots] + [html_p]

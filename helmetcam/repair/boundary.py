@@ -1,0 +1,257 @@
+"""Paper II-B: normals, the maximum-angle boundary test and the boundary sets L_b.
+
+All on the shared k-nearest-neighbour graph (vectorised numpy; Open3D's
+``compute_boundary_points`` does the same test but rebuilds its own neighbour search).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+MM = 1e-3
+
+
+def neighbour_offsets(points_m: np.ndarray, nb) -> np.ndarray:
+    """(N,k,3) float32 offsets p_j - p_i to the graph neighbours (0 where missing).
+
+    float32 is exact enough for offsets of a few mm (1e-5 mm) and halves the memory traffic.
+    """
+    P = (points_m - points_m.mean(0)).astype(np.float32)
+    D = P[np.maximum(nb.idx, 0)] - P[:, None, :]
+    D[~nb.valid] = 0.0
+    return D
+
+
+def smallest_eigenvector(C: np.ndarray) -> np.ndarray:
+    """Unit eigenvector (N,3) of the smallest eigenvalue of symmetric 3x3 matrices C (N,3,3).
+
+    Closed form (trigonometric eigenvalues, then the cross product of two rows of C - l I).
+    """
+    a, b, c = C[:, 0, 0], C[:, 1, 1], C[:, 2, 2]
+    d, e, f = C[:, 0, 1], C[:, 1, 2], C[:, 0, 2]
+    q = (a + b + c) / 3
+    p1 = d * d + e * e + f * f
+    p2 = (a - q) ** 2 + (b - q) ** 2 + (c - q) ** 2 + 2 * p1
+    p = np.sqrt(np.maximum(p2 / 6, 1e-300))
+    B = (C - q[:, None, None] * np.eye(3)) / p[:, None, None]
+    r = np.clip(np.linalg.det(B) / 2, -1, 1)
+    phi = np.arccos(r) / 3
+    lam = q + 2 * p * np.cos(phi + 2 * np.pi / 3)           # smallest eigenvalue
+    M = C - lam[:, None, None] * np.eye(3)
+    c01 = np.cross(M[:, 0], M[:, 1])
+    c02 = np.cross(M[:, 0], M[:, 2])
+    c12 = np.cross(M[:, 1], M[:, 2])
+    cs = np.stack([c01, c02, c12], 1)
+    nn = np.einsum("nij,nij->ni", cs, cs)
+    v = cs[np.arange(len(C)), np.argmax(nn, 1)]
+    ln = np.linalg.norm(v, axis=1, keepdims=True)
+    bad = ln[:, 0] < 1e-30
+    v = np.where(bad[:, None], [0.0, 0.0, 1.0], v / np.maximum(ln, 1e-300))
+    return v
+
+
+def pca_normals(points_m: np.ndarray, D: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Unit normals (N,3) by PCA of each point's neighbours (offsets D (N,k,3), mask valid (N,k)).
+
+    Oriented away from the cloud's centroid (outward on a shell).
+    """
+    w = valid.astype(np.float32)
+    sw = np.maximum(w.sum(1), 1.0)
+    Dw = D * w[..., None]
+    mean = Dw.sum(1) / sw[:, None]
+    C = np.matmul(Dw.transpose(0, 2, 1), D).astype(np.float64) / sw[:, None, None]
+    C -= np.einsum("ni,nj->nij", mean, mean)
+    n = smallest_eigenvector(C)
+    out = points_m - points_m.mean(0)
+    return np.where((np.einsum("ij,ij->i", n, out) < 0)[:, None], -n, n)
+
+
+def tangent_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit tangent vectors (N,3) orthogonal to the unit normals n (N,3)."""
+    a = np.where((np.abs(n[:, 0]) < 0.9)[:, None], [1.0, 0, 0], [0, 1.0, 0])
+    e1 = np.cross(n, a)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return e1, np.cross(n, e1)
+
+
+def max_angle_boundary(D: np.ndarray, dist: np.ndarray, normals: np.ndarray, angle_rad: float,
+                       radius_m: float) -> np.ndarray:
+    """The maximum-angle criterion: (N,) bool, True where the largest angular gap between the
+    neighbours (offsets D (N,k,3), distances dist (N,k), within ``radius_m``, projected on the
+    tangent plane) exceeds ``angle_rad``.  A boundary point has all its neighbours on one side."""
+    ok = dist[:, 1:] < radius_m
+    d = D[:, 1:]
+    e1, e2 = tangent_basis(normals)
+    ang = np.arctan2(np.einsum("nkj,nj->nk", d, e2.astype(np.float32)),
+                     np.einsum("nkj,nj->nk", d, e1.astype(np.float32)))
+    # missing neighbours repeat the first valid angle: they add no gap
+    first = np.take_along_axis(ang, np.argmax(ok, axis=1)[:, None], 1)
+    ang = np.where(ok, ang, first)
+    ang.sort(axis=1)
+    gaps = np.diff(ang, axis=1)
+    wrap = 2 * np.pi - (ang[:, -1] - ang[:, 0])
+    gmax = np.maximum(gaps.max(1), wrap)
+    return (gmax > angle_rad) | (ok.sum(1) < 3)
+
+
+def boundary_sets(points_m: np.ndarray, is_boundary: np.ndarray, threshold_m: float,
+                  min_points: int = 6) -> list[np.ndarray]:
+    """Euclidean clustering of the boundary points (L_b), largest first.
+
+    Boundary points are sparse along a curve, so they are joined by a radius search among
+    themselves (a small KD-tree over the boundary points only), not by the k-NN lists.
+    Returns a list of index arrays (current indices); sets smaller than ``min_points`` dropped.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+    b = np.flatnonzero(is_boundary)
+    if len(b) == 0:
+        return []
+    pairs = cKDTree(points_m[b]).query_pairs(threshold_m, output_type="ndarray")
+    g = coo_matrix((np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(len(b), len(b)))
+    count, lab = connected_components(g, directed=False)
+    sizes = np.bincount(lab, minlength=count)
+    order = np.argsort(lab, kind="stable")
+    starts = np.r_[0, np.cumsum(sizes)]
+    return [b[order[starts[c]:starts[c + 1]]] for c in np.argsort(-sizes) if sizes[c] >= min_points]
+
+
+def is_hole(points_m: np.ndarray, members: np.ndarray, nb, spacing_m: float,
+            max_radius_m: float = 0.03, n_candidates: int = 11) -> tuple[bool, dict]:
+    """Is a boundary set the rim of a hole?  Its points surround an empty disc.
+
+    Candidate centres on an n x n grid over the set's extent in its PCA plane; a candidate counts
+    when the set's points surround it (no angular gap over 120 degrees seen from it); the best is
+    the one farthest from any surface point.  A hole: that empty radius is at least 1.5 grid
+    spacings and the set's median radius about it at most ``max_radius_m``.  A boundary set that
+    is only partly detected or has a chain attached still gets its centre this way.
+    Returns (bool, info with centre_m / radius_m / empty_m).
+    """
+    q = points_m[members]
+    c0 = q.mean(0)
+    _, _, Vt = np.linalg.svd(q - c0, full_matrices=False)
+    xy = (q - c0) @ Vt[:2].T
+    lo, hi = xy.min(0), xy.max(0)
+    gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], n_candidates), np.linspace(lo[1], hi[1], n_candidates))
+    cand = np.stack([gx.ravel(), gy.ravel()], 1)
+    d = xy[None, :, :] - cand[:, None, :]                    # (C,B,2)
+    ang = np.sort(np.arctan2(d[..., 1], d[..., 0]), axis=1)
+    gaps = np.maximum(np.diff(ang, axis=1).max(1), 2 * np.pi - (ang[:, -1] - ang[:, 0]))
+    surrounded = gaps < np.deg2rad(120)
+    info = {"centre_m": c0, "radius_m": 0.0, "empty_m": 0.0}
+    if not surrounded.any():
+        return False, info
+    cand3 = c0 + cand[surrounded] @ Vt[:2]
+    empty, _ = nb.tree.query(cand3, k=1)
+    best = int(np.argmax(empty))
+    c = cand3[best]
+    rho = float(np.median(np.linalg.norm(q - c, axis=1)))
+    info = {"centre_m": c, "radius_m": rho, "empty_m": float(empty[best])}
+    return bool(empty[best] >= 1.5 * spacing_m and rho <= max_radius_m), info
+
+
+def holes_joined_to_edges(points_m: np.ndarray, normals: np.ndarray, D: np.ndarray, nb, is_boundary: np.ndarray,
+                          edge_points: np.ndarray, known_centres: list, grid_m: float,
+                          max_radius_m: float) -> list[tuple[np.ndarray, dict]]:
+    """Holes whose boundary set was joined to the rim (a marker close to the real rim).
+
+    From each edge point, candidate centres are stepped into the empty side (against the mean
+    tangential offset of its neighbours); a candidate is a hole when it is at least 2 grid steps
+    from every surface point and the surface points around it surround it (no angular gap over
+    120 degrees), which a point beyond the rim never is.  Best candidates first, each hole once.
+    Returns a list of (boundary members (M,), info).
+    """
+    if len(edge_points) == 0:
+        return []
+    E = edge_points
+    w = nb.valid[E].astype(np.float32)
+    m = (D[E] * w[..., None]).sum(1) / np.maximum(w.sum(1), 1)[:, None]
+    n = normals[E]
+    m = m - (m * n).sum(1, keepdims=True) * n
+    u = -m / np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-12)
+    steps = grid_m * np.array([1.5, 2.5, 3.5, 5.0])
+    cand = (points_m[E][None] + steps[:, None, None] * u[None]).reshape(-1, 3)
+    cn = np.tile(n, (len(steps), 1))
+    empty, _ = nb.tree.query(cand, k=1)
+    ok = np.flatnonzero((empty >= max(2.0 * grid_m, 2.0e-3)) & (empty <= max_radius_m / 2))
+    if len(ok) == 0:
+        return []
+    # surround test, vectorised: the 24 nearest surface points seen from the candidate
+    kk = int(min(24, len(nb.tree.data)))
+    _, ii = nb.tree.query(cand[ok], k=kk)
+    d = nb.tree.data[ii] - cand[ok][:, None, :]
+    e1, e2 = tangent_basis(cn[ok])
+    ang = np.sort(np.arctan2(np.einsum("ckj,cj->ck", d, e2), np.einsum("ckj,cj->ck", d, e1)), axis=1)
+    gap = np.maximum(np.diff(ang, axis=1).max(1), 2 * np.pi - (ang[:, -1] - ang[:, 0]))
+    ok = ok[gap < np.deg2rad(120)]
+    order = ok[np.argsort(-empty[ok])]
+    found: list[tuple[np.ndarray, dict]] = []
+    centres = [np.asarray(c) for c in known_centres]
+    for i in order:
+        c, r = cand[i], empty[i]
+        if any(np.linalg.norm(c - k) < max(r, 3 * grid_m) for k in centres):
+            continue
+        around = nb.ball(c, r + 1.5 * grid_m)
+        members = around[is_boundary[around]]
+        if len(members) < 6:
+            continue
+        centres.append(c)
+        found.append((members, {"centre_m": c, "radius_m": float(r), "empty_m": float(r)}))
+    return found
+
+
+@dataclass
+class HoleSets:
+    """The boundary sets sorted out: holes (index arrays into the grid, with centre (3,) m and
+    empty radius m each), the real rim (the largest other set), the long edges' points (rim and
+    scan borders, >= 20 mm), counts."""
+
+    holes: list = field(default_factory=list)
+    centres: list = field(default_factory=list)
+    empties: list = field(default_factory=list)
+    rim: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    edge_points: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    n_edges: int = 0
+    n_joined: int = 0
+
+
+def classify_sets(G: np.ndarray, normals: np.ndarray, D: np.ndarray, nb, is_boundary: np.ndarray,
+                  sets: list[np.ndarray], grid_m: float, max_hole_m: float) -> HoleSets:
+    """Split L_b into hole rims and edges (paper II-B: the largest set is the real rim).
+
+    A set that surrounds an empty disc (``is_hole``) is a hole; a long chain joined to it (part of
+    the rim) is cut off and stays an edge.  Holes whose set merged with the rim are then found
+    from the edges (``holes_joined_to_edges``).
+    """
+    out = HoleSets()
+    edges = []
+    for s in sets:
+        ok, info = is_hole(G, s, nb, grid_m, max_radius_m=max_hole_m)
+        if ok:
+            near = np.linalg.norm(G[s] - info["centre_m"], axis=1) < info["empty_m"] + 2.5 * grid_m
+            if near.sum() >= 8:
+                out.holes.append(s[near])
+                out.centres.append(info["centre_m"])
+                out.empties.append(info["empty_m"])
+                rest = s[~near]
+                if len(rest) >= 6 and np.ptp(G[rest], axis=0).max() >= 20 * MM:
+                    edges.append(rest)
+                continue
+        edges.append(s)
+    edge_idx = np.concatenate(edges) if edges else np.empty(0, np.int64)
+    joined = holes_joined_to_edges(G, normals, D, nb, is_boundary, edge_idx, out.centres, grid_m, max_hole_m)
+    in_joined = np.zeros(len(G), bool)
+    for members, info in joined:
+        out.holes.append(members)
+        out.centres.append(info["centre_m"])
+        out.empties.append(info["empty_m"])
+        in_joined[members] = True
+    out.n_joined = len(joined)
+    out.n_edges = len(edges)
+    if edges:
+        out.rim = max(edges, key=len)
+        out.edge_points = G[edge_idx[~in_joined[edge_idx]]]
+    return out

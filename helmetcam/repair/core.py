@@ -1,0 +1,253 @@
+"""The repair stage in the paper's order (section II, FIGURE 2), on one shared neighbour structure.
+
+    input Cloud -> (voxel, optional) -> neighbours: the working grid (voxel centroids at about
+      1 mm, one KD-tree and one k-NN query) and one KD-tree over the scan points
+    -> segment (support plane, Euclidean clusters on the grid graph)
+    -> boundary (normals, maximum angle, sets L_b; largest = real rim, enclosing sets = holes)
+    -> markers (eq. 1 removal around each hole) -> smooth (Gaussian-weighted MLS, along normals)
+    -> holes (B-spline patches on the raw ring points, eqs. 2-7) -> density (II-E)
+
+The grid graph does the neighbourhood work once at the scale the paper's tests need (1.5 mm
+clustering, 3 mm boundary radius); the point tree answers the radius searches on the points.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+
+import numpy as np
+
+from ..errors import InputError
+from ..progress import QUIET, Progress
+from ..types import Cloud
+from .boundary import boundary_sets, classify_sets, max_angle_boundary, neighbour_offsets, pca_normals
+from .graph import Neighbours, ball, voxel_grid
+from .holes import density_sync, fit_patch, surrounded
+from .markers import dynamic_radii, remove_marker_damage
+from .options import RepairOptions
+from .result import CLUTTER, MARKER, OTHER, RepairResult
+from .segment import (attach_continuations, check_not_planar, largest_cluster, support_plane,
+                      voxel_down_sample)
+from .smooth import fit_local_quadratics, project
+
+MIN_POINTS = 100
+MM = 1e-3
+
+
+def _check_input(cloud: Cloud) -> np.ndarray:
+    P = np.asarray(cloud.points_m, np.float64)
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0:
+        raise InputError("the scan holds no points; export the scan again")
+    if not np.isfinite(P).all():
+        bad = int((~np.isfinite(P)).any(1).sum())
+        raise InputError(f"the scan has {bad} points with NaN or infinite coordinates; "
+                         "remove them or export the scan again")
+    if len(P) < MIN_POINTS:
+        raise InputError(f"the scan has only {len(P)} points, at least {MIN_POINTS} are needed; "
+                         "give the full scan")
+    check_not_planar(P)
+    return P
+
+
+def _spacing(P: np.ndarray, tree) -> float:
+    """Median nearest-neighbour distance (m) from a subsample."""
+    sub = P[:: max(1, len(P) // 5000)]
+    d, _ = tree.query(sub, k=2)
+    return float(np.median(d[:, 1]))
+
+
+class _PartTree:
+    """The point tree over all input points, answering for the part's points only (local indices)."""
+
+    def __init__(self, tree, local: np.ndarray, points_m: np.ndarray):
+        self.tree, self.local, self.points = tree, local, points_m
+
+    def query_ball_point(self, q, r, return_sorted=False):
+        hits = self.tree.query_ball_point(q, r, return_sorted=False)
+        if np.ndim(q) == 1:
+            cur = self.local[np.asarray(hits, np.int64)]
+            return cur[cur >= 0]
+        out = []
+        for h in hits:
+            cur = self.local[np.asarray(h, np.int64)]
+            out.append(cur[cur >= 0])
+        return out
+
+    def query(self, p, k=8):
+        d, i = self.tree.query(p, k=k + 4)
+        n = len(self.local)
+        cur = self.local[np.minimum(i, n - 1)]
+        d = np.where((cur >= 0) & (i < n), d, np.inf)
+        return d, np.maximum(cur, 0)
+
+
+def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress | None = None) -> RepairResult:
+    """Repair a raw scan (paper section II).
+
+    cloud: input ``Cloud`` (N,3) metres, scan frame.  Returns ``RepairResult`` (see result.py).
+    Raises ``InputError`` for empty / non-finite / too small / planar scans or when no cluster
+    is left.
+    """
+    from scipy.spatial import cKDTree
+    opts = opts or RepairOptions()
+    progress = progress or QUIET
+    times: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def stage(name):
+        t0 = time.perf_counter()
+        with progress.stage(f"repair.{name}"):
+            yield
+        times[name] = time.perf_counter() - t0
+
+    t_all = time.perf_counter()
+    P_in = _check_input(cloud)
+    counts: dict[str, int] = {"input": len(P_in)}
+
+    with stage("voxel"):
+        P = voxel_down_sample(P_in, opts.voxel_m) if opts.voxel_m > 0 else P_in
+        counts["after_voxel"] = len(P)
+
+    with stage("neighbours"):
+        tree = cKDTree(P)                                   # the point tree (radius searches)
+        spacing = _spacing(P, tree)
+        # working grid: at least 2 spacings and about 3 points per occupied voxel (a grid of
+        # single scanner points would keep their noise and random gaps)
+        grid_m = max(opts.grid_m, 2.0 * spacing)
+        G, cell = voxel_grid(P, grid_m)
+        per_voxel = len(P) / len(G)
+        if per_voxel < 2.2:
+            grid_m *= float(np.sqrt(3.0 / per_voxel))
+            G, cell = voxel_grid(P, grid_m)
+        radius = max(opts.boundary_radius_m, 2.6 * grid_m)
+        nb, order = Neighbours.build(G, opts.neighbours, radius_m=radius)
+        G = G[order]
+        inv_order = np.empty(len(order), np.int64)
+        inv_order[order] = np.arange(len(order))
+        cell = inv_order[cell]                              # grid index (graph numbering) per point
+
+    with stage("segment"):
+        thr = max(opts.cluster_m, 2.0 * grid_m, opts.cluster_spacing_factor * spacing)
+        drop, plane_info = (support_plane(G, grid_m) if opts.remove_support_plane else (None, {"found": False}))
+        part_g, seg_info, lab = largest_cluster(nb, thr, members=None if drop is None else ~drop,
+                                                min_points=max(10, MIN_POINTS // 10))
+        D_all = neighbour_offsets(G, nb)
+        N_all = pca_normals(G, D_all, nb.valid)
+        part_g, n_att = attach_continuations(G, N_all, lab, part_g, thr)
+        seg_info["attached_clusters"] = n_att
+        part = part_g[cell]
+        if part.sum() < MIN_POINTS:
+            raise InputError(f"only {int(part.sum())} points are left after segmentation; raise --cluster-mm "
+                             "or check the units (--units)")
+        gmap = np.full(len(G), -1, np.int64)
+        gmap[part_g] = np.arange(int(part_g.sum()))
+        nb = nb.subset(part_g)
+        G = G[part_g]
+        Pp, cell_p = P[part], gmap[cell[part]]
+        removed = [P[~part]]
+        kinds = [np.full(int((~part).sum()), CLUTTER, np.uint8)]
+        counts["removed_segment"] = int((~part).sum())
+        check_not_planar(Pp, "the part left after segmentation")
+        part_idx = np.flatnonzero(part)
+        local = np.full(len(P), -1, np.int64)
+        local[part_idx] = np.arange(len(part_idx))
+        ptree = _PartTree(tree, local, Pp)
+
+    with stage("boundary"):
+        D = D_all[part_g]
+        D[~nb.valid] = 0.0
+        Ng = N_all[part_g]
+        isb = max_angle_boundary(D, nb.dist, Ng, np.deg2rad(opts.boundary_angle_deg), radius)
+        thr_b = max(opts.cluster_m, 2.5 * grid_m)
+        sets = boundary_sets(G, isb, thr_b)
+        hs = classify_sets(G, Ng, D, nb, isb, sets, grid_m, opts.max_hole_m)
+        holes, centres, empties, rim = hs.holes, hs.centres, hs.empties, hs.rim
+
+    with stage("markers"):
+        n_i = np.array([len(s) for s in holes])
+        radii = dynamic_radii(n_i, opts.marker_k_m, opts.marker_min_m, opts.marker_max_m)
+        owner, used, hole_bnd = remove_marker_damage(Pp, ptree, G, holes, radii, centres, empties,
+                                                     hs.edge_points, grid_m, n_regular=len(holes) - hs.n_joined)
+        kept = owner < 0
+        removed.append(Pp[~kept])
+        kinds.append(np.full(int((~kept).sum()), MARKER, np.uint8))
+        counts["removed_markers"] = int((~kept).sum())
+
+    with stage("smooth"):
+        fits = fit_local_quadratics(G, D, nb.valid, Ng, sigma_m=grid_m)
+        S, Ns, res = project(Pp, cell_p, fits)
+        sig = 1.4826 * float(np.median(np.abs(res[kept])))
+        outlier = kept & (np.abs(res) > max(6 * sig, 0.15 * MM, 0.1 * grid_m))
+        keep2 = kept & ~outlier
+        removed.append(Pp[outlier])
+        kinds.append(np.full(int(outlier.sum()), OTHER, np.uint8))
+        counts["removed_outliers"] = int(outlier.sum())
+        rim_p = ball(ptree, G[rim], grid_m)
+        rim_p = rim_p[keep2[rim_p]]
+        rim_moved = np.linalg.norm(S[rim_p] - Pp[rim_p], axis=1)
+
+    patches = []
+    with stage("holes"):
+        for h, b in enumerate(hole_bnd):
+            b = b[keep2[b]]
+            if len(b) < 6:
+                continue
+            c = Pp[b].mean(0)
+            rho = float(np.linalg.norm(Pp[b] - c, axis=1).max())
+            ring = (np.asarray(ptree.query_ball_point(c, rho + opts.ring_m, return_sorted=False), np.int64)
+                    if 2 * rho <= opts.max_hole_m else np.empty(0, np.int64))
+            ring = ring[keep2[ring]]
+            patch = fit_patch(h, Pp[ring], ring, Pp[b], spacing, opts.max_hole_m, opts.ring_m)
+            if len(patch.dense):
+                if np.einsum("ij,j->i", patch.dense_normals, Ns[b].mean(0)).mean() < 0:
+                    patch.dense_normals = -patch.dense_normals
+            patches.append(patch)
+
+    with stage("density"):
+        kept_idx = np.flatnonzero(keep2)
+
+        def nearest_kept(p):
+            d, i = ptree.query(p, k=8)
+            return np.where(keep2[i], d, np.inf).min(1)
+
+        for patch in patches:
+            density_sync(patch, nearest_kept, spacing)
+        fill_p = np.concatenate([p.points for p in patches] + [np.empty((0, 3))])
+        fill_n = np.concatenate([p.normals for p in patches] + [np.empty((0, 3))])
+        if len(fill_p):   # a fill point must be surrounded by kept or filled points (not past the rim)
+            inside = surrounded(fill_p, fill_n, S[kept_idx], ptree, keep2, max_gap_rad=np.deg2rad(150))
+            counts["fill_dropped_outside"] = int((~inside).sum())
+            fill_p, fill_n = fill_p[inside], fill_n[inside]
+
+    out_p = np.concatenate([S[kept_idx], fill_p])
+    out_n = np.concatenate([Ns[kept_idx], fill_n])
+    removed_all = np.concatenate(removed)
+    kinds_all = np.concatenate(kinds)
+    filled = [p for p in patches if p.status == "filled" and len(p.points)]
+    skipped = [p for p in patches if p.status != "filled"]
+    counts.update({"output": len(out_p), "filled": len(fill_p), "grid_points": len(G)})
+    summary = {
+        "units": "mm",
+        "spacing_mm": spacing / MM,
+        "grid_mm": grid_m / MM,
+        "cluster_threshold_mm": thr / MM,
+        "support_plane": plane_info,
+        "segmentation": seg_info,
+        "points": counts,
+        "removed_per_stage": {"segment": counts["removed_segment"], "markers": counts["removed_markers"],
+                              "outliers": counts["removed_outliers"]},
+        "rim": {"grid_points": int(len(rim)), "boundary_sets": len(sets), "edge_sets": hs.n_edges, "holes_joined_to_rim": hs.n_joined,
+                "points": int(len(rim_p)),
+                "smoothing_move_max_mm": float(rim_moved.max() / MM) if len(rim_moved) else 0.0,
+                "smoothing_move_mean_mm": float(rim_moved.mean() / MM) if len(rim_moved) else 0.0},
+        "holes": {"found": len(holes), "filled": len(filled), "skipped": len(skipped),
+                  "filled_sizes_mm": [round(p.diameter_m / MM, 2) for p in filled],
+                  "skipped_sizes_mm": [round(p.diameter_m / MM, 2) for p in skipped],
+                  "removal_radius_mm": [round(float(r) / MM, 3) for r in used],
+                  "list": [p.summary() for p in patches]},
+        "noise_sigma_mm": sig / MM,
+        "times_s": dict(times, total=time.perf_counter() - t_all),
+    }
+    return RepairResult(cloud=Cloud(out_p, out_n, cloud.frame), filled=Cloud(fill_p, fill_n, cloud.frame),
+                        removed=Cloud(removed_all, None, cloud.frame), removed_kind=kinds_all, summary=summary)

@@ -1,0 +1,244 @@
+"""Paper II-D and II-E: B-spline hole patches and the density sync.
+
+For each hole (its boundary points after marker removal):
+
+1. the ring S_h: the kept points within (hole radius + ring width) of the hole centre, from the
+   shared KD-tree (II-D-1);
+2. a local frame by PCA of the ring; in it the ring is a height field z(x, y);
+3. a cubic B-spline surface p(u, v) = sum P_ij F_i,3(u) F_j,3(v) (eqs. 2-6) fitted to the ring by
+   least squares (``scipy.interpolate.LSQBivariateSpline``, no interior knots over the empty
+   hole, so the fit stays well posed), refitted once without the residual outliers;
+4. the hole's mean boundary: a closed cubic B-spline curve P(t) (eq. 7, ``splprep`` periodic)
+   through the boundary points in the PCA plane, ordered by angle around their centroid;
+5. the patch sampled on a dense grid, the samples inside the mean boundary kept (II-D-3);
+6. density sync (II-E): the dense samples voxel down-sampled so the filled region has the point
+   density of the ring around it; samples on top of kept points are dropped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+
+@dataclass
+class HolePatch:
+    """One hole's repair.  Lengths in metres; ``dense``/``points`` (M,3) in the scan frame."""
+
+    hole: int
+    centre_m: np.ndarray
+    diameter_m: float
+    status: str                       # "filled", "skipped: ..."
+    n_boundary: int = 0
+    n_ring: int = 0
+    fit_rms_m: float = float("nan")
+    ring_density_per_m2: float = float("nan")
+    voxel_m: float = float("nan")
+    dense: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    dense_normals: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    outliers: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    points: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    normals: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    dense_local: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    frame: tuple = ()
+
+    def summary(self) -> dict:
+        return {"hole": self.hole, "centre_mm": (self.centre_m * 1e3).round(3).tolist(),
+                "diameter_mm": round(self.diameter_m * 1e3, 3), "status": self.status,
+                "boundary_points": self.n_boundary, "ring_points": self.n_ring,
+                "fit_rms_mm": None if not np.isfinite(self.fit_rms_m) else round(self.fit_rms_m * 1e3, 5),
+                "filled_points": int(len(self.points))}
+
+
+def mean_boundary(xy: np.ndarray, smooth_m: float, n_out: int = 360):
+    """Closed cubic B-spline fit (eq. 7) of the hole boundary points xy (B,2) in the PCA plane.
+
+    The boundary band is a few points wide; ordered by angle around its centroid and averaged in
+    angular bins it gives the mean boundary, fitted by a periodic cubic smoothing spline
+    (``splprep``, per=1).  Returns (centre (2,), radius function r(angle) on a uniform table of
+    n_out angles (n_out,), polygon (n_out,2)); the hole is star-shaped about the centre.
+    """
+    from scipy.interpolate import splev, splprep
+    c = xy.mean(0)
+    ang = np.arctan2(xy[:, 1] - c[1], xy[:, 0] - c[0])
+    nb = int(np.clip(len(xy) // 3, 12, 90))
+    b = np.floor((ang + np.pi) / (2 * np.pi) * nb).astype(int) % nb
+    cnt = np.bincount(b, minlength=nb)
+    sx = np.bincount(b, xy[:, 0], nb)
+    sy = np.bincount(b, xy[:, 1], nb)
+    okb = cnt > 0
+    pts = np.stack([sx[okb] / cnt[okb], sy[okb] / cnt[okb]], 1)
+    curve = pts
+    if len(pts) >= 6:
+        try:
+            tck, _ = splprep([np.r_[pts[:, 0], pts[0, 0]], np.r_[pts[:, 1], pts[0, 1]]], k=3, per=1,
+                             s=len(pts) * smooth_m ** 2)
+            curve = np.stack(splev(np.linspace(0, 1, 4 * n_out, endpoint=False), tck), 1)
+        except Exception:  # degenerate ordering: the binned polygon itself
+            curve = pts
+    # radius as a function of angle (star-shaped about c), on a uniform table
+    a = np.arctan2(curve[:, 1] - c[1], curve[:, 0] - c[0])
+    r = np.hypot(curve[:, 0] - c[0], curve[:, 1] - c[1])
+    o = np.argsort(a)
+    a, r = a[o], r[o]
+    table = np.linspace(-np.pi, np.pi, n_out, endpoint=False)
+    r_tab = np.interp(table, np.r_[a - 2 * np.pi, a, a + 2 * np.pi], np.r_[r, r, r])
+    poly = c + r_tab[:, None] * np.stack([np.cos(table), np.sin(table)], 1)
+    return c, r_tab, poly
+
+
+def inside_star(xy: np.ndarray, c: np.ndarray, r_tab: np.ndarray) -> np.ndarray:
+    """(N,) bool: points xy (N,2) inside the star-shaped curve r(angle) about c."""
+    n = len(r_tab)
+    d = xy - c
+    a = np.arctan2(d[:, 1], d[:, 0])
+    f = (a + np.pi) / (2 * np.pi) * n
+    i0 = np.floor(f).astype(int) % n
+    t = f - np.floor(f)
+    r = (1 - t) * r_tab[i0] + t * r_tab[(i0 + 1) % n]
+    return np.hypot(d[:, 0], d[:, 1]) < r
+
+
+def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: np.ndarray,
+              spacing_m: float, max_hole_m: float, ring_m: float) -> HolePatch:
+    """Fit and sample one hole patch (steps 2-5 of the module docstring).
+
+    ring_p: (R,3) ring points (smoothed), ring_ids: (R,) their indices; boundary_p: (B,3) the
+    hole's boundary points.  Returns a ``HolePatch`` with the dense samples (before II-E).
+    """
+    from scipy.interpolate import LSQBivariateSpline
+    c_b = boundary_p.mean(0)
+    diam = 2.0 * float(np.linalg.norm(boundary_p - c_b, axis=1).max())
+    patch = HolePatch(hole, c_b, diam, "filled", n_boundary=len(boundary_p), n_ring=len(ring_p))
+    if diam > max_hole_m:
+        patch.status = f"skipped: {diam * 1e3:.1f} mm wider than --max-hole-mm {max_hole_m * 1e3:.1f}"
+        return patch
+    if len(ring_p) < 40:
+        patch.status = "skipped: too few ring points"
+        return patch
+    # PCA frame of the ring
+    c = ring_p.mean(0)
+    _, _, Vt = np.linalg.svd(ring_p - c, full_matrices=False)
+    R = Vt                                  # rows: e1, e2, n
+    loc = (ring_p - c) @ R.T
+    bl = (boundary_p - c) @ R.T
+    x, y, z = loc[:, 0], loc[:, 1], loc[:, 2]
+    pad = 1e-4
+    bbox = [min(x.min(), bl[:, 0].min()) - pad, max(x.max(), bl[:, 0].max()) + pad,
+            min(y.min(), bl[:, 1].min()) - pad, max(y.max(), bl[:, 1].max()) + pad]
+    keep = np.ones(len(x), bool)
+    spl = None
+    for _ in range(3):
+        try:
+            spl = LSQBivariateSpline(x[keep], y[keep], z[keep], [], [], bbox=bbox, kx=3, ky=3)
+        except Exception as exc:
+            patch.status = f"skipped: B-spline fit failed ({type(exc).__name__})"
+            return patch
+        res = z - spl.ev(x, y)
+        sig = 1.4826 * np.median(np.abs(res[keep] - np.median(res[keep])))
+        new = np.abs(res) < max(3.0 * sig, 1e-6)
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    patch.fit_rms_m = float(np.sqrt(np.mean(res[keep] ** 2)))
+    patch.outliers = ring_ids[np.abs(res) > max(6.0 * sig, 0.1e-3)]
+    # density of the ring (points per m^2 in the PCA plane)
+    if len(bl) < 6:
+        patch.status = "skipped: hole boundary too short"
+        return patch
+    # a hole open to the rim (its boundary does not go round) is not closed over the rim
+    cb = bl[:, :2].mean(0)
+    ang = np.sort(np.arctan2(bl[:, 1] - cb[1], bl[:, 0] - cb[0]))
+    gap = max(np.diff(ang).max(), 2 * np.pi - (ang[-1] - ang[0]))
+    if gap > np.deg2rad(150):
+        patch.status = f"skipped: boundary open over {np.rad2deg(gap):.0f} deg (a notch in the rim, not a hole)"
+        return patch
+    c2, r_tab, poly = mean_boundary(bl[:, :2], 0.5 * spacing_m)
+    area_hole = 0.5 * abs(np.dot(poly[:, 0], np.roll(poly[:, 1], -1)) - np.dot(poly[:, 1], np.roll(poly[:, 0], -1)))
+    r_out = float(np.linalg.norm(loc[:, :2], axis=1).max())
+    area_ring = max(np.pi * r_out ** 2 - area_hole, 1e-12)
+    patch.ring_density_per_m2 = len(ring_p) / area_ring
+    # dense samples inside the mean boundary
+    step = 0.4 / np.sqrt(patch.ring_density_per_m2)
+    lo, hi = poly.min(0), poly.max(0)
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + step, step), np.arange(lo[1], hi[1] + step, step))
+    g = np.stack([gx.ravel(), gy.ravel()], 1)
+    g = g[inside_star(g, c2, r_tab)]
+    if len(g) == 0:
+        patch.status = "skipped: empty patch"
+        return patch
+    gz = spl.ev(g[:, 0], g[:, 1])
+    zx = spl.ev(g[:, 0], g[:, 1], dx=1)
+    zy = spl.ev(g[:, 0], g[:, 1], dy=1)
+    patch.dense = c + np.column_stack([g, gz]) @ R
+    patch.dense_local = np.column_stack([g, gz])
+    patch.frame = (c, R)
+    nl = np.column_stack([-zx, -zy, np.ones_like(zx)])
+    nl /= np.linalg.norm(nl, axis=1, keepdims=True)
+    patch.dense_normals = nl @ R
+    return patch
+
+
+def density_sync(patch: HolePatch, nearest_kept_m, kept_spacing_m: float) -> None:
+    """II-E: voxel down-sample ``patch.dense`` to the ring's density; drop samples closer than
+    half a spacing to a kept point (the seam).  Sets ``patch.points``/``patch.normals``.
+
+    The voxels have their axes along the patch's PCA frame and edge v = 1 / sqrt(ring density),
+    so the filled region gets the ring's density as a regular lattice (the patch is thinner than
+    a voxel along the frame normal, so one layer of voxels covers it).
+    nearest_kept_m: function (M,3) -> (M,) distance to the nearest kept point, metres.
+    """
+    if len(patch.dense) == 0:
+        return
+    v = float(1.0 / np.sqrt(patch.ring_density_per_m2))
+    patch.voxel_m = v
+    c, R = patch.frame
+    loc = patch.dense_local.copy()
+    loc[:, 2] = 0.0                      # one voxel layer across the thin patch
+    key = np.floor(loc / v)
+    _, inv = np.unique(key[:, :2], axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    m = int(inv.max()) + 1
+    cnt = np.bincount(inv, minlength=m)[:, None]
+    p = np.stack([np.bincount(inv, patch.dense[:, j], m) for j in range(3)], 1) / cnt
+    n = np.stack([np.bincount(inv, patch.dense_normals[:, j], m) for j in range(3)], 1)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    # a cell cut by the trimming curve has its centroid off the lattice: keep full cells only
+    full = cnt[:, 0] >= 0.6 * np.median(cnt)
+    p, n = p[full], n[full]
+    d = nearest_kept_m(p)
+    far = d > 0.5 * kept_spacing_m
+    patch.points, patch.normals = p[far], n[far]
+
+
+def surrounded(fill_p: np.ndarray, fill_n: np.ndarray, kept_smoothed: np.ndarray, ptree, keep: np.ndarray,
+               k: int = 12, max_gap_rad: float = np.deg2rad(150)) -> np.ndarray:
+    """(M,) bool: fill points whose k nearest kept-or-filled points surround them (largest angular
+    gap in the tangent plane below ``max_gap_rad``).  Drops the fill that would reach past the rim.
+
+    fill_p / fill_n: (M,3) fill points and normals; kept_smoothed: (K,3) kept output points;
+    ptree: the part's point tree (``query(p, k)``, indices into the part); keep: (N,) bool of the
+    part's kept points (``kept_smoothed`` are the part points ``keep`` in order).
+    """
+    from scipy.spatial import cKDTree
+    from .boundary import tangent_basis
+    pos = np.cumsum(keep) - 1                                  # part index -> kept index
+    dk, ik = ptree.query(fill_p, k=k)
+    dk = np.where(keep[ik], dk, np.inf)
+    qk = kept_smoothed[np.where(keep[ik], pos[ik], 0)]
+    df, jf = cKDTree(fill_p).query(fill_p, k=min(k + 1, len(fill_p)))
+    df, jf = np.atleast_2d(df)[:, 1:], np.atleast_2d(jf)[:, 1:]
+    qf = fill_p[jf]
+    d_all = np.concatenate([dk, df], 1)
+    q_all = np.concatenate([qk, qf], 1)
+    o = np.argsort(d_all, axis=1)[:, :k]
+    q = np.take_along_axis(q_all, o[..., None], 1) - fill_p[:, None, :]
+    ok = np.isfinite(np.take_along_axis(d_all, o, 1))
+    e1, e2 = tangent_basis(fill_n)
+    ang = np.arctan2(np.einsum("mkj,mj->mk", q, e2), np.einsum("mkj,mj->mk", q, e1))
+    first = ang[:, :1]
+    ang = np.sort(np.where(ok, ang, first), axis=1)
+    gap = np.maximum(np.diff(ang, axis=1).max(1), 2 * np.pi - (ang[:, -1] - ang[:, 0]))
+    return gap < max_gap_rad

@@ -1,0 +1,126 @@
+"""Paper II-A: voxel down-sampling, the support plane (table) and Euclidean clustering.
+
+The part is the largest Euclidean cluster of the scan: points closer than the threshold (paper
+1.5 mm) are joined, on the shared k-nearest-neighbour graph (``graph.Neighbours.components``).
+A part standing on a table touches it, so before clustering the dominant plane that has almost
+all other points on one side of it (the support) is found by RANSAC and dropped.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+
+
+def voxel_down_sample(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
+    """Open3D voxel down-sampling (centroid per voxel).  points (N,3) m -> (M,3) m."""
+    import open3d as o3d
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points_m))
+    return np.asarray(pc.voxel_down_sample(voxel_m).points, np.float64)
+
+
+def check_not_planar(points_m: np.ndarray, what: str = "the scan") -> None:
+    """Raise InputError when the points lie in one plane (nothing to repair or grind)."""
+    c = points_m - points_m.mean(0)
+    sub = c[:: max(1, len(c) // 20000)]
+    s = np.linalg.svd(sub, compute_uv=False) / np.sqrt(len(sub))
+    if s[2] < max(1e-4 * s[0], 2e-5):
+        raise InputError(f"{what}: all points lie in one plane (thickness {s[2] * 1e3:.3g} mm); "
+                         "give a scan of the curved part, not of a flat surface")
+
+
+def support_plane(points_m: np.ndarray, spacing_m: float, rng=None, iterations: int = 300,
+                  min_fraction: float = 0.04, one_side: float = 0.97):
+    """RANSAC the dominant plane; keep it only when it is a support (the rest on one side).
+
+    points_m: (N,3) m; spacing_m: median point spacing (sets the inlier band).
+    Returns (mask (N,) bool of the points to drop: the plane band and anything beyond it,
+    info dict) or (None, info) when there is no support plane.
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    n = len(points_m)
+    band = max(1.0e-3, 2.0 * spacing_m)
+    sub = points_m[rng.choice(n, min(n, 6000), replace=False)]
+    tri = sub[rng.integers(0, len(sub), (iterations, 3))]
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    ln = np.linalg.norm(nrm, axis=1)
+    ok = ln > 1e-12
+    nrm = nrm[ok] / ln[ok, None]
+    d0 = np.einsum("ij,ij->i", nrm, tri[ok, 0])
+    dist = np.abs(sub @ nrm.T - d0)               # (S, I)
+    score = (dist < band).sum(0)
+    best = int(np.argmax(score))
+    info = {"found": False}
+    if score[best] < min_fraction * len(sub):
+        return None, info
+    # refine on the inliers (least squares plane)
+    inl = sub[dist[:, best] < band]
+    c = inl.mean(0)
+    nvec = np.linalg.svd(inl - c, full_matrices=False)[2][2]
+    sd = (points_m - c) @ nvec
+    on = np.abs(sd) < band
+    off = ~on
+    above = (sd[off] > 0).mean() if off.any() else 1.0
+    if above < 0.5:
+        nvec, sd, above = -nvec, -sd, 1 - above
+    info = {"found": bool(above >= one_side), "inliers": int(on.sum()), "fraction_one_side": float(above),
+            "normal": nvec.tolist(), "band_mm": band * 1e3}
+    if above < one_side:
+        return None, info
+    return on | (sd < 0), info
+
+
+def largest_cluster(nb, threshold_m: float, members=None, min_points: int = 100):
+    """Euclidean clustering on the shared graph: the largest component is the part.
+
+    nb: ``graph.Neighbours``; threshold_m: join distance; members: (N,) bool, points that may
+    take part (None: all).
+    Returns (mask (N,) bool of the part, info dict with the cluster count and sizes,
+    labels (N,) int64 cluster of each point, -1 for non-members).
+    """
+    count, lab = nb.components(threshold_m, members=members)
+    sizes = np.bincount(lab[lab >= 0], minlength=count)
+    order = np.argsort(-sizes)
+    if count == 0 or sizes[order[0]] < min_points:
+        raise InputError(f"no cluster of at least {min_points} points is left after segmentation at "
+                         f"{threshold_m * 1e3:.2f} mm; raise --cluster-mm or check the scan's units (--units)")
+    part = lab == order[0]
+    info = {"clusters": int(count), "threshold_mm": threshold_m * 1e3,
+            "largest_sizes": [int(s) for s in sizes[order[:5]]], "part_points": int(part.sum())}
+    return part, info, lab
+
+
+def attach_continuations(G: np.ndarray, normals: np.ndarray, lab: np.ndarray, part: np.ndarray,
+                         threshold_m: float, reach: float = 2.5) -> tuple[np.ndarray, int]:
+    """Re-attach clusters that continue the part's surface across a sparsely scanned strip.
+
+    A thinly scanned skirt near the rim can fall apart at the clustering threshold.  A cluster
+    is a continuation when its closest point to the part is within ``reach`` x threshold, the
+    normals there agree (|n_i . n_j| > 0.8) and the step between them lies in the part's tangent
+    plane (normal component < 0.35 of it); a bracket under the rim or a table is offset along
+    the normal or at an angle, and stays out.
+    G: (N,3) grid points, normals (N,3), lab (N,) cluster labels, part (N,) bool.
+    Returns (new part mask, number of clusters attached).
+    """
+    from scipy.spatial import cKDTree
+    part = part.copy()
+    others = np.flatnonzero(~part & (lab >= 0))
+    if len(others) == 0 or not part.any():
+        return part, 0
+    pidx = np.flatnonzero(part)
+    d, j = cKDTree(G[pidx]).query(G[others], k=1, distance_upper_bound=reach * threshold_m)
+    close = np.isfinite(d)
+    attached = 0
+    for c in np.unique(lab[others[close]]):
+        sel = np.flatnonzero(close & (lab[others] == c))
+        if (lab == c).sum() < 3:
+            continue
+        b = sel[np.argmin(d[sel])]
+        i, k = others[b], pidx[j[b]]
+        step = G[i] - G[k]
+        ln = np.linalg.norm(step)
+        if abs(normals[i] @ normals[k]) > 0.8 and abs(step @ normals[k]) < 0.35 * ln:
+            part[lab == c] = True
+            attached += 1
+    return part, attached

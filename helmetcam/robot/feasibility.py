@@ -1,0 +1,408 @@
+"""IK candidates over the whole path, per-point checks, and the choice of branch and tool angle.
+
+For every tool-path point i, every candidate rotation gamma_k about the tool axis (a disc grinder
+is symmetric about it) and every IK branch b, the analytic IK gives a joint vector
+q[i, k, b].  Each candidate is checked (reach, joint limits with margin, distance to the wrist,
+elbow and shoulder singularities) and scored; then a dynamic programme (Viterbi) over the path
+picks one candidate per point so that
+
+* the branch b is constant inside a pass (no elbow/wrist/shoulder flip while grinding),
+* gamma changes by at most one step between neighbouring points,
+* the sum of node costs (closeness to limits and singularities) and step costs (the least time
+  a joint step needs at the velocity limits, max_j |dq_j| / qd_max_j) is minimal.
+
+The chosen tool angle is then smoothed along each pass and the IK re-solved on the chosen branch,
+joints with more than one turn of range are unwound (2 pi shifts) along the path.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+W_NODE = 0.02       # weight of the node cost (dimensionless closeness to limits/singularities)
+W_GAMMA = 0.02      # cost of one tool-angle step between neighbouring points
+W_FLIP = 5.0        # cost of a branch change at a pass boundary
+W_DIR = 0.02        # preference for the tool body (flange) pointing back towards the robot
+SOFT_LIMIT_RAD = 20 * np.pi / 180
+SOFT_SING = np.sin(20 * np.pi / 180)
+SOFT_SHOULDER_M = 0.15
+
+
+def _wrap(a):
+    return np.pi - np.mod(np.pi - a, 2 * np.pi)
+
+
+def reference_rotations(toolpath) -> np.ndarray:
+    """(N, 3, 3) tool frames (scan frame) with z = -normal and x transported along the path.
+
+    x is carried from point to point by projecting the previous x onto the next tangent plane
+    (a discrete rotation-minimising frame), so a constant tool angle gamma means "no twist about
+    the tool axis"; it starts along the first feed direction.  The free angle gamma is added on
+    top of this frame.
+    """
+    z = -np.asarray(toolpath.normals, np.float64)
+    f = np.asarray(toolpath.feeds, np.float64)
+    n = len(z)
+    x = np.empty_like(z)
+    xi = f[0] - (f[0] @ z[0]) * z[0] if n else np.zeros(3)
+    for i in range(n):
+        zi = z[i]
+        v = xi - (xi @ zi) * zi
+        nv = np.sqrt(v @ v)
+        if nv < 1e-6:                      # tool axis turned onto x: restart from the feed
+            v = f[i] - (f[i] @ zi) * zi
+            nv = np.sqrt(v @ v)
+        xi = v / nv
+        x[i] = xi
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=2)
+
+
+def flange_targets(toolpath, T_base_scan, T_flange_tcp, R_ref, gammas, per_point: bool = False) -> np.ndarray:
+    """(N, K, 4, 4) T_base_flange for every point and tool angle gamma_k (radians).
+
+    per_point: ``gammas`` is (N,), one angle per point; returns (N, 1, 4, 4)."""
+    if per_point:
+        Rbs, tbs = T_base_scan[:3, :3], T_base_scan[:3, 3]
+        Rft, tft = T_flange_tcp[:3, :3], T_flange_tcp[:3, 3]
+        p = np.asarray(toolpath.positions_m) @ Rbs.T + tbs
+        c, s_ = np.cos(gammas), np.sin(gammas)
+        Rz = np.zeros((len(gammas), 3, 3))
+        Rz[:, 0, 0] = c; Rz[:, 0, 1] = -s_; Rz[:, 1, 0] = s_; Rz[:, 1, 1] = c; Rz[:, 2, 2] = 1
+        R_bf = Rbs @ R_ref @ Rz @ Rft.T
+        T = np.zeros((len(p), 1, 4, 4))
+        T[:, 0, :3, :3] = R_bf
+        T[:, 0, :3, 3] = p - R_bf @ tft
+        T[:, 0, 3, 3] = 1
+        return T
+    Rbs, tbs = T_base_scan[:3, :3], T_base_scan[:3, 3]
+    Rft, tft = T_flange_tcp[:3, :3], T_flange_tcp[:3, 3]
+    p = np.asarray(toolpath.positions_m) @ Rbs.T + tbs
+    c, s = np.cos(gammas), np.sin(gammas)
+    Rz = np.zeros((len(gammas), 3, 3))
+    Rz[:, 0, 0] = c; Rz[:, 0, 1] = -s; Rz[:, 1, 0] = s; Rz[:, 1, 1] = c; Rz[:, 2, 2] = 1
+    R_bt = np.einsum("ij,njk,mkl->nmil", Rbs, R_ref, Rz, optimize=True)
+    R_bf = R_bt @ Rft.T
+    T = np.zeros(R_bf.shape[:2] + (4, 4))
+    T[..., :3, :3] = R_bf
+    T[..., :3, 3] = p[:, None, :] - R_bf @ tft
+    T[..., 3, 3] = 1
+    return T
+
+
+@dataclass
+class Candidates:
+    """IK candidates: q (N, K, B, J) rad, node_cost (N, K, B) (inf = infeasible), reason codes."""
+
+    q: np.ndarray
+    node_cost: np.ndarray
+    reason: np.ndarray          # (N, K, B) int8: 0 ok, 1 reach, 2 limit, 3 wrist, 4 elbow, 5 shoulder
+    limit_joint: np.ndarray     # (N, K, B) int8 joint index violating a limit (or -1)
+    gammas: np.ndarray
+    circular: bool
+    T_flange: np.ndarray        # (N, K, 4, 4)
+
+
+REASONS = {1: "out of reach", 2: "joint limit", 3: "wrist singularity", 4: "elbow singularity",
+           5: "shoulder singularity", 6: "collision"}
+
+
+class PartProximity:
+    """Signed clearance of points from the part, from its contact points and outward normals
+    (base frame): s(x) = (x - p_near) . n_near, negative inside (a convex shell seen from
+    outside; the cavity of a helmet counts as inside)."""
+
+    def __init__(self, points_base: np.ndarray, normals_base: np.ndarray):
+        from scipy.spatial import cKDTree
+        self.p, self.n = np.asarray(points_base), np.asarray(normals_base)
+        self.tree = cKDTree(self.p)
+
+    def signed(self, x: np.ndarray) -> np.ndarray:
+        shp = x.shape[:-1]
+        x = x.reshape(-1, 3)
+        _, i = self.tree.query(x)
+        return np.sum((x - self.p[i]) * self.n[i], axis=1).reshape(shp)
+
+
+def tool_body_points(tool, n_per_segment: int = 6) -> tuple[np.ndarray, np.ndarray]:
+    """(M, 3) points on the axes of the grinder body cylinders (flange frame) and their radii (M,)."""
+    from .collision import tool_segments
+    pts, rad = [], []
+    segs = tool_segments(tool)
+    for j, (a, b, r) in enumerate(segs):
+        # spheres of radius r along the axis; the segment towards the disc stops one radius short
+        # of its end cap (a sphere there would bulge past the flat end of the cylinder)
+        L = np.linalg.norm(b - a)
+        end = max(0.0, 1 - r / L) if j == len(segs) - 1 and L > 0 else 1.0
+        f = np.linspace(0, end, n_per_segment)[:, None]
+        pts.append(a + f * (b - a))
+        rad.append(np.full(n_per_segment, r))
+    if not pts:
+        return np.zeros((0, 3)), np.zeros(0)
+    return np.concatenate(pts), np.concatenate(rad)
+
+
+def tool_clearance(T_flange: np.ndarray, tool, part: PartProximity) -> np.ndarray:
+    """(...) smallest clearance (m) of the grinder body from the part for flange poses (..., 4, 4)."""
+    P, r = tool_body_points(tool)
+    if len(P) == 0:
+        return np.full(T_flange.shape[:-2], np.inf)
+    X = np.einsum("...ij,mj->...mi", T_flange[..., :3, :3], P) + T_flange[..., None, :3, 3]
+    return (part.signed(X) - r).min(axis=-1)
+
+
+def candidates(robot, toolpath, cell, T_base_scan, gammas=None, circular=None, R_ref=None,
+               part: PartProximity | None = None) -> Candidates:
+    """IK of every point x tool angle x branch, checked and scored (see module docstring).
+
+    part: when given, tool angles whose grinder body comes closer to the part than the
+    collision margin are excluded (reason "collision")."""
+    if gammas is None:
+        gammas, circular = cell.tool_angles_rad()
+    if R_ref is None:
+        R_ref = reference_rotations(toolpath)
+    T = flange_targets(toolpath, T_base_scan, cell.T_flange_tcp, R_ref, gammas)
+    N, K = T.shape[:2]
+    q, ok = robot.ik_all(T.reshape(-1, 4, 4))
+    B, J = q.shape[1], q.shape[2]
+    q = q.reshape(N, K, B, J)
+    ok = ok.reshape(N, K, B)
+    c = evaluate(robot, cell, q, ok, T, gammas, bool(circular))
+    c.node_cost += direction_cost(T, cell.T_flange_tcp)[:, :, None]
+    if part is not None:
+        clear = tool_clearance(T, cell.tool, part) < cell.collision_margin_m + 0.002
+        hit = clear[:, :, None] & (c.reason == 0)
+        c.reason[hit] = 6
+        c.node_cost[hit] = np.inf
+    return c
+
+
+def direction_cost(T_flange: np.ndarray, T_flange_tcp: np.ndarray) -> np.ndarray:
+    """(N, K) preference cost for the tool body pointing back towards the robot base.
+
+    u: direction TCP -> flange, d: TCP -> base origin, both projected onto the tangent plane;
+    cost = W_DIR * (|d_t| - u_t . d_t/|d|), zero for a tool coaxial with the flange.  It makes the
+    posture a function of the point, so closed passes (rings) come back without winding joints.
+    """
+    R = T_flange[..., :3, :3]
+    tcp = T_flange[..., :3, 3] + R @ T_flange_tcp[:3, 3]
+    z = R @ T_flange_tcp[:3, 2]
+    u = T_flange[..., :3, 3] - tcp
+    d = -tcp
+    u = u - np.sum(u * z, axis=-1, keepdims=True) * z
+    d = d - np.sum(d * z, axis=-1, keepdims=True) * z
+    nu = np.linalg.norm(u, axis=-1)
+    nd = np.linalg.norm(d, axis=-1)
+    nref = np.linalg.norm(tcp, axis=-1)
+    cos_term = np.sum(u * d, axis=-1) / np.maximum(nu * nref, 1e-12)
+    return W_DIR * np.where(nu > 1e-6, nd / np.maximum(nref, 1e-12) - cos_term, 0.0)
+
+
+def fit_range(robot, q):
+    """Put joints whose range is under one turn at the representation inside their range (2 pi
+    shifts); returns (q, inside bool (..., J))."""
+    lo, hi = robot.q_min_rad, robot.q_max_rad
+    short = (hi - lo) < 2 * np.pi - 1e-9
+    q2 = q.copy()
+    q2[..., short] = lo[short] + np.mod(q[..., short] - lo[short], 2 * np.pi)
+    return q2, short
+
+
+def evaluate(robot, cell, q, ok, T, gammas, circular) -> Candidates:
+    lo, hi = robot.q_min_rad, robot.q_max_rad
+    q, short = fit_range(robot, q)
+    m = cell.joint_margin_rad
+    d_lo, d_hi = q - lo, hi - q
+    dist = np.minimum(d_lo, d_hi)
+    dist[..., ~short] = np.inf                        # long-range joints: checked after unwinding
+    viol = dist < m
+    lim_bad = viol.any(axis=-1)
+    limit_joint = np.where(lim_bad, np.argmax(viol, axis=-1), -1).astype(np.int8)
+    flat = q.reshape(-1, q.shape[-1])
+    if robot.ik_kind == "ur":
+        p05 = T[..., :3, 3] - robot.ik_params.d6 * T[..., :3, 2]
+        sh = np.abs(np.hypot(p05[..., 0], p05[..., 1]) - abs(robot.ik_params.d4))
+        sing = np.stack([np.abs(np.sin(q[..., 4])), np.abs(np.sin(q[..., 2])),
+                         np.broadcast_to(sh[..., None], q.shape[:-1])], axis=-1)
+    else:
+        sing = robot.singularity_measures(flat).reshape(q.shape[:-1] + (3,))
+    wrist_bad = sing[..., 0] < np.sin(cell.wrist_singularity_rad)
+    elbow_bad = sing[..., 1] < np.sin(cell.elbow_singularity_rad)
+    sh_bad = sing[..., 2] < cell.shoulder_singularity_m
+    reason = np.zeros(ok.shape, np.int8)
+    for code, bad in ((5, sh_bad), (4, elbow_bad), (3, wrist_bad), (2, lim_bad), (1, ~ok)):
+        reason[bad] = code
+    soft = np.clip(1 - dist / SOFT_LIMIT_RAD, 0, None)
+    soft[~np.isfinite(soft)] = 0
+    cost = (soft ** 2).sum(axis=-1)
+    cost += np.clip(1 - sing[..., 0] / SOFT_SING, 0, None) ** 2 + np.clip(1 - sing[..., 1] / SOFT_SING, 0, None) ** 2
+    cost += np.clip(1 - sing[..., 2] / SOFT_SHOULDER_M, 0, None) ** 2
+    cost = W_NODE * cost
+    cost[reason > 0] = np.inf
+    return Candidates(q=q, node_cost=cost, reason=reason, limit_joint=limit_joint, gammas=np.asarray(gammas),
+                      circular=circular, T_flange=T)
+
+
+def _step_time(robot, qa, qb):
+    """Least time (s) for the joint step qa -> qb at the velocity limits; (..., J) -> (...).
+
+    Joints with more than a turn of range are compared in their wrapped (-pi, pi] representation
+    without wrapping the difference: crossing +-pi looks like a turn, so the programme avoids
+    winding those joints (it keeps A4/A6 near their middle by its choice of branch and angle).
+    """
+    d = qb - qa
+    return (np.abs(d) * (1.0 / robot.qd_max_rad_s)).max(axis=-1)
+
+
+@dataclass
+class Choice:
+    k: np.ndarray       # (N,) tool-angle index
+    b: np.ndarray       # (N,) branch
+    cost: float
+
+
+def choose(robot, cand: Candidates, pass_index: np.ndarray, forbid=None) -> tuple[Choice | None, int]:
+    """Viterbi over (k, b) states.  Returns (choice, -1) or (None, i) with the first row i where no
+    feasible chain exists.  ``forbid``: optional (N, K, B) bool of candidates to exclude."""
+    q, node = cand.q, cand.node_cost.copy()
+    if forbid is not None:
+        node[forbid] = np.inf
+    N, K, B, J = q.shape
+    shifts = (-1, 0, 1) if K > 1 else (0,)
+    # within-pass step costs for every row and shift: prev state (k - d) -> state k
+    step = np.empty((N, K, B, len(shifts)), np.float32)
+    for j, d in enumerate(shifts):
+        qp = np.roll(q, d, axis=1)                     # qp[:, k] = q[:, k - d]
+        st = np.full((N, K, B), np.inf, np.float32)
+        st[1:] = _step_time(robot, qp[:-1], q[1:])
+        if not cand.circular and d != 0:
+            bad_k = 0 if d == 1 else K - 1
+            st[:, bad_k, :] = np.inf                  # no wrap-around of the angle range
+        step[..., j] = st + (W_GAMMA * abs(d))
+    C = node[0].astype(np.float64)
+    back_d = np.zeros((N, K, B), np.int8)
+    back_full = {}
+    new_pass = np.r_[False, np.diff(pass_index) != 0]
+    kk = np.arange(K)
+    kprev = np.stack([(kk - d) % K for d in shifts])          # (D, K): predecessor angle index
+    stepT = np.ascontiguousarray(np.moveaxis(step, -1, 1))    # (N, D, K, B)
+    ar_k = np.arange(K)[:, None]
+    ar_b = np.arange(B)[None, :]
+    for i in range(1, N):
+        if new_pass[i]:
+            if not np.isfinite(C).any():
+                return None, i - 1
+            # any state -> any state, with flip and angle-change penalties
+            qa = q[i - 1].reshape(K * B, 1, J)
+            qb = q[i].reshape(1, K * B, J)
+            st = _step_time(robot, qa, qb)
+            dk = np.abs(kk[:, None] - kk[None, :])
+            if cand.circular:
+                dk = np.minimum(dk, K - dk)
+            pen = (W_GAMMA * dk)[:, None, :, None] + W_FLIP * (np.arange(B)[:, None] != np.arange(B)[None, :])[None, :, None, :]
+            tot = C.reshape(K * B, 1) + st + pen.reshape(K * B, K * B)
+            arg = np.argmin(tot, axis=0)
+            C = tot[arg, np.arange(K * B)].reshape(K, B) + node[i]
+            back_full[i] = arg.reshape(K, B)
+        else:
+            opts = C[kprev] + stepT[i]                        # (D, K, B)
+            a = opts.argmin(axis=0)
+            C = opts[a, ar_k, ar_b] + node[i]
+            back_d[i] = a
+            if i % 256 == 0 and not np.isfinite(C).any():
+                # locate the first dead row exactly
+                return None, i - 1
+    if not np.isfinite(C).any():
+        return None, N - 1
+    ks = np.zeros(N, np.int64)
+    bs = np.zeros(N, np.int64)
+    s = int(np.argmin(C))
+    ks[-1], bs[-1] = divmod(s, B)
+    total = float(C.flat[s])
+    for i in range(N - 1, 0, -1):
+        k, b = ks[i], bs[i]
+        if i in back_full:
+            ks[i - 1], bs[i - 1] = divmod(int(back_full[i][k, b]), B)
+        else:
+            d = shifts[back_d[i, k, b]]
+            ks[i - 1], bs[i - 1] = (k - d) % K, b
+    return Choice(ks, bs, total), -1
+
+
+def unwind(robot, q: np.ndarray, pass_index: np.ndarray) -> np.ndarray:
+    """Continuous joint values along the path for joints with more than one turn of range.
+
+    Unwraps along the path, then shifts each pass by whole turns (per joint) to stay inside the
+    limits, keeping the previous pass's turn where that fits.
+    """
+    lo, hi = robot.q_min_rad, robot.q_max_rad
+    long_ = (hi - lo) >= 2 * np.pi - 1e-9
+    out = q.copy()
+    if not long_.any():
+        return out
+    out[:, long_] = np.unwrap(q[:, long_], axis=0)
+    centre = 0.5 * (lo + hi)
+    starts = np.r_[0, np.flatnonzero(np.diff(pass_index)) + 1, len(q)]
+    prev_shift = None
+    for a, b in zip(starts[:-1], starts[1:]):
+        seg = out[a:b]
+        for j in np.flatnonzero(long_):
+            v = seg[:, j]
+            options = np.arange(-3, 4) * 2 * np.pi
+            fits = [(v + o).min() >= lo[j] and (v + o).max() <= hi[j] for o in options]
+            cand = [o for o, f in zip(options, fits) if f]
+            if not cand:
+                o = options[np.argmin([abs((v + o).mean() - centre[j]) for o in options])]
+            elif prev_shift is not None and any(abs(c - prev_shift[j]) < 1e-9 for c in cand):
+                o = prev_shift[j]
+            else:
+                o = min(cand, key=lambda c: abs((v + c).mean() - centre[j]))
+            seg[:, j] = v + o
+            if prev_shift is None:
+                prev_shift = np.zeros(len(lo))
+            prev_shift[j] = o
+        out[a:b] = seg
+    # re-express the shifts relative to unwrapped values so the next pass continues
+    return out
+
+
+def smooth_angles(cand: Candidates, choice: Choice, pass_index: np.ndarray, sigma_rows: float) -> np.ndarray:
+    """(N,) tool angles of the choice, unwrapped and Gaussian-smoothed inside each pass (rad)."""
+    from scipy.ndimage import gaussian_filter1d
+    g = cand.gammas[choice.k]
+    out = g.copy()
+    starts = np.r_[0, np.flatnonzero(np.diff(pass_index)) + 1, len(g)]
+    for a, b in zip(starts[:-1], starts[1:]):
+        seg = np.unwrap(g[a:b]) if cand.circular else g[a:b]
+        if b - a > 2 and sigma_rows > 0:
+            seg = gaussian_filter1d(seg, sigma_rows, mode="nearest")
+        out[a:b] = seg
+    return out
+
+
+def smooth_angles_raw(g: np.ndarray, pass_index: np.ndarray, sigma_rows: float) -> np.ndarray:
+    """Gaussian smoothing of continuous angles g (N,) inside each pass."""
+    from scipy.ndimage import gaussian_filter1d
+    out = g.copy()
+    if sigma_rows <= 0:
+        return out
+    starts = np.r_[0, np.flatnonzero(np.diff(pass_index)) + 1, len(g)]
+    for a, b in zip(starts[:-1], starts[1:]):
+        if b - a > 2:
+            out[a:b] = gaussian_filter1d(g[a:b], sigma_rows, mode="nearest")
+    return out
+
+
+def resolve(robot, cell, toolpath, T_base_scan, R_ref, gamma: np.ndarray, branch: np.ndarray):
+    """IK on the given branch at per-point tool angles: returns (q (N, J), node_cost (N,), reason (N,),
+    limit_joint (N,), T_flange (N, 4, 4))."""
+    T = flange_targets(toolpath, T_base_scan, cell.T_flange_tcp, R_ref, gamma, per_point=True)
+    q, ok = robot.ik_all(T.reshape(-1, 4, 4))
+    n = len(gamma)
+    idx = np.arange(n)
+    qb = q[idx, branch][:, None, None, :]
+    okb = ok[idx, branch][:, None, None]
+    c = evaluate(robot, cell, qb, okb, T, np.zeros(1), False)
+    return c.q[:, 0, 0], c.node_cost[:, 0, 0], c.reason[:, 0, 0], c.limit_joint[:, 0, 0], T[:, 0]

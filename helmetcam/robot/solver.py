@@ -1,0 +1,446 @@
+"""The robot stage: tool path (scan frame) + cell -> timed joint trajectory, or a clear refusal.
+
+Steps: placement (given, or searched: ``placement``), IK candidates for every point, tool angle and
+branch, the dynamic programme choosing one branch per pass and smooth tool angles
+(``feasibility``), collision checks (``collision``), approach/retract, TOPP-RA timing (``timing``).
+
+``JointTrajectory.config`` bit field (int16 per row), for post-processors:
+
+* bit0 (1): shoulder "back" -- the wrist centre lies behind axis 1 (negative x in the frame turned
+  by axis 1); for the UR: the second (-acos) solution of axis 1.
+* bit1 (2): elbow down -- the relative elbow angle beta = theta3 + atan2(a2, c3) is negative (the
+  wrist centre is below the line of the lower arm); for the UR: elbow joint negative.
+* bit2 (4): wrist flipped -- axis 5 negative in the controller convention.
+
+KUKA: S bit 0 = config bit0, S bit 1 = config bit1 (A3 < phi), S bit 2 = config bit2 (A5 < 0); T
+bits follow from the sign of each joint value.  ABB: cf1/cf4/cf6 are the quadrants of axes 1, 4
+and 6 (floor(q / 90 deg)), cfx = bit0 + 2 * bit1 + 4 * bit2 in ABB's own order (front/back,
+wrist relative to the lower arm, axis 5 sign).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InfeasibleError, InputError
+from ..progress import QUIET
+from ..types import CONTACT, JointTrajectory
+from . import feasibility as F
+
+DEG = np.pi / 180
+MAX_FAILURES = 50
+SMOOTHING_ROWS = (40.0, 20.0, 10.0, 4.0)   # Gaussian sigmas (rows) tried for the tool angle, strongest first
+
+
+@dataclass(frozen=True, eq=False)
+class RobotResult:
+    """trajectory: the timed JointTrajectory (one row per tool-path row); summary: dict with
+    "feasibility", "timing", "cell"; timing: the ``timing.Timing`` object (fine sampling; its
+    t_s starts at the approach row, so trajectory.t_s = timing.t_s[row_grid] - timing.t_s[row_grid[0]])."""
+
+    trajectory: JointTrajectory
+    summary: dict
+    timing: object = None
+    row_grid: np.ndarray = None     # (N,) index of each trajectory row in ``timing``'s grid
+
+
+@dataclass
+class JointPlan:
+    q: np.ndarray            # (N, J) rad
+    branch: np.ndarray       # (N,)
+    gamma: np.ndarray        # (N,) tool angle about the tool axis, rad (relative to the transported frame)
+    T_flange: np.ndarray     # (N, 4, 4)
+    cost: float
+
+
+def _failures_from_candidates(robot, cand: F.Candidates, toolpath, rows=None) -> list[dict]:
+    idx_in_pass = toolpath.index_in_pass()
+    feasible = np.isfinite(cand.node_cost).any(axis=(1, 2))
+    bad = np.flatnonzero(~feasible) if rows is None else rows
+    out = []
+    for i in bad[:MAX_FAILURES]:
+        codes = cand.reason[i].ravel()
+        codes = codes[codes > 0]
+        if len(codes) == 0:
+            continue
+        code = np.bincount(codes).argmax()
+        why = F.REASONS[int(code)]
+        if code == 2:
+            lj = cand.limit_joint[i].ravel()
+            lj = lj[lj >= 0]
+            if len(lj):
+                why += f" ({robot.joint_names[np.bincount(lj).argmax()]})"
+        out.append({"pass": int(toolpath.pass_index[i]), "index": int(idx_in_pass[i]), "row": int(i), "reason": why})
+    return out
+
+
+def _decimate(toolpath, step: int) -> np.ndarray:
+    """Rows kept for the dynamic programme: every ``step``-th row of each pass plus its ends and
+    every transition row."""
+    n = len(toolpath)
+    if step <= 1:
+        return np.arange(n)
+    ip = toolpath.index_in_pass()
+    pi = np.asarray(toolpath.pass_index)
+    last = np.r_[np.diff(pi) != 0, True]
+    keep = (ip % step == 0) | last | (np.asarray(toolpath.kind) != CONTACT)
+    return np.flatnonzero(keep)
+
+
+def _spread_angles(g_rows: np.ndarray, rows: np.ndarray, pass_index: np.ndarray, n: int, circular: bool) -> np.ndarray:
+    """Tool angles at all n rows from the angles at ``rows`` (linear in the unwrapped angle per pass)."""
+    out = np.empty(n)
+    pr = pass_index[rows]
+    for p in np.unique(pass_index):
+        m_rows = pr == p
+        r, g = rows[m_rows], g_rows[m_rows]
+        if circular:
+            g = np.unwrap(g)
+        idx = np.flatnonzero(pass_index == p)
+        out[idx] = np.interp(idx, r, g)
+    return out
+
+
+def _subpath(toolpath, rows):
+    from ..types import ToolPath
+    return ToolPath(toolpath.positions_m[rows], toolpath.normals[rows], toolpath.feeds[rows],
+                    toolpath.pass_index[rows], toolpath.kind[rows], toolpath.feed_mps)
+
+
+def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: float = 3.0,
+                R_ref=None, decimate: int | None = None) -> tuple[JointPlan | None, list[dict]]:
+    """IK + branch/angle choice over the whole path.  Returns (plan, failures); plan None when infeasible.
+
+    The dynamic programme runs on every ``decimate``-th row (auto: ~3000 rows); the chosen tool
+    angles are interpolated and smoothed (Gaussian, ``sigma_rows``) over all rows and the IK
+    re-solved on the chosen branch at every row; if a row then fails, the programme is re-run
+    on all rows.  ``forbid``: postures to avoid after collisions, {row: {(branch, gamma or None)}}
+    (gamma None: the whole branch at that row; else the tool angles within one step of gamma).
+    """
+    if R_ref is None:
+        R_ref = F.reference_rotations(toolpath)
+    n = len(toolpath)
+    pi_all = np.asarray(toolpath.pass_index)
+    if decimate is None:
+        decimate = max(1, n // 3000)
+    rows = _decimate(toolpath, decimate)
+    sub = _subpath(toolpath, rows)
+    from dataclasses import replace
+    dp_cell = cell if decimate == 1 else replace(   # a little stricter on the rows the DP sees
+        cell, joint_margin_rad=cell.joint_margin_rad + 2 * DEG,
+        wrist_singularity_rad=cell.wrist_singularity_rad + 2 * DEG,
+        elbow_singularity_rad=cell.elbow_singularity_rad + 2 * DEG)
+    contact = np.asarray(toolpath.kind) == CONTACT
+    src = contact if contact.any() else np.ones(n, bool)
+    part = F.PartProximity(toolpath.positions_m[src] @ T_base_scan[:3, :3].T + T_base_scan[:3, 3],
+                           toolpath.normals[src] @ T_base_scan[:3, :3].T)
+    cand = F.candidates(robot, sub, dp_cell, T_base_scan, R_ref=R_ref[rows], part=part)
+    pi = pi_all[rows]
+    sub_ip = sub.index_in_pass()
+    if not np.isfinite(cand.node_cost).any(axis=(1, 2)).all():
+        fails = _failures_from_candidates(robot, cand, sub)
+        ip = toolpath.index_in_pass()
+        for f in fails:                       # report rows of the full path
+            f["row"] = int(rows[f["row"]])
+            f["index"] = int(ip[f["row"]])
+        return None, fails
+    fb = None
+    if forbid:
+        fb = np.zeros(cand.node_cost.shape, bool)
+        K = len(cand.gammas)
+        for j, r in enumerate(rows):
+            for (b, gam) in forbid.get(int(r), ()):
+                if gam is None:
+                    fb[j, :, b] = True
+                    continue
+                d = np.abs(F._wrap(cand.gammas - gam))
+                fb[j, d <= 1.01 * (2 * np.pi / K if cand.circular else np.ptp(cand.gammas) / max(K - 1, 1)), b] = True
+    choice, fail = F.choose(robot, cand, pi, forbid=fb)
+    if choice is None:
+        i = min(max(fail, 0) + 1, len(rows) - 1)
+        r = int(rows[i])
+        return None, [{"pass": int(pi_all[r]), "index": int(toolpath.index_in_pass()[r]), "row": r,
+                       "reason": "no single IK branch and tool angle reach the whole pass (a flip or "
+                                 "collision-free posture is missing)"}]
+    branch = np.empty(n, np.int64)
+    for p in np.unique(pi_all):               # one branch per pass (constant by construction)
+        branch[pi_all == p] = choice.b[pi == p][0]
+    g_rows = F.smooth_angles(cand, choice, pi, 0.0)
+    g = _spread_angles(g_rows, rows, pi_all, n, cand.circular)
+    # per pass: the strongest smoothing of the tool angle that keeps every row feasible
+    q = reason = lj = Tf = g_s = None
+    pending = np.ones(n, bool)
+    for sig in SMOOTHING_ROWS + (0.0,):
+        g_try = F.smooth_angles_raw(g, pi_all, sig)
+        q_t, _, r_t, lj_t, Tf_t = F.resolve(robot, cell, toolpath, T_base_scan, R_ref, g_try, branch)
+        if q is None:
+            q, reason, lj, Tf, g_s = q_t, r_t, lj_t, Tf_t, g_try
+        for p in np.unique(pi_all[pending]):
+            m = pi_all == p
+            if not (r_t[m] > 0).any() or sig == 0.0:
+                q[m], reason[m], lj[m], Tf[m], g_s[m] = q_t[m], r_t[m], lj_t[m], Tf_t[m], g_try[m]
+                pending[m] = False
+        if not pending.any():
+            break
+    if (reason > 0).any():
+        if decimate > 1:
+            return plan_joints(robot, cell, toolpath, T_base_scan, forbid, sigma_rows, R_ref, decimate=1)
+        bad = np.flatnonzero(reason > 0)
+        ip = toolpath.index_in_pass()
+        return None, [{"pass": int(pi_all[i]), "index": int(ip[i]), "row": int(i),
+                       "reason": F.REASONS[int(reason[i])] + (f" ({robot.joint_names[lj[i]]})" if reason[i] == 2 else "")}
+                      for i in bad[:MAX_FAILURES]]
+    q = F.unwind(robot, q, pi_all)
+    return JointPlan(q=q, branch=branch, gamma=g_s, T_flange=Tf, cost=choice.cost), []
+
+
+def limit_failures(robot, cell, q, toolpath) -> list[dict]:
+    """Rows where a joint (after unwinding) is outside its limits minus the margin."""
+    m = cell.joint_margin_rad
+    bad = (q < robot.q_min_rad + m - 1e-9) | (q > robot.q_max_rad - m + 1e-9)
+    rows = np.flatnonzero(bad.any(axis=1))
+    ip = toolpath.index_in_pass()
+    return [{"pass": int(toolpath.pass_index[i]), "index": int(ip[i]), "row": int(i),
+             "reason": f"joint limit ({robot.joint_names[int(np.argmax(bad[i]))]} winds past its range)"}
+            for i in rows[:MAX_FAILURES]]
+
+
+def _approach_row(robot, cell, T_flange, q_ref, branch, lift_m, normal_base):
+    """Joint vector of the flange pose T_flange moved by lift_m along normal_base, on ``branch``."""
+    T = T_flange.copy()
+    T[:3, 3] = T[:3, 3] + lift_m * normal_base
+    qs, ok = robot.ik_all(T[None])
+    b = branch if qs.shape[1] > branch else 0
+    if not ok[0, b]:
+        return None
+    q = qs[0, b]
+    q = q_ref + F._wrap(q - q_ref)
+    lo, hi = robot.q_min_rad, robot.q_max_rad
+    if (q < lo).any() or (q > hi).any():
+        return None
+    return q
+
+
+def cartesian_points(robot, T_flange_tcp, T_flange, q, branch, seg, f) -> np.ndarray:
+    """Joint vectors at fractions f (M,) of the TCP-pose segments seg (M,) (segment i runs from
+    row i to i+1; straight TCP line, rotation slerped), on the branch of the segment start,
+    nearest to the joint-space interpolation of its ends (which is used where the IK fails)."""
+    from scipy.spatial.transform import Rotation
+    if len(seg) == 0:
+        return np.zeros((0, q.shape[1]))
+    Ta = T_flange[seg] @ T_flange_tcp
+    Tb = T_flange[seg + 1] @ T_flange_tcp
+    rel = Rotation.from_matrix(np.swapaxes(Ta[:, :3, :3], 1, 2) @ Tb[:, :3, :3]).as_rotvec()
+    Tm = np.zeros_like(Ta)
+    Tm[:, :3, :3] = Ta[:, :3, :3] @ Rotation.from_rotvec(f[:, None] * rel).as_matrix()
+    Tm[:, :3, 3] = (1 - f)[:, None] * Ta[:, :3, 3] + f[:, None] * Tb[:, :3, 3]
+    Tm[:, 3, 3] = 1
+    Tf = Tm @ np.linalg.inv(T_flange_tcp)
+    qs, ok = robot.ik_all(Tf)
+    b = np.minimum(branch[seg], qs.shape[1] - 1)
+    qm = qs[np.arange(len(seg)), b]
+    ref = (1 - f)[:, None] * q[seg] + f[:, None] * q[seg + 1]
+    qm = ref + F._wrap(qm - ref)
+    bad = ~ok[np.arange(len(seg)), b] | (np.abs(qm - ref).max(axis=1) > 0.2)
+    qm[bad] = ref[bad]
+    return qm
+
+
+def segment_subdivisions(T_flange, T_flange_tcp, mask, min_n: int = 4, max_n: int = 24,
+                         step_rad: float = 2 * DEG, step_m: float = 0.0005) -> np.ndarray:
+    """(N-1,) number of spline pieces per segment: ``mask`` segments get enough Cartesian points
+    for at most ``step_rad`` of tool rotation and ``step_m`` of TCP travel between them."""
+    from scipy.spatial.transform import Rotation
+    n = np.ones(len(T_flange) - 1, int)
+    i = np.flatnonzero(mask)
+    if len(i):
+        Ta = T_flange[i] @ T_flange_tcp
+        Tb = T_flange[i + 1] @ T_flange_tcp
+        ang = np.linalg.norm(Rotation.from_matrix(np.swapaxes(Ta[:, :3, :3], 1, 2) @ Tb[:, :3, :3]).as_rotvec(), axis=1)
+        d = np.linalg.norm(Tb[:, :3, 3] - Ta[:, :3, 3], axis=1)
+        n[i] = np.clip(np.ceil(np.maximum(ang / step_rad, d / step_m)), min_n, max_n).astype(int)
+    return n
+
+
+def solve(toolpath, cell, progress=None) -> RobotResult:
+    """Joint trajectory for ``toolpath`` (scan frame, metres) in ``cell``.
+
+    Raises InfeasibleError (with failures [{"pass", "index", "row", "reason"}]) when the path
+    cannot be run, InputError for an empty or malformed tool path.
+    """
+    from . import collision as CO
+    from . import placement as PL
+    from . import timing as TM
+    progress = progress or QUIET
+    robot = cell.robot
+    if len(toolpath) == 0:
+        raise InputError("the tool path is empty; plan a path with at least one pass first")
+    if not np.isfinite(toolpath.positions_m).all() or not np.isfinite(toolpath.normals).all():
+        raise InputError("the tool path has NaN/inf values; plan it again")
+    feed = float(cell.feed_mps or toolpath.feed_mps)
+    t_start = time.perf_counter()
+    placement_info = {"automatic": False}
+    R_ref = F.reference_rotations(toolpath)
+    if cell.T_base_scan is None:
+        with progress.stage("robot.placement"):
+            ranked = PL.auto_place(robot, cell, toolpath, R_ref, progress)
+        first_error = None
+        for T_base_scan, info in ranked[:3]:
+            try:
+                res = _solve_at(toolpath, cell.with_placement(T_base_scan), progress, R_ref, feed, info)
+            except InfeasibleError as exc:
+                first_error = first_error or exc
+                continue
+            res.summary["timing"]["solve_s"] = time.perf_counter() - t_start
+            return res
+        raise first_error
+    res = _solve_at(toolpath, cell, progress, R_ref, feed, placement_info)
+    res.summary["timing"]["solve_s"] = time.perf_counter() - t_start
+    return res
+
+
+def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info) -> RobotResult:
+    """Solve with the placement of ``cell`` (T_base_scan set)."""
+    from . import collision as CO
+    from . import timing as TM
+    robot = cell.robot
+    T_base_scan = np.asarray(cell.T_base_scan, np.float64)
+    contact = np.asarray(toolpath.kind) == CONTACT
+    P_base = toolpath.positions_m @ T_base_scan[:3, :3].T + T_base_scan[:3, 3]
+    N_base = toolpath.normals @ T_base_scan[:3, :3].T
+    table_z = cell.table_top_z_m if cell.table_top_z_m is not None else \
+        float(P_base[contact].min(axis=0)[2] if contact.any() else P_base[:, 2].min()) - cell.table_clearance_m
+    with progress.stage("robot.ik"):
+        plan, failures = plan_joints(robot, cell, toolpath, T_base_scan, R_ref=R_ref)
+    if plan is not None:
+        failures = limit_failures(robot, cell, plan.q, toolpath)
+    scene = None
+    if plan is not None and not failures:
+        with progress.stage("robot.collision"):
+            scene = CO.build_scene(robot, cell, P_base[contact] if contact.any() else P_base, table_z)
+            forbid: dict = {}
+            for attempt in range(3):
+                qc, rows = CO.rows_to_check(plan.q)
+                hits = CO.check(scene, qc)
+                if not hits:
+                    break
+                hit_rows = np.unique(rows[[h[0] for h in hits]])
+                ip = toolpath.index_in_pass()
+                why = {int(rows[h[0]]): h[1] for h in hits}
+                coll_failures = [{"pass": int(toolpath.pass_index[i]), "index": int(ip[i]), "row": int(i),
+                                  "reason": why[int(i)]} for i in hit_rows[:MAX_FAILURES]]
+                if attempt == 2:
+                    failures = coll_failures
+                    break
+                # forbid the colliding postures (branch, tool angles near the one used) around
+                # the hits; on the last try the whole branch on those passes
+                for i in hit_rows:
+                    lo_r, hi_r = max(0, i - 6), min(len(toolpath), i + 7)
+                    for j in range(lo_r, hi_r):
+                        if toolpath.pass_index[j] != toolpath.pass_index[i]:
+                            continue
+                        key = (int(plan.branch[j]), None if attempt == 1 else float(plan.gamma[j]))
+                        forbid.setdefault(int(j), set()).add(key)
+                plan2, f2 = plan_joints(robot, cell, toolpath, T_base_scan, forbid=forbid, R_ref=R_ref)
+                if plan2 is None:
+                    failures = coll_failures
+                    break
+                plan = plan2
+    if plan is None or failures:
+        first = failures[:3]
+        desc = "; ".join(f"pass {f['pass']} point {f['index']}: {f['reason']}" for f in first)
+        more = f" (+{len(failures) - 3} more)" if len(failures) > 3 else ""
+        where = "automatic placement" if placement_info.get("automatic") else "the given placement"
+        raise InfeasibleError(f"path not feasible on {robot.name} with {where}: {desc}{more}; "
+                              "move the part (cell [placement]) or change the tool/robot", failures)
+    # --- approach and retract rows (timed, not part of the output rows)
+    q = plan.q
+    qa = _approach_row(robot, cell, plan.T_flange[0], q[0], int(plan.branch[0]), cell.approach_m, N_base[0]) \
+        if cell.approach_m > 0 else None
+    qr = _approach_row(robot, cell, plan.T_flange[-1], q[-1], int(plan.branch[-1]), cell.retract_m, N_base[-1]) \
+        if cell.retract_m > 0 else None
+    q_all = np.vstack([x for x in (qa[None] if qa is not None else None, q, qr[None] if qr is not None else None)
+                       if x is not None])
+    off = 1 if qa is not None else 0
+    v = np.where(contact, feed, cell.transition_speed_mps)
+    v_all = np.r_[[cell.transition_speed_mps] * off, v, [cell.transition_speed_mps] * (1 if qr is not None else 0)]
+    kind_all = np.r_[[1] * off, toolpath.kind, [1] * (1 if qr is not None else 0)]
+    with progress.stage("robot.timing"):
+        n_all = len(q_all)
+        T_all = robot.fk(q_all)
+        branch_all = np.r_[[plan.branch[0]] * off, plan.branch, [plan.branch[-1]] * (1 if qr is not None else 0)]
+        pass_all = np.r_[[toolpath.pass_index[0]] * off, toolpath.pass_index,
+                         [toolpath.pass_index[-1]] * (1 if qr is not None else 0)]
+        seg_contact = (kind_all[:-1] == 0) & (kind_all[1:] == 0) & (np.diff(pass_all) == 0)
+        # waypoints: rows, with Cartesian points inside contact segments so that the joint
+        # spline follows the straight TCP line (the TOPP-RA grid stays at the rows)
+        n_seg = segment_subdivisions(T_all, cell.T_flange_tcp, seg_contact)
+        seg_i = np.repeat(np.arange(n_all - 1), n_seg - 1)
+        f = np.concatenate([np.arange(1, k) / k for k in n_seg]) if len(n_seg) else np.zeros(0)
+        q_in = cartesian_points(robot, cell.T_flange_tcp, T_all, q_all, branch_all, seg_i, f)
+        keys = np.r_[np.arange(n_all, dtype=float), seg_i + f]
+        order = np.argsort(keys, kind="stable")
+        n_in = len(seg_i)
+        is_row = np.r_[np.ones(n_all, bool), np.zeros(n_in, bool)][order]
+        q_way = np.vstack([q_all, q_in])[order]
+        v_way = np.r_[v_all, np.full(n_in, feed)][order]
+        k_way = np.r_[kind_all, np.zeros(n_in, int)][order]
+        chord = np.linalg.norm(np.diff(TM.tcp_positions(robot, q_way, cell.T_flange_tcp), axis=0), axis=1)
+        dense = (k_way[:-1] != 0) | (k_way[1:] != 0) | (0.05 * np.abs(np.diff(q_way, axis=0)).max(axis=1) > 2 * chord)
+        timing = TM.time_path(robot, q_way, cell.T_flange_tcp, v_way, dense=dense, is_grid=is_row)
+    rows = timing.rows[off:off + len(q)]
+    t_rows = timing.t_s[rows] - timing.t_s[rows[0]]
+    speed = timing.tcp_speed_mps[off:off + len(q)]
+    config = robot.config_bits(q)
+    traj = JointTrajectory(t_s=t_rows, q_rad=q, pass_index=toolpath.pass_index, kind=toolpath.kind,
+                           joint_names=robot.joint_names, robot=robot.name, tcp_speed_mps=speed, config=config,
+                           T_base_scan=T_base_scan, T_flange_tcp=cell.T_flange_tcp)
+    summary = {"feasibility": feasibility_summary(robot, cell, toolpath, plan, config, scene),
+               "timing": timing_summary(robot, timing, toolpath, speed, t_rows, feed, off),
+               "cell": dict(cell.summary(), T_base_scan=T_base_scan.tolist(), feed_mps=feed,
+                            table_top_z_m=table_z, placement=placement_info)}
+    progress.say(f"robot {robot.name}: feasible, {toolpath.n_passes} passes, cycle {timing.duration_s:.1f} s "
+                 f"(grinding at {feed * 1000:.0f} mm/s)")
+    return RobotResult(trajectory=traj, summary=summary, timing=timing, row_grid=rows)
+
+
+def feasibility_summary(robot, cell, toolpath, plan: JointPlan, config, scene) -> dict:
+    q = plan.q
+    pi = np.asarray(toolpath.pass_index)
+    changes = int(sum(len(np.unique(config[pi == p])) > 1 for p in np.unique(pi)))
+    br_changes = int(sum(len(np.unique(plan.branch[pi == p])) > 1 for p in np.unique(pi)))
+    margin = np.minimum(q - robot.q_min_rad, robot.q_max_rad - q).min(axis=0)
+    sing = robot.singularity_measures(q)
+    return {"feasible": True, "n_points": int(len(q)), "n_contact": int(toolpath.is_contact.sum()),
+            "n_passes": int(toolpath.n_passes), "failures": [],
+            "branch_changes_inside_passes": br_changes, "config_changes_inside_passes": changes,
+            "configs": {int(k): int(v) for k, v in zip(*np.unique(config, return_counts=True))},
+            "min_joint_margin_deg": dict(zip(robot.joint_names, np.round(np.rad2deg(margin), 2).tolist())),
+            "min_wrist_singularity_deg": float(np.rad2deg(np.arcsin(np.clip(sing[:, 0].min(), 0, 1)))),
+            "min_elbow_singularity_deg": float(np.rad2deg(np.arcsin(np.clip(sing[:, 1].min(), 0, 1)))),
+            "min_shoulder_distance_m": float(sing[:, 2].min()),
+            "tool_angle_deg": {"min": float(np.rad2deg(plan.gamma.min())), "max": float(np.rad2deg(plan.gamma.max()))},
+            "collision_checked": scene is not None, "collision_margin_m": cell.collision_margin_m,
+            "checks": ["reach", "joint limits", "wrist/elbow/shoulder singularity", "collision part/table",
+                       "one branch per pass"]}
+
+
+def timing_summary(robot, timing, toolpath, speed, t_rows, feed, off) -> dict:
+    contact = toolpath.is_contact
+    sp = speed[contact]
+    qs = timing.path(timing.s, 1)
+    qss = timing.path(timing.s, 2)
+    vel = np.abs(qs * timing.sd[:, None]) / robot.qd_max_rad_s
+    acc = np.abs(qss * (timing.sd ** 2)[:, None] + qs * timing.sdd[:, None]) / robot.qdd_max_rad_s2
+    dt = np.diff(t_rows)
+    both = contact[1:] & contact[:-1] & (np.diff(toolpath.pass_index) == 0)
+    return {"cycle_time_s": timing.duration_s, "path_time_s": float(t_rows[-1]),
+            "grinding_time_s": float(dt[both].sum()), "feed_mps": feed,
+            "tcp_speed_contact_mps": {"min": float(sp.min()) if len(sp) else 0.0,
+                                      "max": float(sp.max()) if len(sp) else 0.0,
+                                      "mean": float(sp.mean()) if len(sp) else 0.0},
+            "max_velocity_ratio_grid": float(vel.max()), "max_acceleration_ratio_grid": float(acc.max()),
+            "n_grid": int(len(timing.s)), "compute_s": timing.compute_s, "solver": "toppra seidel"}

@@ -1,0 +1,161 @@
+"""ABB RAPID (IRC5, RobotWare 6): a MODULE per program, long paths split into called modules.
+
+Conventions:
+
+* ``PERS tooldata`` (robhold TRUE, flange -> TCP, mass > 0) and ``PERS wobjdata`` (uframe = robot
+  base -> scan frame, relative to the world frame, which is the base frame in the default
+  single-robot configuration); robtargets are written in the work object, mm, normalised quaternions
+  [q1..q4] = [w, x, y, z];
+* confdata ``[cf1, cf4, cf6, cfx]``: cf1/cf4/cf6 the quadrants ``floor(q / 90 deg)`` of axes 1, 4, 6;
+  cfx = 4 * (wrist centre behind axis 1) + 2 * (wrist centre behind the lower arm, elbow down)
+  + (axis 5 negative), from the configuration bits the robot stage chose;
+* unused external axes 9E9; ``speeddata`` per segment from the timing (v_tcp mm/s) and ``zonedata``
+  from the non-overlapping blend radius;
+* ``MoveAbsJ`` to the start, then one ``MoveL`` per path point; identifiers <= 32 characters.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, fmt, quat_wxyz
+
+EAX = "[9E9,9E9,9E9,9E9,9E9,9E9]"
+TOOL = "tHelmetcam"
+WOBJ = "wHelmetcam"
+
+
+def confdata(q_deg: np.ndarray, config: np.ndarray) -> np.ndarray:
+    """(N, 4) int [cf1, cf4, cf6, cfx] from controller joint degrees (N, 6) and configuration bits (N,)."""
+    q = np.atleast_2d(q_deg)
+    c = np.asarray(config, np.int64)
+    quad = np.floor(q[:, [0, 3, 5]] / 90.0 + 1e-12).astype(int)
+    cfx = 4 * ((c & CFG_SHOULDER_BACK) != 0) + 2 * ((c & CFG_ELBOW_DOWN) != 0) + ((c & CFG_WRIST_FLIP) != 0)
+    return np.column_stack([quad, cfx]).astype(int)
+
+
+def pose_text(p_mm, q_wxyz) -> str:
+    return (f"[[{fmt(p_mm[0], 4)},{fmt(p_mm[1], 4)},{fmt(p_mm[2], 4)}],"
+            f"[{','.join(fmt(v, 9) for v in q_wxyz)}]]")
+
+
+def _num_name(prefix: str, text: str) -> str:
+    return prefix + text.replace(".", "_").replace("-", "m")
+
+
+class AbbRapidPost(PostProcessor):
+    name = "abb_rapid"
+    controller = "ABB IRC5 (RobotWare 6)"
+    file_types = (".mod",)
+    length_unit_m = 1e-3
+    speed_unit_mps = 1e-3          # speeddata v_tcp in mm/s
+    max_identifier = 32
+    n_joints = 6
+    controller_keywords = ("ABB",)
+    name_reserve = 4               # "_run" of the routine in a part module
+    max_points_per_file = 3000     # robtargets per module
+    blend_quantum = 0.01
+
+    def orientations(self, R):
+        return quat_wxyz(R)
+
+    def prepare(self, job):
+        prep = super().prepare(job)
+        prep.extra["conf"] = confdata(prep.q, job.config)
+        return prep
+
+    # ------------------------------------------------------------------ hooks
+    def program_start(self, main, prep):
+        job = prep.job
+        return [f"! helmetcam: {len(job)} points, robot {job.robot}, feed {job.feed_mps * 1e3:.1f} mm/s",
+                "ConfL \\On;"]
+
+    def program_end(self, main, prep):
+        return ["! helmetcam: end of path"]
+
+    def tool(self, main, prep):
+        job = prep.job
+        T = job.T_flange_tcp
+        mass = max(job.tool_mass_kg, 0.001)   # RAPID refuses a robot-held tool without mass
+        cog = job.tool_cog_m / self.length_unit_m
+        main.decls.append(
+            f"PERS tooldata {TOOL} := [TRUE,{pose_text(T[:3, 3] / self.length_unit_m, quat_wxyz(T[None, :3, :3])[0])},"
+            f"[{fmt(mass, 3)},[{fmt(cog[0], 3)},{fmt(cog[1], 3)},{fmt(cog[2], 3)}],[1,0,0,0],0,0,0]];")
+        return []
+
+    def frame(self, main, prep):
+        T = prep.job.T_base_scan
+        uframe = pose_text(T[:3, 3] / self.length_unit_m, quat_wxyz(T[None, :3, :3])[0])
+        main.decls.append(f"PERS wobjdata {WOBJ} := [FALSE,TRUE,\"\",{uframe},[[0,0,0],[1,0,0,0]]];")
+        return []
+
+    def speed(self, part, prep, i):
+        v = fmt(prep.speed[i], 1)
+        name = _num_name("vh", v)
+        seen = part.state.setdefault("speeds", set())
+        if name not in seen:
+            seen.add(name)
+            part.decls.append(f"LOCAL CONST speeddata {name} := [{v},500,5000,1000];")
+        part.state["vel"] = name
+        return []
+
+    def blending(self, part, prep, i):
+        if prep.blend[i] <= 0:
+            part.state["zone"] = "fine"
+            return []
+        r = fmt(prep.blend[i], 2)
+        name = _num_name("zh", r)
+        seen = part.state.setdefault("zones", set())
+        if name not in seen:
+            seen.add(name)
+            rz = fmt(0.1 * prep.blend[i], 3)
+            part.decls.append(f"LOCAL CONST zonedata {name} := [FALSE,{r},{r},{r},{rz},{r},{rz}];")
+        part.state["zone"] = name
+        return []
+
+    def joint_move(self, part, prep, i):
+        q = ",".join(fmt(a, 5) for a in prep.q[i])
+        part.decls.append(f"LOCAL CONST jointtarget jStart := [[{q}],{EAX}];")
+        return [f"MoveAbsJ jStart\\NoEOffs, v100, fine, {TOOL}\\WObj:={WOBJ};"]
+
+    def linear_move(self, part, prep, i):
+        cf = prep.extra["conf"][i]
+        part.decls.append(f"LOCAL CONST robtarget p{i} := {pose_text(prep.pos[i], prep.ori[i])[:-1]},"
+                          f"[{cf[0]},{cf[1]},{cf[2]},{cf[3]}],{EAX}];")
+        return [f"MoveL p{i}, {part.state['vel']}, {part.state['zone']}, {TOOL}\\WObj:={WOBJ};"]
+
+    def comment(self, text):
+        return [f"! {text}"]
+
+    def call(self, main, part):
+        return [f"{part.name}_run;"]
+
+    def files(self, part, prep, is_main):
+        proc = "main" if is_main else f"{part.name}_run"
+        decls = "\n".join("  " + d for d in part.decls)
+        body = "\n".join("    " + ln for ln in part.body)
+        head = "" if is_main else f"  ! part {part.index} of program {prep.job.program_name}\n"
+        text = f"MODULE {part.name}\n{head}{decls}\n\n  PROC {proc}()\n{body}\n  ENDPROC\nENDMODULE\n"
+        return {f"{part.name}.mod": text}
+
+    def main_file(self, main):
+        return f"{main.name}.mod"
+
+    def status_problems(self, status, q_rad, config):
+        """cf1/cf4/cf6 against the joint quadrants, cfx bit0 against A5's sign, the rest against the configuration."""
+        q = np.degrees(q_rad)
+        cf = list(status.get("conf", []))
+        want = confdata(q, [config])[0]
+        out = []
+        quad = [int(np.floor(q[j] / 90.0 + 1e-12)) for j in (0, 3, 5)]
+        if cf[:3] != quad:
+            out.append(f"cf1/cf4/cf6 {cf[:3]} but the joints are in quadrants {quad}")
+        if len(cf) < 4 or (abs(q[4]) > 1e-6 and (cf[3] & 1) != int(q[4] < 0)):
+            out.append(f"cfx {cf[3:]} disagrees with axis 5 = {q[4]:.3f} deg")
+        elif cf[3] != want[3]:
+            out.append(f"cfx {cf[3]} but the configuration {config} gives {want[3]}")
+        return out
+
+    def read(self, files, main):
+        from .readers import read_rapid
+        return read_rapid(files, main)

@@ -1,0 +1,154 @@
+"""KUKA KRL (KR C4, KSS 8.x): a .src/.dat pair per program, long paths split into called modules.
+
+Conventions (as in real KRL programs, e.g. shared/reference/krl):
+
+* ``DEF name( )`` in ``name.src`` and ``DEFDAT name`` in ``name.dat``; identifiers <= 24 characters;
+* the BAS initialisation fold (``BAS (#INITMOV,0 )``) at the start of the main program;
+* ``$TOOL`` (flange -> TCP) and ``$BASE`` (robot base -> scan frame) from the cell as
+  ``{X, Y, Z, A, B, C}`` in mm and degrees, A-B-C the intrinsic Z-Y'-X'' Euler angles;
+  the targets are written in ``$BASE`` (the scan frame).  ``$BASE`` is relative to ``$WORLD``, which
+  is the robot base ``$ROBROOT`` on a floor-mounted robot with the default $ROBROOT; a robot mounted
+  otherwise needs the cell's T_base_scan composed with its $ROBROOT;
+* the first motion a PTP to an ``E6AXIS`` with all axis values, then one ``LIN`` per path point to an
+  ``E6POS`` declared in the .dat, with ``$VEL.CP`` (m/s) from the timing and ``$APO.CDIS`` (mm)
+  blending (``C_DIS``);
+* S and T of every target from the joint configuration actually chosen:
+  T bit j = 1 when axis j+1 < 0 deg; S bit0 = wrist centre behind axis 1 (overhead area),
+  S bit1 = 1 when A3 >= phi (elbow up, i.e. *not* ``CFG_ELBOW_DOWN``), S bit2 = A5 <= 0 (wrist flipped).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, euler_zyx_deg, fmt
+
+HEADER = "&ACCESS RVP\n&REL 1\n&PARAM TEMPLATE = C:\\KRC\\Roboter\\Template\\vorgabe\n&PARAM EDITMASK = *\n"
+EXT_DECLS = """;FOLD EXTERNAL DECLARATIONS;%{PE}%MKUKATPBASIS,%CEXT,%VCOMMON,%P
+;FOLD BASISTECH EXT;%{PE}%MKUKATPBASIS,%CEXT,%VEXT,%P
+EXT  BAS (BAS_COMMAND  :IN,REAL  :IN )
+DECL INT SUCCESS
+;ENDFOLD (BASISTECH EXT)
+;ENDFOLD (EXTERNAL DECLARATIONS)"""
+BAS_INI = """;FOLD INI;%{PE}
+  ;FOLD BASISTECH INI
+    GLOBAL INTERRUPT DECL 3 WHEN $STOPMESS==TRUE DO IR_STOPM ( )
+    INTERRUPT ON 3
+    BAS (#INITMOV,0 )
+  ;ENDFOLD (BASISTECH INI)
+;ENDFOLD (INI)"""
+EXT_ZERO = ",".join(f"E{k} 0.0" for k in range(1, 7))
+
+
+def status_turn(q_deg: np.ndarray, config: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """KUKA Status and Turn per point: q_deg (N, 6) controller degrees, config (N,) bits -> (S, T) int arrays."""
+    q = np.atleast_2d(q_deg)
+    c = np.asarray(config, np.int64)
+    T = ((q[:, :6] < 0) * (1 << np.arange(q[:, :6].shape[1]))).sum(axis=1)
+    S = ((c & CFG_SHOULDER_BACK) != 0) * 1 + ((c & CFG_ELBOW_DOWN) == 0) * 2 + ((c & CFG_WRIST_FLIP) != 0) * 4
+    return S.astype(int), T.astype(int)
+
+
+def frame_text(x_mm, abc_deg, d: int = 4) -> str:
+    """A KRL FRAME aggregate ``{X .., Y .., Z .., A .., B .., C ..}``."""
+    return ("{" + f"X {fmt(x_mm[0], d)},Y {fmt(x_mm[1], d)},Z {fmt(x_mm[2], d)},"
+            f"A {fmt(abc_deg[0], 5)},B {fmt(abc_deg[1], 5)},C {fmt(abc_deg[2], 5)}" + "}")
+
+
+class KukaKrlPost(PostProcessor):
+    name = "kuka_krl"
+    controller = "KUKA KR C4 (KSS 8.x)"
+    file_types = (".src", ".dat")
+    length_unit_m = 1e-3
+    speed_unit_mps = 1.0          # $VEL.CP is in m/s
+    max_identifier = 24
+    n_joints = 6
+    controller_keywords = ("KUKA",)
+    max_points_per_file = 2000    # E6POS declarations per .dat (kept small: the pendant loads big .dat files slowly)
+    ptp_velocity_pct = 20.0
+
+    def orientations(self, R):
+        return euler_zyx_deg(R)
+
+    def prepare(self, job):
+        prep = super().prepare(job)
+        S, T = status_turn(prep.q, job.config)
+        prep.extra["status"] = (S, T)
+        return prep
+
+    # ------------------------------------------------------------------ hooks
+    def program_start(self, main, prep):
+        job = prep.job
+        return [BAS_INI, f";helmetcam: {len(job)} points, robot {job.robot}, feed {job.feed_mps * 1e3:.1f} mm/s",
+                "$ADVANCE = 3", "$ORI_TYPE = #VAR"]
+
+    def program_end(self, main, prep):
+        return [";helmetcam: end of path"]
+
+    def tool(self, main, prep):
+        job = prep.job
+        T = job.T_flange_tcp
+        cog = job.tool_cog_m / self.length_unit_m
+        return [f"$TOOL = {frame_text(T[:3, 3] / self.length_unit_m, euler_zyx_deg(T[None, :3, :3])[0])}",
+                f"$LOAD.M = {fmt(job.tool_mass_kg, 3)}",
+                f"$LOAD.CM = {frame_text(cog, (0.0, 0.0, 0.0))}"]
+
+    def frame(self, main, prep):
+        T = prep.job.T_base_scan
+        return [f"$BASE = {frame_text(T[:3, 3] / self.length_unit_m, euler_zyx_deg(T[None, :3, :3])[0])}"]
+
+    def speed(self, part, prep, i):
+        v = fmt(prep.speed[i], 4)
+        return [f"$VEL.CP = {v}"] if self.changed(part, "vel", v) else []
+
+    def blending(self, part, prep, i):
+        r = fmt(prep.blend[i], 2)
+        return [f"$APO.CDIS = {r}"] if prep.blend[i] > 0 and self.changed(part, "apo", r) else []
+
+    def joint_move(self, part, prep, i):
+        axes = ",".join(f"A{j + 1} {fmt(a, 5)}" for j, a in enumerate(prep.q[i]))
+        part.decls.append(f"DECL E6AXIS XSTART={{{axes},{EXT_ZERO}}}")
+        return [f"BAS (#VEL_PTP,{self.ptp_velocity_pct:g} )", f"BAS (#ACC_PTP,{self.ptp_velocity_pct:g} )",
+                "PTP XSTART"]
+
+    def linear_move(self, part, prep, i):
+        S, T = prep.extra["status"]
+        p, abc = prep.pos[i], prep.ori[i]
+        part.decls.append(
+            f"DECL E6POS XP{i}={{X {fmt(p[0], 4)},Y {fmt(p[1], 4)},Z {fmt(p[2], 4)},A {fmt(abc[0], 5)},"
+            f"B {fmt(abc[1], 5)},C {fmt(abc[2], 5)},S {S[i]},T {T[i]},{EXT_ZERO}}}")
+        return [f"LIN XP{i} C_DIS" if prep.blend[i] > 0 else f"LIN XP{i}"]
+
+    def comment(self, text):
+        return [f";{text}"]
+
+    def call(self, main, part):
+        return [f"{part.name}( )"]
+
+    def files(self, part, prep, is_main):
+        body = "\n".join(("  " + ln if not ln.startswith(";FOLD") and "\n" not in ln else ln) for ln in part.body)
+        src = f"{HEADER}DEF {part.name}( )\n{body}\nEND\n"
+        decls = "\n".join(part.decls)
+        dat = f"{HEADER}DEFDAT {part.name}\n{EXT_DECLS}\n{decls}\nENDDAT\n"
+        return {f"{part.name}.src": src, f"{part.name}.dat": dat}
+
+    def main_file(self, main):
+        return f"{main.name}.src"
+
+    def status_problems(self, status, q_rad, config):
+        """T against the joint signs, S bit2 against the sign of A5, S bits 0-1 against the configuration."""
+        q = np.degrees(q_rad)
+        S, T = status_turn(q, [config])
+        out = []
+        if status.get("T") != T[0]:
+            out.append(f"T {status.get('T')} but the joint signs give {T[0]}")
+        wrist = (status.get("S", 0) >> 2) & 1
+        if abs(q[4]) > 1e-6 and wrist != int(q[4] < 0):
+            out.append(f"S {status.get('S')}: wrist bit disagrees with A5 = {q[4]:.3f} deg")
+        if (status.get("S", 0) & 3) != (S[0] & 3):
+            out.append(f"S {status.get('S')} but the configuration {config} gives {S[0]}")
+        return out
+
+    def read(self, files, main):
+        from .readers import read_krl
+        return read_krl(files, main)

@@ -1,0 +1,144 @@
+"""Universal Robots URScript (e-Series): ``def name(): ... end`` plus the call, in one .script file.
+
+Conventions:
+
+* ``set_tcp(p[...])`` (flange -> TCP) and ``set_payload(mass, cog)``;
+* ``movej([...])`` to the start in joint space (rad), then one ``movep`` per contact point and one
+  ``movel`` per transition point, ``v`` from the timing (m/s) and blend radii ``r`` that never
+  overlap (``r <= half the shorter neighbouring segment``);
+* poses ``p[x, y, z, rx, ry, rz]`` in metres with rotation vectors from a robust rotation logarithm
+  (exact at 180 degrees, the common tool-pointing-down case), in the *controller's* base frame,
+  which is ROS ``base_link`` rotated 180 degrees about Z;
+* optionally (``UrServojPost``, name ``ur_servoj``) a servoj stream at the controller's 500 Hz that
+  follows the timed joint trajectory exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import PostProcessor, fmt, rotvec
+
+# UR controller base frame <- ROS base_link: a half turn about Z.
+T_URBASE_BASELINK = np.diag([-1.0, -1.0, 1.0, 1.0])
+
+
+def pose_text(p_m, rv) -> str:
+    return "p[" + ",".join(fmt(v, 7) for v in (*p_m, *rv)) + "]"
+
+
+class UrScriptPost(PostProcessor):
+    name = "ur_script"
+    controller = "Universal Robots e-Series (PolyScope 5)"
+    file_types = (".script",)
+    length_unit_m = 1.0
+    speed_unit_mps = 1.0
+    angle_unit = "rad"
+    blend_quantum = 1e-5           # 0.01 mm
+    max_identifier = 63
+    n_joints = 6
+    controller_keywords = ("UR ", "Universal Robots")
+    max_points_per_file = None     # one script; the controller compiles it whole
+    tool_acc_mps2 = 1.2
+    joint_speed_rps = 0.5
+    joint_acc_rps2 = 1.0
+    T_controller_model = np.eye(4)   # controller base <- the robot model's base frame (see model_to_controller)
+
+    def model_to_controller(self, job) -> np.ndarray:
+        """(4, 4) controller base <- the base frame of the job's poses.
+
+        helmetcam's UR models use the controller base (robot.toml ``base_frame = "base"``), so this is
+        the identity; a model rooted at ROS ``base_link`` gets the half turn about Z.
+        """
+        try:
+            from helmetcam.robot.models import load_robot
+            base = load_robot(job.robot).base_frame
+        except Exception:  # noqa: BLE001 - no model: the poses are taken as controller-base poses
+            return self.T_controller_model
+        return T_URBASE_BASELINK if base == "base_link" else self.T_controller_model
+
+    def prepare(self, job):
+        self._T_ctrl = self.model_to_controller(job)
+        return super().prepare(job)
+
+    def target_poses(self, job):
+        return self._T_ctrl @ job.T_base_tcp
+
+    def orientations(self, R):
+        return rotvec(R)
+
+    # ------------------------------------------------------------------ hooks
+    def program_start(self, main, prep):
+        job = prep.job
+        return [f"# helmetcam: {len(job)} points, robot {job.robot}, feed {job.feed_mps * 1e3:.1f} mm/s",
+                "# poses in the controller base frame (ROS base_link turned 180 deg about Z), m and rad"]
+
+    def program_end(self, main, prep):
+        return ["# helmetcam: end of path"]
+
+    def tool(self, main, prep):
+        job = prep.job
+        T = job.T_flange_tcp
+        cog = job.tool_cog_m
+        return [f"set_tcp({pose_text(T[:3, 3], rotvec(T[None, :3, :3])[0])})",
+                f"set_payload({fmt(job.tool_mass_kg, 3)}, [{fmt(cog[0], 4)},{fmt(cog[1], 4)},{fmt(cog[2], 4)}])"]
+
+    def frame(self, main, prep):
+        T = prep.job.T_base_scan
+        return [f"# scan frame origin in the robot base: {np.round(T[:3, 3], 6).tolist()} m "
+                "(targets are base-frame poses)"]
+
+    def joint_move(self, part, prep, i):
+        q = ",".join(fmt(a, 7) for a in prep.q[i])
+        return [f"movej([{q}], a={self.joint_acc_rps2:g}, v={self.joint_speed_rps:g})"]
+
+    def linear_move(self, part, prep, i):
+        cmd = "movep" if prep.job.kind[i] == 0 else "movel"
+        return [f"{cmd}({pose_text(prep.pos[i], prep.ori[i])}, a={self.tool_acc_mps2:g}, "
+                f"v={fmt(prep.speed[i], 5)}, r={fmt(prep.blend[i], 5)})"]
+
+    def comment(self, text):
+        return [f"# {text}"]
+
+    def files(self, part, prep, is_main):
+        body = "\n".join("  " + ln for ln in part.body)
+        return {f"{part.name}.script": f"def {part.name}():\n{body}\nend\n{part.name}()\n"}
+
+    def main_file(self, main):
+        return f"{main.name}.script"
+
+    def read(self, files, main):
+        from .readers import read_urscript
+        return read_urscript(files, main, getattr(self, "_T_ctrl", self.T_controller_model))
+
+
+class UrServojPost(UrScriptPost):
+    """URScript that streams the timed joint trajectory with ``servoj`` at the controller's rate."""
+
+    name = "ur_servoj"
+    rate_hz = 500.0
+    lookahead_s = 0.1
+    gain = 300
+
+    def render(self, job):
+        from helmetcam.types import ProgramFiles
+        self.check(job)
+        dt = 1.0 / self.rate_hz
+        t = np.arange(job.t_s[0], job.t_s[-1] + 0.5 * dt, dt)
+        q = np.column_stack([np.interp(t, job.t_s, job.q_rad[:, j]) for j in range(job.n_joints)])
+        name = self.identifier(job.program_name)
+        prep = self.prepare(job)
+        lines = self.program_start(None, prep) + self.tool(None, prep)
+        lines += [f"# servoj stream: {len(t)} samples at {self.rate_hz:g} Hz"]
+        lines += self.joint_move(None, prep, 0)
+        fmt_q = ",".join(["{:.6f}"] * job.n_joints)
+        tail = f"], t={dt:g}, lookahead_time={self.lookahead_s:g}, gain={self.gain})"
+        lines += ["servoj([" + fmt_q.format(*row) + tail for row in q]
+        lines += ["stopj(2.0)"] + self.program_end(None, prep)
+        body = "\n".join("  " + ln for ln in lines)
+        text = f"def {name}():\n{body}\nend\n{name}()\n"
+        return ProgramFiles({f"{name}.script": text}, self.name, f"{name}.script")
+
+    def read(self, files, main):
+        from .readers import read_urscript
+        return read_urscript(files, main, getattr(self, "_T_ctrl", self.T_controller_model))

@@ -1,0 +1,201 @@
+"""Tests of the scan repair stage (paper section II) on small synthetic scans with exact truth."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from helmetcam.errors import InputError
+from helmetcam.types import Cloud
+
+MM = 1e-3
+
+
+@pytest.fixture(scope="module")
+def repaired(small_hemisphere_scan):
+    from helmetcam.repair import repair
+    scan = small_hemisphere_scan
+    return scan, repair(Cloud(scan.points_m))
+
+
+def test_filled_points_lie_on_the_true_surface(repaired):
+    scan, res = repaired
+    assert len(res.filled) > 100
+    d = scan.surface.distance(res.filled.points_m)
+    assert d.mean() < 0.02 * MM
+    assert np.percentile(d, 99) < 0.06 * MM
+
+
+def test_every_marker_hole_is_filled(repaired):
+    scan, res = repaired
+    holes = [h for h in res.summary["holes"]["list"] if h["status"] == "filled"]
+    centres = np.array([h["centre_mm"] for h in holes]) * MM
+    found = []
+    for m in scan.truth["markers"]:
+        c = np.array(m["centre_mm"]) * MM
+        found.append(np.linalg.norm(centres - c, axis=1).min() < m["radius_mm"] * MM + 4 * MM)
+        if not m["near_rim"]:      # markers away from the rim: every one is found
+            assert found[-1], m
+    # markers 3.5-7 mm from the rim in this sparse 60k-point scan: most are found (bench: all, at 200k)
+    assert np.mean(found) >= 0.85
+    # the sticker's own area is covered: every true-surface point under it has an output point near
+    from scipy.spatial import cKDTree
+    tree = cKDTree(res.cloud.points_m)
+    rng = np.random.default_rng(0)
+    probes, _, _, _ = scan.surface.sample(100_000, rng)
+    for m, ok in zip(scan.truth["markers"], found):
+        if not ok:
+            continue
+        c = np.array(m["centre_mm"]) * MM
+        pr = probes[np.linalg.norm(probes - c, axis=1) < m["radius_mm"] * MM]
+        if len(pr):   # no gap over ~2 spacings (0.55 mm here); near the sparse rim a little more
+            assert tree.query(pr)[0].max() < (2.0 if m["near_rim"] else 1.2) * MM
+
+
+def test_clutter_is_gone_and_output_is_smooth(repaired):
+    scan, res = repaired
+    d = scan.surface.distance(res.cloud.points_m)
+    assert d.max() < 1.0 * MM                      # no bracket, table or outlier left
+    assert np.sqrt(np.mean(d ** 2)) < 0.6 * scan.truth["noise_mm"] * MM
+    # the raised marker edges are removed: the removed layer holds marker damage
+    assert (res.removed_kind == 1).sum() > 0
+    assert len(res.removed) + len(res.cloud) - len(res.filled) == len(scan.points_m)
+
+
+def test_rim_is_not_moved_or_filled_over(repaired):
+    scan, res = repaired
+    from scipy.spatial import cKDTree
+    rim = scan.surface.rim_points(1000)
+    part_in = scan.points_m[scan.labels <= 1]
+    recession = cKDTree(res.cloud.points_m).query(rim)[0] - cKDTree(part_in).query(rim)[0]
+    assert np.percentile(recession, 95) < 0.2 * MM
+    _, _, dist, _, on_rim = scan.surface.closest(res.filled.points_m)
+    assert not (on_rim & (dist > 0.1 * MM)).any()
+
+
+def test_result_contract(repaired):
+    _, res = repaired
+    assert res.removed_kind.dtype == np.uint8 and len(res.removed_kind) == len(res.removed)
+    cols = res.removed_colors()
+    assert cols.shape == (len(res.removed), 3) and cols.dtype == np.uint8
+    assert res.cloud.normals is not None and np.allclose(np.linalg.norm(res.cloud.normals, axis=1), 1, atol=1e-6)
+    s = res.summary
+    json.dumps(s)                                  # JSON-able
+    assert s["units"] == "mm"
+    for k in ("segment", "boundary", "markers", "smooth", "holes", "density"):
+        assert k in s["times_s"]
+    assert s["holes"]["found"] >= s["holes"]["filled"] > 0
+
+
+def test_dynamic_radius_follows_eq1():
+    from helmetcam.repair.markers import dynamic_radii
+    r = dynamic_radii(np.array([10, 20, 40]), k_m=2 * MM, r_min_m=0.0, r_max_m=1.0)
+    mean = np.mean([10, 20, 40])
+    assert np.allclose(r, 2 * MM * mean / np.array([10, 20, 40]))
+    assert np.allclose(dynamic_radii(np.array([1, 1000]), 2 * MM, 1.5 * MM, 3 * MM), [3 * MM, 1.5 * MM])
+
+
+def test_max_angle_boundary_finds_the_edge_of_a_disc():
+    from helmetcam.repair.boundary import max_angle_boundary, neighbour_offsets, pca_normals
+    from helmetcam.repair.graph import Neighbours
+    g = np.arange(-20, 21) * MM
+    x, y = np.meshgrid(g, g)
+    P = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
+    P = P[np.hypot(P[:, 0], P[:, 1]) <= 20 * MM]
+    P[:, 2] = 1e-3 * (P[:, 0] ** 2)                # slightly curved, not planar
+    nb, order = Neighbours.build(P, 16, 3 * MM)
+    P = P[order]
+    D = neighbour_offsets(P, nb)
+    n = pca_normals(P, D, nb.valid)
+    isb = max_angle_boundary(D, nb.dist, n, np.deg2rad(90), 3 * MM)
+    r = np.hypot(P[:, 0], P[:, 1])
+    assert isb[r > 19.5 * MM].mean() > 0.9
+    assert not isb[r < 17 * MM].any()
+
+
+def test_hole_patch_reproduces_a_sphere():
+    from helmetcam.repair.holes import fit_patch
+    rng = np.random.default_rng(2)
+    R = 0.1
+    # a spherical cap ring (3 points / mm^2) around an empty disc of radius 6 mm, 0.03 mm noise
+    xy = rng.uniform(-12 * MM, 12 * MM, (1800, 2))
+    rr = np.hypot(xy[:, 0], xy[:, 1])
+    xy = xy[(rr > 6 * MM) & (rr < 11 * MM)]
+    v = np.column_stack([xy, np.sqrt(R ** 2 - (xy ** 2).sum(1))]) / R
+    ring = R * v + rng.normal(0, 0.03 * MM, (len(v), 1)) * v
+    bnd = ring[np.hypot(ring[:, 0], ring[:, 1]) < 6.6 * MM]
+    patch = fit_patch(0, ring, np.arange(len(ring)), bnd, 0.3 * MM, 30 * MM, 5 * MM)
+    assert patch.status == "filled" and len(patch.dense) > 100
+    d = np.abs(np.linalg.norm(patch.dense, axis=1) - R)
+    assert d.mean() < 0.01 * MM and d.max() < 0.05 * MM
+    assert np.hypot(patch.dense[:, 0], patch.dense[:, 1]).max() < 7 * MM
+
+
+@pytest.mark.parametrize("make, what", [
+    (lambda: np.empty((0, 3)), "no points"),
+    (lambda: np.full((500, 3), np.nan), "NaN"),
+    (lambda: np.random.default_rng(0).random((50, 3)), "only 50 points"),
+    (lambda: np.column_stack([np.random.default_rng(0).random((2000, 2)) * 0.1, np.zeros(2000)]), "one plane"),
+])
+def test_bad_input_raises_one_line_input_error(make, what):
+    from helmetcam.repair import repair
+    with pytest.raises(InputError) as ei:
+        repair(Cloud(make()))
+    msg = str(ei.value)
+    assert what in msg and "\n" not in msg
+
+
+def test_no_cluster_left_is_an_input_error():
+    from helmetcam.repair import repair
+    rng = np.random.default_rng(0)
+    # 600 tiny clumps of 5 points, 10 cm apart in 3-D: no cluster of a part's size anywhere
+    g = np.stack(np.meshgrid(np.arange(10), np.arange(10), np.arange(6), indexing="ij"), -1).reshape(-1, 3) * 0.1
+    P = (g[:, None, :] + rng.normal(0, 0.2 * MM, (len(g), 5, 3))).reshape(-1, 3)
+    with pytest.raises(InputError, match="cluster|segmentation") as ei:
+        repair(Cloud(P))
+    assert "\n" not in str(ei.value)
+
+
+def test_real_scan_keeps_the_part_and_drops_the_table(shared_dir):
+    from helmetcam.io import load_scan
+    from helmetcam.repair import repair
+    p = shared_dir / "data" / "real" / "dac_scan.ply"
+    if not p.is_file():
+        pytest.skip("dac_scan.ply is not in shared/data/real")
+    loaded = load_scan(p, units="auto")
+    assert loaded.units == "m"
+    res = repair(loaded.cloud)
+    s = res.summary
+    assert s["support_plane"]["found"]
+    nrm = np.array(s["support_plane"]["normal"])
+    h_in = loaded.cloud.points_m @ nrm
+    h_out = res.cloud.points_m @ nrm
+    table = np.percentile(h_in, 1)
+    assert h_out.min() > table + 0.5 * s["support_plane"]["band_mm"] * MM   # the table plane is gone
+    assert len(res.cloud) > 0.5 * len(loaded.cloud)                          # the part is kept
+    ext = res.cloud.points_m.max(0) - res.cloud.points_m.min(0)
+    assert ext.max() > 0.6                                                   # the whole 0.73 m part
+
+
+@pytest.mark.slow
+def test_cli_repair_end_to_end(tmp_path, repo_dir):
+    out = tmp_path / "rep"
+    r = subprocess.run([sys.executable, "-m", "helmetcam.cli", "repair", str(repo_dir / "samples" / "demo_helmet.ply"),
+                        "-o", str(out), "-q"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["repair"]["holes"]["filled"] > 0
+    from helmetcam.io import read_cloud_ply
+    from helmetcam.synth import load_truth
+    _, ts = load_truth(repo_dir / "samples" / "demo_helmet.ply")
+    fill = read_cloud_ply(out / "hole_fill.ply")
+    assert ts.distance(fill.points_m).mean() < 0.04 * MM
+    bad = tmp_path / "empty.ply"
+    bad.write_bytes(b"")
+    r = subprocess.run([sys.executable, "-m", "helmetcam.cli", "repair", str(bad), "-o", str(tmp_path / "x")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and not (tmp_path / "x").exists()

@@ -1,0 +1,110 @@
+"""Robot stage: cell file, IK feasibility on a helmet path, one branch per pass, TOPP-RA limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from helmetcam.errors import InfeasibleError, InputError
+from helmetcam.robot import solve
+from helmetcam.robot.cell import load_cell, parse_cell
+from helmetcam.robot.placement import T_base_part, part_frame
+from helmetcam.robot.testpath import ring_toolpath
+from helmetcam.types import CONTACT
+
+
+@pytest.fixture(scope="module")
+def small_path():
+    """Three latitude rings near the crown of the exact m1 helmet (2 mm / 5 mm, lifted transitions)."""
+    return ring_toolpath("m1", max_rings=3)
+
+
+def _placed(robot, path, x=1.0, z=0.6, tilt_deg=0.0):
+    pf = part_frame(path)
+    return load_cell(None, robot=robot).with_placement(T_base_part(x, z, np.deg2rad(tilt_deg)) @ pf.T_part_scan)
+
+
+def test_sample_cell_file_parses(repo_dir):
+    cell = load_cell(repo_dir / "samples" / "cell.toml")
+    assert cell.robot.name == "kuka_kr16_2"
+    assert cell.feed_mps == pytest.approx(0.02)
+    np.testing.assert_allclose(cell.T_flange_tcp[:3, 3], [0.06, 0, 0.22])
+    np.testing.assert_allclose(cell.T_flange_tcp[:3, 2], [1, 0, 0], atol=1e-12)   # disc axis along flange x
+    assert cell.T_base_scan is None
+    assert load_cell(repo_dir / "samples" / "cell.toml", robot="ur10e").robot.name == "ur10e"
+
+
+@pytest.mark.parametrize("data,needle", [
+    ({"process": {"feed_mm_s": "fast"}}, "feed_mm_s"),
+    ({"process": {"feed_mm_s": -3}}, "feed_mm_s"),
+    ({"tool": {"tcp_mm": [0, 0]}}, "tcp_mm"),
+    ({"tool": {"colour": "red"}}, "colour"),
+    ({"placement": {"rpy_deg": [0, 0, 0]}}, "xyz_mm"),
+    ({"robot": "kuka_kr9000"}, "installed"),
+    ({"tool": {"mass_kg": 40}}, "payload"),
+])
+def test_malformed_cell_names_the_key(data, needle):
+    with pytest.raises(InputError) as e:
+        parse_cell(data, "cell.toml")
+    assert needle in str(e.value)
+
+
+def test_bad_toml_file(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("robot = [unclosed")
+    with pytest.raises(InputError, match="not valid TOML"):
+        load_cell(p)
+
+
+def test_solve_given_placement_is_exact_and_within_limits(small_path):
+    cell = _placed("kuka_kr16_2", small_path)
+    res = solve(small_path, cell)
+    tr, r = res.trajectory, cell.robot
+    assert len(tr) == len(small_path)
+    # FK of the joints puts the TCP on the tool-path points with the tool axis along -normal
+    T_tcp = r.fk(tr.q_rad) @ tr.T_flange_tcp
+    T_bs = tr.T_base_scan
+    p_want = small_path.positions_m @ T_bs[:3, :3].T + T_bs[:3, 3]
+    assert np.abs(T_tcp[:, :3, 3] - p_want).max() < 1e-6
+    z_want = -small_path.normals @ T_bs[:3, :3].T
+    assert np.abs(T_tcp[:, :3, 2] - z_want).max() < 1e-6
+    # within limits, one configuration per pass, time increasing
+    assert (tr.q_rad >= r.q_min_rad).all() and (tr.q_rad <= r.q_max_rad).all()
+    for p in range(small_path.n_passes):
+        assert len(np.unique(tr.config[small_path.pass_index == p])) == 1
+    assert tr.t_s[0] == 0 and (np.diff(tr.t_s) > 0).all()
+    # grinding rows at the feed; the sampled trajectory within the joint limits (1 %)
+    c = small_path.kind == CONTACT
+    assert np.abs(tr.tcp_speed_mps[c] - small_path.feed_mps).max() < 0.01 * small_path.feed_mps
+    t, q, qd, qdd, s = res.timing.sample(0.002)
+    assert (np.abs(qd) <= 1.01 * r.qd_max_rad_s).all()
+    assert (np.abs(qdd) <= 1.01 * r.qdd_max_rad_s2).all()
+    summ = res.summary
+    assert summ["feasibility"]["branch_changes_inside_passes"] == 0
+    assert np.array(summ["cell"]["T_base_scan"]).shape == (4, 4)
+    assert np.array(summ["cell"]["T_flange_tcp"]).shape == (4, 4)
+    assert summ["cell"]["robot"] == "kuka_kr16_2" and summ["timing"]["cycle_time_s"] > tr.t_s[-1] * 0.99
+
+
+def test_unreachable_placement_reports_points(small_path):
+    cell = _placed("abb_irb2400", small_path, x=4.0)
+    with pytest.raises(InfeasibleError) as e:
+        solve(small_path, cell)
+    f = e.value.failures
+    assert f and f[0]["pass"] == 0 and f[0]["index"] == 0 and "reach" in f[0]["reason"]
+    assert "pass 0 point 0" in str(e.value)
+
+
+def test_config_bits_match_joint_signs(small_path):
+    cell = _placed("ur10e", small_path, x=0.8, z=0.3)
+    tr = solve(small_path, cell).trajectory
+    assert ((tr.config >> 2) & 1 == (tr.q_rad[:, 4] < 0)).all()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", ["kuka_kr16_2", "abb_irb2400", "ur10e"])
+def test_automatic_placement_feasible(robot, small_path):
+    res = solve(small_path, load_cell(None, robot=robot))
+    pl = res.summary["cell"]["placement"]
+    assert pl["automatic"] and res.summary["feasibility"]["feasible"]
+    assert res.summary["feasibility"]["branch_changes_inside_passes"] == 0
