@@ -55,7 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     from .robot.options import add_robot_arguments
     from .synth import SynthOptions
 
-    parser = _Parser(prog="helmetcam", description=__doc__.splitlines()[0],
+    parser = _Parser(prog="helmetcam", description="helmetcam: scan -> repaired cloud -> surface -> grinding "
+                     "toolpath -> robot joint trajectory -> robot programs, with a meshcat preview.",
                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--version", action="version", version=f"helmetcam {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
@@ -79,34 +80,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pose", choices=["turntable", "identity"], default=d.pose)
     _add_common(p)
 
-    p = sub.add_parser("repair", help="clean and repair a scan (segment, markers, smooth, fill holes)",
-                       formatter_class=fmt, description="Scan repair (paper section II): writes "
-                       "OUT/cloud_repaired.ply, OUT/hole_fill.ply and the repair section of OUT/report.json.")
-    p.add_argument("scan", type=Path)
-    p.add_argument("-o", "--output", required=True, type=Path, help="output folder")
-    _add_input(p)
-    add_repair_arguments(p)
-    _add_common(p)
+    def stage_command(name, input_name, help, description, option_groups):
+        """A subcommand reading one input file and writing an output folder, with stage options."""
+        p = sub.add_parser(name, help=help, description=description, formatter_class=fmt)
+        p.add_argument(input_name, type=Path)
+        p.add_argument("-o", "--output", required=True, type=Path, help="output folder")
+        _add_input(p)
+        for add in option_groups:
+            add(p)
+        return p
 
-    p = sub.add_parser("plan", help="plan grinding passes on a repaired cloud or a mesh", formatter_class=fmt,
-                       description="Toolpath planning (paper section III): writes OUT/surface.ply, "
-                       "OUT/toolpath.csv and the plan section of OUT/report.json.  INPUT is a cloud, a mesh, "
-                       "or an output folder of `helmetcam repair`.")
-    p.add_argument("input", type=Path)
-    p.add_argument("-o", "--output", required=True, type=Path, help="output folder")
-    _add_input(p)
-    add_plan_arguments(p)
-    _add_common(p)
-
-    p = sub.add_parser("run", help="the whole job: scan -> repair -> plan -> robot -> programs (-> preview)",
-                       formatter_class=fmt, description="Run every stage on a scan and write the output "
-                       "contract into OUT (see README, 'Output contract').")
-    p.add_argument("scan", type=Path)
-    p.add_argument("-o", "--output", required=True, type=Path, help="output folder")
-    _add_input(p)
-    add_repair_arguments(p)
-    add_plan_arguments(p)
-    add_robot_arguments(p)
+    _add_common(stage_command(
+        "repair", "scan", "clean and repair a scan (segment, markers, smooth, fill holes)",
+        "Scan repair (paper section II): writes OUT/cloud_repaired.ply, OUT/hole_fill.ply and the repair "
+        "section of OUT/report.json.", [add_repair_arguments]))
+    _add_common(stage_command(
+        "plan", "input", "plan grinding passes on a repaired cloud or a mesh",
+        "Toolpath planning (paper section III): writes OUT/surface.ply, OUT/toolpath.csv and the plan section "
+        "of OUT/report.json.  INPUT is a cloud, a mesh, or an output folder of `helmetcam repair`.",
+        [add_plan_arguments]))
+    p = stage_command(
+        "run", "scan", "the whole job: scan -> repair -> plan -> robot -> programs (-> preview)",
+        "Run every stage on a scan and write the output contract into OUT (see README, 'Output contract').",
+        [add_repair_arguments, add_plan_arguments, add_robot_arguments])
     p.add_argument("--post", default="auto",
                    help="post-processor(s): a name, a comma list, 'all', or 'auto' (the robot's own brand)")
     p.add_argument("--html", type=Path, default=None, help="also write a self-contained preview page here")
@@ -135,7 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="measure accuracy and speed against the targets", formatter_class=fmt,
                        description="Benchmarks: synth, repair, plan, robot, post, or all.  Each prints a "
                                    "table and writes JSON (and plots where useful) to --out.")
-    p.add_argument("which", choices=["synth", "repair", "plan", "robot", "post", "all"])
+    p.add_argument("which", choices=["synth", "repair", "plan", "surface", "robot", "post", "all"])
     p.add_argument("--out", type=Path, default=Path("out/bench"), help="folder for the JSON and plots")
     p.add_argument("--quick", action="store_true", help="fewer cases (a smoke run)")
     p.add_argument("--seed", type=int, default=0)
@@ -222,7 +218,7 @@ def dispatch(args, progress) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     from .progress import Progress
-    from .errors import InfeasibleError
+    from .errors import InfeasibleError, StageError
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -233,9 +229,13 @@ def main(argv: list[str] | None = None) -> int:
         summary = dispatch(args, progress)
         _emit(args, summary or {})
         return EXIT_OK
-    except InfeasibleError as exc:
+    except (InfeasibleError, StageError) as exc:
+        inner = exc.error if isinstance(exc, StageError) else exc
+        if not isinstance(inner, InfeasibleError):
+            print(f"helmetcam: error: {exc}", file=sys.stderr)
+            return exc.exit_code if exc.exit_code in (EXIT_INPUT, EXIT_INFEASIBLE) else 1
         print(f"helmetcam: infeasible: {exc}", file=sys.stderr)
-        for f in exc.failures[:10]:
+        for f in inner.failures[:10]:
             print(f"  pass {f.get('pass')} index {f.get('index')}: {f.get('reason')}", file=sys.stderr)
         return EXIT_INFEASIBLE
     except HelmetcamError as exc:

@@ -162,3 +162,94 @@ def test_plan_cli_on_mesh_file(tmp_path):
     assert ts.distance(tp.positions_m[tp.is_contact]).max() < 0.05 * MM
     assert read_report(out)["plan"]["planner"] == "bspline"
     assert main(["plan", str(tmp_path / "hemi.ply"), "-o", str(out), "--step-mm", "-1", "--quiet"]) == 2
+
+
+@pytest.mark.slow
+def test_real_scan_plans_and_covers_its_main_surface(shared_dir):
+    import trimesh
+    from helmetcam.io import load_scan
+    from helmetcam.plan.pose import rotate
+    loaded = load_scan(shared_dir / "data" / "real" / "dac_scan.ply")
+    surf = make_surface(loaded.cloud, loaded.mesh, PlanOptions(), None)
+    r = plan(surf, PlanOptions())
+    tm = surf.to_trimesh()
+    pts, fidx = trimesh.sample.sample_surface_even(tm, 20000, seed=0)
+    up = rotate(np.linalg.inv(np.array(r.summary["T_scan_work"])), tm.face_normals[fidx])[:, 2] > 0.5
+    cov = metrics.coverage(metrics.toolpath_passes(r.toolpath), pts[up], 5 * MM)
+    assert cov > 0.95
+    c = r.toolpath.positions_m[r.toolpath.is_contact]
+    assert tm.nearest.signed_distance(c[::50]).__abs__().max() < 0.05 * MM
+
+
+@pytest.fixture(scope="module")
+def holed():
+    """The hemisphere (100 x 300 mesh) with a 12 mm hole cut on the flank (jagged boundary)."""
+    ts = true_surface("hemisphere")
+    V, F = ts.mesh(100, 300)
+    hole_c = ts.eval(np.array([0.45]), np.array([0.1]))[0]
+    keep = np.linalg.norm(V[F].mean(axis=1) - hole_c, axis=1) > 12 * MM
+    return ts, make_surface(None, (V, F[keep]), PlanOptions(), None), hole_c
+
+
+def test_surface_preparation_is_cached_and_plain_surfaces_still_plan(hemi):
+    from helmetcam.plan.prepared import cached
+    ts, surf = hemi
+    assert cached(surf) is not None
+    r = plan(surf, PlanOptions(line_width_m=12 * MM))
+    assert r.summary["surface_prepared_cached"] is True
+    plain = Surface(surf.vertices_m.copy(), surf.faces.copy(), surf.vertex_normals.copy())
+    assert cached(plain) is None
+    r2 = plan(plain, PlanOptions(line_width_m=12 * MM))
+    assert r2.summary["surface_prepared_cached"] is False
+    assert np.allclose(r2.toolpath.positions_m, r.toolpath.positions_m, atol=1e-9)
+
+
+def test_boundary_normals_at_a_jagged_hole_match_the_true_normals(holed):
+    from helmetcam.plan.prepared import cached
+    from helmetcam.plan.pose import apply, rotate
+    ts, surf, hole_c = holed
+    prep = cached(surf)
+    T_scan_work = prep.pose.T_scan_work
+    V = apply(T_scan_work, prep.mq.vertices)
+    N = rotate(T_scan_work, prep.mq.vertex_normals)
+    near = np.linalg.norm(V - hole_c, axis=1) < 14 * MM
+    _, n_true, _, _, _ = ts.closest(V[near])
+    ang = np.degrees(np.arccos(np.clip(np.sum(n_true * N[near], axis=1), -1, 1)))
+    assert near.sum() > 20 and ang.max() < 0.05
+    # the contacts next to the hole carry those normals
+    r = plan(surf, PlanOptions(line_width_m=6 * MM))
+    tp = r.toolpath
+    c, n = tp.positions_m[tp.is_contact], tp.normals[tp.is_contact]
+    _, n_true, _, _, _ = ts.closest(c)
+    assert np.degrees(np.arccos(np.clip(np.sum(n_true * n, axis=1), -1, 1))).max() < 0.5
+
+
+def test_fill_passes_cover_what_the_offsets_leave_and_keep_the_step(holed, rng):
+    ts, surf, hole_c = holed
+    samples = ts.sample(20000, rng)[0]
+    cov = {}
+    for fill in (False, True):
+        opts = PlanOptions(line_width_m=8 * MM, fill=fill)
+        r = plan(surf, opts)
+        P = metrics.toolpath_passes(r.toolpath)
+        cov[fill] = metrics.coverage(P, samples, opts.line_width_m)
+        if fill:
+            assert r.summary["fill_passes"] >= 1
+            st = metrics.step_stats(P, opts.step_m)
+            assert st["max_dev_in_pass_mm"] < 0.005 and st["max_dev_mm"] < 0.05
+            for Q in P:                                    # no pass bridges the hole
+                mids = 0.5 * (Q[1:] + Q[:-1])
+                assert np.all(np.linalg.norm(mids - hole_c, axis=1) > 11 * MM)
+            assert ts.distance(r.toolpath.positions_m[r.toolpath.is_contact]).max() < 0.02 * MM
+        else:
+            assert r.summary["fill_passes"] == 0
+    assert cov[True] > cov[False]
+
+
+def test_wide_line_width_next_to_a_hole_stays_exact(holed):
+    ts, surf, _ = holed
+    opts = PlanOptions(line_width_m=15 * MM)
+    r = plan(surf, opts)
+    w = metrics.line_widths(metrics.toolpath_passes(r.toolpath), list(r.reference_pass))
+    assert len(w) > 0.7 * r.summary["contact_points"]
+    assert np.max(np.abs(w - opts.line_width_m)) < 0.06 * MM

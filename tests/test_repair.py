@@ -135,6 +135,31 @@ def test_hole_patch_reproduces_a_sphere():
     assert np.hypot(patch.dense[:, 0], patch.dense[:, 1]).max() < 7 * MM
 
 
+def test_sparse_skirt_is_reattached_but_offset_points_are_not():
+    from helmetcam.repair.segment import attach_sparse
+    # a dense cylinder wall (R 100 mm) down to z = 0, then a sparse skirt strip continuing it
+    # (points 4 mm apart, beyond the 2.7 mm threshold), a point 3 mm off the surface (a
+    # bracket or an outlier) and a point far beyond the skirt
+    R = 0.1
+    th, z = np.meshgrid(np.linspace(0, 0.3, 60), np.arange(0, 30) * MM)
+    dense = np.column_stack([R * np.cos(th.ravel()), R * np.sin(th.ravel()), z.ravel()])
+    ts = np.linspace(0.05, 0.25, 6)
+    skirt = np.column_stack([R * np.cos(ts), R * np.sin(ts), np.full(6, -4 * MM)])
+    skirt2 = skirt.copy()
+    skirt2[:, 2] = -8 * MM
+    off = np.array([[(R + 3 * MM) * np.cos(0.15), (R + 3 * MM) * np.sin(0.15), -4 * MM]])
+    far = np.array([[R * np.cos(0.15), R * np.sin(0.15), -30 * MM]])
+    G = np.concatenate([dense, skirt, skirt2, off, far])
+    n = np.column_stack([np.cos(np.r_[th.ravel(), ts, ts, 0.15, 0.15]),
+                         np.sin(np.r_[th.ravel(), ts, ts, 0.15, 0.15]), np.zeros(len(G))])
+    part = np.zeros(len(G), bool)
+    part[: len(dense)] = True
+    part2, count, _ = attach_sparse(G, n, part, ~part, threshold_m=2.7 * MM)
+    i0 = len(dense)
+    assert part2[i0:i0 + 12].all() and count == 12        # both skirt rows, the second via the first
+    assert not part2[-2] and not part2[-1]                 # off the surface / too far: stay out
+
+
 @pytest.mark.parametrize("make, what", [
     (lambda: np.empty((0, 3)), "no points"),
     (lambda: np.full((500, 3), np.nan), "NaN"),

@@ -49,7 +49,11 @@ def evaluate(ts, result, opts, samples=None) -> dict:
            "lw_max_dev_mm": float(np.max(np.abs(w - opts.line_width_m)) / MM) if len(w) else float("nan"),
            "lw_n": int(len(w)),
            "contact_dist_max_mm": float(dist.max() / MM), "axis_angle_max_deg": float(ang.max()),
-           "time_s": result.summary["planning_time_s"]}
+           "time_s": result.summary["planning_time_s"],
+           "prepare_s": result.summary.get("surface_prepared_s", float("nan")),
+           "prepared_cached": bool(result.summary.get("surface_prepared_cached", False)),
+           "fill_passes": int(result.summary.get("fill_passes", 0)),
+           "fill_contacts": int(result.summary.get("fill_contact_points", 0))}
     if samples is not None:
         out["coverage"] = metrics.coverage(P, samples, opts.line_width_m)
     # bridging: a segment between consecutive contacts whose midpoint is off the surface
@@ -184,7 +188,10 @@ def _print_paper_table(name: str, res: dict) -> None:
     rows = [("max line-width deviation (mm)", lambda r: r["lw_max_dev_mm"], 0),
             ("max step deviation (mm)", lambda r: r["step"]["max_dev_mm"], 1),
             ("running time (s)", lambda r: r["time_s"], 2)]
-    print(f"paper TABLE 2 on {name} (step 2 mm, line width 5 mm); paper values in brackets")
+    b = res["bspline"]
+    print(f"paper TABLE 2 on {name} (step 2 mm, line width 5 mm); paper values in brackets; surface preparation "
+          f"{b['prepare_s']:.3f} s (in make_surface, cached: {b['prepared_cached']}, not counted); "
+          f"bspline fill passes {b['fill_passes']} ({b['fill_contacts']} of {b['contacts']} contacts)")
     print(f"{'':<32}{'section':>20}{'geodesic':>20}{'bspline':>20}")
     for label, f, k in rows:
         cells = "".join(f"{f(res[p]):>11.4f} ({PAPER[p][k]:>6.3f})" for p in ("section", "geodesic", "bspline"))

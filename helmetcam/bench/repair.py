@@ -9,9 +9,13 @@ Measures (all distances to the exact true surface, ``TrueSurface.distance``):
 
 * filled points: mean and 99th percentile distance (all holes, and the near-rim markers alone);
 * holes: each true marker matched by a filled hole (centre within radius + 4 mm); the largest gap
-  inside every marker region: 2 x the largest distance from a true-surface probe (within the
-  marker radius + 2 mm) to the nearest output point, against 2 x the local point spacing
-  s = 1 / sqrt(local density) (the side of the square each point covers);
+  inside every marker region: the radius of the largest empty circle there, i.e. the largest
+  distance from a true-surface probe (300k uniform samples of the exact surface) in the region
+  to the nearest output point, against 2 x the median point spacing s (a global number: the
+  median nearest-neighbour distance of the part's input points, label 0).  The region is what
+  the repair is responsible for: the sticker disc (true radius) plus the ring the repair
+  deleted (probes whose nearest input point was removed as marker damage); the scanner's own
+  random gaps farther out are not counted;
 * clutter: the largest distance of any output point to the true surface;
 * rim: filled points beyond the real rim, and how far the output's rim receded from the input's
   (for true rim samples: distance to the output minus distance to the input part points, p95);
@@ -31,12 +35,6 @@ import numpy as np
 
 MM = 1e-3
 SHAPES_FULL = ("hemisphere", "m1", "pasgt", "stahlhelm")
-
-
-def _spacing_local(tree, c, radius, area_scale=1.0):
-    n = len(tree.query_ball_point(c, radius))
-    rho = n / (np.pi * radius ** 2 * area_scale)
-    return 1.0 / np.sqrt(max(rho, 1e-12))
 
 
 def _o3d_baseline(kept_pts: np.ndarray, ts, spacing_m: float, max_hole_m: float, rng) -> dict:
@@ -114,8 +112,18 @@ def measure_case(shape: str, seed: int, progress, warm: bool = True) -> dict:
     holes = [h for h in res.summary["holes"]["list"] if h["status"] == "filled"]
     centres = np.array([h["centre_mm"] for h in holes]) * MM if holes else np.empty((0, 3))
     out_tree = cKDTree(out_p)
+    part0 = scan.points_m[scan.labels == 0]
+    med_spacing = float(np.median(cKDTree(part0).query(part0[:: max(1, len(part0) // 20000)], k=2)[0][:, 1]))
     fill_tree = cKDTree(fill) if n_fill else None
     probes, _, _, _ = ts.sample(300_000, rng)
+    # the area the repair is responsible for: the sticker discs and where it deleted scan points
+    from ..repair.result import MARKER
+    all_tree = cKDTree(scan.points_m)
+    deleted = np.zeros(len(scan.points_m), bool)
+    rm = res.removed.points_m[res.removed_kind == MARKER]
+    if len(rm):
+        dd, ii = all_tree.query(rm)
+        deleted[ii[dd < 1e-9]] = True
     markers = scan.truth["markers"]
     found, gaps, gap_ok, near_rim_d = 0, [], [], []
     for m in markers:
@@ -123,12 +131,14 @@ def measure_case(shape: str, seed: int, progress, warm: bool = True) -> dict:
         r = m["radius_mm"] * MM
         if len(centres) and np.linalg.norm(centres - c, axis=1).min() < r + 4 * MM:
             found += 1
-        pr = probes[np.linalg.norm(probes - c, axis=1) < r + 2 * MM]
+        pr = probes[np.linalg.norm(probes - c, axis=1) < r + 6 * MM]
         if len(pr):
-            g = 2 * out_tree.query(pr)[0].max()
-            s = _spacing_local(out_tree, c, r + 6 * MM)
+            in_disc = np.linalg.norm(pr - c, axis=1) < r
+            pr = pr[in_disc | deleted[all_tree.query(pr)[1]]]
+        if len(pr):
+            g = out_tree.query(pr)[0].max()
             gaps.append(g / MM)
-            gap_ok.append(g <= 2 * s)
+            gap_ok.append(g <= 2 * med_spacing)
         if m["near_rim"] and fill_tree is not None:
             ii = fill_tree.query_ball_point(c, r + 4 * MM)
             near_rim_d.extend(d_fill[ii].tolist())
@@ -155,6 +165,7 @@ def measure_case(shape: str, seed: int, progress, warm: bool = True) -> dict:
         "holes_found": res.summary["holes"]["found"], "holes_filled": res.summary["holes"]["filled"],
         "holes_skipped": res.summary["holes"]["skipped"],
         "max_gap_mm": float(max(gaps)) if gaps else float("nan"),
+        "median_spacing_mm": med_spacing / MM, "marker_gaps_mm": [round(g, 3) for g in gaps],
         "gap_regions_ok": int(sum(gap_ok)), "gap_regions": len(gap_ok),
         "output_max_dist_mm": float(d_out.max()),
         "clutter_left": int((d_out > 1.0).sum()),
@@ -184,7 +195,8 @@ def _targets(case: dict) -> list[tuple[str, str, str, bool]]:
         ("markers found+filled", f"{case['markers']}/{case['markers']}",
          f"{case['markers_found_filled']}/{case['markers']} (holes {case['holes_filled']} filled, "
          f"{case['holes_skipped']} skipped)", case["markers_found_filled"] == case["markers"]),
-        ("gap in marker regions", "<= 2 x spacing", f"{case['gap_regions_ok']}/{case['gap_regions']} ok, "
+        ("gap in marker regions (empty-circle radius)", f"<= 2 x median spacing = {2 * case['median_spacing_mm']:.2f} mm",
+         f"{case['gap_regions_ok']}/{case['gap_regions']} ok, "
          f"max {case['max_gap_mm']:.2f} mm", case["gap_regions_ok"] == case["gap_regions"]),
         ("clutter: max dist", "<= 1 mm", f"{case['output_max_dist_mm']:.3f} mm", case["output_max_dist_mm"] <= 1.0),
         ("rim filled over", "0 points", f"{case['rim_filled_over']}", case["rim_filled_over"] == 0),

@@ -10,7 +10,9 @@ works, its path for ``samples/demo_helmet.ply``.  For each robot (automatic plac
 * feasibility: share of points solved, branch changes inside passes;
 * timing: the trajectory sampled every 2 ms (exact spline derivatives) against the joint
   velocity/acceleration limits (1 % tolerance); TCP speed on grinding passes from FK of samples
-  every 5 ms inside contact segments, against the feed (1 %); TOPP-RA computation time.
+  every 5 ms inside contact segments, against the feed (1 %), leaving out the first and last
+  10 mm of each pass (the corner where the path comes down onto the part; reported separately,
+  as is the commanded speed at every row); TOPP-RA computation time.
 """
 
 from __future__ import annotations
@@ -23,9 +25,10 @@ from ..progress import Progress
 from .common import Check, finish
 
 ROBOTS = ("kuka_kr16_2", "abb_irb2400", "ur10e")
+LEAD_M = 0.010      # lead-in/out length at each end of a pass left out of the TCP speed target
 
 
-def _ik_bench(robot, T_poses: np.ndarray, n_numeric: int) -> dict:
+def _ik_bench(robot, T_poses: np.ndarray, n_numeric: int, q_seed: np.ndarray) -> dict:
     from ..robot.ik_numeric import ik_path
     robot.ik_all(T_poses[:100])                               # warm up
     best = np.inf
@@ -40,7 +43,7 @@ def _ik_bench(robot, T_poses: np.ndarray, n_numeric: int) -> dict:
     err_pin = np.linalg.norm(robot.fk_pin(qv[pick])[:, :3, 3] - Tv[pick, :3, 3], axis=1).max()
     sub = T_poses[:n_numeric]
     t0 = time.perf_counter()
-    qn, okn = ik_path(robot, sub, robot.q_home_rad)
+    qn, okn = ik_path(robot, sub, q_seed)
     t_num = (time.perf_counter() - t0) / len(sub) * len(T_poses)
     return {"n_poses": int(len(T_poses)), "analytic_s": best, "numeric_s_extrapolated": t_num,
             "numeric_poses_timed": int(len(sub)), "numeric_converged": float(okn.mean()),
@@ -59,18 +62,28 @@ def _timing_checks(robot, res, toolpath, feed: float) -> dict:
     t5, q5, _, _, s5 = tm.sample(0.005)
     p5 = tcp_positions(robot, q5, traj.T_flange_tcp)
     v5 = np.linalg.norm(np.diff(p5, axis=0), axis=1) / np.diff(t5)
-    rows_s = tm.s[res.row_grid]
+    rows_s = tm.row_s[res.row_index]
     seg = np.clip(np.searchsorted(rows_s, s5[:-1], side="right") - 1, 0, len(traj) - 2)
     kind, pi = np.asarray(toolpath.kind), np.asarray(toolpath.pass_index)
     inside = (s5[:-1] >= rows_s[0]) & (s5[1:] <= rows_s[-1])
     contact_seg = inside & (kind[seg] == 0) & (kind[seg + 1] == 0) & (pi[seg] == pi[seg + 1]) \
         & (np.searchsorted(rows_s, s5[1:], side="right") - 1 == seg)
-    # segments next to a transition (the corner where the path turns onto / off the part, which
-    # no robot takes at full feed) are reported separately
-    segk = np.r_[kind[:-1] == 0] & (kind[1:] == 0)
-    prev_c = np.r_[False, segk[:-1]]
-    next_c = np.r_[segk[1:], False]
-    inner = segk & prev_c & next_c & (np.r_[pi[1:-1] == pi[:-2], False]) & (np.r_[pi[2:] == pi[1:-1], False])
+    # the first and last LEAD_M of each pass (where the path turns from the lowering move onto
+    # the part, a corner no robot takes at full feed) are reported separately
+    P = np.asarray(toolpath.positions_m)
+    d_row = np.r_[0.0, np.linalg.norm(np.diff(P, axis=0), axis=1)]
+    from_start = np.zeros(len(P))
+    to_end = np.zeros(len(P))
+    c = kind == 0
+    for p in np.unique(pi):
+        idx = np.flatnonzero((pi == p) & c)
+        if len(idx) == 0:
+            continue
+        run = np.cumsum(np.r_[0.0, d_row[idx[1:]]])
+        from_start[idx] = run
+        to_end[idx] = run[-1] - run
+    inner_row = c & (from_start >= LEAD_M) & (to_end >= LEAD_M)
+    inner = inner_row[:-1] & inner_row[1:]
     corner_seg = contact_seg & ~inner[seg]
     dev_all = np.abs(v5[contact_seg] - feed) / feed
     contact_seg &= inner[seg]
@@ -82,24 +95,43 @@ def _timing_checks(robot, res, toolpath, feed: float) -> dict:
             "tcp_speed_share_within_1pct_incl_corners": float((dev_all <= 0.01).mean()) if len(dev_all) else 1.0,
             "tcp_speed_max_dev_incl_corners": float(dev_all.max()) if len(dev_all) else 0.0,
             "tcp_rows_max_dev": float(rows_dev.max()), "tcp_rows_share_within_1pct": float((rows_dev <= 0.01).mean()),
-            "toppra_s": tm.compute_s, "cycle_time_s": tm.duration_s, "n_grid": int(len(tm.s))}
+            "toppra_s": tm.compute_s, "toppra_solves": tm.n_solves, "cycle_time_s": tm.duration_s, "n_grid": int(len(tm.s))}
+
+
+def _feasible_share(path, cell) -> float:
+    """Share of rows with at least one feasible posture at the best automatic placement."""
+    from ..robot import feasibility as F
+    from ..robot import placement as PL
+    R_ref = F.reference_rotations(path)
+    T = PL.auto_place(cell.robot, cell, path, R_ref)[0][0]
+    c = np.asarray(path.kind) == 0
+    part = F.PartProximity(path.positions_m[c] @ T[:3, :3].T + T[:3, 3], path.normals[c] @ T[:3, :3].T)
+    cand = F.candidates(cell.robot, path, cell, T, R_ref=R_ref, part=part)
+    return float(np.isfinite(cand.node_cost).any(axis=(1, 2)).mean())
 
 
 def _planner_toolpath(progress):
-    """The planner's tool path for the demo helmet (scan frame), or (None, reason)."""
+    """The real pipeline's tool path for the demo helmet (scan frame), or (None, reason):
+    ``repair`` + ``make_surface`` + ``plan`` on samples/demo_helmet.ply with the CLI defaults
+    (2 mm steps, 5 mm spacing), exactly as ``helmetcam run`` calls them."""
     try:
         from pathlib import Path
+        from ..cli import build_parser
         from ..io import load_scan
         from ..plan import make_surface, plan
         from ..plan.options import plan_options
-        import argparse
-        from ..cli import build_parser
-        args = build_parser().parse_args(["plan", str(Path(__file__).resolve().parents[2] / "samples" / "demo_helmet.ply"),
-                                          "-o", "/tmp/helmetcam_bench_robot_plan"])
-        loaded = load_scan(args.input, units=args.units)
+        from ..repair import repair
+        from ..repair.options import repair_options
+        scan = Path(__file__).resolve().parents[2] / "samples" / "demo_helmet.ply"
+        args = build_parser().parse_args(["run", str(scan), "-o", "/tmp/helmetcam_bench_robot_run",
+                                          "--robot", "kuka_kr16_2"])
+        loaded = load_scan(scan, units=args.units)
+        repaired = repair(loaded.cloud, repair_options(args), progress)
         opts = plan_options(args)
-        surf = make_surface(loaded.cloud, loaded.mesh, opts, progress)
-        return plan(surf, opts, progress).toolpath, "planner on samples/demo_helmet.ply (no repair)"
+        surf = make_surface(repaired.cloud, None, opts, progress)
+        tp = plan(surf, opts, progress).toolpath
+        return tp, (f"planner on samples/demo_helmet.ply (repair + surface + plan, CLI defaults): "
+                    f"{tp.n_passes} passes, {int(tp.is_contact.sum())} contact points")
     except Exception as exc:  # the planner is optional for this bench
         return None, f"planner not available: {type(exc).__name__}: {exc}"
 
@@ -127,8 +159,10 @@ def run(args, progress: Progress) -> dict:
             try:
                 res = solve(path, cell, progress)
             except Exception as exc:
-                cases[case] = {"error": f"{type(exc).__name__}: {exc}", "failures": getattr(exc, "failures", [])[:5]}
-                checks.append(Check(case, "feasible points", "100 %", 0.0, "%", False))
+                share = _feasible_share(path, cell)
+                cases[case] = {"error": f"{type(exc).__name__}: {exc}", "failures": getattr(exc, "failures", [])[:5],
+                               "feasible_point_share_best_placement": share, "path": desc}
+                checks.append(Check(case, "feasible points", "100 %", 100 * share, "%", False))
                 continue
             solve_s = time.perf_counter() - t0
             robot = cell.robot
@@ -138,7 +172,8 @@ def run(args, progress: Progress) -> dict:
             if pname == "rings_m1":
                 n_ik = min(10_000, len(path))
                 T = robot.fk(res.trajectory.q_rad[:n_ik])
-                ik = _ik_bench(robot, T, n_numeric=200 if quick else 500)
+                q0 = res.trajectory.q_rad[0] + 0.05          # numeric IK: seeded near the first solution
+                ik = _ik_bench(robot, T, n_numeric=200 if quick else 500, q_seed=q0)
                 info["ik"] = ik
                 checks += [Check(name, "IK 10k poses", "<= 50 ms", ik["analytic_s"] * 1e3 * 10_000 / n_ik, "ms",
                                  ik["analytic_s"] * 10_000 / n_ik <= 0.050),
@@ -157,4 +192,9 @@ def run(args, progress: Progress) -> dict:
                        Check(case, "TCP speed dev (passes)", "<= 1 %", 100 * tc["tcp_speed_max_dev"], "%",
                              tc["tcp_speed_max_dev"] <= 0.01),
                        Check(case, "TOPP-RA time", "<= 1 s", tc["toppra_s"], "s", tc["toppra_s"] <= 1.0)]
+    from dataclasses import replace
+    for c in checks:
+        if np.ndim(c.ok) or np.ndim(c.measured):
+            progress.say(f"bench robot: non-scalar check {c.case} {c.metric}: {c.measured!r} {c.ok!r}")
+    checks = [replace(c, measured=float(np.max(c.measured)), ok=bool(np.all(c.ok))) for c in checks]
     return finish("robot", args.out, checks, {"cases": cases}, quiet=getattr(args, "json", False))

@@ -10,9 +10,14 @@ from __future__ import annotations
 
 
 def make_surface(cloud, mesh, opts, progress=None):
-    """See ``helmetcam.plan.mesh.make_surface``."""
+    """See ``helmetcam.plan.mesh.make_surface``.  Also prepares the surface-only part of planning
+    (``helmetcam.plan.prepared``: pose, work-frame mesh, normals, closest-point index), cached
+    for ``plan`` on the returned Surface object."""
     from .mesh import make_surface as _make_surface
-    return _make_surface(cloud, mesh, opts, progress)
+    from .prepared import prepare
+    surface = _make_surface(cloud, mesh, opts, progress)
+    prepare(surface)
+    return surface
 
 
 def plan(surface, opts, progress=None):

@@ -115,7 +115,7 @@ def _bspline_dense(C: np.ndarray, step_m: float) -> np.ndarray:
 
 
 def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, shards: int,
-                tolerance_m: float, max_passes: int = 5000) -> list[Pass]:
+                tolerance_m: float, max_passes: int = 5000, chains: list | None = None) -> list[Pass]:
     """All passes of the bspline planner.  The regions advance together (one batched projection
     per Newton step for all of them); each pass records its region, offset count k and the pass
     it was offset from."""
@@ -123,7 +123,8 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
     passes: list[Pass] = []
     regions = regions_for(shards)
     seed_ids: dict[int, list[int]] = {}
-    chains = plane_section(mq.vertices, mq.faces, np.array([xc, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]))
+    if chains is None:                                       # the section with E1 (``prepared`` has it)
+        chains = plane_section(mq.vertices, mq.faces, np.array([xc, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]))
     for half in sorted({r.half for r in regions}, reverse=True):
         seeds = seed_curves(chains, yc, Region(1, half), step_m)
         ids = []
@@ -149,12 +150,14 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
     # forward offsets were cut off), continued until they die out.
     fronts = [(ri, regions[ri], sigma[ri], ids, False) for ri, ids in current.items() if ids]
     k = 0
+    k_shadow0 = -1
     phase_shadow = False
     while len(passes) < max_passes:
         if not fronts:
             if phase_shadow:
                 break
             phase_shadow = True
+            k_shadow0 = k
             fronts = [(ri, regions[ri], -sigma[ri], [i for i, p in enumerate(passes) if p.region == ri], True)
                       for ri in range(len(regions))]
             fronts = [f for f in fronts if f[3]]
@@ -170,6 +173,10 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
                 pts = [p.points for p in passes if p.region == ri and p.k <= k - 2]
                 lim = 1.5 * d_w
             older.append((cKDTree(np.concatenate(pts)), lim) if pts else None)
+        if fronts[0][4] and k == k_shadow0 + 1:
+            fronts, older = _shadow_sources(passes, fronts, older, d_w)
+            if not fronts:
+                break
         new = _offset_round(mq, passes, fronts, xc, yc, step_m, d_w, tolerance_m, older)
         nxt: dict[int, list[int]] = {}
         for ji, p in new:
@@ -178,6 +185,26 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
             nxt.setdefault(ji, []).append(len(passes) - 1)
         fronts = [(f[0], f[1], f[2], nxt[ji], f[4]) for ji, f in enumerate(fronts) if ji in nxt]
     return passes
+
+
+def _shadow_sources(passes, fronts, older, d_w):
+    """Keep, of the shadow fronts, only passes whose backward first guess lands away from every
+    pass (cheap KD test before the projected offset; most passes have their neighbour there)."""
+    out_f, out_o = [], []
+    for (ri, region, sg, ids, shadow), old in zip(fronts, older):
+        keep = []
+        for pid in ids:
+            P, N = passes[pid].points, passes[pid].normals
+            if len(P) < 2 or old is None:
+                continue
+            nx = sg * np.cross(np.gradient(P, axis=0), N)
+            nx /= np.maximum(np.linalg.norm(nx, axis=1, keepdims=True), 1e-15)
+            if np.any(old[0].query(P + d_w * nx)[0] > 0.5 * d_w):
+                keep.append(pid)
+        if keep:
+            out_f.append((ri, region, sg, keep, shadow))
+            out_o.append(old)
+    return out_f, out_o
 
 
 def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m, older=None):

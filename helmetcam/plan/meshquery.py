@@ -35,6 +35,10 @@ class MeshQuery:
         self.vertices = np.asarray(vertices_m, np.float64)
         self.faces = np.asarray(faces, np.int64)
         self.vertex_normals = np.asarray(vertex_normals, np.float64)
+        used = np.zeros(len(self.vertices), bool)
+        used[self.faces.ravel()] = True
+        # surface samples (vertices in a face, then face centroids), for coverage checks
+        self.samples = np.concatenate([self.vertices[used], self.vertices[self.faces].mean(axis=1)])
         self.origin = self.vertices.mean(axis=0)                  # float32 precision: query near 0
         self.scene = o3d.t.geometry.RaycastingScene()
         self.scene.add_triangles(o3d.core.Tensor((self.vertices - self.origin).astype(np.float32)),

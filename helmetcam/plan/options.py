@@ -31,6 +31,8 @@ class PlanOptions:
                     within this of d_s; otherwise d_s itself with the remainder split at both ends.
     max_edge_factor: surface reconstruction drops triangles with an edge longer than this many
                     median edge lengths (keeps cut-outs, holes and the real rim open).
+    fill:           bspline planner: add fill passes over strips the offset passes left uncovered
+                    (``helmetcam.plan.fill``; no reference pass, left out of the line-width measure).
     denoise_neighbours: a cloud's points are projected on the plane of this many neighbours
                     before triangulation (0: off).
     """
@@ -46,6 +48,7 @@ class PlanOptions:
     step_tolerance_m: float = 0.03 * MM
     max_edge_factor: float = 4.0
     denoise_neighbours: int = 16
+    fill: bool = True
 
 
 def add_plan_arguments(p) -> None:
@@ -61,6 +64,8 @@ def add_plan_arguments(p) -> None:
                         "frame as in the paper (grazes steep or flared walls)")
     g.add_argument("--order", choices=["serpentine", "oneway"], default=d.order,
                    help="pass direction: alternate (serpentine) or all the same way (oneway)")
+    g.add_argument("--no-fill", dest="fill", action="store_false",
+                   help="no fill passes over strips the offset passes left uncovered (bspline planner)")
     g.add_argument("--feed-mm-s", type=float, default=d.feed_mps / MM, help="grinding feed")
 
 
@@ -69,4 +74,5 @@ def plan_options(args) -> PlanOptions:
     return PlanOptions(step_m=args.step_mm * MM, line_width_m=args.line_width_mm * MM, planner=args.planner,
                        shards=args.shards, lift_m=args.lift_mm * MM,
                        lift_along=getattr(args, "lift_along", d.lift_along),
-                       order=getattr(args, "order", d.order), feed_mps=args.feed_mm_s * MM)
+                       order=getattr(args, "order", d.order), feed_mps=args.feed_mm_s * MM,
+                       fill=getattr(args, "fill", d.fill))

@@ -34,25 +34,39 @@ class Pass:
 def offset_correct(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, groups=None,
                    max_iterations: int = 3, tol_m: float = 1e-6, check: bool = True):
     """Move points X (N, 3) over the mesh until their distance to ``ref`` is d_w: Newton steps on
-    the exact Euclidean distance along its surface gradient, each re-projected onto the mesh.
+    the exact Euclidean distance along its surface gradient; the first (large) step is projected
+    onto the mesh, later (micrometre) steps stay in the tangent plane until one final projection.
 
     Returns (points (N, 3) on the mesh, normals (N, 3), outside (N,) bool, distance (N,) m or None,
     feet or None, first projection).  ``check=False`` skips the final distance query.
     """
     pr = first = mq.project(X)
     outside = pr.outside.copy()                  # beyond the boundary at any step: off the mesh
+    X, n = pr.points, pr.normals
+    on_mesh = True
     for it in range(max_iterations):
-        X, n = pr.points, pr.normals
         f = ref.query(X, groups=groups)
         e = f.distance - d_w
         if it > 0 and np.max(np.abs(e[~outside]), initial=0.0) < tol_m:
-            return pr.points, pr.normals, outside, f.distance, f, first
+            break
         u = X - f.foot
         u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-15)
         g = u - np.sum(u * n, axis=1, keepdims=True) * n                # surface gradient of distance
         gm2 = np.maximum(np.sum(g * g, axis=1, keepdims=True), 0.04)
-        pr = mq.project(X - e[:, None] * g / gm2)
-        outside |= pr.outside
+        X = X - e[:, None] * g / gm2
+        on_mesh = False
+        if it == 0:                              # the first step is the large one: back on the mesh
+            pr = mq.project(X)
+            outside |= pr.outside
+            X, n = pr.points, pr.normals
+            on_mesh = True
+        # later steps are small (um): they stay in the tangent plane until the last projection
+    else:
+        f = None
+    if on_mesh and f is not None:
+        return X, n, outside, f.distance, f, first
+    pr = mq.project(X)
+    outside |= pr.outside
     if not check:
         return pr.points, pr.normals, outside, None, None, first
     f = ref.query(pr.points, groups=groups)
@@ -60,16 +74,18 @@ def offset_correct(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, g
 
 
 def newton_step(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, groups=None, normals=None):
-    """One Newton step of ``offset_correct`` for points already near the mesh (one projection
-    when their ``normals`` (N, 3) are known).  Returns (points, normals)."""
+    """One Newton step of ``offset_correct`` for points X (N, 3) already near the mesh, then one
+    projection.  With their ``normals`` (N, 3) the step follows the surface gradient of the
+    distance; without, the spatial gradient u (the projection removes its normal part: for a
+    neighbour at d_w on a surface of radius R, u.n ~ d_w / 2R, and the step's relative error
+    (u.n)^2 is below 1 % for d_w / R < 0.2).  Returns (points, normals)."""
     f = ref.query(X, groups=groups)
     u = X - f.foot
     u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-15)
     if normals is None:
-        pr = mq.project(X)
-        X, n = pr.points, pr.normals
-    else:
-        n = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+        pr = mq.project(X - (f.distance - d_w)[:, None] * u)
+        return pr.points, pr.normals
+    n = normals / np.linalg.norm(normals, axis=1, keepdims=True)
     g = u - np.sum(u * n, axis=1, keepdims=True) * n
     gm2 = np.maximum(np.sum(g * g, axis=1, keepdims=True), 0.04)
     pr = mq.project(X - (f.distance - d_w)[:, None] * g / gm2)
@@ -126,21 +142,33 @@ def finalize_many(curves: list[np.ndarray], step_m: float, tolerance_m: float, m
             out[i] = r
     if ref is not None and out:
         # points near an end off the line width (an end clamped onto an oblique rim by the
-        # projection, or the end of a piece next to a gap): trim that end
-        sel = [np.r_[0:min(3, len(P)), max(len(P) - 3, 0):len(P)] for P, _ in out]
-        pts = np.concatenate([P[ix] for (P, _), ix in zip(out, sel)])
-        gr = None if groups is None else np.concatenate([np.full(len(ix), g) for ix, g in zip(sel, groups)])
-        f = (ref_plain or ref).query(pts, groups=gr)                # the neighbours without extensions
-        bad = (np.abs(f.distance - d_w) > end_tol_m) & ~f.at_end
-        a = 0
-        for i, ((P, N), ix) in enumerate(zip(out, sel)):
-            bi = ix[bad[a:a + len(ix)]]
-            a += len(ix)
-            lo = bi[bi < 3]
-            hi = bi[bi >= len(P) - 3]
-            a0 = int(lo.max()) + 1 if len(lo) else 0
-            b0 = int(hi.min()) if len(hi) else len(P)
-            out[i] = (P[a0:b0], N[a0:b0]) if b0 - a0 >= 2 else (P[:0], N[:0])
+        # projection, or the end of a piece next to a gap): trim that end, again while the new
+        # end is off too (a piece offset from the extension of a short neighbour)
+        todo = list(range(len(out)))
+        for _ in range(6):
+            todo = [i for i in todo if len(out[i][0])]
+            if not todo:
+                break
+            sel = [np.r_[0:min(3, len(out[i][0])), max(len(out[i][0]) - 3, 0):len(out[i][0])] for i in todo]
+            pts = np.concatenate([out[i][0][ix] for i, ix in zip(todo, sel)])
+            gr = None if groups is None else np.concatenate([np.full(len(ix), groups[i]) for i, ix in zip(todo, sel)])
+            f = (ref_plain or ref).query(pts, groups=gr)            # the neighbours without extensions
+            bad = (np.abs(f.distance - d_w) > end_tol_m) & ~f.at_end
+            a = 0
+            again = []
+            for i, ix in zip(todo, sel):
+                P, N = out[i]
+                bi = ix[bad[a:a + len(ix)]]
+                a += len(ix)
+                lo = bi[bi < 3]
+                hi = bi[bi >= len(P) - 3]
+                if not len(lo) and not len(hi):
+                    continue
+                a0 = int(lo.max()) + 1 if len(lo) else 0
+                b0 = int(hi.min()) if len(hi) else len(P)
+                out[i] = (P[a0:b0], N[a0:b0]) if b0 - a0 >= 2 else (P[:0], N[:0])
+                again.append(i)
+            todo = again
     for i, (P, N) in enumerate(out):             # uneven chords within 3 of an end: trim that end
         if len(P) < 6:
             continue

@@ -1,5 +1,11 @@
 """``plan(surface, opts, progress) -> PlanResult``: pose normalisation, the chosen planner
-(bspline, section or geodesic), posture and transitions, statistics; output in the scan frame."""
+(bspline, section or geodesic), fill passes (bspline), posture and transitions, statistics;
+output in the scan frame.
+
+The surface-only work (pose, work-frame mesh, boundary normals, closest-point index, section with
+E1) comes from ``prepared``: done by ``make_surface`` and cached on the Surface object, or here on
+the first call for a Surface made elsewhere (``summary["surface_prepared_cached"]`` says which;
+``planning_time_s`` then includes it)."""
 
 from __future__ import annotations
 
@@ -29,8 +35,8 @@ class PlanResult:
     reference_pass: tuple = ()
 
 
-def check_inputs(surface: Surface, opts: PlanOptions) -> float:
-    """Raise InputError for bad options or an unusable surface; returns the part size (m)."""
+def check_options(opts: PlanOptions) -> None:
+    """Raise InputError for bad options (those that need no surface)."""
     if opts.planner not in PLANNERS:
         raise InputError(f"unknown planner {opts.planner!r}; use one of {', '.join(PLANNERS)}")
     if opts.shards not in (1, 2, 4):
@@ -43,16 +49,16 @@ def check_inputs(surface: Surface, opts: PlanOptions) -> float:
     if opts.step_m > opts.line_width_m:
         raise InputError(f"step {opts.step_m / MM:g} mm is larger than the line width {opts.line_width_m / MM:g} mm; "
                          "use a step no larger than the line width")
-    V, F = surface.vertices_m, surface.faces
-    if len(F) < 2 or len(V) < 3:
-        raise InputError(f"the surface has {len(V)} vertices and {len(F)} faces; give a scan or mesh of the part")
-    if not np.isfinite(V).all():
-        raise InputError("the surface has NaN or inf vertices; repair or export the mesh again")
-    ext = V.max(axis=0) - V.min(axis=0)
-    size = float(np.sort(ext)[1])
-    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1).sum()
-    if size <= 0 or area < (0.01 * ext.max()) ** 2:
-        raise InputError("the surface is degenerate (no area or flat in two directions); give a scan of the part")
+
+
+def check_inputs(surface: Surface, opts: PlanOptions, prepared=None) -> float:
+    """Raise InputError for bad options or an unusable surface; returns the part size (m).
+    ``prepared``: the surface's ``prepared.Prepared`` (made here, not cached, when None)."""
+    check_options(opts)
+    if prepared is None:
+        from .prepared import prepare
+        prepared = prepare(surface, store=False)
+    size = prepared.size_m
     if opts.line_width_m > size or opts.step_m > size:
         raise InputError(f"step {opts.step_m / MM:g} mm / line width {opts.line_width_m / MM:g} mm is larger than "
                          f"the part ({size / MM:.1f} mm across); use millimetre values smaller than the part")
@@ -61,27 +67,30 @@ def check_inputs(surface: Surface, opts: PlanOptions) -> float:
 
 def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
     """Plan grinding passes on the surface (scan frame, metres).  See the module docstring."""
-    from .meshquery import MeshQuery
-    from .pose import apply, normalise_pose, rotate
+    from .prepared import cached, prepare
     from .toolpath import assemble, orient
     from . import metrics
 
     progress = progress or QUIET
-    check_inputs(surface, opts)
     t0 = time.perf_counter()
-    V, F = np.asarray(surface.vertices_m), np.asarray(surface.faces)
-    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    vector_area = fn.sum(axis=0)                                  # normal to the rim, towards the crown
-    axis = vector_area if np.linalg.norm(vector_area) > 0.2 * np.linalg.norm(fn, axis=1).sum() else None
-    rim = _boundary_vertices(F, len(V)) if axis is None else np.zeros(0, np.int64)
-    pose = normalise_pose(V, V[rim] if len(rim) else None, axis)
-    Vw = apply(pose.T_work_scan, V)
-    Nw = rotate(pose.T_work_scan, np.asarray(surface.vertex_normals))
-    mq = MeshQuery(Vw, F, Nw)
+    prep = cached(surface)
+    from_cache = prep is not None
+    if prep is None:                                  # a Surface not made by make_surface
+        check_options(opts)
+        prep = prepare(surface)                       # (its time is reported as surface_prepared_s)
+    check_inputs(surface, opts, prep)
+    pose, mq = prep.pose, prep.mq
     t_mesh = time.perf_counter()
+    fills = []
     if opts.planner == "bspline":
         from .bspline import plan_passes
-        passes = plan_passes(mq, pose.extent_m, opts.step_m, opts.line_width_m, opts.shards, opts.step_tolerance_m)
+        passes = plan_passes(mq, pose.extent_m, opts.step_m, opts.line_width_m, opts.shards, opts.step_tolerance_m,
+                             chains=prep.e1_chains)
+        if opts.fill:
+            from .fill import fill_passes
+            fills = fill_passes(mq, passes, opts.step_m, opts.line_width_m, opts.step_tolerance_m,
+                                region=max(p.region for p in passes) + 1 if passes else 0, area_m2=prep.area_m2)
+            passes += fills
     elif opts.planner == "section":
         from .section import plan_passes
         passes = plan_passes(mq, pose.extent_m, opts.step_m, opts.line_width_m)
@@ -109,8 +118,10 @@ def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
                "transition_points": int((~toolpath.is_contact).sum()),
                "step_mm": opts.step_m / MM, "line_width_mm": opts.line_width_m / MM,
                "step": st, "line_width": lw, "planning_time_s": planning_time,
+               "surface_prepared_s": prep.prepare_s, "surface_prepared_cached": from_cache,
                "planning_parts_s": {"pose_and_index": t_mesh - t0, "passes": t_passes - t_mesh,
                                     "posture_and_transitions": t0 + planning_time - t_passes},
+               "fill_passes": len(fills), "fill_contact_points": int(sum(len(p.points) for p in fills)),
                "shards": opts.shards, "order": opts.order, "lift_mm": opts.lift_m / MM, "lift_along": opts.lift_along,
                "T_scan_work": pose.T_scan_work.tolist(), "work_extent_mm": (pose.extent_m / MM).tolist()}
     progress.say(f"planned {summary['passes']} passes, {summary['contact_points']} contact points "
@@ -127,11 +138,3 @@ def _execution_order(passes) -> list[int]:
         keys.append((p.region, -p.k if inward else p.k, i))
     return [k[2] for k in sorted(keys)]
 
-
-def _boundary_vertices(F: np.ndarray, n: int) -> np.ndarray:
-    """Indices of vertices on boundary edges (edges used by one face)."""
-    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-    key = e[:, 0] * n + e[:, 1]
-    u, c = np.unique(key, return_counts=True)
-    b = u[c == 1]
-    return np.unique(np.r_[b // n, b % n]).astype(np.int64)

@@ -154,6 +154,10 @@ class PolylineSet:
         for a, b in zip(starts[:-1], starts[1:]):
             self.first[a] = True
             self.last[b - 1] = True
+        d = np.diff(self.points, axis=0) if len(self.points) > 1 else np.zeros((1, 3))
+        self._dP = d
+        self._den = np.maximum(np.einsum("ij,ij->i", d, d), 1e-30)
+        self._isolated_any = bool(np.any(self.first & self.last))
         if self.grouped:
             g = np.repeat(gr, np.diff(starts)) * self.GROUP_GAP_M
             self.tree = cKDTree(np.c_[self.points, g])
@@ -174,31 +178,38 @@ class PolylineSet:
         idx = np.asarray(idx).reshape(len(X), k)
         # candidate segments (i, i+1): for each vertex the one before and the one after
         segs = np.concatenate([idx - 1, idx], axis=1)              # segment s joins s and s+1
-        ok = (segs >= 0) & (segs < n - 1)
         segs_c = np.clip(segs, 0, max(n - 2, 0))
-        ok &= ~self.last[segs_c]                                   # no segment across polylines
-        if n == 1:
-            A = P[np.zeros_like(segs_c)]
-            B = A
-        else:
-            A, B = P[segs_c], P[segs_c + 1]
-        AB = B - A
+        ok = (segs >= 0) & (segs < n - 1) & ~self.last[segs_c]     # no segment across polylines
+        A = P[segs_c]
+        AB = self._dP[segs_c]
         AX = X[:, None, :] - A
-        den = np.maximum(np.sum(AB * AB, axis=2), 1e-30)
-        t = np.clip(np.sum(AX * AB, axis=2) / den, 0.0, 1.0)
-        F = A + t[..., None] * AB
-        d2 = np.sum((X[:, None, :] - F) ** 2, axis=2)
-        # vertices themselves (isolated points of one-point polylines)
-        d2 = np.where(ok, d2, np.inf)
-        dv2 = np.sum((X[:, None, :] - P[idx]) ** 2, axis=2)
-        j = np.argmin(d2, axis=1)
+        t = np.clip(np.einsum("nkj,nkj->nk", AX, AB) / self._den[segs_c], 0.0, 1.0)
+        R = AX - t[..., None] * AB                                 # X - foot
+        d2 = np.einsum("nkj,nkj->nk", R, R)
+        d2[~ok] = np.inf
         r = np.arange(len(X))
+        j = np.argmin(d2, axis=1)
         best = d2[r, j]
-        use_v = dv2.min(axis=1) < best                              # only when no segment is valid
-        jv = np.argmin(dv2, axis=1)
-        foot = np.where(use_v[:, None], P[idx[r, jv]], F[r, j])
-        seg = np.where(use_v, idx[r, jv], segs_c[r, j])
-        tt = np.where(use_v, 0.0, t[r, j])
-        dist = np.sqrt(np.where(use_v, dv2[r, jv], best))
-        at_end = np.where(use_v, True, ((tt <= 1e-9) & self.first[seg]) | ((tt >= 1 - 1e-9) & self.last[np.minimum(seg + 1, n - 1)]))
+        seg = segs_c[r, j]
+        tt = t[r, j]
+        foot = X - R[r, j]
+        use_v = ~np.isfinite(best)
+        if self._isolated_any:                                     # one-point polylines
+            iso = self.first[idx] & self.last[idx]
+            if iso.any():
+                Dv = X[:, None, :] - P[idx]
+                dv2 = np.where(iso, np.einsum("nkj,nkj->nk", Dv, Dv), np.inf)
+                jv = np.argmin(dv2, axis=1)
+                use_v = use_v | (dv2[r, jv] < best)
+        if use_v.any():
+            Dv = X[use_v][:, None, :] - P[idx[use_v]]
+            dv2 = np.einsum("nkj,nkj->nk", Dv, Dv)
+            jv = np.argmin(dv2, axis=1)
+            iv = idx[use_v][np.arange(len(jv)), jv]
+            foot[use_v] = P[iv]
+            seg[use_v] = iv
+            tt[use_v] = 0.0
+            best[use_v] = dv2[np.arange(len(jv)), jv]
+        dist = np.sqrt(best)
+        at_end = use_v | ((tt <= 1e-9) & self.first[seg]) | ((tt >= 1 - 1e-9) & self.last[np.minimum(seg + 1, n - 1)])
         return Feet(dist, foot, seg, tt, at_end)

@@ -87,11 +87,18 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
             lifted = (pr.points + lift_m * pr.normals).reshape(T, n_check, 3)
             for t in np.flatnonzero(~clear.all(axis=1)):
                 mids[t] = list(lifted[t])
+        # orientations at 1/3 and 2/3 of theta (all transitions at once), between them for mids
+        Ra = (R0 * Rotation.from_rotvec(rv / 3)).as_matrix()
+        Rb = (R0 * Rotation.from_rotvec(2 * rv / 3)).as_matrix()
         for t in range(T):
             m = len(mids[t])
-            fr = np.r_[1 / 3, 1 / 3 + np.arange(1, m + 1) / (m + 1) / 3, 2 / 3]
-            R = (Rotation.from_rotvec(np.repeat(R0[t].as_rotvec()[None], len(fr), 0)) *
-                 Rotation.from_rotvec(fr[:, None] * rv[t])).as_matrix()
+            if m:
+                fr = 1 / 3 + np.arange(1, m + 1) / (m + 1) / 3
+                Rm = (Rotation.from_rotvec(np.repeat(R0[t].as_rotvec()[None], m, 0)) *
+                      Rotation.from_rotvec(fr[:, None] * rv[t])).as_matrix()
+                R = np.concatenate([Ra[t][None], Rm, Rb[t][None]])
+            else:
+                R = np.stack([Ra[t], Rb[t]])
             trans[t] = (np.array([pA[t], *mids[t], pB[t]]), -R[:, :, 2], R[:, :, 0])
     pos, nrm, fed, pid, kind = [], [], [], [], []
     for i, (P, N) in enumerate(passes):

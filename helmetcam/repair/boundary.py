@@ -123,7 +123,8 @@ def is_hole(points_m: np.ndarray, members: np.ndarray, nb, spacing_m: float,
             max_radius_m: float = 0.03, n_candidates: int = 11) -> tuple[bool, dict]:
     """Is a boundary set the rim of a hole?  Its points surround an empty disc.
 
-    Candidate centres on an n x n grid over the set's extent in its PCA plane; a candidate counts
+    Candidate centres on an n x n grid over the set's extent in its PCA plane (n from
+    ``n_candidates`` up to 31, about 2 spacings apart); a candidate counts
     when the set's points surround it (no angular gap over 120 degrees seen from it); the best is
     the one farthest from any surface point.  A hole: that empty radius is at least 1.5 grid
     spacings and the set's median radius about it at most ``max_radius_m``.  A boundary set that
@@ -135,7 +136,9 @@ def is_hole(points_m: np.ndarray, members: np.ndarray, nb, spacing_m: float,
     _, _, Vt = np.linalg.svd(q - c0, full_matrices=False)
     xy = (q - c0) @ Vt[:2].T
     lo, hi = xy.min(0), xy.max(0)
-    gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], n_candidates), np.linspace(lo[1], hi[1], n_candidates))
+    # candidates about 2 spacings apart (a long set with a sticker on it must not miss its disc)
+    n_c = int(np.clip(np.ceil((hi - lo).max() / (2.0 * spacing_m)), n_candidates, 31))
+    gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], n_c), np.linspace(lo[1], hi[1], n_c))
     cand = np.stack([gx.ravel(), gy.ravel()], 1)
     d = xy[None, :, :] - cand[:, None, :]                    # (C,B,2)
     ang = np.sort(np.arctan2(d[..., 1], d[..., 0]), axis=1)
@@ -146,7 +149,17 @@ def is_hole(points_m: np.ndarray, members: np.ndarray, nb, spacing_m: float,
         return False, info
     cand3 = c0 + cand[surrounded] @ Vt[:2]
     empty, _ = nb.tree.query(cand3, k=1)
-    best = int(np.argmax(empty))
+    # prefer a candidate that the set's points right at its empty disc surround on their own
+    # (a sticker on a long chain), over one only the far chain goes round
+    dd = d[surrounded]
+    dist = np.hypot(dd[..., 0], dd[..., 1])
+    near = dist < empty[:, None] + 2.5 * spacing_m
+    a = np.arctan2(dd[..., 1], dd[..., 0])
+    first = a[np.arange(len(a)), np.argmax(near, 1)]
+    a = np.sort(np.where(near, a, first[:, None]), axis=1)
+    gap2 = np.maximum(np.diff(a, axis=1).max(1), 2 * np.pi - (a[:, -1] - a[:, 0]))
+    tight = (gap2 < np.deg2rad(120)) & (near.sum(1) >= 8) & (empty >= 1.5 * spacing_m)
+    best = int(np.argmax(np.where(tight, empty, -1.0))) if tight.any() else int(np.argmax(empty))
     c = cand3[best]
     rho = float(np.median(np.linalg.norm(q - c, axis=1)))
     info = {"centre_m": c, "radius_m": rho, "empty_m": float(empty[best])}
@@ -228,7 +241,9 @@ def classify_sets(G: np.ndarray, normals: np.ndarray, D: np.ndarray, nb, is_boun
     """
     out = HoleSets()
     edges = []
-    for s in sets:
+    queue = [(s, 0) for s in sets]
+    while queue:
+        s, depth = queue.pop(0)
         ok, info = is_hole(G, s, nb, grid_m, max_radius_m=max_hole_m)
         if ok:
             near = np.linalg.norm(G[s] - info["centre_m"], axis=1) < info["empty_m"] + 2.5 * grid_m
@@ -237,10 +252,14 @@ def classify_sets(G: np.ndarray, normals: np.ndarray, D: np.ndarray, nb, is_boun
                 out.centres.append(info["centre_m"])
                 out.empties.append(info["empty_m"])
                 rest = s[~near]
-                if len(rest) >= 6 and np.ptp(G[rest], axis=0).max() >= 20 * MM:
+                if len(rest) >= 8 and depth < 2:
+                    # the rest of the set may hold another hole (two stickers joined by a chain)
+                    queue.append((rest, depth + 1))
+                elif len(rest) >= 6 and np.ptp(G[rest], axis=0).max() >= 20 * MM:
                     edges.append(rest)
                 continue
-        edges.append(s)
+        if depth == 0 or (len(s) >= 6 and np.ptp(G[s], axis=0).max() >= 20 * MM):
+            edges.append(s)
     edge_idx = np.concatenate(edges) if edges else np.empty(0, np.int64)
     joined = holes_joined_to_edges(G, normals, D, nb, is_boundary, edge_idx, out.centres, grid_m, max_hole_m)
     in_joined = np.zeros(len(G), bool)

@@ -27,7 +27,7 @@ from .holes import density_sync, fit_patch, surrounded
 from .markers import dynamic_radii, remove_marker_damage
 from .options import RepairOptions
 from .result import CLUTTER, MARKER, OTHER, RepairResult
-from .segment import (attach_continuations, check_not_planar, largest_cluster, support_plane,
+from .segment import (attach_continuations, attach_sparse, check_not_planar, largest_cluster, support_plane,
                       voxel_down_sample)
 from .smooth import fit_local_quadratics, project
 
@@ -136,6 +136,10 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
         N_all = pca_normals(G, D_all, nb.valid)
         part_g, n_att = attach_continuations(G, N_all, lab, part_g, thr)
         seg_info["attached_clusters"] = n_att
+        sizes = np.bincount(lab[lab >= 0])
+        small = (lab >= 0) & (sizes[np.maximum(lab, 0)] < opts.sparse_cluster_max)
+        part_g, n_sp, N_all = attach_sparse(G, N_all, part_g, small, thr)
+        seg_info["attached_sparse_points"] = n_sp
         part = part_g[cell]
         if part.sum() < MIN_POINTS:
             raise InputError(f"only {int(part.sum())} points are left after segmentation; raise --cluster-mm "
@@ -168,7 +172,8 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
         n_i = np.array([len(s) for s in holes])
         radii = dynamic_radii(n_i, opts.marker_k_m, opts.marker_min_m, opts.marker_max_m)
         owner, used, hole_bnd = remove_marker_damage(Pp, ptree, G, holes, radii, centres, empties,
-                                                     hs.edge_points, grid_m, n_regular=len(holes) - hs.n_joined)
+                                                     hs.edge_points, grid_m, n_regular=len(holes) - hs.n_joined,
+                                                     rim_pts=G[rim])
         kept = owner < 0
         removed.append(Pp[~kept])
         kinds.append(np.full(int((~kept).sum()), MARKER, np.uint8))
@@ -189,6 +194,8 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
 
     patches = []
     with stage("holes"):
+        edge_all = np.concatenate([hs.edge_points, G[hs.rim]])      # with the rim's joined parts
+        edge_tree = cKDTree(edge_all) if len(edge_all) else None
         for h, b in enumerate(hole_bnd):
             b = b[keep2[b]]
             if len(b) < 6:
@@ -198,7 +205,28 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
             ring = (np.asarray(ptree.query_ball_point(c, rho + opts.ring_m, return_sorted=False), np.int64)
                     if 2 * rho <= opts.max_hole_m else np.empty(0, np.int64))
             ring = ring[keep2[ring]]
-            patch = fit_patch(h, Pp[ring], ring, Pp[b], spacing, opts.max_hole_m, opts.ring_m)
+            if 0 < len(ring) < 60 and 2 * rho <= opts.max_hole_m:   # a sparse scan: a wider ring
+                ring = np.asarray(ptree.query_ball_point(c, rho + 2 * opts.ring_m, return_sorted=False), np.int64)
+                ring = ring[keep2[ring]]
+            patch = fit_patch(h, Pp[ring], ring, Pp[b], spacing, opts.max_hole_m, opts.ring_m,
+                              reach_m=opts.fill_reach_m, max_voxel_m=opts.fill_max_voxel_spacings * spacing)
+            if len(patch.dense):
+                inside = np.ones(len(patch.dense), bool)
+                risky = patch.dense_outer.copy()
+                if h >= len(holes) - hs.n_joined:
+                    # a hole cut out of the rim's set: fill only its empty disc and the ring its
+                    # marker removal deleted, never past the rim
+                    # (no reach past its edge: a notch's mouth opens over the rim)
+                    dc = np.linalg.norm(patch.dense - centres[h], axis=1)
+                    # (its removal reaches r_i past boundary points up to 1.5 grid steps out)
+                    inside = (dc <= empties[h] + used[h] + 2.0 * grid_m) & ~patch.dense_outer
+                if edge_tree is not None and risky.any():
+                    # the reach past the hole's own edge stops short of the rim and other edges
+                    near = edge_tree.query(patch.dense[risky], k=1, distance_upper_bound=2.0 * grid_m)[0]
+                    inside[np.flatnonzero(risky)[np.isfinite(near)]] = False
+                patch.dense, patch.dense_normals = patch.dense[inside], patch.dense_normals[inside]
+                patch.dense_local = patch.dense_local[inside]
+                patch.dense_outer = patch.dense_outer[inside]
             if len(patch.dense):
                 if np.einsum("ij,j->i", patch.dense_normals, Ns[b].mean(0)).mean() < 0:
                     patch.dense_normals = -patch.dense_normals
@@ -212,13 +240,32 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
             return np.where(keep2[i], d, np.inf).min(1)
 
         for patch in patches:
-            density_sync(patch, nearest_kept, spacing)
+            density_sync(patch, nearest_kept, spacing, max_voxel_m=opts.fill_max_voxel_spacings * spacing)
         fill_p = np.concatenate([p.points for p in patches] + [np.empty((0, 3))])
         fill_n = np.concatenate([p.normals for p in patches] + [np.empty((0, 3))])
         if len(fill_p):   # a fill point must be surrounded by kept or filled points (not past the rim)
-            inside = surrounded(fill_p, fill_n, S[kept_idx], ptree, keep2, max_gap_rad=np.deg2rad(150))
-            counts["fill_dropped_outside"] = int((~inside).sum())
-            fill_p, fill_n = fill_p[inside], fill_n[inside]
+            n0 = len(fill_p)
+            r_sur = 3.0 * max(spacing, grid_m)
+            alive = np.ones(n0, bool)
+            test = np.arange(n0)
+            for _ in range(10):   # peel the unsupported outer layers until the rest is supported
+                cur = np.flatnonzero(alive)
+                pos = np.full(n0, -1, np.int64)
+                pos[cur] = np.arange(len(cur))
+                ok = surrounded(fill_p[cur], fill_n[cur], S[kept_idx], ptree, keep2, k=16,
+                                max_gap_rad=np.deg2rad(135), radius_m=r_sur, which=pos[test])
+                gone = test[~ok]
+                if len(gone) == 0 or len(cur) - len(gone) < 2:
+                    break
+                alive[gone] = False
+                # only the neighbours of what was peeled can lose their support
+                left = np.flatnonzero(alive)
+                near = ball(cKDTree(fill_p[left]), fill_p[gone], r_sur)
+                test = left[near]
+                if len(test) == 0:
+                    break
+            fill_p, fill_n = fill_p[alive], fill_n[alive]
+            counts["fill_dropped_outside"] = int(n0 - len(fill_p))
 
     out_p = np.concatenate([S[kept_idx], fill_p])
     out_n = np.concatenate([Ns[kept_idx], fill_n])

@@ -42,6 +42,7 @@ class HolePatch:
     points: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     normals: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     dense_local: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    dense_outer: np.ndarray = field(default_factory=lambda: np.empty(0, bool))
     frame: tuple = ()
 
     def summary(self) -> dict:
@@ -102,11 +103,14 @@ def inside_star(xy: np.ndarray, c: np.ndarray, r_tab: np.ndarray) -> np.ndarray:
 
 
 def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: np.ndarray,
-              spacing_m: float, max_hole_m: float, ring_m: float) -> HolePatch:
+              spacing_m: float, max_hole_m: float, ring_m: float, reach_m: float = 0.0,
+              max_voxel_m: float | None = None) -> HolePatch:
     """Fit and sample one hole patch (steps 2-5 of the module docstring).
 
     ring_p: (R,3) ring points (smoothed), ring_ids: (R,) their indices; boundary_p: (B,3) the
-    hole's boundary points.  Returns a ``HolePatch`` with the dense samples (before II-E).
+    hole's boundary points; reach_m: how far past the mean boundary the patch is sampled (m);
+    max_voxel_m: the density-sync voxel cap (the dense samples are 0.4 of the voxel apart).
+    Returns a ``HolePatch`` with the dense samples (before II-E).
     """
     from scipy.interpolate import LSQBivariateSpline
     c_b = boundary_p.mean(0)
@@ -161,11 +165,15 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     area_ring = max(np.pi * r_out ** 2 - area_hole, 1e-12)
     patch.ring_density_per_m2 = len(ring_p) / area_ring
     # dense samples inside the mean boundary
-    step = 0.4 / np.sqrt(patch.ring_density_per_m2)
-    lo, hi = poly.min(0), poly.max(0)
+    step = 0.4 * min(1.0 / np.sqrt(patch.ring_density_per_m2), max_voxel_m or np.inf)
+    lo, hi = poly.min(0) - reach_m, poly.max(0) + reach_m
     gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + step, step), np.arange(lo[1], hi[1] + step, step))
     g = np.stack([gx.ravel(), gy.ravel()], 1)
-    g = g[inside_star(g, c2, r_tab)]
+    # the patch reaches ``reach_m`` past the mean boundary, out to the surviving ring points, so
+    # the scanner's own small gaps next to the removed ring are filled too (II-E keeps a sample
+    # there only where no kept point is near, see ``density_sync``)
+    g = g[inside_star(g, c2, r_tab + reach_m)]
+    outer = ~inside_star(g, c2, r_tab)
     if len(g) == 0:
         patch.status = "skipped: empty patch"
         return patch
@@ -174,6 +182,7 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     zy = spl.ev(g[:, 0], g[:, 1], dy=1)
     patch.dense = c + np.column_stack([g, gz]) @ R
     patch.dense_local = np.column_stack([g, gz])
+    patch.dense_outer = outer
     patch.frame = (c, R)
     nl = np.column_stack([-zx, -zy, np.ones_like(zx)])
     nl /= np.linalg.norm(nl, axis=1, keepdims=True)
@@ -181,18 +190,24 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     return patch
 
 
-def density_sync(patch: HolePatch, nearest_kept_m, kept_spacing_m: float) -> None:
+def density_sync(patch: HolePatch, nearest_kept_m, kept_spacing_m: float,
+                 max_voxel_m: float | None = None) -> None:
     """II-E: voxel down-sample ``patch.dense`` to the ring's density; drop samples closer than
     half a spacing to a kept point (the seam).  Sets ``patch.points``/``patch.normals``.
 
     The voxels have their axes along the patch's PCA frame and edge v = 1 / sqrt(ring density),
     so the filled region gets the ring's density as a regular lattice (the patch is thinner than
     a voxel along the frame normal, so one layer of voxels covers it).
-    nearest_kept_m: function (M,3) -> (M,) distance to the nearest kept point, metres.
+    nearest_kept_m: function (M,3) -> (M,) distance to the nearest kept point, metres;
+    max_voxel_m: cap of v (a ring in a thinly scanned patch of the surface would otherwise give
+    a fill sparser than the scan's median spacing allows: the lattice leaves empty circles of
+    radius v / sqrt(2)).
     """
     if len(patch.dense) == 0:
         return
     v = float(1.0 / np.sqrt(patch.ring_density_per_m2))
+    if max_voxel_m is not None:
+        v = min(v, max_voxel_m)
     patch.voxel_m = v
     c, R = patch.frame
     loc = patch.dense_local.copy()
@@ -207,33 +222,46 @@ def density_sync(patch: HolePatch, nearest_kept_m, kept_spacing_m: float) -> Non
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     # a cell cut by the trimming curve has its centroid off the lattice: keep full cells only
     full = cnt[:, 0] >= 0.6 * np.median(cnt)
-    p, n = p[full], n[full]
+    outer = np.bincount(inv, patch.dense_outer.astype(np.float64), m) > 0.5 * cnt[:, 0]
+    p, n, outer = p[full], n[full], outer[full]
     d = nearest_kept_m(p)
-    far = d > 0.5 * kept_spacing_m
+    # past the mean boundary (among kept points) a sample only fills a real gap of the scan
+    far = d > np.where(outer, 1.2, 0.5) * kept_spacing_m
     patch.points, patch.normals = p[far], n[far]
 
 
 def surrounded(fill_p: np.ndarray, fill_n: np.ndarray, kept_smoothed: np.ndarray, ptree, keep: np.ndarray,
-               k: int = 12, max_gap_rad: float = np.deg2rad(150)) -> np.ndarray:
+               k: int = 12, max_gap_rad: float = np.deg2rad(150), radius_m: float | None = None,
+               which: np.ndarray | None = None) -> np.ndarray:
     """(M,) bool: fill points whose k nearest kept-or-filled points surround them (largest angular
     gap in the tangent plane below ``max_gap_rad``).  Drops the fill that would reach past the rim.
 
     fill_p / fill_n: (M,3) fill points and normals; kept_smoothed: (K,3) kept output points;
     ptree: the part's point tree (``query(p, k)``, indices into the part); keep: (N,) bool of the
-    part's kept points (``kept_smoothed`` are the part points ``keep`` in order).
+    part's kept points (``kept_smoothed`` are the part points ``keep`` in order); radius_m: when
+    given, all of the k nearest kept and the k nearest fill points within it count (instead of
+    the k nearest of both together); which: indices of the fill points to test (default all);
+    the result then has len(which) entries.
     """
     from scipy.spatial import cKDTree
     from .boundary import tangent_basis
     pos = np.cumsum(keep) - 1                                  # part index -> kept index
+    fill_all = fill_p
+    if which is not None:
+        fill_p, fill_n = fill_p[which], fill_n[which]
     dk, ik = ptree.query(fill_p, k=k)
     dk = np.where(keep[ik], dk, np.inf)
     qk = kept_smoothed[np.where(keep[ik], pos[ik], 0)]
-    df, jf = cKDTree(fill_p).query(fill_p, k=min(k + 1, len(fill_p)))
+    df, jf = cKDTree(fill_all).query(fill_p, k=min(k + 1, len(fill_all)))
     df, jf = np.atleast_2d(df)[:, 1:], np.atleast_2d(jf)[:, 1:]
-    qf = fill_p[jf]
+    qf = fill_all[jf]
     d_all = np.concatenate([dk, df], 1)
     q_all = np.concatenate([qk, qf], 1)
-    o = np.argsort(d_all, axis=1)[:, :k]
+    if radius_m is None:
+        o = np.argsort(d_all, axis=1)[:, :k]
+    else:   # every neighbour within the radius (a dense fill must not hide the kept points)
+        o = np.argsort(d_all, axis=1)
+        d_all = np.where(d_all <= radius_m, d_all, np.inf)
     q = np.take_along_axis(q_all, o[..., None], 1) - fill_p[:, None, :]
     ok = np.isfinite(np.take_along_axis(d_all, o, 1))
     e1, e2 = tangent_basis(fill_n)

@@ -28,6 +28,12 @@ class RepairOptions:
     neighbours:         size k of the shared k-nearest-neighbour graph (on the working grid).
     grid_m:             working grid of the neighbour graph (voxel centroids); at least 2 spacings.
     remove_support_plane: drop a dominant plane that the part stands on (the table).
+    fill_reach_m:       the hole patch is sampled this far past the hole's mean boundary, filling
+                        the scan's own gaps next to the removed ring (only where no point is near).
+    fill_max_voxel_spacings: the density-sync voxel (II-E) is at most this many median point
+                        spacings, so the fill never leaves gaps wider than twice the spacing.
+    sparse_cluster_max: clusters of fewer grid points than this may be re-attached point by point
+                        when they continue the part's surface (a sparsely scanned skirt).
     """
 
     voxel_m: float = 0.0
@@ -43,6 +49,9 @@ class RepairOptions:
     neighbours: int = 16
     grid_m: float = 1.0 * MM
     remove_support_plane: bool = True
+    sparse_cluster_max: int = 30
+    fill_reach_m: float = 2.0 * MM
+    fill_max_voxel_spacings: float = 2.0
 
     @property
     def marker_k(self) -> float:

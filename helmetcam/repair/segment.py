@@ -124,3 +124,46 @@ def attach_continuations(G: np.ndarray, normals: np.ndarray, lab: np.ndarray, pa
             part[lab == c] = True
             attached += 1
     return part, attached
+
+
+def attach_sparse(G: np.ndarray, normals: np.ndarray, part: np.ndarray, candidates: np.ndarray,
+                  threshold_m: float, reach: float = 2.0, tol_m: float = 0.25e-3,
+                  radius_m: float = 0.05, rounds: int = 4) -> tuple[np.ndarray, int]:
+    """Re-attach single sparse points that continue the part's surface (a barely scanned skirt).
+
+    Where the scanner saw the skirt at grazing angle, its points are farther apart than the
+    clustering threshold and fall off as tiny clusters.  A candidate grid point is attached when
+    a part point lies within ``reach`` x threshold and the candidate is within
+    ``tol_m + t^2 / (2 radius_m)`` of that point's tangent plane (t: the tangential step; the
+    second term allows for the surface's curvature).  Offsets along the normal (a bracket, an
+    outlier) stay out.  Repeated ``rounds`` times so a chain of fragments grows outwards; an
+    attached point inherits the normal of the part point it was attached to.
+    G: (N,3) grid points, normals (N,3) unit, part (N,) bool, candidates (N,) bool (points that
+    may be attached: small clusters, not the support plane).
+    Returns (new part mask, number of grid points attached, normals (N,3) with the inherited ones).
+    """
+    from scipy.spatial import cKDTree
+    part = part.copy()
+    nrm = normals.copy()
+    cand = np.flatnonzero(candidates & ~part)
+    total = 0
+    for _ in range(rounds):
+        if len(cand) == 0 or not part.any():
+            break
+        pidx = np.flatnonzero(part)
+        d, j = cKDTree(G[pidx]).query(G[cand], k=1, distance_upper_bound=reach * threshold_m)
+        close = np.isfinite(d)
+        if not close.any():
+            break
+        c, k = cand[close], pidx[j[close]]
+        step = G[c] - G[k]
+        off = np.abs(np.einsum("ij,ij->i", step, nrm[k]))
+        t2 = np.maximum(np.einsum("ij,ij->i", step, step) - off ** 2, 0.0)
+        ok = off < tol_m + t2 / (2.0 * radius_m)
+        if not ok.any():
+            break
+        part[c[ok]] = True
+        nrm[c[ok]] = nrm[k[ok]]
+        total += int(ok.sum())
+        cand = cand[~np.isin(cand, c[ok])]
+    return part, total, nrm

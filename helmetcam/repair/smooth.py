@@ -43,7 +43,7 @@ def fit_local_quadratics(C: np.ndarray, D: np.ndarray, valid: np.ndarray, normal
     L = np.matmul(D, F)                                              # (G,k,3) local coordinates
     s = 2.0 * sigma_m
     L /= np.float32(s)
-    x, y, z = L[..., 0], L[..., 1], L[..., 2]
+    x, y, z = (np.ascontiguousarray(L[..., i]) for i in range(3))
     w = np.where(valid, np.exp(np.float32(-0.5 * s * s / sigma_m ** 2) * (x * x + y * y)), np.float32(0))
     # normal equations from the weighted moments m_pq = sum w x^p y^q (p + q <= 4): the basis
     # [1, x, y, x^2, xy, y^2] has exponents E; A_ij = m(E_i + E_j), rhs_i = sum w z x^p y^q
@@ -54,14 +54,15 @@ def fit_local_quadratics(C: np.ndarray, D: np.ndarray, valid: np.ndarray, normal
     mom = {}
     for a in range(5):
         for b in range(5 - a):
-            mom[a, b] = (wx[a] * yp[b]).sum(1).astype(np.float64)
+            mom[a, b] = np.einsum("gk,gk->g", wx[a], yp[b]).astype(np.float64)
     A = np.empty((len(C), 6, 6))
     for i, (pi, qi) in enumerate(E):
         for j, (pj, qj) in enumerate(E):
             A[:, i, j] = mom[pi + pj, qi + qj]
     A += 1e-6 * np.eye(6)
     wz = w * z
-    rhs = np.stack([(wz * xp[p_] * yp[q_]).sum(1) for p_, q_ in E], 1).astype(np.float64) * s
+    wzx = [wz * xi for xi in xp[:3]]
+    rhs = np.stack([np.einsum("gk,gk->g", wzx[p_], yp[q_]) for p_, q_ in E], 1).astype(np.float64) * s
     coef = np.zeros((len(C), 6))
     enough = valid.sum(1) >= 7
     if enough.any():

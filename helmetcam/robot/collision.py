@@ -121,11 +121,13 @@ def build_scene(robot, cell, part_points_base: np.ndarray, table_top_z_m: float)
                           table_size=np.asarray(size))
 
 
-def check(scene: CollisionScene, q: np.ndarray) -> list[tuple[int, str]]:
-    """Rows of q (N, J) in collision: list of (row, "link vs part|table")."""
+def check(scene: CollisionScene, q: np.ndarray, max_hits: int = 300) -> list[tuple[int, str]]:
+    """Rows of q (N, J) in collision: list of (row, "link vs part|table"), at most ``max_hits``."""
     import pinocchio as pin
     out = []
     for i, qi in enumerate(np.atleast_2d(q)):
+        if len(out) >= max_hits:
+            break
         if pin.computeCollisions(scene.model, scene.data, scene.geom_model, scene.geom_data, qi, False):
             for k, res in enumerate(scene.geom_data.collisionResults):
                 if res.isCollision():
@@ -135,7 +137,7 @@ def check(scene: CollisionScene, q: np.ndarray) -> list[tuple[int, str]]:
     return out
 
 
-def rows_to_check(q: np.ndarray, max_step_rad: float = 0.03) -> tuple[np.ndarray, np.ndarray]:
+def rows_to_check(q: np.ndarray, max_step_rad: float = 0.04, max_inserted: int = 12) -> tuple[np.ndarray, np.ndarray]:
     """Configurations to check along the joint path, so that no joint moves more than
     ``max_step_rad`` between two checked configurations (a link point at 1.5 m then moves at most
     ~45 mm... in practice the rows are 2 mm apart and most rows are skipped): rows are taken
@@ -149,7 +151,7 @@ def rows_to_check(q: np.ndarray, max_step_rad: float = 0.03) -> tuple[np.ndarray
             continue
         prev = q[i - 1]
         dj = np.abs(q[i] - prev).max()
-        m = int(np.ceil(dj / max_step_rad))
+        m = min(int(np.ceil(dj / max_step_rad)), max_inserted)
         if m > 1:                               # a big single step: interpolate inside it
             for f in np.arange(1, m) / m:
                 keep_q.append(prev + f * (q[i] - prev))

@@ -75,7 +75,7 @@ def placement_grid(robot, pf: PartFrame):
     out = []
     for tilt in np.deg2rad([90, 60, 30, 0]):
         for fx in (0.45, 0.55, 0.65):
-            for dz in (-0.35, -0.15, 0.05):
+            for dz in (-0.35, -0.15, 0.05, 0.25):
                 out.append((fx * R, h + dz, float(tilt), 0.0))
     return out
 
@@ -97,7 +97,7 @@ def auto_place(robot, cell, toolpath, R_ref, progress=None) -> list[tuple[np.nda
 
     Scoring uses stricter limits than the final check (joint margin +5 deg, singularity +5 deg,
     collision margin +5 mm) so the chosen placement is feasible with margin.  A placement is
-    ranked by (points without any feasible posture, collisions of the chosen postures plus rows
+    ranked by (table top below the robot's base plane (a floor-mounted robot), points without any feasible posture, collisions of the chosen postures plus rows
     where a joint winds past its range, no branch-consistent chain, dynamic-programme cost).
     """
     from dataclasses import replace
@@ -120,8 +120,11 @@ def auto_place(robot, cell, toolpath, R_ref, progress=None) -> list[tuple[np.nda
     contact = np.asarray(sub.kind) == 0
     scene, T_built = None, None
     scored = []
-    for (x, z, tilt, yaw) in placement_grid(robot, pf):
+    grid = placement_grid(robot, pf)
+    for (x, z, tilt, yaw) in grid:
         T = T_base_part(x, z, tilt, yaw) @ pf.T_part_scan
+        low = float((toolpath.positions_m @ T[:3, :3].T + T[:3, 3])[:, 2].min())
+        below_floor = cell.table_top_z_m is None and low - cell.table_clearance_m < 0.0
         cm = np.asarray(toolpath.kind) == 0
         part = F.PartProximity(toolpath.positions_m[cm][::4] @ T[:3, :3].T + T[:3, 3], toolpath.normals[cm][::4] @ T[:3, :3].T)
         cand = F.candidates(robot, sub, strict, T, gammas=gam, circular=circ, R_ref=Rs, part=part)
@@ -146,7 +149,8 @@ def auto_place(robot, cell, toolpath, R_ref, progress=None) -> list[tuple[np.nda
         info = {"automatic": True, "x_m": x, "z_m": z, "tilt_deg": float(np.rad2deg(tilt)),
                 "yaw_deg": float(np.rad2deg(yaw)), "unreachable_points": n_bad, "collisions": n_coll,
                 "chain_feasible": not chain_fail, "score": float(cost),
-                "search": f"{len(placement_grid(robot, pf))} placements on {len(rows)} of {len(toolpath)} rows"}
-        scored.append(((n_bad, n_coll, chain_fail, cost), T, info))
+                "search": f"{len(grid)} placements on {len(rows)} of {len(toolpath)} rows"}
+        info["table_below_robot_base"] = bool(below_floor)
+        scored.append(((int(below_floor), n_bad, n_coll, chain_fail, cost), T, info))
     scored.sort(key=lambda s: s[0])
     return [(T, info) for _, T, info in scored]

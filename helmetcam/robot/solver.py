@@ -39,12 +39,12 @@ SMOOTHING_ROWS = (40.0, 20.0, 10.0, 4.0)   # Gaussian sigmas (rows) tried for th
 class RobotResult:
     """trajectory: the timed JointTrajectory (one row per tool-path row); summary: dict with
     "feasibility", "timing", "cell"; timing: the ``timing.Timing`` object (fine sampling; its
-    t_s starts at the approach row, so trajectory.t_s = timing.t_s[row_grid] - timing.t_s[row_grid[0]])."""
+    t_s starts at the approach row, so trajectory.t_s = timing.row_t[row_index] - timing.row_t[row_index[0]])."""
 
     trajectory: JointTrajectory
     summary: dict
     timing: object = None
-    row_grid: np.ndarray = None     # (N,) index of each trajectory row in ``timing``'s grid
+    row_index: np.ndarray = None    # (N,) index of each trajectory row in ``timing.row_s`` / ``row_t``
 
 
 @dataclass
@@ -249,10 +249,63 @@ def cartesian_points(robot, T_flange_tcp, T_flange, q, branch, seg, f) -> np.nda
     return qm
 
 
-def segment_subdivisions(T_flange, T_flange_tcp, mask, min_n: int = 4, max_n: int = 24,
-                         step_rad: float = 2 * DEG, step_m: float = 0.0005) -> np.ndarray:
+def smooth_cartesian_points(robot, T_flange_tcp, T_flange, q, branch, seg_contact, n_seg):
+    """Joint vectors inside the contact segments on a smooth TCP curve through the rows.
+
+    Per run of consecutive contact segments (one pass), the TCP positions of the rows are
+    interpolated by a C2 cubic spline p(c) in the chord length c and the tool rotations by a
+    C2 rotation spline; segment i gets ``n_seg[i]`` - 1 points at equal steps of c, solved by
+    IK on the segment's branch (nearest the joint-space interpolation of its ends; that
+    interpolation is used where the IK fails).  A polyline through the rows has a corner at
+    every row, which no C2 joint spline can follow at constant TCP speed; the smooth curve can.
+    Returns (seg (M,), f (M,), q (M, J)) with f the fraction of the segment's chord parameter.
+    """
+    from scipy.interpolate import CubicSpline
+    from scipy.spatial.transform import Rotation, RotationSpline
+    T_tcp = T_flange @ T_flange_tcp
+    P = T_tcp[:, :3, 3]
+    segs, fs, poses = [], [], []
+    idx = np.flatnonzero(seg_contact)
+    if len(idx) == 0:
+        return np.zeros(0, int), np.zeros(0), np.zeros((0, q.shape[1]))
+    breaks = np.flatnonzero(np.diff(idx) != 1) + 1
+    for run in np.split(idx, breaks):
+        rows = np.r_[run, run[-1] + 1]
+        c = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P[rows], axis=0), axis=1))]
+        if (np.diff(c) <= 1e-9).any():
+            c = np.r_[0.0, np.cumsum(np.maximum(np.diff(c), 1e-9))]
+        k = n_seg[run]
+        sg = np.repeat(run, k - 1)
+        f = np.concatenate([np.arange(1, m) / m for m in k])
+        cq = c[np.repeat(np.arange(len(run)), k - 1)] + f * np.diff(c)[np.repeat(np.arange(len(run)), k - 1)]
+        if len(rows) >= 3:
+            ps = CubicSpline(c, P[rows], bc_type="not-a-knot" if len(rows) >= 4 else "natural")(cq)
+        else:
+            ps = P[rows[0]] + (cq / c[-1])[:, None] * (P[rows[1]] - P[rows[0]])
+        rs = RotationSpline(c, Rotation.from_matrix(T_tcp[rows, :3, :3]))(cq).as_matrix()
+        Tm = np.zeros((len(cq), 4, 4))
+        Tm[:, :3, :3] = rs
+        Tm[:, :3, 3] = ps
+        Tm[:, 3, 3] = 1
+        segs.append(sg); fs.append(f); poses.append(Tm)
+    seg = np.concatenate(segs)
+    f = np.concatenate(fs)
+    Tf = np.concatenate(poses) @ np.linalg.inv(T_flange_tcp)
+    qs, ok = robot.ik_all(Tf)
+    b = np.minimum(branch[seg], qs.shape[1] - 1)
+    qm = qs[np.arange(len(seg)), b]
+    ref = (1 - f)[:, None] * q[seg] + f[:, None] * q[seg + 1]
+    qm = ref + F._wrap(qm - ref)
+    bad = ~ok[np.arange(len(seg)), b] | (np.abs(qm - ref).max(axis=1) > 0.2)
+    qm[bad] = ref[bad]
+    return seg, f, qm
+
+
+def segment_subdivisions(T_flange, T_flange_tcp, mask, q=None, min_n: int = 4, max_n: int = 24,
+                         step_rad: float = 2 * DEG, step_m: float = 0.0005, joint_step_rad: float = 0.4 * DEG) -> np.ndarray:
     """(N-1,) number of spline pieces per segment: ``mask`` segments get enough Cartesian points
-    for at most ``step_rad`` of tool rotation and ``step_m`` of TCP travel between them."""
+    for at most ``step_rad`` of tool rotation, ``step_m`` of TCP travel and (given q)
+    ``joint_step_rad`` of joint motion between them."""
     from scipy.spatial.transform import Rotation
     n = np.ones(len(T_flange) - 1, int)
     i = np.flatnonzero(mask)
@@ -261,8 +314,36 @@ def segment_subdivisions(T_flange, T_flange_tcp, mask, min_n: int = 4, max_n: in
         Tb = T_flange[i + 1] @ T_flange_tcp
         ang = np.linalg.norm(Rotation.from_matrix(np.swapaxes(Ta[:, :3, :3], 1, 2) @ Tb[:, :3, :3]).as_rotvec(), axis=1)
         d = np.linalg.norm(Tb[:, :3, 3] - Ta[:, :3, 3], axis=1)
-        n[i] = np.clip(np.ceil(np.maximum(ang / step_rad, d / step_m)), min_n, max_n).astype(int)
+        need = np.maximum(ang / step_rad, d / step_m)
+        if q is not None:
+            need = np.maximum(need, np.abs(q[i + 1] - q[i]).max(axis=1) / joint_step_rad)
+        n[i] = np.clip(np.ceil(need), min_n, max_n).astype(int)
     return n
+
+
+COARSE_STEP = 4         # inner grinding rows: every COARSE_STEP-th row is a TOPP-RA grid point
+COARSE_END_ROWS = 8     # ... except the first and last rows of each pass (speed ramps), all on the grid
+
+
+def coarse_rows(kind, pass_index) -> np.ndarray:
+    """(N,) rows that TOPP-RA may leave out of its grid: inner rows of grinding passes (constant
+    feed), all but every ``COARSE_STEP``-th, keeping ``COARSE_END_ROWS`` at both ends of each run of
+    contact rows.  ``timing.time_path`` adds rows back where the limits need them."""
+    kind, pi = np.asarray(kind), np.asarray(pass_index)
+    c = kind == CONTACT
+    n = len(kind)
+    start = np.r_[True, (pi[1:] != pi[:-1]) | ~c[:-1]] & c
+    run_id = np.cumsum(start) - 1
+    out = np.zeros(n, bool)
+    if not c.any():
+        return out
+    idx = np.flatnonzero(c)
+    first = np.flatnonzero(start)
+    k = idx - first[run_id[idx]]
+    length = np.bincount(run_id[idx])
+    to_end = length[run_id[idx]] - 1 - k
+    out[idx] = (k >= COARSE_END_ROWS) & (to_end >= COARSE_END_ROWS) & (k % COARSE_STEP != 0)
+    return out
 
 
 def solve(toolpath, cell, progress=None) -> RobotResult:
@@ -378,9 +459,8 @@ def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info) -> RobotRes
         # waypoints: rows, with Cartesian points inside contact segments so that the joint
         # spline follows the straight TCP line (the TOPP-RA grid stays at the rows)
         n_seg = segment_subdivisions(T_all, cell.T_flange_tcp, seg_contact)
-        seg_i = np.repeat(np.arange(n_all - 1), n_seg - 1)
-        f = np.concatenate([np.arange(1, k) / k for k in n_seg]) if len(n_seg) else np.zeros(0)
-        q_in = cartesian_points(robot, cell.T_flange_tcp, T_all, q_all, branch_all, seg_i, f)
+        seg_i, f, q_in = smooth_cartesian_points(robot, cell.T_flange_tcp, T_all, q_all, branch_all,
+                                                 seg_contact & (n_seg > 1), n_seg)
         keys = np.r_[np.arange(n_all, dtype=float), seg_i + f]
         order = np.argsort(keys, kind="stable")
         n_in = len(seg_i)
@@ -390,9 +470,11 @@ def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info) -> RobotRes
         k_way = np.r_[kind_all, np.zeros(n_in, int)][order]
         chord = np.linalg.norm(np.diff(TM.tcp_positions(robot, q_way, cell.T_flange_tcp), axis=0), axis=1)
         dense = (k_way[:-1] != 0) | (k_way[1:] != 0) | (0.05 * np.abs(np.diff(q_way, axis=0)).max(axis=1) > 2 * chord)
-        timing = TM.time_path(robot, q_way, cell.T_flange_tcp, v_way, dense=dense, is_grid=is_row)
-    rows = timing.rows[off:off + len(q)]
-    t_rows = timing.t_s[rows] - timing.t_s[rows[0]]
+        coarse_row = coarse_rows(kind_all, pass_all)
+        coarse_way = np.r_[coarse_row, np.zeros(n_in, bool)][order]
+        timing = TM.time_path(robot, q_way, cell.T_flange_tcp, v_way, dense=dense, is_grid=is_row, coarse=coarse_way)
+    rows = np.arange(off, off + len(q))
+    t_rows = timing.row_t[rows] - timing.row_t[rows[0]]
     speed = timing.tcp_speed_mps[off:off + len(q)]
     config = robot.config_bits(q)
     traj = JointTrajectory(t_s=t_rows, q_rad=q, pass_index=toolpath.pass_index, kind=toolpath.kind,
@@ -404,7 +486,7 @@ def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info) -> RobotRes
                             table_top_z_m=table_z, placement=placement_info)}
     progress.say(f"robot {robot.name}: feasible, {toolpath.n_passes} passes, cycle {timing.duration_s:.1f} s "
                  f"(grinding at {feed * 1000:.0f} mm/s)")
-    return RobotResult(trajectory=traj, summary=summary, timing=timing, row_grid=rows)
+    return RobotResult(trajectory=traj, summary=summary, timing=timing, row_index=rows)
 
 
 def feasibility_summary(robot, cell, toolpath, plan: JointPlan, config, scene) -> dict:

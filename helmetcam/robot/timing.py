@@ -32,7 +32,7 @@ def tcp_positions(robot, q, T_flange_tcp) -> np.ndarray:
 PATH_PARAMETER = "tcp"
 
 
-def path_parameter(robot, q, T_flange_tcp, joint_scale_m: float = 0.05) -> np.ndarray:
+def path_parameter(robot, q, T_flange_tcp, joint_scale_m: float = 0.001) -> np.ndarray:
     """(N,) strictly increasing path parameter s.
 
     "joint": cumulative Euclidean joint-space distance (rad), so dq/ds has unit length
@@ -76,8 +76,9 @@ def _make_tcp_constraint(robot, T_flange_tcp, v_max):
 
 @dataclass(frozen=True, eq=False)
 class Timing:
-    """Result of the time parametrisation: per row t_s (N,), sd (N,), s (N,), tcp_speed_mps (N,),
-    plus what is needed to sample it finely (``sample``)."""
+    """Result of the time parametrisation: on the TOPP-RA grid s (G,), sd (G,), sdd (G,) (constant
+    per grid segment), t_s (G,); per row (the ``is_grid`` waypoints, R) row_s (R,), row_t (R,) s
+    and tcp_speed_mps (R,) m/s; plus what is needed to sample it finely (``sample``)."""
 
     s: np.ndarray
     sd: np.ndarray
@@ -86,11 +87,13 @@ class Timing:
     tcp_speed_mps: np.ndarray
     path: object                  # toppra SplineInterpolator q(s)
     compute_s: float
-    rows: np.ndarray = None
+    row_s: np.ndarray = None
+    row_t: np.ndarray = None
+    n_solves: int = 1
 
     @property
     def row_t_s(self) -> np.ndarray:
-        return self.t_s[self.rows]
+        return self.row_t
 
     @property
     def duration_s(self) -> float:
@@ -128,15 +131,39 @@ def _gridpoints(s: np.ndarray, v: np.ndarray, dense: np.ndarray, n_sub: int, is_
     return np.array(pts), np.array(vs), np.array(idx)
 
 
+def _at(s_grid, sd, t, s_q):
+    """sd and t at path parameters s_q (Q,) inside the grid: constant sdd per grid segment makes
+    sd^2 linear in s, and t = t_i + 2 (s - s_i) / (sd_i + sd)."""
+    i = np.clip(np.searchsorted(s_grid, s_q, side="right") - 1, 0, len(s_grid) - 2)
+    sd_q = np.sqrt(np.maximum(np.interp(s_q, s_grid, sd ** 2), 0.0))
+    t_q = t[i] + 2 * (s_q - s_grid[i]) / np.maximum(sd[i] + sd_q, 1e-12)
+    exact = np.isclose(s_q, s_grid[i], rtol=0, atol=1e-12)
+    t_q[exact] = t[i][exact]
+    return sd_q, t_q
+
+
+def _tcp_rate(robot, path, s_q, T_flange_tcp):
+    """|dp/ds| (Q,) at path parameters s_q: directional derivative of the TCP position along q'(s)."""
+    q = path(s_q)
+    qs = path(s_q, 1)
+    h = 1e-4 / max(np.abs(qs).max(), 1e-9)
+    dp = (tcp_positions(robot, q + h * qs, T_flange_tcp) - tcp_positions(robot, q - h * qs, T_flange_tcp)) / (2 * h)
+    return np.linalg.norm(dp, axis=1)
+
+
 def time_path(robot, q: np.ndarray, T_flange_tcp: np.ndarray, v_max_mps: np.ndarray,
-              dense: np.ndarray | None = None, n_sub: int = 20, is_grid: np.ndarray | None = None) -> Timing:
+              dense: np.ndarray | None = None, n_sub: int = 20, is_grid: np.ndarray | None = None,
+              coarse: np.ndarray | None = None, max_refine: int = 3) -> Timing:
     """Time-optimal timing of the joint path through waypoints q (W, J) rad with TCP speed caps
     v_max_mps (W,) m/s.
 
     dense: (W-1,) segments that get ``n_sub`` - 1 extra grid points (sharp turns: transitions);
-    is_grid: (W,) waypoints that are grid points (default all; interpolation-only waypoints, such
-    as Cartesian midpoints that keep the joint spline on the straight TCP path, are not).
-    ``Timing.rows`` then indexes the grid points of the is_grid waypoints, in order.
+    is_grid: (W,) row waypoints (default all; interpolation-only waypoints, such as the points
+    that keep the joint spline on the smooth TCP curve, are not);
+    coarse: (W,) rows that may be left out of the TOPP-RA grid (inner rows of grinding passes,
+    where the speed is the constant feed): they are timed from the grid (``_at``).  Where a left-out
+    row would then break a joint velocity/acceleration limit or the TCP speed cap, it and its
+    neighbours join the grid and TOPP-RA runs again (at most ``max_refine`` times).
     Raises RuntimeError when toppra finds no parametrisation.
     """
     import time
@@ -150,27 +177,44 @@ def time_path(robot, q: np.ndarray, T_flange_tcp: np.ndarray, v_max_mps: np.ndar
         dense = np.zeros(len(s) - 1, bool)
     if is_grid is None:
         is_grid = np.ones(len(s), bool)
-    grid, vg, rows = _gridpoints(s, np.asarray(v_max_mps, np.float64), dense, n_sub, is_grid)
-    cons = [JointVelocityConstraint(VEL_SCALE * robot.qd_max_rad_s),
-            JointAccelerationConstraint(ACC_SCALE * robot.qdd_max_rad_s2),
-            _make_tcp_constraint(robot, T_flange_tcp, vg)]
-    inst = algo.TOPPRA(cons, path, gridpoints=grid, solver_wrapper="seidel")
-    sdd, sd, _, _ = inst.compute_parameterization(0, 0, return_data=True)
-    if sd is None or sdd is None:
-        raise RuntimeError("toppra found no time parametrisation")
-    sd = np.maximum(np.asarray(sd, np.float64), 0.0)
-    s_rows = s[is_grid]
-    q_rows = q[is_grid]
-    s = grid
-    ds = np.diff(s)
-    dt = 2 * ds / np.maximum(sd[:-1] + sd[1:], 1e-12)
-    t = np.r_[0.0, np.cumsum(dt)]
-    # constant sdd per segment consistent with the time stamps
-    sdd_seg = (sd[1:] - sd[:-1]) / np.maximum(dt, 1e-12)
-    sdd_grid = np.r_[sdd_seg, 0.0]
-    qs = path(s_rows, 1)
-    h = 1e-4 / max(np.abs(qs).max(), 1e-9)
-    dp = (tcp_positions(robot, q_rows + h * qs, T_flange_tcp) - tcp_positions(robot, q_rows - h * qs, T_flange_tcp)) / (2 * h)
-    speed = np.linalg.norm(dp, axis=1) * sd[rows]
-    return Timing(s=s, sd=sd, sdd=sdd_grid, t_s=t, tcp_speed_mps=speed, path=path,
-                  compute_s=time.perf_counter() - t0, rows=rows)
+    coarse = np.zeros(len(s), bool) if coarse is None else (np.asarray(coarse, bool) & is_grid)
+    v_all = np.asarray(v_max_mps, np.float64)
+    row_idx = np.flatnonzero(is_grid)
+    s_rows = s[row_idx]
+    qs_r, qss_r = path(s_rows, 1), path(s_rows, 2)
+    rate_r = _tcp_rate(robot, path, s_rows, T_flange_tcp)
+    n_solves = 0
+    while True:
+        keep = is_grid & ~coarse
+        grid, vg, _ = _gridpoints(s, v_all, dense, n_sub, keep)
+        cons = [JointVelocityConstraint(VEL_SCALE * robot.qd_max_rad_s),
+                JointAccelerationConstraint(ACC_SCALE * robot.qdd_max_rad_s2),
+                _make_tcp_constraint(robot, T_flange_tcp, vg)]
+        inst = algo.TOPPRA(cons, path, gridpoints=grid, solver_wrapper="seidel")
+        sdd, sd, _, _ = inst.compute_parameterization(0, 0, return_data=True)
+        n_solves += 1
+        if sd is None or sdd is None:
+            raise RuntimeError("toppra found no time parametrisation")
+        sd = np.maximum(np.asarray(sd, np.float64), 0.0)
+        ds = np.diff(grid)
+        dt = 2 * ds / np.maximum(sd[:-1] + sd[1:], 1e-12)
+        t = np.r_[0.0, np.cumsum(dt)]
+        sdd_seg = (sd[1:] - sd[:-1]) / np.maximum(dt, 1e-12)   # constant sdd per segment, consistent with t
+        sdd_grid = np.r_[sdd_seg, 0.0]
+        sd_r, t_r = _at(grid, sd, t, s_rows)
+        cm = coarse[row_idx]
+        if not cm.any() or n_solves > max_refine:
+            break
+        i = np.clip(np.searchsorted(grid, s_rows, side="right") - 1, 0, len(grid) - 2)
+        vel = np.abs(qs_r * sd_r[:, None]) / robot.qd_max_rad_s
+        acc = np.abs(qss_r * (sd_r ** 2)[:, None] + qs_r * sdd_seg[i][:, None]) / robot.qdd_max_rad_s2
+        over = cm & ((vel.max(axis=1) > VEL_SCALE + 0.002) | (acc.max(axis=1) > ACC_SCALE + 0.01)
+                     | (rate_r * sd_r > v_all[row_idx] * 1.002))
+        if not over.any():
+            break
+        bad = np.flatnonzero(over)
+        near = np.unique(np.clip((bad[:, None] + np.arange(-3, 4)).ravel(), 0, len(row_idx) - 1))
+        coarse[row_idx[near]] = False
+    speed = rate_r * sd_r
+    return Timing(s=grid, sd=sd, sdd=sdd_grid, t_s=t, tcp_speed_mps=speed, path=path,
+                  compute_s=time.perf_counter() - t0, row_s=s_rows, row_t=t_r, n_solves=n_solves)

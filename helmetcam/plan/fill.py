@@ -1,0 +1,143 @@
+"""Fill passes: short passes over the ground the offset passes left uncovered.
+
+The offsets stop where a pass would leave the line width (at the rim, next to holes, where an
+offset folds round the end of a shorter pass), which leaves thin strips farther than d_w / 2
+from every pass.  ``fill_passes`` samples the mesh vertices, finds those strips (samples,
+vertices and face centroids, farther than d_w / 2 + margin from every pass), groups them by proximity and lays one pass
+along the centre line of each group (principal axis, bin means), projected onto the mesh, split
+where it would leave the surface, resampled at the exact step (``passes.finalize_many``).
+
+A fill pass is not offset from a neighbouring pass: like a seed it has no reference pass, so
+the line-width measure leaves it out (the summary counts fill passes and their contacts).
+All arrays in metres, work frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .meshquery import MeshQuery
+from .passes import Pass, finalize_many
+from .polyline import PolylineSet
+
+
+def uncovered(mq: MeshQuery, passes: list[Pass], d_w: float, margin_m: float,
+              area_m2: float | None = None) -> np.ndarray:
+    """Surface samples (M, 3) farther than d_w / 2 + margin from every pass polyline.
+
+    Samples: the mesh vertices and face centroids, thinned to about one per (d_w / 5)^2 of area
+    (``area_m2``; all of them when None): a strip a fraction of d_w wide still holds samples."""
+    S = mq.samples
+    if area_m2 is not None:
+        S = S[:: max(1, int(len(S) / max(area_m2 / (0.2 * d_w) ** 2, 1.0)))]
+    polys = [p.points for p in passes if len(p.points) >= 2]
+    if not polys:
+        return S
+    C = np.concatenate(polys)
+    lim = 0.5 * d_w + margin_m
+    d, _ = cKDTree(C).query(S, distance_upper_bound=lim)
+    cand = S[~np.isfinite(d)]                                   # no contact point within lim
+    if not len(cand):
+        return cand
+    f = PolylineSet(polys).query(cand, k=4)
+    return cand[f.distance > lim]
+
+
+def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, tolerance_m: float,
+                region: int, margin_m: float = 0.05e-3, min_points: int = 3,
+                area_m2: float | None = None) -> list[Pass]:
+    """Fill passes over the uncovered strips (list of Pass, region ``region``, no reference).
+    area_m2: the mesh area (sets the sample density of ``uncovered``)."""
+    U = uncovered(mq, passes, d_w, margin_m, area_m2)
+    if len(U) < min_points:
+        return []
+    pairs = cKDTree(U).query_pairs(0.5 * d_w, output_type="ndarray")
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    n = len(U)
+    _, lab = connected_components(coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)),
+                                  directed=False)
+    runs = []
+    for c in range(lab.max() + 1):
+        X = U[lab == c]
+        if len(X) < min_points:
+            continue
+        ctr = X.mean(axis=0)
+        _, _, vt = np.linalg.svd(X - ctr, full_matrices=False)
+        # a strip wider than d_w gets one centre line per band of width d_w across it
+        s2 = (X - ctr) @ vt[1] if len(vt) > 1 else np.zeros(len(X))
+        nbands = max(1, int(np.ceil((s2.max() - s2.min()) / d_w - 0.25)))
+        band = np.minimum(((s2 - s2.min()) / max(s2.max() - s2.min(), 1e-12) * nbands).astype(int), nbands - 1)
+        for bi in range(nbands):
+            Xb = X[band == bi]
+            if len(Xb) >= min_points:
+                runs += _centre_runs(Xb, ctr, vt[0], step_m, mq)
+    out = []
+    for P, N in finalize_many(runs, step_m, tolerance_m, mq):
+        for a, b in _on_surface_pieces(P, mq, step_m):
+            if b - a >= 2 and _even(P[a:b], step_m, tolerance_m):
+                out.append(Pass(P[a:b], N[a:b], region=region, k=len(out), ref=-1, neighbours=()))
+    return out
+
+
+def _centre_runs(X: np.ndarray, ctr: np.ndarray, axis: np.ndarray, step_m: float, mq: MeshQuery) -> list:
+    """Dense curves on the mesh along the centre line of the samples X (M, 3): bin means every
+    step along ``axis``, the end bins moved out to the strip's ends; split where the line leaves
+    the surface or jumps."""
+    s = (X - ctr) @ axis
+    lo, hi = s.min(), s.max()
+    if hi - lo < 0.5 * step_m:
+        return []
+    nb = max(2, int(np.ceil((hi - lo) / step_m)))
+    b = np.minimum(((s - lo) / (hi - lo) * nb).astype(int), nb - 1)
+    cnt = np.bincount(b, minlength=nb)
+    ok = cnt > 0
+    M = np.stack([np.bincount(b, weights=X[:, k], minlength=nb) for k in range(3)], axis=1)[ok] / cnt[ok, None]
+    if len(M) >= 2:
+        M[0] += axis * (lo - (M[0] - ctr) @ axis)
+        M[-1] += axis * (hi - (M[-1] - ctr) @ axis)
+    pr = mq.project(M)
+    good = ~pr.outside & (pr.residual_m < 0.5e-3)                # the paper's 0.5 mm rule
+    P = pr.points
+    jump = np.r_[False, np.linalg.norm(np.diff(P, axis=0), axis=1) > 2.5 * step_m]
+    runs, start = [], 0
+    for i in range(1, len(P) + 1):
+        if i == len(P) or not good[i] or jump[i]:
+            seg = P[start:i][good[start:i]]
+            if len(seg) >= 2:
+                runs.append(_densify(seg, step_m, mq))
+            start = i
+    return runs
+
+
+def _even(P: np.ndarray, step_m: float, tolerance_m: float, in_pass_m: float = 2e-6) -> bool:
+    """Chords of P (K, 3) equal to within ``in_pass_m`` and within the step tolerance of the step."""
+    c = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    return bool(np.max(np.abs(c - c.mean())) <= in_pass_m and np.max(np.abs(c - step_m)) <= tolerance_m)
+
+
+def _densify(P: np.ndarray, step_m: float, mq: MeshQuery) -> np.ndarray:
+    """The polyline P (K, 3) with points every ~step/8, projected onto the mesh."""
+    seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    m = np.maximum(1, np.ceil(seg / (step_m / 8)).astype(int))
+    t = np.concatenate([np.arange(mi) / mi for mi in m] + [[1.0]])
+    i = np.concatenate([np.full(mi, j) for j, mi in enumerate(m)] + [[len(P) - 2]])
+    D = P[i] + t[:, None] * (P[np.minimum(i + 1, len(P) - 1)] - P[i])
+    return mq.project(D).points
+
+
+def _on_surface_pieces(P: np.ndarray, mq: MeshQuery, step_m: float, tol_m: float = 0.05e-3) -> list:
+    """Index ranges [a, b) of the pieces of P (K, 3) whose segments do not bridge a gap: every
+    segment's midpoint within ``tol_m`` of the mesh (not beyond its boundary), chords < 1.5 step."""
+    if len(P) < 2:
+        return []
+    mid = mq.project(0.5 * (P[1:] + P[:-1]))
+    ok = (mid.residual_m < tol_m) & ~mid.outside & (np.linalg.norm(np.diff(P, axis=0), axis=1) < 1.5 * step_m)
+    out, a = [], 0
+    for i in range(len(ok) + 1):
+        if i == len(ok) or not ok[i]:
+            if i + 1 - a >= 2:
+                out.append((a, i + 1))
+            a = i + 1
+    return out
