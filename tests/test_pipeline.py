@@ -13,13 +13,11 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def finished_run(tmp_path_factory):
-    d = tmp_path_factory.mktemp("run")
-    scan = d / "scan.ply"
-    assert main(["synth", "hemisphere", "--seed", "2", "--points", "120000", "--markers", "8",
-                 "-o", str(scan), "-q"]) == 0
-    out = d / "OUT"
-    code = main(["run", str(scan), "-o", str(out), "--robot", "kuka_kr16_2", "--post", "all",
+def finished_run(tmp_path_factory, repo_dir):
+    # the bundled demo helmet (helmetcam synth m1 --seed 7), as `make demo` runs it
+    scan = repo_dir / "samples" / "demo_helmet.ply"
+    out = tmp_path_factory.mktemp("run") / "OUT"
+    code = main(["run", str(scan), "-o", str(out), "--robot", "abb_irb2400", "--post", "all",
                  "--step-mm", "2", "--line-width-mm", "5", "-q", "--no-report"])
     assert code == 0
     return scan, out
@@ -48,7 +46,7 @@ def test_report_has_the_contract_keys(finished_run):
         assert key in rep, key
     assert np.array(rep["cell"]["T_base_scan"]).shape == (4, 4)
     assert np.array(rep["cell"]["T_flange_tcp"]).shape == (4, 4)
-    assert rep["cell"]["robot"] == "kuka_kr16_2"
+    assert rep["cell"]["robot"] == "abb_irb2400"
     assert set(rep["programs"]) >= {"kuka_krl", "abb_rapid", "ur_script"}
     for name, entry in rep["programs"].items():
         for f in entry["files"]:
@@ -70,6 +68,8 @@ def test_failed_run_leaves_output_untouched(finished_run, tmp_path):
     scan, out = finished_run
     before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
     code = main(["run", str(scan), "-o", str(out), "--robot", "no_such_robot", "-q", "--no-report"])
+    assert code == 2
+    code = main(["run", str(scan), "-o", str(out), "--robot", "abb_irb2400", "--step-mm", "-1", "-q"])
     assert code == 2
     after = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
     assert before == after

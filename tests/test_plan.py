@@ -117,7 +117,8 @@ def test_surface_from_cloud(rng):
     ts = true_surface("hemisphere")
     p = ts.sample(30000, rng)[0]
     surf = make_surface(Cloud(p), None, PlanOptions(), None)
-    assert len(surf.faces) > 40000
+    area_m2 = surf.to_trimesh().area
+    assert area_m2 > 0.98 * 2 * np.pi * 0.1 ** 2                  # covers the hemisphere, no big holes
     assert ts.distance(surf.vertices_m).max() < 0.1 * MM         # sparse cloud: plane-fit bias
     _, n_true, _, _, _ = ts.closest(surf.vertices_m)
     assert np.median(np.sum(n_true * surf.vertex_normals, axis=1)) > 0.999   # outward

@@ -148,6 +148,10 @@ def run(args, progress: Progress) -> dict:
         ptp, why = _planner_toolpath(progress)
         if ptp is not None:
             paths["planner_demo"] = (ptp, why)
+            from ..io import atomic_write_text, toolpath_csv_text
+            from pathlib import Path as _P
+            _P(args.out).mkdir(parents=True, exist_ok=True)
+            atomic_write_text(_P(args.out) / "robot_planner_toolpath.csv", toolpath_csv_text(ptp))  # for diagnosis
         else:
             progress.say(f"bench robot: {why}")
     checks, cases = [], {}

@@ -7,6 +7,10 @@
   surface normal, or +Z of the work frame as in the paper), orientations at 1/3 and 2/3 of the
   rotation between the two tool frames.  When the straight move p_A -> p_B would come closer to
   the part than half the lift, lifted points above the surface are inserted between them.
+* retracts: a transition longer than ``retract_span_m`` (passes far apart, e.g. on two sides of the
+  shell) leaves along +Z to a safe plane ``retract_clearance_m`` above the highest contact point
+  with the tool still normal to the part, turns there and crosses with the tool pointing down (-Z),
+  and descends onto the next pass normal to it: no blended orientations close to the part.
 """
 
 from __future__ import annotations
@@ -55,9 +59,42 @@ def _frames(n: np.ndarray, f: np.ndarray) -> Rotation:
     return Rotation.from_matrix(np.stack([x, np.cross(z, x), z], axis=2))
 
 
+def _retract(pA, pB, R0: Rotation, R1: Rotation, z_axis, z_safe_m, step_m, away_m):
+    """Transition rows (positions (M,3), normals (M,3), feeds (M,3)) over the part at height z_safe_m.
+
+    pA, pB: lifted end/start points; R0, R1: tool frames at the end of one pass and the start of the
+    next.  The tool backs off ``away_m`` along its own axis keeping R0 (near the part it must not
+    tilt), rises to the safe plane while it turns to point along -z_axis (x along the crossing),
+    crosses in steps of at most ``step_m``, and comes down the same way onto the next pass.
+    """
+    r0, r1 = R0.as_matrix(), R1.as_matrix()
+    far_a = pA - away_m * r0[:, 2]
+    far_b = pB - away_m * r1[:, 2]
+    up_a = far_a + (z_safe_m - far_a @ z_axis) * z_axis
+    up_b = far_b + (z_safe_m - far_b @ z_axis) * z_axis
+    across = up_b - up_a
+    x = across - (across @ z_axis) * z_axis
+    if np.linalg.norm(x) < 1e-9:
+        x = R0.as_matrix()[:, 0] - (R0.as_matrix()[:, 0] @ z_axis) * z_axis
+    x /= np.linalg.norm(x)
+    z = -z_axis
+    top = np.stack([x, np.cross(z, x), z], axis=1)
+    n_cross = max(2, int(np.ceil(np.linalg.norm(across) / step_m)))
+    frac = np.arange(1, n_cross) / n_cross
+    pos = [pA, far_a, up_a, *(up_a + f * across for f in frac), up_b, far_b, pB]
+    mats = np.stack([r0, r0, top] + [top] * len(frac) + [top, r1, r1])
+    return np.array(pos), -mats[:, :, 2], mats[:, :, 0]
+
+
 def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_along: str,
-             z_axis: np.ndarray, feed_mps: float, mq: MeshQuery | None = None, n_check: int = 8) -> ToolPath:
-    """One ToolPath from oriented passes (P (K, 3), N (K, 3)) in execution order (same frame)."""
+             z_axis: np.ndarray, feed_mps: float, mq: MeshQuery | None = None, n_check: int = 8,
+             retract_span_m: float = 0.02, retract_clearance_m: float = 0.02,
+             retract_step_m: float = 0.05, retract_away_m: float = 0.05) -> ToolPath:
+    """One ToolPath from oriented passes (P (K, 3), N (K, 3)) in execution order (same frame).
+
+    z_axis: (3,) unit "up" of the frame (the shell's axis, rim towards crown).  Transitions longer
+    than ``retract_span_m`` become retracts over the part (see the module docstring).
+    """
     if not passes:
         z = np.zeros((0, 3))
         return ToolPath(z, z, z, np.zeros(0, np.int32), np.zeros(0, np.int8), feed_mps)
@@ -90,8 +127,14 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
         # orientations at 1/3 and 2/3 of theta (all transitions at once), between them for mids
         Ra = (R0 * Rotation.from_rotvec(rv / 3)).as_matrix()
         Rb = (R0 * Rotation.from_rotvec(2 * rv / 3)).as_matrix()
+        z_safe = (max(float(np.max(P @ z_axis)) for P, _ in passes) + lift_m + retract_away_m
+                  + retract_clearance_m)
         for t in range(T):
             m = len(mids[t])
+            if np.linalg.norm(pB[t] - pA[t]) > retract_span_m:
+                trans[t] = _retract(pA[t], pB[t], R0[t], R1[t], z_axis, z_safe, retract_step_m,
+                                    retract_away_m)
+                continue
             if m:
                 fr = 1 / 3 + np.arange(1, m + 1) / (m + 1) / 3
                 Rm = (Rotation.from_rotvec(np.repeat(R0[t].as_rotvec()[None], m, 0)) *
