@@ -15,7 +15,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from .meshquery import MeshQuery
-from .passes import Pass
+from .passes import Pass, nearest_pass
 from .polyline import level_set, plane_section, resample_fixed
 
 
@@ -99,11 +99,7 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float) 
                 if len(P) < 2:
                     continue
                 pr = mq.project(P)
-                ref = -1
-                if prev[side]:
-                    c = pr.points.mean(axis=0)
-                    dd = [np.min(np.linalg.norm(passes[i].points - c, axis=1)) for i in prev[side]]
-                    ref = prev[side][int(np.argmin(dd))]
+                ref = nearest_pass(passes, prev[side], pr.points)
                 passes.append(Pass(pr.points, pr.normals, region=0 if side > 0 else 1, k=k, ref=ref,
                                    neighbours=tuple(prev[side])))
                 ids.append(len(passes) - 1)

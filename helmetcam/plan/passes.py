@@ -237,3 +237,13 @@ def extend_ends(P: np.ndarray, length_m: float, spacing_m: float) -> tuple[np.nd
     a = spacing_m * np.arange(m, 0, -1)[:, None]
     b = spacing_m * np.arange(1, m + 1)[:, None]
     return np.concatenate([P[0] + a * t0, P, P[-1] + b * t1]), m
+
+
+def nearest_pass(passes: list[Pass], ids: list[int], P: np.ndarray) -> int:
+    """The pass among ``ids`` whose points are nearest to P's centre (-1 when none)."""
+    if not ids:
+        return -1
+    c = P.mean(axis=0)
+    d = [np.min(np.linalg.norm(passes[i].points - c, axis=1)) for i in ids]
+    return ids[int(np.argmin(d))]
+

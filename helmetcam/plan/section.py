@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .meshquery import MeshQuery
-from .passes import Pass
+from .passes import Pass, nearest_pass
 from .polyline import plane_section, resample_fixed
 
 
@@ -33,7 +33,7 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float) 
                 if len(P) < 2:
                     continue
                 pr = mq.project(P)
-                ref = _nearest(passes, prev[side], pr.points)
+                ref = nearest_pass(passes, prev[side], pr.points)
                 passes.append(Pass(pr.points, pr.normals, region=0 if side > 0 else 1, k=k, ref=ref,
                                    neighbours=tuple(prev[side])))
                 ids.append(len(passes) - 1)
@@ -42,12 +42,3 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float) 
             else:
                 prev[side] = ids
     return passes
-
-
-def _nearest(passes: list[Pass], ids: list[int], P: np.ndarray) -> int:
-    """The pass among ``ids`` whose points are nearest to P's centre (-1 when none)."""
-    if not ids:
-        return -1
-    c = P.mean(axis=0)
-    d = [np.min(np.linalg.norm(passes[i].points - c, axis=1)) for i in ids]
-    return ids[int(np.argmin(d))]

@@ -224,31 +224,6 @@ def _approach_row(robot, cell, T_flange, q_ref, branch, lift_m, normal_base):
     return q
 
 
-def cartesian_points(robot, T_flange_tcp, T_flange, q, branch, seg, f) -> np.ndarray:
-    """Joint vectors at fractions f (M,) of the TCP-pose segments seg (M,) (segment i runs from
-    row i to i+1; straight TCP line, rotation slerped), on the branch of the segment start,
-    nearest to the joint-space interpolation of its ends (which is used where the IK fails)."""
-    from scipy.spatial.transform import Rotation
-    if len(seg) == 0:
-        return np.zeros((0, q.shape[1]))
-    Ta = T_flange[seg] @ T_flange_tcp
-    Tb = T_flange[seg + 1] @ T_flange_tcp
-    rel = Rotation.from_matrix(np.swapaxes(Ta[:, :3, :3], 1, 2) @ Tb[:, :3, :3]).as_rotvec()
-    Tm = np.zeros_like(Ta)
-    Tm[:, :3, :3] = Ta[:, :3, :3] @ Rotation.from_rotvec(f[:, None] * rel).as_matrix()
-    Tm[:, :3, 3] = (1 - f)[:, None] * Ta[:, :3, 3] + f[:, None] * Tb[:, :3, 3]
-    Tm[:, 3, 3] = 1
-    Tf = Tm @ np.linalg.inv(T_flange_tcp)
-    qs, ok = robot.ik_all(Tf)
-    b = np.minimum(branch[seg], qs.shape[1] - 1)
-    qm = qs[np.arange(len(seg)), b]
-    ref = (1 - f)[:, None] * q[seg] + f[:, None] * q[seg + 1]
-    qm = ref + F._wrap(qm - ref)
-    bad = ~ok[np.arange(len(seg)), b] | (np.abs(qm - ref).max(axis=1) > 0.2)
-    qm[bad] = ref[bad]
-    return qm
-
-
 def smooth_cartesian_points(robot, T_flange_tcp, T_flange, q, branch, seg_contact, n_seg):
     """Joint vectors inside the contact segments on a smooth TCP curve through the rows.
 
