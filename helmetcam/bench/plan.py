@@ -266,7 +266,7 @@ def _real_scan(args, base, rng) -> dict:
 
     from ..io import load_scan
     from ..plan import make_surface, metrics, plan
-    from ..plan.pose import apply, rotate
+    from ..plan.pose import rotate
     path = None
     here = Path(__file__).resolve().parents[2]
     for cand in (here.parent / "shared" / "data" / "real" / "dac_scan.ply", Path("/work/shared/data/real/dac_scan.ply")):
@@ -300,7 +300,7 @@ def _real_scan(args, base, rng) -> dict:
 
 def _scan_route(rng, quick: bool) -> dict:
     """Synthetic scan -> repair (if available) -> surface from the cloud -> plan, against the truth."""
-    from ..plan import make_surface, metrics, plan
+    from ..plan import make_surface, plan
     from ..plan.options import PlanOptions
     from ..synth import SynthOptions, simulate
     from ..types import Cloud

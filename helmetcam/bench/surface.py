@@ -51,7 +51,7 @@ def mesh_measures(ts, surf) -> dict:
 
 def route(ts, cloud, rng, n_samples: int = 30_000) -> dict:
     """Surface from ``cloud`` (a repaired Cloud), plan, and measure everything against ``ts``."""
-    from ..plan import make_surface, metrics, plan
+    from ..plan import make_surface, plan
     from ..plan.options import PlanOptions
     from .plan import evaluate
     opts = PlanOptions()

@@ -15,8 +15,8 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from .meshquery import MeshQuery
-from .passes import Pass, nearest_pass
-from .polyline import level_set, plane_section, resample_fixed
+from .passes import Pass, passes_from_levels
+from .polyline import level_set, plane_section
 
 
 def cotan_laplacian(V: np.ndarray, F: np.ndarray):
@@ -84,27 +84,11 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float) 
     phi = heat_distance(V, F, source)
     # distance to the seed curve itself: subtract the offset of the source ring (~half an edge)
     phi_signed = np.where(s >= 0, 1.0, -1.0) * phi
-    passes: list[Pass] = []
-    prev = {1: [], -1: []}
     k_max = int(np.ceil(np.max(phi) / d_w))
-    for k in range(0, k_max + 1):
-        for side in ((1,) if k == 0 else (1, -1)):
-            if k == 0:
-                chains = plane_section(V, F, np.array([xc, 0, 0.0]), np.array([1.0, 0, 0]))
-            else:
-                chains = level_set(V, F, phi_signed - side * k * d_w)
-            ids = []
-            for C in chains:
-                P = resample_fixed(C, step_m)
-                if len(P) < 2:
-                    continue
-                pr = mq.project(P)
-                ref = nearest_pass(passes, prev[side], pr.points)
-                passes.append(Pass(pr.points, pr.normals, region=0 if side > 0 else 1, k=k, ref=ref,
-                                   neighbours=tuple(prev[side])))
-                ids.append(len(passes) - 1)
-            if k == 0:
-                prev[1] = prev[-1] = ids
-            else:
-                prev[side] = ids
-    return passes
+
+    def chains_at(k, side):
+        if k == 0:
+            return plane_section(V, F, np.array([xc, 0, 0.0]), np.array([1.0, 0, 0]))
+        return level_set(V, F, phi_signed - side * k * d_w)
+
+    return passes_from_levels(mq, k_max, chains_at, step_m)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .meshquery import MeshQuery
-from .polyline import PolylineSet, arc_length, equidistant_parameters, interpolate
+from .polyline import PolylineSet, arc_length, equidistant_parameters, interpolate, resample_fixed
 
 
 @dataclass
@@ -247,3 +247,30 @@ def nearest_pass(passes: list[Pass], ids: list[int], P: np.ndarray) -> int:
     d = [np.min(np.linalg.norm(passes[i].points - c, axis=1)) for i in ids]
     return ids[int(np.argmin(d))]
 
+
+def passes_from_levels(mq, k_max: int, chains_at, step_m: float) -> list[Pass]:
+    """Passes of a level-by-level baseline planner (section, geodesic), in the work frame.
+
+    chains_at(k, side) -> list of (M, 3) polylines of level k on side +1/-1 (level 0 is the seed
+    and is asked once, with side +1).  Each chain is sampled every ``step_m`` from its start and
+    projected onto the mesh; ``ref`` is the nearest pass of the previous level on the same side.
+    """
+    passes: list[Pass] = []
+    prev: dict[int, list[int]] = {1: [], -1: []}
+    for k in range(0, k_max + 1):
+        for side in ((1,) if k == 0 else (1, -1)):
+            ids = []
+            for C in chains_at(k, side):
+                P = resample_fixed(C, step_m)
+                if len(P) < 2:
+                    continue
+                pr = mq.project(P)
+                ref = nearest_pass(passes, prev[side], pr.points)
+                passes.append(Pass(pr.points, pr.normals, region=0 if side > 0 else 1, k=k, ref=ref,
+                                   neighbours=tuple(prev[side])))
+                ids.append(len(passes) - 1)
+            if k == 0:
+                prev[1] = prev[-1] = ids
+            else:
+                prev[side] = ids
+    return passes

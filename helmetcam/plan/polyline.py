@@ -32,7 +32,7 @@ def level_set(vertices: np.ndarray, faces: np.ndarray, s: np.ndarray) -> list[np
     if not len(fc):
         return []
     nv = len(vertices)
-    keys, pts_a, pts_b = [], [], []
+    keys = []
     for i, j in ((0, 1), (1, 2), (2, 0)):
         a, b = fc[:, i], fc[:, j]
         ok = (s[a] < 0) != (s[b] < 0)

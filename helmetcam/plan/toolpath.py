@@ -16,7 +16,7 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from ..types import CONTACT, TRANSITION, ToolPath
 from .meshquery import MeshQuery
