@@ -27,7 +27,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import HelmetcamError, InputError, StageError
-from .io import (LoadedScan, atomic_write_text, json_text, load_scan, read_report, read_toolpath_csv,
+from .io import (LoadedScan, atomic_write_text, json_text, load_scan, read_report,
                  staged_output, toolpath_csv_text, trajectory_csv_text, write_cloud_ply, write_surface_ply)
 from .progress import Progress
 
@@ -249,8 +249,3 @@ def preview_command(args, progress: Progress) -> dict:
         return info
     from .preview.scene import serve
     return serve(out, port=args.port, include_robot=not args.no_robot, progress=progress)
-
-
-def read_saved_toolpath(out: Path):
-    """The tool path of a finished run (scan frame, metres)."""
-    return read_toolpath_csv(Path(out) / "toolpath.csv")

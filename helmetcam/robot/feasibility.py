@@ -60,31 +60,30 @@ def reference_rotations(toolpath) -> np.ndarray:
     return np.stack([x, y, z], axis=2)
 
 
+def _rot_z(gammas: np.ndarray) -> np.ndarray:
+    """(K, 3, 3) rotations about z by the angles gammas (K,), radians."""
+    c, s = np.cos(gammas), np.sin(gammas)
+    Rz = np.zeros((len(gammas), 3, 3))
+    Rz[:, 0, 0] = c
+    Rz[:, 0, 1] = -s
+    Rz[:, 1, 0] = s
+    Rz[:, 1, 1] = c
+    Rz[:, 2, 2] = 1
+    return Rz
+
+
 def flange_targets(toolpath, T_base_scan, T_flange_tcp, R_ref, gammas, per_point: bool = False) -> np.ndarray:
     """(N, K, 4, 4) T_base_flange for every point and tool angle gamma_k (radians).
 
     per_point: ``gammas`` is (N,), one angle per point; returns (N, 1, 4, 4)."""
-    if per_point:
-        Rbs, tbs = T_base_scan[:3, :3], T_base_scan[:3, 3]
-        Rft, tft = T_flange_tcp[:3, :3], T_flange_tcp[:3, 3]
-        p = np.asarray(toolpath.positions_m) @ Rbs.T + tbs
-        c, s_ = np.cos(gammas), np.sin(gammas)
-        Rz = np.zeros((len(gammas), 3, 3))
-        Rz[:, 0, 0] = c; Rz[:, 0, 1] = -s_; Rz[:, 1, 0] = s_; Rz[:, 1, 1] = c; Rz[:, 2, 2] = 1
-        R_bf = Rbs @ R_ref @ Rz @ Rft.T
-        T = np.zeros((len(p), 1, 4, 4))
-        T[:, 0, :3, :3] = R_bf
-        T[:, 0, :3, 3] = p - R_bf @ tft
-        T[:, 0, 3, 3] = 1
-        return T
     Rbs, tbs = T_base_scan[:3, :3], T_base_scan[:3, 3]
     Rft, tft = T_flange_tcp[:3, :3], T_flange_tcp[:3, 3]
     p = np.asarray(toolpath.positions_m) @ Rbs.T + tbs
-    c, s = np.cos(gammas), np.sin(gammas)
-    Rz = np.zeros((len(gammas), 3, 3))
-    Rz[:, 0, 0] = c; Rz[:, 0, 1] = -s; Rz[:, 1, 0] = s; Rz[:, 1, 1] = c; Rz[:, 2, 2] = 1
-    R_bt = np.einsum("ij,njk,mkl->nmil", Rbs, R_ref, Rz, optimize=True)
-    R_bf = R_bt @ Rft.T
+    Rz = _rot_z(np.asarray(gammas, np.float64))
+    if per_point:
+        R_bf = (Rbs @ R_ref @ Rz @ Rft.T)[:, None]
+    else:
+        R_bf = np.einsum("ij,njk,mkl->nmil", Rbs, R_ref, Rz, optimize=True) @ Rft.T
     T = np.zeros(R_bf.shape[:2] + (4, 4))
     T[..., :3, :3] = R_bf
     T[..., :3, 3] = p[:, None, :] - R_bf @ tft
