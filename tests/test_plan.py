@@ -179,7 +179,12 @@ def test_real_scan_plans_and_covers_its_main_surface(shared_dir):
     cov = metrics.coverage(metrics.toolpath_passes(r.toolpath), pts[up], 5 * MM)
     assert cov > 0.95
     c = r.toolpath.positions_m[r.toolpath.is_contact]
-    assert tm.nearest.signed_distance(c[::50]).__abs__().max() < 0.05 * MM
+    import open3d as o3d
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(tm.vertices, np.float32)),
+                        o3d.core.Tensor(np.asarray(tm.faces, np.uint32)))
+    d = scene.compute_distance(o3d.core.Tensor(c[::50].astype(np.float32))).numpy()
+    assert d.max() < 0.05 * MM
 
 
 @pytest.fixture(scope="module")
