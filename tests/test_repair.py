@@ -135,6 +135,41 @@ def test_hole_patch_reproduces_a_sphere():
     assert np.hypot(patch.dense[:, 0], patch.dense[:, 1]).max() < 7 * MM
 
 
+def test_hole_patch_covers_exactly_the_removed_region():
+    from helmetcam.repair.holes import fit_patch
+    rng = np.random.default_rng(3)
+    R = 0.1
+
+    def on_sphere(xy):
+        v = np.column_stack([xy, np.sqrt(R ** 2 - (xy ** 2).sum(1))]) / R
+        return R * v
+
+    # an empty disc (r < 6 mm); the marker removal deleted a lobe reaching out to 9.5 mm around
+    # angle 0 (past the hole's mean boundary, which runs at about 6.3 mm); kept points elsewhere
+    xy = rng.uniform(-12 * MM, 12 * MM, (6000, 2))
+    rr, aa = np.hypot(xy[:, 0], xy[:, 1]), np.arctan2(xy[:, 1], xy[:, 0])
+    lobe = (rr > 6 * MM) & (rr < 9.5 * MM) & (np.abs(aa) < np.deg2rad(30))
+    kept = (rr > 6 * MM) & (rr < 11 * MM) & ~lobe
+    ring, removed = on_sphere(xy[kept]), on_sphere(xy[lobe])
+    bnd = ring[np.hypot(ring[:, 0], ring[:, 1]) < 6.6 * MM]
+    spacing = 0.3 * MM
+    patch = fit_patch(0, ring, np.arange(len(ring)), bnd, spacing, 30 * MM, 5 * MM,
+                      removed_p=removed, reach_m=1.5 * spacing)
+    assert patch.status == "filled"
+    d_xy = np.hypot(patch.dense[:, 0], patch.dense[:, 1])
+    a_xy = np.arctan2(patch.dense[:, 1], patch.dense[:, 0])
+    # the lobe is sampled out to its end ...
+    tip = np.array([[8.8 * MM * np.cos(a), 8.8 * MM * np.sin(a)] for a in np.deg2rad([-20, 0, 20])])
+    dist_tip = np.hypot(patch.dense[:, None, 0] - tip[None, :, 0], patch.dense[:, None, 1] - tip[None, :, 1])
+    assert dist_tip.min(0).max() < 0.3 * MM
+    assert patch.dense_removed[(d_xy > 7 * MM)].all() and patch.dense_outer[d_xy > 7 * MM].all()
+    # ... and nothing is sampled past the mean boundary outside the lobe
+    assert not ((d_xy > 7 * MM) & (np.abs(a_xy) > np.deg2rad(40))).any()
+    assert d_xy.max() < 9.5 * MM + 2 * spacing
+    # on the sphere
+    assert np.abs(np.linalg.norm(patch.dense, axis=1) - R).max() < 0.05 * MM
+
+
 def test_sparse_skirt_is_reattached_but_offset_points_are_not():
     from helmetcam.repair.segment import attach_sparse
     # a dense cylinder wall (R 100 mm) down to z = 0, then a sparse skirt strip continuing it

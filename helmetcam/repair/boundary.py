@@ -17,11 +17,11 @@ def neighbour_offsets(points_m: np.ndarray, nb) -> np.ndarray:
     """(N,k,3) float32 offsets p_j - p_i to the graph neighbours (0 where missing).
 
     float32 is exact enough for offsets of a few mm (1e-5 mm) and halves the memory traffic.
+    A missing neighbour is gathered as the point itself (a zero offset, no masking pass).
     """
     P = (points_m - points_m.mean(0)).astype(np.float32)
-    D = P[np.maximum(nb.idx, 0)] - P[:, None, :]
-    D[~nb.valid] = 0.0
-    return D
+    own = np.arange(len(P))[:, None]
+    return P[np.where(nb.idx >= 0, nb.idx, own)] - P[:, None, :]
 
 
 def smallest_eigenvector(C: np.ndarray) -> np.ndarray:
@@ -140,7 +140,9 @@ def is_hole(points_m: np.ndarray, members: np.ndarray, nb, spacing_m: float,
     n_c = int(np.clip(np.ceil((hi - lo).max() / (2.0 * spacing_m)), n_candidates, 31))
     gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], n_c), np.linspace(lo[1], hi[1], n_c))
     cand = np.stack([gx.ravel(), gy.ravel()], 1)
-    d = xy[None, :, :] - cand[:, None, :]                    # (C,B,2)
+    # the surround test on every few points of a long set (the gaps it looks for are wide)
+    sub = xy[:: max(1, len(xy) // 48)]
+    d = sub[None, :, :] - cand[:, None, :]                    # (C,B',2)
     ang = np.sort(np.arctan2(d[..., 1], d[..., 0]), axis=1)
     gaps = np.maximum(np.diff(ang, axis=1).max(1), 2 * np.pi - (ang[:, -1] - ang[:, 0]))
     surrounded = gaps < np.deg2rad(120)
@@ -151,7 +153,7 @@ def is_hole(points_m: np.ndarray, members: np.ndarray, nb, spacing_m: float,
     empty, _ = nb.tree.query(cand3, k=1)
     # prefer a candidate that the set's points right at its empty disc surround on their own
     # (a sticker on a long chain), over one only the far chain goes round
-    dd = d[surrounded]
+    dd = xy[None, :, :] - cand[surrounded][:, None, :]
     dist = np.hypot(dd[..., 0], dd[..., 1])
     near = dist < empty[:, None] + 2.5 * spacing_m
     a = np.arctan2(dd[..., 1], dd[..., 0])

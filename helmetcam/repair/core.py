@@ -194,9 +194,9 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
 
     patches = []
     with stage("holes"):
-        edge_all = np.concatenate([hs.edge_points, G[hs.rim]])      # with the rim's joined parts
-        edge_tree = cKDTree(edge_all) if len(edge_all) else None
+        reach = opts.fill_reach_spacings * spacing
         for h, b in enumerate(hole_bnd):
+            joined = h >= len(holes) - hs.n_joined
             b = b[keep2[b]]
             if len(b) < 6:
                 continue
@@ -209,24 +209,16 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
                 ring = np.asarray(ptree.query_ball_point(c, rho + 2 * opts.ring_m, return_sorted=False), np.int64)
                 ring = ring[keep2[ring]]
             patch = fit_patch(h, Pp[ring], ring, Pp[b], spacing, opts.max_hole_m, opts.ring_m,
-                              reach_m=opts.fill_reach_m, max_voxel_m=opts.fill_max_voxel_spacings * spacing)
-            if len(patch.dense):
-                inside = np.ones(len(patch.dense), bool)
-                risky = patch.dense_outer.copy()
-                if h >= len(holes) - hs.n_joined:
-                    # a hole cut out of the rim's set: fill only its empty disc and the ring its
-                    # marker removal deleted, never past the rim
-                    # (no reach past its edge: a notch's mouth opens over the rim)
-                    dc = np.linalg.norm(patch.dense - centres[h], axis=1)
-                    # (its removal reaches r_i past boundary points up to 1.5 grid steps out)
-                    inside = (dc <= empties[h] + used[h] + 2.0 * grid_m) & ~patch.dense_outer
-                if edge_tree is not None and risky.any():
-                    # the reach past the hole's own edge stops short of the rim and other edges
-                    near = edge_tree.query(patch.dense[risky], k=1, distance_upper_bound=2.0 * grid_m)[0]
-                    inside[np.flatnonzero(risky)[np.isfinite(near)]] = False
-                patch.dense, patch.dense_normals = patch.dense[inside], patch.dense_normals[inside]
-                patch.dense_local = patch.dense_local[inside]
-                patch.dense_outer = patch.dense_outer[inside]
+                              removed_p=Pp[owner == h], reach_m=reach,
+                              max_voxel_m=opts.fill_max_voxel_spacings * spacing)
+            if len(patch.dense) and joined:
+                # a hole cut out of the rim's set: inside its mean boundary only its empty disc
+                # and the ring its removal deleted (r_i past boundary points up to 1.5 grid
+                # steps out), never the notch's mouth over the rim
+                dc = np.linalg.norm(patch.dense - centres[h], axis=1)
+                inside = ((dc <= empties[h] + used[h] + 2.0 * grid_m) & ~patch.dense_outer) | patch.dense_removed
+                for name in ("dense", "dense_normals", "dense_local", "dense_outer", "dense_removed"):
+                    setattr(patch, name, getattr(patch, name)[inside])
             if len(patch.dense):
                 if np.einsum("ij,j->i", patch.dense_normals, Ns[b].mean(0)).mean() < 0:
                     patch.dense_normals = -patch.dense_normals
@@ -243,11 +235,14 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
             density_sync(patch, nearest_kept, spacing, max_voxel_m=opts.fill_max_voxel_spacings * spacing)
         fill_p = np.concatenate([p.points for p in patches] + [np.empty((0, 3))])
         fill_n = np.concatenate([p.normals for p in patches] + [np.empty((0, 3))])
-        if len(fill_p):   # a fill point must be surrounded by kept or filled points (not past the rim)
+        # over the removed region the fill restores scanned surface; elsewhere (inside a mean
+        # boundary) a fill point must be surrounded by kept or filled points (not past the rim)
+        scanned = np.concatenate([p.removed_region for p in patches] + [np.empty(0, bool)])
+        if (~scanned).any():
             n0 = len(fill_p)
             r_sur = 3.0 * max(spacing, grid_m)
             alive = np.ones(n0, bool)
-            test = np.arange(n0)
+            test = np.flatnonzero(~scanned)
             for _ in range(10):   # peel the unsupported outer layers until the rest is supported
                 cur = np.flatnonzero(alive)
                 pos = np.full(n0, -1, np.int64)
@@ -262,6 +257,7 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
                 left = np.flatnonzero(alive)
                 near = ball(cKDTree(fill_p[left]), fill_p[gone], r_sur)
                 test = left[near]
+                test = test[~scanned[test]]
                 if len(test) == 0:
                     break
             fill_p, fill_n = fill_p[alive], fill_n[alive]

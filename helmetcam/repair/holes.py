@@ -10,7 +10,9 @@ For each hole (its boundary points after marker removal):
    hole, so the fit stays well posed), refitted once without the residual outliers;
 4. the hole's mean boundary: a closed cubic B-spline curve P(t) (eq. 7, ``splprep`` periodic)
    through the boundary points in the PCA plane, ordered by angle around their centroid;
-5. the patch sampled on a dense grid, the samples inside the mean boundary kept (II-D-3);
+5. the patch sampled on a dense grid, the samples inside the mean boundary kept (II-D-3), and
+   past it the samples over the region the marker removal deleted (the removed strip reaches
+   past the mean boundary, which runs through the kept points next to it);
 6. density sync (II-E): the dense samples voxel down-sampled so the filled region has the point
    density of the ring around it; samples on top of kept points are dropped.
 """
@@ -43,6 +45,8 @@ class HolePatch:
     normals: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     dense_local: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     dense_outer: np.ndarray = field(default_factory=lambda: np.empty(0, bool))
+    dense_removed: np.ndarray = field(default_factory=lambda: np.empty(0, bool))
+    removed_region: np.ndarray = field(default_factory=lambda: np.empty(0, bool))   # per ``points``
     frame: tuple = ()
 
     def summary(self) -> dict:
@@ -103,16 +107,21 @@ def inside_star(xy: np.ndarray, c: np.ndarray, r_tab: np.ndarray) -> np.ndarray:
 
 
 def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: np.ndarray,
-              spacing_m: float, max_hole_m: float, ring_m: float, reach_m: float = 0.0,
-              max_voxel_m: float | None = None) -> HolePatch:
+              spacing_m: float, max_hole_m: float, ring_m: float, removed_p: np.ndarray | None = None,
+              reach_m: float = 0.0, max_voxel_m: float | None = None) -> HolePatch:
     """Fit and sample one hole patch (steps 2-5 of the module docstring).
 
     ring_p: (R,3) ring points (smoothed), ring_ids: (R,) their indices; boundary_p: (B,3) the
-    hole's boundary points; reach_m: how far past the mean boundary the patch is sampled (m);
+    hole's boundary points; removed_p: (Q,3) the scan points the marker removal deleted around
+    this hole: the patch is sampled inside the mean boundary and, past it, over the removed
+    region only (within ``reach_m`` of a removed point in the PCA plane: surface that was
+    scanned, so it stays on the part; the removal keeps clear of the real rim);
     max_voxel_m: the density-sync voxel cap (the dense samples are 0.4 of the voxel apart).
-    Returns a ``HolePatch`` with the dense samples (before II-E).
+    Returns a ``HolePatch`` with the dense samples (before II-E); ``dense_outer`` marks the
+    samples outside the mean boundary, ``dense_removed`` those over the removed region.
     """
     from scipy.interpolate import LSQBivariateSpline
+    from scipy.spatial import cKDTree
     c_b = boundary_p.mean(0)
     diam = 2.0 * float(np.linalg.norm(boundary_p - c_b, axis=1).max())
     patch = HolePatch(hole, c_b, diam, "filled", n_boundary=len(boundary_p), n_ring=len(ring_p))
@@ -166,14 +175,20 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     patch.ring_density_per_m2 = len(ring_p) / area_ring
     # dense samples inside the mean boundary
     step = 0.4 * min(1.0 / np.sqrt(patch.ring_density_per_m2), max_voxel_m or np.inf)
-    lo, hi = poly.min(0) - reach_m, poly.max(0) + reach_m
+    rxy = np.empty((0, 2)) if removed_p is None or reach_m <= 0 else ((removed_p - c) @ R[:2].T)
+    lo = np.minimum(poly.min(0), rxy.min(0) - reach_m if len(rxy) else np.inf)
+    hi = np.maximum(poly.max(0), rxy.max(0) + reach_m if len(rxy) else -np.inf)
     gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + step, step), np.arange(lo[1], hi[1] + step, step))
     g = np.stack([gx.ravel(), gy.ravel()], 1)
-    # the patch reaches ``reach_m`` past the mean boundary, out to the surviving ring points, so
-    # the scanner's own small gaps next to the removed ring are filled too (II-E keeps a sample
-    # there only where no kept point is near, see ``density_sync``)
-    g = g[inside_star(g, c2, r_tab + reach_m)]
-    outer = ~inside_star(g, c2, r_tab)
+    # the region the fill is responsible for: the hole inside its mean boundary plus everything
+    # the marker removal deleted (the mean boundary runs through the band of kept points next
+    # to the removed ones, so the removed strip reaches past it, most of all near the rim)
+    inner = inside_star(g, c2, r_tab)
+    over = np.zeros(len(g), bool)
+    if len(rxy):
+        over = np.isfinite(cKDTree(rxy).query(g, k=1, distance_upper_bound=reach_m)[0])
+    g, inner, over = g[inner | over], inner[inner | over], over[inner | over]
+    outer = ~inner
     if len(g) == 0:
         patch.status = "skipped: empty patch"
         return patch
@@ -183,6 +198,7 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     patch.dense = c + np.column_stack([g, gz]) @ R
     patch.dense_local = np.column_stack([g, gz])
     patch.dense_outer = outer
+    patch.dense_removed = over
     patch.frame = (c, R)
     nl = np.column_stack([-zx, -zy, np.ones_like(zx)])
     nl /= np.linalg.norm(nl, axis=1, keepdims=True)
@@ -220,14 +236,13 @@ def density_sync(patch: HolePatch, nearest_kept_m, kept_spacing_m: float,
     p = np.stack([np.bincount(inv, patch.dense[:, j], m) for j in range(3)], 1) / cnt
     n = np.stack([np.bincount(inv, patch.dense_normals[:, j], m) for j in range(3)], 1)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
-    # a cell cut by the trimming curve has its centroid off the lattice: keep full cells only
-    full = cnt[:, 0] >= 0.6 * np.median(cnt)
-    outer = np.bincount(inv, patch.dense_outer.astype(np.float64), m) > 0.5 * cnt[:, 0]
-    p, n, outer = p[full], n[full], outer[full]
-    d = nearest_kept_m(p)
-    # past the mean boundary (among kept points) a sample only fills a real gap of the scan
-    far = d > np.where(outer, 1.2, 0.5) * kept_spacing_m
-    patch.points, patch.normals = p[far], n[far]
+    # a cell cut by the trimming curve has its centroid off the lattice: keep full cells only,
+    # except over the removed region (a strip about a voxel wide: its cut cells are most of it)
+    over = np.bincount(inv, patch.dense_removed.astype(np.float64), m) > 0.5 * cnt[:, 0]
+    full = (cnt[:, 0] >= 0.6 * np.median(cnt)) | over
+    p, n, over = p[full], n[full], over[full]
+    far = nearest_kept_m(p) > 0.5 * kept_spacing_m
+    patch.points, patch.normals, patch.removed_region = p[far], n[far], over[far]
 
 
 def surrounded(fill_p: np.ndarray, fill_n: np.ndarray, kept_smoothed: np.ndarray, ptree, keep: np.ndarray,

@@ -28,10 +28,13 @@ class RepairOptions:
     neighbours:         size k of the shared k-nearest-neighbour graph (on the working grid).
     grid_m:             working grid of the neighbour graph (voxel centroids); at least 2 spacings.
     remove_support_plane: drop a dominant plane that the part stands on (the table).
-    fill_reach_m:       the hole patch is sampled this far past the hole's mean boundary, filling
-                        the scan's own gaps next to the removed ring (only where no point is near).
+    fill_reach_spacings: past the hole's mean boundary the patch is sampled over the region the
+                        marker removal deleted: within this many median point spacings of a
+                        removed point (II-E then keeps a sample only where no kept point is near).
     fill_max_voxel_spacings: the density-sync voxel (II-E) is at most this many median point
-                        spacings, so the fill never leaves gaps wider than twice the spacing.
+                        spacings s: its square lattice leaves empty circles of radius v / sqrt(2)
+                        (1.41 s at 2), inside the 2 s the gap target allows (a ring's own
+                        density, about 1 / sqrt(density) = 2.1 s for random sampling, is close).
     sparse_cluster_max: clusters of fewer grid points than this may be re-attached point by point
                         when they continue the part's surface (a sparsely scanned skirt).
     """
@@ -50,7 +53,7 @@ class RepairOptions:
     grid_m: float = 1.0 * MM
     remove_support_plane: bool = True
     sparse_cluster_max: int = 30
-    fill_reach_m: float = 2.0 * MM
+    fill_reach_spacings: float = 1.5
     fill_max_voxel_spacings: float = 2.0
 
     @property

@@ -45,24 +45,13 @@ def fit_local_quadratics(C: np.ndarray, D: np.ndarray, valid: np.ndarray, normal
     L /= np.float32(s)
     x, y, z = (np.ascontiguousarray(L[..., i]) for i in range(3))
     w = np.where(valid, np.exp(np.float32(-0.5 * s * s / sigma_m ** 2) * (x * x + y * y)), np.float32(0))
-    # normal equations from the weighted moments m_pq = sum w x^p y^q (p + q <= 4): the basis
-    # [1, x, y, x^2, xy, y^2] has exponents E; A_ij = m(E_i + E_j), rhs_i = sum w z x^p y^q
-    E = [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2)]
-    xp = [np.ones_like(x), x, x * x, x * x * x, (x * x) * (x * x)]
-    yp = [np.ones_like(y), y, y * y, y * y * y, (y * y) * (y * y)]
-    wx = [w * xi for xi in xp]
-    mom = {}
-    for a in range(5):
-        for b in range(5 - a):
-            mom[a, b] = np.einsum("gk,gk->g", wx[a], yp[b]).astype(np.float64)
-    A = np.empty((len(C), 6, 6))
-    for i, (pi, qi) in enumerate(E):
-        for j, (pj, qj) in enumerate(E):
-            A[:, i, j] = mom[pi + pj, qi + qj]
+    # normal equations of the weighted least squares in the basis [1, x, y, x^2, xy, y^2]:
+    # A = B^T W B, rhs = B^T W z, batched over the grid points
+    B = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], 2)           # (G,k,6)
+    BwT = (B * w[..., None]).transpose(0, 2, 1)                              # (G,6,k)
+    A = np.matmul(BwT, B).astype(np.float64)
     A += 1e-6 * np.eye(6)
-    wz = w * z
-    wzx = [wz * xi for xi in xp[:3]]
-    rhs = np.stack([np.einsum("gk,gk->g", wzx[p_], yp[q_]) for p_, q_ in E], 1).astype(np.float64) * s
+    rhs = np.matmul(BwT, z[..., None])[..., 0].astype(np.float64) * s
     coef = np.zeros((len(C), 6))
     enough = valid.sum(1) >= 7
     if enough.any():
