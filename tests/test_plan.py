@@ -71,6 +71,64 @@ def test_transitions_lifted_between_every_pair_of_passes(hemi_plan):
         assert tp.kind[j] == CONTACT and tp.pass_index[j] == tp.pass_index[i]
 
 
+@pytest.mark.parametrize("step_mm", [4.0, 6.0])
+def test_large_steps_stay_within_the_step_tolerance(hemi, step_mm):
+    """Short passes (a chord or two) at the rim keep the step too: none is off by more than the
+    tolerance of eq. (14) plus the projection (0.05 mm target; was 0.1-0.19 mm before the fix)."""
+    ts, surf = hemi
+    opts = PlanOptions(step_m=step_mm * MM, line_width_m=max(5.0, step_mm) * MM)
+    P = metrics.toolpath_passes(plan(surf, opts).toolpath)
+    st = metrics.step_stats(P, opts.step_m)
+    assert st["max_dev_mm"] < 0.05 and st["max_dev_in_pass_mm"] < 0.005
+
+
+def test_growing_index_matches_brute_force():
+    """bspline._GrowingIndex (base tree + tree of the passes added since) answers like a search
+    over all points of the set, per region, as the set grows round by round."""
+    from helmetcam.plan.bspline import _GrowingIndex
+    from helmetcam.plan.passes import Pass
+    rng = np.random.default_rng(3)
+    passes = [Pass(rng.uniform(0, 0.05, (int(rng.integers(2, 40)), 3)), np.zeros((1, 3)), region=int(rng.integers(0, 3)))
+              for _ in range(60)]
+    index = _GrowingIndex(4 * MM)
+    X = rng.uniform(0, 0.05, (500, 3))
+    reg = rng.integers(0, 3, len(X))
+    for n in (3, 4, 10, 11, 12, 30, 60):
+        ids = list(range(n))
+        index.update(passes, ids)
+        want = np.zeros(len(X), bool)
+        for i in ids:
+            d = np.linalg.norm(X[:, None, :] - passes[i].points[None], axis=2).min(axis=1)
+            want |= (d < 4 * MM) & (reg == passes[i].region)
+        assert np.array_equal(index.near(X, reg, 4 * MM), want)
+
+
+def test_transition_orientations_at_thirds_and_retracts_keep_pass_ends(hemi_plan):
+    """p_A / p_B at 1/3 and 2/3 of the rotation between the passes; a retract (ends farther apart
+    than RETRACT_SPAN_M) leaves and reaches the part with the pass-end orientations."""
+    from scipy.spatial.transform import Rotation
+
+    from helmetcam.plan.toolpath import RETRACT_SPAN_M
+    tp = hemi_plan[3].toolpath
+    R = Rotation.from_matrix(tp.tool_rotations())
+    tr = np.flatnonzero(tp.kind == TRANSITION)
+    runs = np.split(tr, np.flatnonzero(np.diff(tr) > 1) + 1)
+    seen = {"plain": 0, "retract": 0}
+    for run in runs:
+        a, b = run[0], run[-1]
+        R0, R1 = R[a - 1], R[b + 1]
+        rel = (R0.inv() * R1).as_rotvec()
+        if np.linalg.norm(tp.positions_m[b] - tp.positions_m[a]) > RETRACT_SPAN_M:
+            seen["retract"] += 1
+            want_a, want_b = R0, R1
+        else:
+            seen["plain"] += 1
+            want_a, want_b = R0 * Rotation.from_rotvec(rel / 3), R0 * Rotation.from_rotvec(2 * rel / 3)
+        assert np.degrees((want_a.inv() * R[a]).magnitude()) < 1e-6
+        assert np.degrees((want_b.inv() * R[b]).magnitude()) < 1e-6
+    assert seen["plain"] > 10 and seen["retract"] >= 1
+
+
 def test_pose_frame_is_rigid_and_toolpath_in_scan_frame(hemi):
     ts0, _ = hemi
     # the same hemisphere moved: contacts still on the moved surface

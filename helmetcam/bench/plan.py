@@ -49,7 +49,7 @@ def evaluate(ts, result, opts, samples=None) -> dict:
            "lw_max_dev_mm": float(np.max(np.abs(w - opts.line_width_m)) / MM) if len(w) else float("nan"),
            "lw_n": int(len(w)),
            "contact_dist_max_mm": float(dist.max() / MM), "axis_angle_max_deg": float(ang.max()),
-           "time_s": result.summary["planning_time_s"],
+           "time_s": result.summary["planning_time_s"], "cpu_s": result.summary.get("planning_cpu_s", float("nan")),
            "prepare_s": result.summary.get("surface_prepared_s", float("nan")),
            "prepared_cached": bool(result.summary.get("surface_prepared_cached", False)),
            "fill_passes": int(result.summary.get("fill_passes", 0)),
@@ -69,8 +69,12 @@ def evaluate(ts, result, opts, samples=None) -> dict:
 
 
 def _orientation_fraction_error(tp) -> float:
-    """Max error (deg) of p_A / p_B orientations against 1/3 and 2/3 of the pass-to-pass rotation."""
+    """Max error (deg) of p_A / p_B orientations against 1/3 and 2/3 of the pass-to-pass rotation.
+    A retract (p_A, p_B farther apart than ``toolpath.RETRACT_SPAN_M``) keeps the pass-end
+    orientations at p_A and p_B instead (the tool leaves and reaches the part normal to it)."""
     from scipy.spatial.transform import Rotation
+
+    from ..plan.toolpath import RETRACT_SPAN_M
     R = Rotation.from_matrix(tp.tool_rotations())
     kind = tp.kind
     err = 0.0
@@ -84,8 +88,9 @@ def _orientation_fraction_error(tp) -> float:
             if i > 0 and j < n:
                 R0, R1 = R[i - 1], R[j]
                 rel = (R0.inv() * R1).as_rotvec()
+                retract = np.linalg.norm(tp.positions_m[j - 1] - tp.positions_m[i]) > RETRACT_SPAN_M
                 for idx, f in ((i, 1 / 3), (j - 1, 2 / 3)):
-                    want = R0 * Rotation.from_rotvec(f * rel)
+                    want = (R0 if f < 0.5 else R1) if retract else R0 * Rotation.from_rotvec(f * rel)
                     err = max(err, np.degrees((want.inv() * R[idx]).magnitude()))
             i = j
         else:
@@ -119,8 +124,9 @@ def run(args, progress) -> dict:
                 opts = PlanOptions(planner=planner)
                 r = plan(surf, opts)
                 res[planner] = evaluate(ts, r, opts, samples)
-            t_b = min(res["bspline"]["time_s"], plan(surf, base).summary["planning_time_s"])
-            res["bspline"]["time_s"] = t_b
+            again = plan(surf, base).summary
+            res["bspline"]["time_s"] = min(res["bspline"]["time_s"], again["planning_time_s"])
+            res["bspline"]["cpu_s"] = min(res["bspline"]["cpu_s"], again["planning_cpu_s"])
             for dw in (10.0, 15.0):
                 opts = PlanOptions(line_width_m=dw * MM)
                 res[f"bspline_lw{dw:g}"] = evaluate(ts, plan(surf, opts), opts, samples)
@@ -191,11 +197,21 @@ def _print_paper_table(name: str, res: dict) -> None:
     b = res["bspline"]
     print(f"paper TABLE 2 on {name} (step 2 mm, line width 5 mm); paper values in brackets; surface preparation "
           f"{b['prepare_s']:.3f} s (in make_surface, cached: {b['prepared_cached']}, not counted); "
-          f"bspline fill passes {b['fill_passes']} ({b['fill_contacts']} of {b['contacts']} contacts)")
+          f"bspline fill passes {b['fill_passes']} ({b['fill_contacts']} of {b['contacts']} contacts); running time = "
+          f"wall clock inside plan (best of 2 for bspline; CPU of the process {b['cpu_s']:.3f} s, load {_load()})")
     print(f"{'':<32}{'section':>20}{'geodesic':>20}{'bspline':>20}")
     for label, f, k in rows:
         cells = "".join(f"{f(res[p]):>11.4f} ({PAPER[p][k]:>6.3f})" for p in ("section", "geodesic", "bspline"))
         print(f"{label:<32}{cells}")
+
+
+def _load() -> str:
+    """The 1-minute load average (timings on a shared machine depend on it)."""
+    try:
+        import os
+        return f"{os.getloadavg()[0]:.2f}"
+    except (OSError, AttributeError):
+        return "n/a"
 
 
 def _sweep(quick: bool, rng, out_dir: Path) -> dict:

@@ -4,8 +4,9 @@ E1 resampled equidistantly, then passes offset by exactly d_w from the previous 
 Improvements over the paper, each measured by ``helmetcam bench plan``:
 * the offset p' = p + d_w n_x (III-C-2) is only the first guess; Newton steps on the exact
   Euclidean distance to the previous pass's contact polyline, each projected onto the mesh, put
-  every new point at d_w (no tangent approximation, so large line widths stay accurate);
-* the step is made exact per chord (``passes.finalize``) instead of per arc length;
+  the candidates within OFFSET_TOL_M of d_w and every contact point at d_w (no tangent
+  approximation, so large line widths stay accurate);
+* the step is made exact per chord (``passes.finalize_many``) instead of per arc length;
 * error points (eq. 21) are removed by a distance band and an order test on the new curve.
 
 Work frame (``pose``): E1 is the plane x = x_c, E2 the plane y = y_c through the box centre.
@@ -21,7 +22,9 @@ from scipy.spatial import cKDTree
 
 from .meshquery import MeshQuery
 from .passes import Pass, extend_ends, finalize_many, offset_correct
-from .polyline import PolylineSet, arc_length, plane_section
+from .polyline import PolylineSet, arc_length, gradients, plane_section
+
+OFFSET_TOL_M = 2e-5     # offset candidates: distance to the neighbouring pass within this of d_w
 
 
 @dataclass(frozen=True)
@@ -151,6 +154,7 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
     fronts = [(ri, regions[ri], sigma[ri], ids, False) for ri, ids in current.items() if ids]
     k = 0
     k_shadow0 = -1
+    indexes = {False: _GrowingIndex(1.5 * d_w), True: _GrowingIndex(0.75 * d_w)}   # by phase
     phase_shadow = False
     while len(passes) < max_passes:
         if not fronts:
@@ -164,17 +168,13 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
             if not fronts:
                 break
         k += 1
-        older = []
-        for ri, region, sg, ids, shadow in fronts:
-            if shadow:                                       # all passes of the region
-                pts = [p.points for p in passes if p.region == ri]
-                lim = 0.75 * d_w
-            else:                                            # passes two or more rounds back
-                pts = [p.points for p in passes if p.region == ri and p.k <= k - 2]
-                lim = 1.5 * d_w
-            older.append((cKDTree(np.concatenate(pts)), lim) if pts else None)
-        if fronts[0][4] and k == k_shadow0 + 1:
-            fronts, older = _shadow_sources(passes, fronts, older, d_w)
+        # the passes a new point must keep away from, in its own region (one front per region):
+        # shadow phase, all passes; forward, passes two or more rounds back
+        shadow = fronts[0][4]
+        ids_old = [i for i, p in enumerate(passes) if shadow or p.k <= k - 2]
+        older = indexes[shadow].update(passes, ids_old) if ids_old else None
+        if shadow and k == k_shadow0 + 1:
+            fronts = _shadow_sources(passes, fronts, older, d_w)
             if not fronts:
                 break
         new = _offset_round(mq, passes, fronts, xc, yc, step_m, d_w, tolerance_m, older)
@@ -187,31 +187,75 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
     return passes
 
 
+class _GrowingIndex:
+    """Which points lie near the contact points of their own region among a set of passes that
+    only grows from round to round (the passes behind the fronts): a KD-tree of the set at its last
+    rebuild plus a small one of the passes added since, rebuilt when those outgrow a quarter of it
+    (a cKDTree takes no insertions; rebuilding the whole set every round costs O(rounds^2)).
+    Regions are kept apart by a fourth coordinate (as in ``PolylineSet``).  lim_m: the distance
+    below which a new point counts as running over these passes."""
+
+    def __init__(self, lim_m: float):
+        self.lim_m = lim_m
+        self._base_ids: set[int] = set()
+        self._base = self._recent = None
+        self._base_n = 0
+
+    def update(self, passes: list[Pass], ids: list[int]) -> "_GrowingIndex":
+        if not self._base_ids.issubset(ids):
+            self._base_ids, self._base, self._base_n = set(), None, 0
+        new = [i for i in ids if i not in self._base_ids]
+        n_new = sum(len(passes[i].points) for i in new)
+        if n_new > 0.25 * self._base_n:
+            self._base_ids = set(ids)
+            self._base = self._tree(passes, ids)
+            self._base_n = self._base.n
+            new = []
+        self._recent = self._tree(passes, new) if new else None
+        return self
+
+    @staticmethod
+    def _tree(passes: list[Pass], ids: list[int]) -> cKDTree:
+        g = np.concatenate([np.full(len(passes[i].points), passes[i].region * PolylineSet.GROUP_GAP_M) for i in ids])
+        return cKDTree(np.c_[np.concatenate([passes[i].points for i in ids]), g])
+
+    def near(self, X: np.ndarray, regions: np.ndarray, within_m: float) -> np.ndarray:
+        """(N,) bool: a contact point of the set in the region ``regions`` (N,) of the point X
+        (N, 3) lies within ``within_m`` (the searches stop at that distance)."""
+        Q = np.c_[X, np.asarray(regions, np.float64) * PolylineSet.GROUP_GAP_M]
+        hit = np.isfinite(self._base.query(Q, distance_upper_bound=within_m)[0])
+        if self._recent is not None:
+            hit |= np.isfinite(self._recent.query(Q, distance_upper_bound=within_m)[0])
+        return hit
+
+
 def _shadow_sources(passes, fronts, older, d_w):
     """Keep, of the shadow fronts, only passes whose backward first guess lands away from every
-    pass (cheap KD test before the projected offset; most passes have their neighbour there)."""
-    out_f, out_o = [], []
-    for (ri, region, sg, ids, shadow), old in zip(fronts, older):
-        keep = []
-        for pid in ids:
-            P, N = passes[pid].points, passes[pid].normals
-            if len(P) < 2 or old is None:
-                continue
-            nx = sg * np.cross(np.gradient(P, axis=0), N)
-            nx /= np.maximum(np.linalg.norm(nx, axis=1, keepdims=True), 1e-15)
-            if np.any(old[0].query(P + d_w * nx)[0] > 0.5 * d_w):
-                keep.append(pid)
-        if keep:
-            out_f.append((ri, region, sg, keep, shadow))
-            out_o.append(old)
-    return out_f, out_o
+    pass of the region (cheap KD test, ``older``: the ``_GrowingIndex``, before the projected
+    offset; most passes have their neighbour there)."""
+    cand = [(fi, pid) for fi, f in enumerate(fronts) for pid in f[3] if len(passes[pid].points) >= 2]
+    if older is None or not cand:
+        return []
+    P = np.concatenate([passes[pid].points for _, pid in cand])
+    N = np.concatenate([passes[pid].normals for _, pid in cand])
+    lens = np.array([len(passes[pid].points) for _, pid in cand])
+    sg = np.repeat([fronts[fi][2] for fi, _ in cand], lens)
+    nx = sg[:, None] * np.cross(gradients([passes[pid].points for _, pid in cand]), N)
+    guess = P + d_w * nx / np.maximum(np.linalg.norm(nx, axis=1, keepdims=True), 1e-15)
+    away = ~older.near(guess, np.repeat([fronts[fi][0] for fi, _ in cand], lens), 0.5 * d_w)   # one query
+    ends = np.cumsum(lens)
+    keep: dict[int, list[int]] = {}
+    for (fi, pid), a, b in zip(cand, ends - lens, ends):
+        if away[a:b].any():
+            keep.setdefault(fi, []).append(pid)
+    return [(f[0], f[1], f[2], keep[fi], f[4]) for fi, f in enumerate(fronts) if fi in keep]
 
 
 def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m, older=None):
     """The passes at d_w beyond the passes of every front (paper III-C-2, 3); returns a list of
-    (front index, Pass).  ``older``: per front (KD-tree, distance) or None: a new point nearer
-    to those passes than the distance would run over ground already covered (an offset folding
-    round an end, or a shadow offset running back over the forward passes)."""
+    (front index, Pass).  ``older``: a ``_GrowingIndex`` or None: a new point nearer to the
+    passes of its region there than its ``lim_m`` would run over ground already covered (an offset
+    folding round an end, or a shadow offset running back over the forward passes)."""
     ext_len = d_w + 2 * step_m
     srcs, nrms, grp, owner, sig = [], [], [], [], []
     ext = []
@@ -245,23 +289,26 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     Nz = np.concatenate(nrms)
     G = np.concatenate([np.full(len(s), g) for s, g in zip(srcs, grp)])
     starts = np.cumsum([0] + [len(s) for s in srcs])
-    Ny = np.concatenate([np.gradient(s, axis=0) for s in srcs])
+    Ny = gradients(srcs)
     Ny /= np.maximum(np.linalg.norm(Ny, axis=1, keepdims=True), 1e-15)
     Nx = np.concatenate(sig)[:, None] * np.cross(Ny, Nz)     # offset direction n_x = n_y x n_z
     Nx /= np.maximum(np.linalg.norm(Nx, axis=1, keepdims=True), 1e-15)
     X0 = S + d_w * Nx                                        # p' = p + d_w n_x (first guess)
-    X, N, outside, dist, feet, first = offset_correct(X0, ref, d_w, mq, G)
+    # the candidates only have to fall in the distance band below; the contact points resampled
+    # from them get their own Newton step (``finalize_many``), which takes an error of
+    # OFFSET_TOL_M to below 0.1 um (quadratic), so a first guess that good is not corrected here
+    X, N, outside, dist, feet, first = offset_correct(X0, ref, d_w, mq, G, tol_m=OFFSET_TOL_M)
     side_ok = np.sum((X - feet.foot) * Nx, axis=1) > 0.5 * d_w
     valid = (~outside) & (np.abs(dist - d_w) < 0.01 * d_w + 1e-5) & side_ok & ~feet.at_end
     rim = np.where(outside[:, None], first.points, np.nan)   # boundary points of off-mesh guesses
+    clear_of_older = ~older.near(X, G, older.lim_m) if older is not None else np.ones(len(X), bool)
     runs, meta = [], []
     accepted: dict[int, list[np.ndarray]] = {}
     for (ri, region, pid, ji), a, b in zip(owner, starts[:-1], starts[1:]):
         Xs, vs = X[a:b], valid[a:b].copy()
         adv = np.sum(np.diff(Xs, axis=0) * Ny[a:b - 1], axis=1)   # error points: order test
         vs[1:] &= adv > 0
-        if older is not None and older[ji] is not None:
-            vs &= older[ji][0].query(Xs)[0] > older[ji][1]
+        vs &= clear_of_older[a:b]
         if accepted.get(ri):                                     # overlap with a sibling's offset
             near = cKDTree(np.concatenate(accepted[ri])).query(Xs)[0] < 0.5 * d_w
             vs &= ~near

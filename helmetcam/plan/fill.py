@@ -2,10 +2,11 @@
 
 The offsets stop where a pass would leave the line width (at the rim, next to holes, where an
 offset folds round the end of a shorter pass), which leaves thin strips farther than d_w / 2
-from every pass.  ``fill_passes`` samples the mesh vertices, finds those strips (samples,
-vertices and face centroids, farther than d_w / 2 + margin from every pass), groups them by proximity and lays one pass
-along the centre line of each group (principal axis, bin means), projected onto the mesh, split
-where it would leave the surface, resampled at the exact step (``passes.finalize_many``).
+from every pass.  ``fill_passes`` finds those strips (surface samples, vertices and face
+centroids, farther than d_w / 2 + margin from every pass), groups them by proximity and lays one
+pass along the centre line of each group (principal axis, bin means), projected onto the mesh,
+split where it would leave the surface, resampled at the exact step (``passes.finalize_many``);
+each stage projects all lines in one query.
 
 A fill pass is not offset from a neighbouring pass: like a seed it has no reference pass, so
 the line-width measure leaves it out (the summary counts fill passes and their contacts).
@@ -29,8 +30,9 @@ def uncovered(mq: MeshQuery, passes: list[Pass], d_w: float, margin_m: float,
     Samples: the mesh vertices and face centroids, thinned to about one per (d_w / 5)^2 of area
     (``area_m2``; all of them when None): a strip a fraction of d_w wide still holds samples."""
     S = mq.samples
-    if area_m2 is not None:
-        S = S[:: max(1, int(len(S) / max(area_m2 / (0.2 * d_w) ** 2, 1.0)))]
+    if area_m2 is not None:                                     # evenly spread over the sample order
+        n = int(min(len(S), max(area_m2 / (0.2 * d_w) ** 2, 1.0)))
+        S = S[(np.arange(n) * (len(S) / n)).astype(np.int64)]
     polys = [p.points for p in passes if len(p.points) >= 2]
     if not polys:
         return S
@@ -58,7 +60,7 @@ def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, to
     n = len(U)
     _, lab = connected_components(coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)),
                                   directed=False)
-    runs = []
+    lines = []                                                  # centre lines, not yet on the mesh
     for c in range(lab.max() + 1):
         X = U[lab == c]
         if len(X) < min_points:
@@ -72,23 +74,44 @@ def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, to
         for bi in range(nbands):
             Xb = X[band == bi]
             if len(Xb) >= min_points:
-                runs += _centre_runs(Xb, ctr, vt[0], step_m, mq)
+                M = _centre_line(Xb, ctr, vt[0], step_m)
+                if M is not None:
+                    lines.append(M)
+    if not lines:
+        return []
+    # on the mesh (one projection for all lines), split where a line leaves the surface or jumps,
+    # densified and projected again (one projection for all pieces)
+    dense = []
+    for pr in _project_each(mq, lines):
+        good = ~pr.outside & (pr.residual_m < 0.5e-3)           # the paper's 0.5 mm rule
+        dense += [_densify(seg, step_m) for seg in _good_pieces(pr.points, good, step_m)]
+    runs = [pr.points for pr in _project_each(mq, dense)] if dense else []
+    final = [(P, N) for P, N in finalize_many(runs, step_m, tolerance_m, mq) if len(P) >= 2]
     out = []
-    for P, N in finalize_many(runs, step_m, tolerance_m, mq):
-        for a, b in _on_surface_pieces(P, mq, step_m):
+    mids = _project_each(mq, [0.5 * (P[1:] + P[:-1]) for P, _ in final]) if final else []
+    for (P, N), mid in zip(final, mids):
+        for a, b in _on_surface_pieces(P, mid, step_m):
             if b - a >= 2 and _even(P[a:b], step_m, tolerance_m):
                 out.append(Pass(P[a:b], N[a:b], region=region, k=len(out), ref=-1, neighbours=()))
     return out
 
 
-def _centre_runs(X: np.ndarray, ctr: np.ndarray, axis: np.ndarray, step_m: float, mq: MeshQuery) -> list:
-    """Dense curves on the mesh along the centre line of the samples X (M, 3): bin means every
-    step along ``axis``, the end bins moved out to the strip's ends; split where the line leaves
-    the surface or jumps."""
+def _project_each(mq: MeshQuery, polylines: list[np.ndarray]) -> list:
+    """``mq.project`` of several (K_i, 3) polylines in one query: list of Projection."""
+    from .meshquery import Projection
+    pr = mq.project(np.concatenate(polylines))
+    ends = np.cumsum([len(p) for p in polylines])
+    return [Projection(*(f[a:b] for f in (pr.points, pr.normals, pr.face, pr.residual_m, pr.outside)))
+            for a, b in zip(ends - [len(p) for p in polylines], ends)]
+
+
+def _centre_line(X: np.ndarray, ctr: np.ndarray, axis: np.ndarray, step_m: float) -> np.ndarray | None:
+    """The centre line of the samples X (M, 3): bin means every step along ``axis``, the end bins
+    moved out to the strip's ends (K, 3), not projected; None for a strip shorter than step / 2."""
     s = (X - ctr) @ axis
     lo, hi = s.min(), s.max()
     if hi - lo < 0.5 * step_m:
-        return []
+        return None
     nb = max(2, int(np.ceil((hi - lo) / step_m)))
     b = np.minimum(((s - lo) / (hi - lo) * nb).astype(int), nb - 1)
     cnt = np.bincount(b, minlength=nb)
@@ -97,18 +120,21 @@ def _centre_runs(X: np.ndarray, ctr: np.ndarray, axis: np.ndarray, step_m: float
     if len(M) >= 2:
         M[0] += axis * (lo - (M[0] - ctr) @ axis)
         M[-1] += axis * (hi - (M[-1] - ctr) @ axis)
-    pr = mq.project(M)
-    good = ~pr.outside & (pr.residual_m < 0.5e-3)                # the paper's 0.5 mm rule
-    P = pr.points
+    return M
+
+
+def _good_pieces(P: np.ndarray, good: np.ndarray, step_m: float) -> list[np.ndarray]:
+    """The pieces (list of (K, 3), K >= 2) of the projected centre line P between points that are
+    not ``good`` and jumps longer than 2.5 steps."""
     jump = np.r_[False, np.linalg.norm(np.diff(P, axis=0), axis=1) > 2.5 * step_m]
-    runs, start = [], 0
+    pieces, start = [], 0
     for i in range(1, len(P) + 1):
         if i == len(P) or not good[i] or jump[i]:
             seg = P[start:i][good[start:i]]
             if len(seg) >= 2:
-                runs.append(_densify(seg, step_m, mq))
+                pieces.append(seg)
             start = i
-    return runs
+    return pieces
 
 
 def _even(P: np.ndarray, step_m: float, tolerance_m: float, in_pass_m: float = 2e-6) -> bool:
@@ -117,22 +143,19 @@ def _even(P: np.ndarray, step_m: float, tolerance_m: float, in_pass_m: float = 2
     return bool(np.max(np.abs(c - c.mean())) <= in_pass_m and np.max(np.abs(c - step_m)) <= tolerance_m)
 
 
-def _densify(P: np.ndarray, step_m: float, mq: MeshQuery) -> np.ndarray:
-    """The polyline P (K, 3) with points every ~step/8, projected onto the mesh."""
+def _densify(P: np.ndarray, step_m: float) -> np.ndarray:
+    """The polyline P (K, 3) with points every ~step/8 (not projected)."""
     seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
     m = np.maximum(1, np.ceil(seg / (step_m / 8)).astype(int))
     t = np.concatenate([np.arange(mi) / mi for mi in m] + [[1.0]])
     i = np.concatenate([np.full(mi, j) for j, mi in enumerate(m)] + [[len(P) - 2]])
-    D = P[i] + t[:, None] * (P[np.minimum(i + 1, len(P) - 1)] - P[i])
-    return mq.project(D).points
+    return P[i] + t[:, None] * (P[np.minimum(i + 1, len(P) - 1)] - P[i])
 
 
-def _on_surface_pieces(P: np.ndarray, mq: MeshQuery, step_m: float, tol_m: float = 0.05e-3) -> list:
+def _on_surface_pieces(P: np.ndarray, mid, step_m: float, tol_m: float = 0.05e-3) -> list:
     """Index ranges [a, b) of the pieces of P (K, 3) whose segments do not bridge a gap: every
-    segment's midpoint within ``tol_m`` of the mesh (not beyond its boundary), chords < 1.5 step."""
-    if len(P) < 2:
-        return []
-    mid = mq.project(0.5 * (P[1:] + P[:-1]))
+    segment's midpoint (``mid``: their projection onto the mesh) within ``tol_m`` of the mesh (not
+    beyond its boundary), chords < 1.5 step."""
     ok = (mid.residual_m < tol_m) & ~mid.outside & (np.linalg.norm(np.diff(P, axis=0), axis=1) < 1.5 * step_m)
     out, a = [], 0
     for i in range(len(ok) + 1):

@@ -35,6 +35,7 @@ class MeshQuery:
         self.vertices = np.asarray(vertices_m, np.float64)
         self.faces = np.asarray(faces, np.int64)
         self.vertex_normals = np.asarray(vertex_normals, np.float64)
+        self._face_normals = self.vertex_normals[self.faces]     # (F, 3 corners, 3): one gather a query
         used = np.zeros(len(self.vertices), bool)
         used[self.faces.ravel()] = True
         # surface samples (vertices in a face, then face centroids), for coverage checks
@@ -54,10 +55,9 @@ class MeshQuery:
             raise ValueError("closest-point query failed (non-finite query points)")
         uv = r["primitive_uvs"].numpy()
         cp = r["points"].numpy() + self.origin                     # float32 near 0: ~1e-8 m
-        tri = self.faces[face]
-        N = self.vertex_normals
-        n = N[tri[:, 0]] + uv[:, :1] * (N[tri[:, 1]] - N[tri[:, 0]]) + uv[:, 1:] * (N[tri[:, 2]] - N[tri[:, 0]])
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        w = np.c_[1.0 - uv[:, 0] - uv[:, 1], uv]                    # area coordinates of the corners
+        n = np.einsum("nk,nkj->nj", w, self._face_normals[face])
+        n /= np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
         res = pts - cp
         dist = np.sqrt(np.einsum("ij,ij->i", res, res))
         rn = np.einsum("ij,ij->i", res, n)

@@ -29,12 +29,8 @@ class PlanOptions:
     feed_mps:       grinding feed of the contact points.
     step_tolerance_m: the corrected step d'_s = L / round(L / d_s) (eq. 14) is used when it lies
                     within this of d_s; otherwise d_s itself with the remainder split at both ends.
-    max_edge_factor: surface reconstruction drops triangles with an edge longer than this many
-                    median edge lengths (keeps cut-outs, holes and the real rim open).
     fill:           bspline planner: add fill passes over strips the offset passes left uncovered
                     (``helmetcam.plan.fill``; no reference pass, left out of the line-width measure).
-    denoise_neighbours: a cloud's points are projected on the plane of this many neighbours
-                    before triangulation (0: off).
     """
 
     step_m: float = 2.0 * MM
@@ -46,8 +42,6 @@ class PlanOptions:
     order: str = "serpentine"
     feed_mps: float = 20.0 * MM
     step_tolerance_m: float = 0.03 * MM
-    max_edge_factor: float = 4.0
-    denoise_neighbours: int = 16
     fill: bool = True
 
 

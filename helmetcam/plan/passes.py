@@ -32,67 +32,52 @@ class Pass:
 
 
 def offset_correct(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, groups=None,
-                   max_iterations: int = 3, tol_m: float = 1e-6, check: bool = True):
-    """Move points X (N, 3) over the mesh until their distance to ``ref`` is d_w: Newton steps on
-    the exact Euclidean distance along its surface gradient; the first (large) step is projected
-    onto the mesh, later (micrometre) steps stay in the tangent plane until one final projection.
+                   max_iterations: int = 3, tol_m: float = 1e-6):
+    """Move points X (N, 3) over the mesh until their distance to ``ref`` is within ``tol_m`` of
+    d_w: Newton steps on the exact Euclidean distance along its surface gradient, each projected
+    back onto the mesh.  Only the points still off by more than ``tol_m`` take a step (a good
+    first guess takes none), at most ``max_iterations``.
 
-    Returns (points (N, 3) on the mesh, normals (N, 3), outside (N,) bool, distance (N,) m or None,
-    feet or None, first projection).  ``check=False`` skips the final distance query.
+    Returns (points (N, 3) on the mesh, normals (N, 3), outside (N,) bool, distance (N,) m,
+    feet (``polyline.Feet``), first projection).
     """
-    pr = first = mq.project(X)
-    outside = pr.outside.copy()                  # beyond the boundary at any step: off the mesh
-    X, n = pr.points, pr.normals
-    on_mesh = True
-    for it in range(max_iterations):
-        f = ref.query(X, groups=groups)
-        e = f.distance - d_w
-        if it > 0 and np.max(np.abs(e[~outside]), initial=0.0) < tol_m:
+    first = mq.project(X)
+    outside = first.outside.copy()               # beyond the boundary at any step: off the mesh
+    X, n = first.points.copy(), first.normals.copy()
+    G = None if groups is None else np.asarray(groups)
+    f = ref.query(X, groups=G)
+    todo = np.flatnonzero(~outside & (np.abs(f.distance - d_w) >= tol_m))
+    for _ in range(max_iterations):
+        if not len(todo):
             break
-        u = X - f.foot
+        Xi, ni = X[todo], n[todo]
+        u = Xi - f.foot[todo]
         u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-15)
-        g = u - np.sum(u * n, axis=1, keepdims=True) * n                # surface gradient of distance
+        g = u - np.sum(u * ni, axis=1, keepdims=True) * ni              # surface gradient of distance
         gm2 = np.maximum(np.sum(g * g, axis=1, keepdims=True), 0.04)
-        X = X - e[:, None] * g / gm2
-        on_mesh = False
-        if it == 0:                              # the first step is the large one: back on the mesh
-            pr = mq.project(X)
-            outside |= pr.outside
-            X, n = pr.points, pr.normals
-            on_mesh = True
-        # later steps are small (um): they stay in the tangent plane until the last projection
-    else:
-        f = None
-    if on_mesh and f is not None:
-        return X, n, outside, f.distance, f, first
-    pr = mq.project(X)
-    outside |= pr.outside
-    if not check:
-        return pr.points, pr.normals, outside, None, None, first
-    f = ref.query(pr.points, groups=groups)
-    return pr.points, pr.normals, outside, f.distance, f, first
+        pr = mq.project(Xi - (f.distance[todo] - d_w)[:, None] * g / gm2)
+        outside[todo] |= pr.outside
+        X[todo], n[todo] = pr.points, pr.normals
+        fi = ref.query(pr.points, groups=None if G is None else G[todo])
+        for name in ("distance", "foot", "seg", "t", "at_end"):
+            getattr(f, name)[todo] = getattr(fi, name)
+        todo = todo[~outside[todo] & (np.abs(fi.distance - d_w) >= tol_m)]
+    return X, n, outside, f.distance, f, first
 
 
-def newton_step(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, groups=None, normals=None):
-    """One Newton step of ``offset_correct`` for points X (N, 3) already near the mesh, then one
-    projection.  With their ``normals`` (N, 3) the step follows the surface gradient of the
-    distance; without, the spatial gradient u (the projection removes its normal part: for a
-    neighbour at d_w on a surface of radius R, u.n ~ d_w / 2R, and the step's relative error
-    (u.n)^2 is below 1 % for d_w / R < 0.2).  Returns (points, normals)."""
+def newton_step(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, groups=None):
+    """One Newton step on the distance to ``ref`` for points X (N, 3) already near the mesh, then
+    one projection.  The step follows the spatial gradient u of the distance (the projection
+    removes its normal part: for a neighbour at d_w on a surface of radius R, u.n ~ d_w / 2R, and
+    the step's relative error (u.n)^2 is below 1 % for d_w / R < 0.2).  Returns (points, normals)."""
     f = ref.query(X, groups=groups)
     u = X - f.foot
     u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-15)
-    if normals is None:
-        pr = mq.project(X - (f.distance - d_w)[:, None] * u)
-        return pr.points, pr.normals
-    n = normals / np.linalg.norm(normals, axis=1, keepdims=True)
-    g = u - np.sum(u * n, axis=1, keepdims=True) * n
-    gm2 = np.maximum(np.sum(g * g, axis=1, keepdims=True), 0.04)
-    pr = mq.project(X - (f.distance - d_w)[:, None] * g / gm2)
+    pr = mq.project(X - (f.distance - d_w)[:, None] * u)
     return pr.points, pr.normals
 
 
-def step_parameters(D: np.ndarray, step_m: float, tolerance_m: float, rounds: int = 3) -> np.ndarray:
+def step_parameters(D: np.ndarray, step_m: float, tolerance_m: float, rounds: int = 2) -> np.ndarray:
     """Arc-length parameters on the dense curve D (M, 3) of contact points with equal chords.
 
     Start from eq. (14-18) (``equidistant_parameters``); then arc increments are scaled by
@@ -169,17 +154,21 @@ def finalize_many(curves: list[np.ndarray], step_m: float, tolerance_m: float, m
                 out[i] = (P[a0:b0], N[a0:b0]) if b0 - a0 >= 2 else (P[:0], N[:0])
                 again.append(i)
             todo = again
-    for i, (P, N) in enumerate(out):             # uneven chords within 3 of an end: trim that end
-        if len(P) < 6:
+    for i, (P, N) in enumerate(out):
+        # a chord within 3 of an end uneven (against the median; a pass of under 6 points, against
+        # the step and its tolerance): trim that end (a pass left with under 2 points is dropped)
+        if len(P) < 2:
             continue
         c = np.linalg.norm(np.diff(P, axis=0), axis=1)
-        bad = np.flatnonzero(np.abs(c - np.median(c)) > redo_tol_m)
+        off = np.abs(c - np.median(c)) > redo_tol_m if len(P) >= 6 else np.abs(c - step_m) > tolerance_m
+        bad = np.flatnonzero(off)
         lo = bad[bad < 3]
         hi = bad[bad >= len(c) - 3]
+        if not len(lo) and not len(hi):
+            continue
         a0 = int(lo.max()) + 1 if len(lo) else 0
         b0 = int(hi.min()) + 1 if len(hi) else len(P)
-        if b0 - a0 >= 2:
-            out[i] = (P[a0:b0], N[a0:b0])
+        out[i] = (P[a0:b0], N[a0:b0]) if b0 - a0 >= 2 else (P[:0], N[:0])
     return out
 
 

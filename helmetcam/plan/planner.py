@@ -72,7 +72,7 @@ def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
     from . import metrics
 
     progress = progress or QUIET
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     prep = cached(surface)
     from_cache = prep is not None
     if prep is None:                                  # a Surface not made by make_surface
@@ -107,6 +107,7 @@ def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
     tp_work = assemble(oriented, opts.lift_m, opts.lift_along, np.array([0, 0, 1.0]), opts.feed_mps, mq)
     toolpath = tp_work.transformed(pose.T_scan_work, "scan")
     planning_time = time.perf_counter() - t0
+    planning_cpu = time.process_time() - c0            # CPU of this process: less load-dependent
     pos_of = {old: new for new, old in enumerate(order)}
     refs = tuple(tuple(sorted(pos_of[j] for j in (passes[i].neighbours or (passes[i].ref,)) if j in pos_of))
                  for i in order)
@@ -117,7 +118,7 @@ def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
                "contact_points": int(toolpath.is_contact.sum()),
                "transition_points": int((~toolpath.is_contact).sum()),
                "step_mm": opts.step_m / MM, "line_width_mm": opts.line_width_m / MM,
-               "step": st, "line_width": lw, "planning_time_s": planning_time,
+               "step": st, "line_width": lw, "planning_time_s": planning_time, "planning_cpu_s": planning_cpu,
                "surface_prepared_s": prep.prepare_s, "surface_prepared_cached": from_cache,
                "planning_parts_s": {"pose_and_index": t_mesh - t0, "passes": t_passes - t_mesh,
                                     "posture_and_transitions": t0 + planning_time - t_passes},

@@ -97,6 +97,23 @@ def arc_length(P: np.ndarray) -> np.ndarray:
     return np.concatenate(([0.0], np.cumsum(np.sqrt(np.einsum("ij,ij->i", d, d)))))
 
 
+def gradients(polylines: list[np.ndarray]) -> np.ndarray:
+    """Tangents of several polylines at once, stacked (sum K_i, 3): ``np.gradient`` of each
+    (central differences, one-sided at the ends; zero for a one-point polyline)."""
+    P = np.concatenate(polylines)
+    lens = np.array([len(p) for p in polylines])
+    ends = np.cumsum(lens)
+    starts = ends - lens
+    t = np.zeros_like(P)
+    t[1:-1] = 0.5 * (P[2:] - P[:-2])
+    multi = lens > 1
+    a, b = starts[multi], ends[multi] - 1
+    t[a] = P[a + 1] - P[a]
+    t[b] = P[b] - P[b - 1]
+    t[starts[~multi]] = 0.0
+    return t
+
+
 def interpolate(P: np.ndarray, s_P: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Points at arc lengths s (M,) on the polyline P with cumulative arc length s_P."""
     return np.stack([np.interp(s, s_P, P[:, k]) for k in range(3)], axis=1)

@@ -20,16 +20,22 @@ from scipy.spatial.transform import Rotation
 
 from ..types import CONTACT, TRANSITION, ToolPath
 from .meshquery import MeshQuery
+from .polyline import gradients
+
+RETRACT_SPAN_M = 0.02   # transitions whose lifted ends lie farther apart than this become retracts
 
 
-def feeds_along(P: np.ndarray, N: np.ndarray) -> np.ndarray:
-    """Unit feed directions (K, 3): pass tangent, orthogonal to the normals N."""
-    if len(P) < 2:
-        t = np.tile([1.0, 0.0, 0.0], (len(P), 1))
-    else:
-        t = np.gradient(P, axis=0)
+def feeds_along(passes: list[tuple[np.ndarray, np.ndarray]]) -> list[np.ndarray]:
+    """Unit feed directions of every pass (P (K, 3), N (K, 3)): (K, 3) pass tangents
+    (``polyline.gradients``; +X for a one-point pass), orthogonal to the normals N."""
+    t = gradients([p for p, _ in passes])
+    N = np.concatenate([n for _, n in passes])
+    ends = np.cumsum([len(p) for p, _ in passes])
+    single = [e - 1 for e, (p, _) in zip(ends, passes) if len(p) == 1]
+    t[single] = [1.0, 0.0, 0.0]
     t = t - np.sum(t * N, axis=1, keepdims=True) * N
-    return t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-15)
+    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-15)
+    return np.split(t, ends[:-1])
 
 
 def orient(passes: list[tuple[np.ndarray, np.ndarray]], order: str, y_axis: np.ndarray):
@@ -59,15 +65,15 @@ def _frames(n: np.ndarray, f: np.ndarray) -> Rotation:
     return Rotation.from_matrix(np.stack([x, np.cross(z, x), z], axis=2))
 
 
-def _retract(pA, pB, R0: Rotation, R1: Rotation, z_axis, z_safe_m, step_m, away_m):
+def _retract(pA, pB, r0: np.ndarray, r1: np.ndarray, z_axis, z_safe_m, step_m, away_m):
     """Transition rows (positions (M,3), normals (M,3), feeds (M,3)) over the part at height z_safe_m.
 
-    pA, pB: lifted end/start points; R0, R1: tool frames at the end of one pass and the start of the
-    next.  The tool backs off ``away_m`` along its own axis keeping R0 (near the part it must not
-    tilt), rises to the safe plane while it turns to point along -z_axis (x along the crossing),
-    crosses in steps of at most ``step_m``, and comes down the same way onto the next pass.
+    pA, pB: lifted end/start points; r0, r1: (3, 3) tool frames (columns x, y, z) at the end of one
+    pass and the start of the next.  The tool backs off ``away_m`` along its own axis keeping r0
+    (near the part it must not tilt), rises to the safe plane while it turns to point along -z_axis
+    (x along the crossing), crosses in steps of at most ``step_m``, and comes down the same way
+    onto the next pass.
     """
-    r0, r1 = R0.as_matrix(), R1.as_matrix()
     far_a = pA - away_m * r0[:, 2]
     far_b = pB - away_m * r1[:, 2]
     up_a = far_a + (z_safe_m - far_a @ z_axis) * z_axis
@@ -75,7 +81,7 @@ def _retract(pA, pB, R0: Rotation, R1: Rotation, z_axis, z_safe_m, step_m, away_
     across = up_b - up_a
     x = across - (across @ z_axis) * z_axis
     if np.linalg.norm(x) < 1e-9:
-        x = R0.as_matrix()[:, 0] - (R0.as_matrix()[:, 0] @ z_axis) * z_axis
+        x = r0[:, 0] - (r0[:, 0] @ z_axis) * z_axis
     x /= np.linalg.norm(x)
     z = -z_axis
     top = np.stack([x, np.cross(z, x), z], axis=1)
@@ -88,7 +94,7 @@ def _retract(pA, pB, R0: Rotation, R1: Rotation, z_axis, z_safe_m, step_m, away_
 
 def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_along: str,
              z_axis: np.ndarray, feed_mps: float, mq: MeshQuery | None = None, n_check: int = 8,
-             retract_span_m: float = 0.02, retract_clearance_m: float = 0.02,
+             retract_span_m: float = RETRACT_SPAN_M, retract_clearance_m: float = 0.02,
              retract_step_m: float = 0.05, retract_away_m: float = 0.05) -> ToolPath:
     """One ToolPath from oriented passes (P (K, 3), N (K, 3)) in execution order (same frame).
 
@@ -98,7 +104,7 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
     if not passes:
         z = np.zeros((0, 3))
         return ToolPath(z, z, z, np.zeros(0, np.int32), np.zeros(0, np.int8), feed_mps)
-    feeds = [feeds_along(P, N) for P, N in passes]
+    feeds = feeds_along(passes)
     T = len(passes) - 1
     trans = [None] * T
     if T > 0:
@@ -111,33 +117,35 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
         la = Ne if lift_along == "normal" else np.tile(z_axis, (T, 1))
         lb = Ns if lift_along == "normal" else np.tile(z_axis, (T, 1))
         pA, pB = Pe + lift_m * la, Ps + lift_m * lb
+        retract = np.linalg.norm(pB - pA, axis=1) > retract_span_m
         R0, R1 = _frames(Ne, Fe), _frames(Ns, Fs)
+        r0, r1 = R0.as_matrix(), R1.as_matrix()
         rv = (R0.inv() * R1).as_rotvec()                         # theta(alpha, beta, gamma)
-        # clearance of the straight moves pA -> pB
-        frac = np.linspace(0, 1, n_check + 2)[1:-1]
-        S = pA[:, None, :] + frac[None, :, None] * (pB - pA)[:, None, :]
+        # clearance of the straight moves pA -> pB (retracts leave along their own axis instead)
+        plain = np.flatnonzero(~retract)
         mids = [[] for _ in range(T)]
-        if mq is not None and lift_m > 0:
-            pr = mq.project(S.reshape(-1, 3))
-            h = np.sum((S.reshape(-1, 3) - pr.points) * pr.normals, axis=1)
-            clear = ((pr.residual_m >= 0.5 * lift_m) & ((h > 0) | pr.outside)).reshape(T, n_check)
-            lifted = (pr.points + lift_m * pr.normals).reshape(T, n_check, 3)
-            for t in np.flatnonzero(~clear.all(axis=1)):
-                mids[t] = list(lifted[t])
+        if mq is not None and lift_m > 0 and len(plain):
+            frac = np.linspace(0, 1, n_check + 2)[1:-1]
+            S = (pA[plain, None, :] + frac[None, :, None] * (pB - pA)[plain, None, :]).reshape(-1, 3)
+            pr = mq.project(S)
+            h = np.sum((S - pr.points) * pr.normals, axis=1)
+            clear = ((pr.residual_m >= 0.5 * lift_m) & ((h > 0) | pr.outside)).reshape(len(plain), n_check)
+            lifted = (pr.points + lift_m * pr.normals).reshape(len(plain), n_check, 3)
+            for j in np.flatnonzero(~clear.all(axis=1)):
+                mids[plain[j]] = list(lifted[j])
         # orientations at 1/3 and 2/3 of theta (all transitions at once), between them for mids
         Ra = (R0 * Rotation.from_rotvec(rv / 3)).as_matrix()
         Rb = (R0 * Rotation.from_rotvec(2 * rv / 3)).as_matrix()
-        z_safe = (max(float(np.max(P @ z_axis)) for P, _ in passes) + lift_m + retract_away_m
+        z_safe = (float(np.max(np.concatenate([P for P, _ in passes]) @ z_axis)) + lift_m + retract_away_m
                   + retract_clearance_m)
         for t in range(T):
             m = len(mids[t])
-            if np.linalg.norm(pB[t] - pA[t]) > retract_span_m:
-                trans[t] = _retract(pA[t], pB[t], R0[t], R1[t], z_axis, z_safe, retract_step_m,
-                                    retract_away_m)
+            if retract[t]:
+                trans[t] = _retract(pA[t], pB[t], r0[t], r1[t], z_axis, z_safe, retract_step_m, retract_away_m)
                 continue
             if m:
                 fr = 1 / 3 + np.arange(1, m + 1) / (m + 1) / 3
-                Rm = (Rotation.from_rotvec(np.repeat(R0[t].as_rotvec()[None], m, 0)) *
+                Rm = (Rotation.from_matrix(np.repeat(r0[t][None], m, 0)) *
                       Rotation.from_rotvec(fr[:, None] * rv[t])).as_matrix()
                 R = np.concatenate([Ra[t][None], Rm, Rb[t][None]])
             else:
