@@ -167,6 +167,7 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
         sets = boundary_sets(G, isb, thr_b)
         hs = classify_sets(G, Ng, D, nb, isb, sets, grid_m, opts.max_hole_m)
         holes, centres, empties, rim = hs.holes, hs.centres, hs.empties, hs.rim
+        edges_p = np.concatenate([G[rim], hs.edge_points])       # the fill's clipping lines
 
     with stage("markers"):
         n_i = np.array([len(s) for s in holes])
@@ -209,15 +210,17 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
                 ring = np.asarray(ptree.query_ball_point(c, rho + 2 * opts.ring_m, return_sorted=False), np.int64)
                 ring = ring[keep2[ring]]
             patch = fit_patch(h, Pp[ring], ring, Pp[b], spacing, opts.max_hole_m, opts.ring_m,
-                              removed_p=Pp[owner == h], reach_m=reach,
-                              max_voxel_m=opts.fill_max_voxel_spacings * spacing)
+                              removed_p=Pp[owner == h], reach_m=reach, reach_loose_m=opts.fill_loose_reach_spacings * spacing,
+                              max_voxel_m=opts.fill_max_voxel_spacings * spacing,
+                              rim_p=edges_p[np.linalg.norm(edges_p - c, axis=1) < rho + opts.ring_m])
             if len(patch.dense) and joined:
                 # a hole cut out of the rim's set: inside its mean boundary only its empty disc
                 # and the ring its removal deleted (r_i past boundary points up to 1.5 grid
                 # steps out), never the notch's mouth over the rim
                 dc = np.linalg.norm(patch.dense - centres[h], axis=1)
-                inside = ((dc <= empties[h] + used[h] + 2.0 * grid_m) & ~patch.dense_outer) | patch.dense_removed
-                for name in ("dense", "dense_normals", "dense_local", "dense_outer", "dense_removed"):
+                inside = (((dc <= empties[h] + used[h] + 2.0 * grid_m) & ~patch.dense_outer) | patch.dense_removed
+                          | patch.dense_loose)
+                for name in ("dense", "dense_normals", "dense_local", "dense_outer", "dense_removed", "dense_loose"):
                     setattr(patch, name, getattr(patch, name)[inside])
             if len(patch.dense):
                 if np.einsum("ij,j->i", patch.dense_normals, Ns[b].mean(0)).mean() < 0:
@@ -238,9 +241,14 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
         # over the removed region the fill restores scanned surface; elsewhere (inside a mean
         # boundary) a fill point must be surrounded by kept or filled points (not past the rim)
         scanned = np.concatenate([p.removed_region for p in patches] + [np.empty(0, bool)])
+        # a sample of the loose band or an empty region (clipped at the rim's tangent line) is
+        # dropped only when its neighbours leave a half plane open (170 deg: at most
+        # r_sur sin(5 deg) ~ 0.26 mm inside an edge); elsewhere 135 deg
+        loose = np.concatenate([p.loose_region for p in patches] + [np.empty(0, bool)])
+        gap_max = np.where(loose, np.deg2rad(170), np.deg2rad(135))
+        r_sur = 3.0 * max(spacing, grid_m)
         if (~scanned).any():
             n0 = len(fill_p)
-            r_sur = 3.0 * max(spacing, grid_m)
             alive = np.ones(n0, bool)
             test = np.flatnonzero(~scanned)
             for _ in range(10):   # peel the unsupported outer layers until the rest is supported
@@ -248,7 +256,7 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
                 pos = np.full(n0, -1, np.int64)
                 pos[cur] = np.arange(len(cur))
                 ok = surrounded(fill_p[cur], fill_n[cur], S[kept_idx], ptree, keep2, k=16,
-                                max_gap_rad=np.deg2rad(135), radius_m=r_sur, which=pos[test])
+                                max_gap_rad=gap_max[test], radius_m=r_sur, which=pos[test])
                 gone = test[~ok]
                 if len(gone) == 0 or len(cur) - len(gone) < 2:
                     break

@@ -12,7 +12,10 @@ For each hole (its boundary points after marker removal):
    through the boundary points in the PCA plane, ordered by angle around their centroid;
 5. the patch sampled on a dense grid, the samples inside the mean boundary kept (II-D-3), and
    past it the samples over the region the marker removal deleted (the removed strip reaches
-   past the mean boundary, which runs through the kept points next to it);
+   past the mean boundary, which runs through the kept points next to it); "loose" samples
+   too: the hole's empty region (circles free of ring points, which find a sticker whose
+   boundary merged with the rim's) and a band just past the removed strip, both clipped at
+   the rim's tangent line and later kept only where a loose surround test passes;
 6. density sync (II-E): the dense samples voxel down-sampled so the filled region has the point
    density of the ring around it; samples on top of kept points are dropped.
 """
@@ -46,7 +49,9 @@ class HolePatch:
     dense_local: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     dense_outer: np.ndarray = field(default_factory=lambda: np.empty(0, bool))
     dense_removed: np.ndarray = field(default_factory=lambda: np.empty(0, bool))
+    dense_loose: np.ndarray = field(default_factory=lambda: np.empty(0, bool))
     removed_region: np.ndarray = field(default_factory=lambda: np.empty(0, bool))   # per ``points``
+    loose_region: np.ndarray = field(default_factory=lambda: np.empty(0, bool))      # per ``points``
     frame: tuple = ()
 
     def summary(self) -> dict:
@@ -106,9 +111,75 @@ def inside_star(xy: np.ndarray, c: np.ndarray, r_tab: np.ndarray) -> np.ndarray:
     return np.hypot(d[:, 0], d[:, 1]) < r
 
 
+@dataclass(frozen=True)
+class EmptyRegion:
+    """The empty part of a hole: a union of circles free of ring points (PCA plane, metres)."""
+
+    centres_xy: np.ndarray       # (C,2)
+    radii_m: np.ndarray          # (C,)
+
+    def contains(self, xy: np.ndarray) -> np.ndarray:
+        """(N,) bool: points xy (N,2) inside one of the circles."""
+        from scipy.spatial import cKDTree
+        out = np.zeros(len(xy), bool)
+        hits = cKDTree(xy).query_ball_point(self.centres_xy, self.radii_m)
+        if len(hits):
+            out[np.concatenate([np.asarray(h, np.int64) for h in hits])] = True
+        return out
+
+
+def empty_region(ring_xy: np.ndarray, around_xy: np.ndarray, search_m: float, step_m: float,
+                 min_radius_m: float, frac: float = 0.75) -> EmptyRegion | None:
+    """The hole's empty region: circles centred within ``search_m`` of ``around_xy`` (2,), as
+    large as the distance to the nearest ring point (ring_xy (R,2), PCA plane), kept when their
+    radius is at least ``frac`` of the largest and ``min_radius_m``, and when the ring points
+    surround the centre (the 16 nearest leave no angular gap over 120 degrees, so no circle is
+    centred beyond the rim).  On a thinly scanned skirt a sticker whose boundary merged with the
+    rim's gives a mean boundary centred off the sticker, and the sticker's disc is as empty as
+    the scanner's largest gaps there: the union covers it without relying on that boundary.
+    None when no candidate qualifies.
+    """
+    from scipy.spatial import cKDTree
+    n = int(np.ceil(search_m / step_m))
+    ax = np.arange(-n, n + 1) * step_m
+    off = np.stack(np.meshgrid(ax, ax), -1).reshape(-1, 2)
+    cand = around_xy + off[np.hypot(off[:, 0], off[:, 1]) <= search_m]
+    tree = cKDTree(ring_xy)
+    e = tree.query(cand, k=1)[0]
+    cand, e = cand[e >= min_radius_m], e[e >= min_radius_m]      # only these can qualify
+    if len(cand) == 0:
+        return None
+    _, ii = tree.query(cand, k=int(min(16, len(ring_xy))))
+    q = ring_xy[ii] - cand[:, None, :]
+    ang = np.sort(np.arctan2(q[..., 1], q[..., 0]), axis=1)
+    gap = np.maximum(np.diff(ang, axis=1).max(1), 2 * np.pi - (ang[:, -1] - ang[:, 0]))
+    e = np.where(gap < np.deg2rad(120), e, -1.0)
+    big = e >= max(frac * e.max(), min_radius_m)
+    return EmptyRegion(cand[big], e[big]) if big.any() else None
+
+
+def clip_by_rim(xy: np.ndarray, inside_xy: np.ndarray, rim_xy: np.ndarray) -> np.ndarray:
+    """(N,) bool: points xy (N,2) on the part's side of the rim's local tangent line.
+
+    rim_xy (M,2): the real rim's boundary points near the hole (PCA plane); the line is their
+    principal direction through their mean, the part's side the one holding inside_xy (2,).
+    All True when fewer than 3 rim points are given or they do not lie along a line (spread
+    across it over 0.2 of that along it: edges round the hole, not one rim).
+    """
+    if len(rim_xy) < 3:
+        return np.ones(len(xy), bool)
+    m = rim_xy.mean(0)
+    _, sv, Vt = np.linalg.svd(rim_xy - m, full_matrices=False)
+    if sv[1] > 0.2 * sv[0]:
+        return np.ones(len(xy), bool)
+    nrm = Vt[1] if np.dot(inside_xy - m, Vt[1]) >= 0 else -Vt[1]
+    return (xy - m) @ nrm > 0.0
+
+
 def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: np.ndarray,
               spacing_m: float, max_hole_m: float, ring_m: float, removed_p: np.ndarray | None = None,
-              reach_m: float = 0.0, max_voxel_m: float | None = None) -> HolePatch:
+              reach_m: float = 0.0, max_voxel_m: float | None = None,
+              rim_p: np.ndarray | None = None, reach_loose_m: float = 0.0) -> HolePatch:
     """Fit and sample one hole patch (steps 2-5 of the module docstring).
 
     ring_p: (R,3) ring points (smoothed), ring_ids: (R,) their indices; boundary_p: (B,3) the
@@ -116,9 +187,14 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     this hole: the patch is sampled inside the mean boundary and, past it, over the removed
     region only (within ``reach_m`` of a removed point in the PCA plane: surface that was
     scanned, so it stays on the part; the removal keeps clear of the real rim);
-    max_voxel_m: the density-sync voxel cap (the dense samples are 0.4 of the voxel apart).
+    max_voxel_m: the density-sync voxel cap (the dense samples are 0.4 of the voxel apart);
+    rim_p: (M,3) the real rim's boundary points near the hole; reach_loose_m: the loose band,
+    samples from ``reach_m`` to this far from a removed point, and the hole's empty region
+    (``empty_region``) are sampled too, on the part's side of the rim's tangent line only
+    (the density sync then checks them with a loose surround test).
     Returns a ``HolePatch`` with the dense samples (before II-E); ``dense_outer`` marks the
-    samples outside the mean boundary, ``dense_removed`` those over the removed region.
+    samples outside the mean boundary, ``dense_removed`` those over the removed region,
+    ``dense_loose`` those only in the loose band or the empty region.
     """
     from scipy.interpolate import LSQBivariateSpline
     from scipy.spatial import cKDTree
@@ -138,9 +214,12 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     loc = (ring_p - c) @ R.T
     bl = (boundary_p - c) @ R.T
     x, y, z = loc[:, 0], loc[:, 1], loc[:, 2]
-    pad = 1e-4
-    bbox = [min(x.min(), bl[:, 0].min()) - pad, max(x.max(), bl[:, 0].max()) + pad,
-            min(y.min(), bl[:, 1].min()) - pad, max(y.max(), bl[:, 1].max()) + pad]
+    # the spline's domain covers every place it may be sampled (FITPACK does not extrapolate
+    # past it): the ring, the boundary and the removed region with its reach
+    rxy = np.empty((0, 2)) if removed_p is None or reach_m <= 0 else ((removed_p - c) @ R[:2].T)
+    reach = max(reach_m, reach_loose_m) + 1e-4
+    span = np.vstack([loc[:, :2], bl[:, :2], rxy - reach, rxy + reach])
+    bbox = [span[:, 0].min(), span[:, 0].max(), span[:, 1].min(), span[:, 1].max()]
     keep = np.ones(len(x), bool)
     spl = None
     for _ in range(3):
@@ -175,9 +254,19 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     patch.ring_density_per_m2 = len(ring_p) / area_ring
     # dense samples inside the mean boundary
     step = 0.4 * min(1.0 / np.sqrt(patch.ring_density_per_m2), max_voxel_m or np.inf)
-    rxy = np.empty((0, 2)) if removed_p is None or reach_m <= 0 else ((removed_p - c) @ R[:2].T)
     lo = np.minimum(poly.min(0), rxy.min(0) - reach_m if len(rxy) else np.inf)
     hi = np.maximum(poly.max(0), rxy.max(0) + reach_m if len(rxy) else -np.inf)
+    empty = empty_region(loc[keep, :2], c2, float(np.max(r_tab)), max(spacing_m, 0.3e-3),
+                        min_radius_m=2.0 * spacing_m)
+    # the loose band past the removed region and the empty region: the grid grows by whole
+    # steps, so the samples of the region above stay where they are
+    lo_x, hi_x = lo.copy(), hi.copy()
+    if len(rxy) and reach_loose_m > reach_m:
+        lo_x, hi_x = np.minimum(lo_x, rxy.min(0) - reach_loose_m), np.maximum(hi_x, rxy.max(0) + reach_loose_m)
+    if empty is not None:
+        lo_x = np.minimum(lo_x, (empty.centres_xy - empty.radii_m[:, None]).min(0))
+        hi_x = np.maximum(hi_x, (empty.centres_xy + empty.radii_m[:, None]).max(0))
+    lo, hi = lo - np.ceil((lo - lo_x) / step) * step, hi_x
     gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + step, step), np.arange(lo[1], hi[1] + step, step))
     g = np.stack([gx.ravel(), gy.ravel()], 1)
     # the region the fill is responsible for: the hole inside its mean boundary plus everything
@@ -185,9 +274,38 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     # to the removed ones, so the removed strip reaches past it, most of all near the rim)
     inner = inside_star(g, c2, r_tab)
     over = np.zeros(len(g), bool)
+    loose = np.zeros(len(g), bool)
     if len(rxy):
-        over = np.isfinite(cKDTree(rxy).query(g, k=1, distance_upper_bound=reach_m)[0])
-    g, inner, over = g[inner | over], inner[inner | over], over[inner | over]
+        d_rm = cKDTree(rxy).query(g, k=1, distance_upper_bound=max(reach_m, reach_loose_m))[0]
+        over, loose = d_rm <= reach_m, (d_rm > reach_m) & np.isfinite(d_rm)
+    if empty is not None:
+        loose |= empty.contains(g)
+    loose &= (g[:, 0] > bbox[0]) & (g[:, 0] < bbox[1]) & (g[:, 1] > bbox[2]) & (g[:, 1] < bbox[3])
+    if rim_p is not None and len(rim_p):
+        # the loose samples stay on the part's side of the rim's tangent line, fitted to the
+        # rim beside the hole (a sticker edge merged with the rim's set would bend it)
+        c_in, e_in = (c2, 0.0) if empty is None else (empty.centres_xy[np.argmax(empty.radii_m)], empty.radii_m.max())
+        rxy_rim = (rim_p - c) @ R[:2].T
+        rxy_rim = rxy_rim[np.hypot(*(rxy_rim - c_in).T) > e_in + max(4.0 * spacing_m, 1.5e-3)]
+        loose &= clip_by_rim(g, c_in, rxy_rim)
+    sel = inner | over | loose
+    # past the mean boundary the patch is trusted where the ring supports it: inside the ring's
+    # convex hull in the PCA plane (interpolation) or within three spacings of a ring point.
+    # Farther out (a one-sided ring next to the rim) the cubic extrapolates; keep such samples
+    # only where a quadratic fit to the same ring agrees with it, so the cubic is not following
+    # the rim's curvature out of the data
+    from scipy.spatial import Delaunay
+    far = sel & ~inner
+    far[far] = Delaunay(loc[keep, :2]).find_simplex(g[far]) < 0
+    far[far] = cKDTree(loc[keep, :2]).query(g[far], k=1, distance_upper_bound=3.0 * spacing_m)[0] > 3.0 * spacing_m
+    sel &= (g[:, 0] >= bbox[0]) & (g[:, 0] <= bbox[1]) & (g[:, 1] >= bbox[2]) & (g[:, 1] <= bbox[3])
+    far &= sel
+    if far.any():
+        quad = LSQBivariateSpline(x[keep], y[keep], z[keep], [], [], bbox=bbox, kx=2, ky=2)
+        agree = np.abs(spl.ev(g[far, 0], g[far, 1]) - quad.ev(g[far, 0], g[far, 1])) <= max(
+            3.0 * patch.fit_rms_m, 0.02e-3)
+        sel[np.flatnonzero(far)[~agree]] = False
+    g, inner, over, loose = g[sel], inner[sel], over[sel], loose[sel]
     outer = ~inner
     if len(g) == 0:
         patch.status = "skipped: empty patch"
@@ -199,6 +317,7 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     patch.dense_local = np.column_stack([g, gz])
     patch.dense_outer = outer
     patch.dense_removed = over
+    patch.dense_loose = loose & ~inner & ~over
     patch.frame = (c, R)
     nl = np.column_stack([-zx, -zy, np.ones_like(zx)])
     nl /= np.linalg.norm(nl, axis=1, keepdims=True)
@@ -237,12 +356,16 @@ def density_sync(patch: HolePatch, nearest_kept_m, kept_spacing_m: float,
     n = np.stack([np.bincount(inv, patch.dense_normals[:, j], m) for j in range(3)], 1)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     # a cell cut by the trimming curve has its centroid off the lattice: keep full cells only,
-    # except over the removed region (a strip about a voxel wide: its cut cells are most of it)
+    # except past the mean boundary (the removed strip and the loose band are about a voxel
+    # wide: their cut cells are most of them); a cell mostly past it but not mostly over the
+    # removed region gets the loose surround test
+    past = np.bincount(inv, (patch.dense_removed | patch.dense_loose).astype(np.float64), m) > 0.5 * cnt[:, 0]
     over = np.bincount(inv, patch.dense_removed.astype(np.float64), m) > 0.5 * cnt[:, 0]
-    full = (cnt[:, 0] >= 0.6 * np.median(cnt)) | over
-    p, n, over = p[full], n[full], over[full]
+    full = (cnt[:, 0] >= 0.6 * np.median(cnt)) | past
+    loose = past & ~over
+    p, n, over, loose = p[full], n[full], over[full], loose[full]
     far = nearest_kept_m(p) > 0.5 * kept_spacing_m
-    patch.points, patch.normals, patch.removed_region = p[far], n[far], over[far]
+    patch.points, patch.normals, patch.removed_region, patch.loose_region = p[far], n[far], over[far], loose[far]
 
 
 def surrounded(fill_p: np.ndarray, fill_n: np.ndarray, kept_smoothed: np.ndarray, ptree, keep: np.ndarray,
@@ -255,7 +378,8 @@ def surrounded(fill_p: np.ndarray, fill_n: np.ndarray, kept_smoothed: np.ndarray
     ptree: the part's point tree (``query(p, k)``, indices into the part); keep: (N,) bool of the
     part's kept points (``kept_smoothed`` are the part points ``keep`` in order); radius_m: when
     given, all of the k nearest kept and the k nearest fill points within it count (instead of
-    the k nearest of both together); which: indices of the fill points to test (default all);
+    the k nearest of both together); max_gap_rad: a scalar or one per tested point;
+    which: indices of the fill points to test (default all);
     the result then has len(which) entries.
     """
     from scipy.spatial import cKDTree

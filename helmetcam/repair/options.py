@@ -31,6 +31,10 @@ class RepairOptions:
     fill_reach_spacings: past the hole's mean boundary the patch is sampled over the region the
                         marker removal deleted: within this many median point spacings of a
                         removed point (II-E then keeps a sample only where no kept point is near).
+    fill_loose_reach_spacings: the loose band: from ``fill_reach_spacings`` to this many spacings
+                        of a removed point (the scanner's own gaps next to the removed region)
+                        the patch is sampled too, but each sample must pass the loose surround
+                        test (it is not known to be on the part).
     fill_max_voxel_spacings: the density-sync voxel (II-E) is at most this many median point
                         spacings s: its square lattice leaves empty circles of radius v / sqrt(2)
                         (1.41 s at 2), inside the 2 s the gap target allows (a ring's own
@@ -55,6 +59,7 @@ class RepairOptions:
     sparse_cluster_max: int = 30
     fill_reach_spacings: float = 1.5
     fill_max_voxel_spacings: float = 2.0
+    fill_loose_reach_spacings: float = 2.0
 
     @property
     def marker_k(self) -> float:
