@@ -84,7 +84,6 @@ def _timing_checks(robot, res, toolpath, feed: float) -> dict:
         to_end[idx] = run[-1] - run
     inner_row = c & (from_start >= LEAD_M) & (to_end >= LEAD_M)
     inner = inner_row[:-1] & inner_row[1:]
-    corner_seg = contact_seg & ~inner[seg]
     dev_all = np.abs(v5[contact_seg] - feed) / feed
     contact_seg &= inner[seg]
     dev = np.abs(v5[contact_seg] - feed) / feed
@@ -105,7 +104,7 @@ def _feasible_share(path, cell) -> float:
     R_ref = F.reference_rotations(path)
     T = PL.auto_place(cell.robot, cell, path, R_ref)[0][0]
     c = np.asarray(path.kind) == 0
-    part = F.PartProximity(path.positions_m[c] @ T[:3, :3].T + T[:3, 3], path.normals[c] @ T[:3, :3].T)
+    part = F.PartProximity(path.positions_m[c], path.normals[c])
     cand = F.candidates(cell.robot, path, cell, T, R_ref=R_ref, part=part)
     return float(np.isfinite(cand.node_cost).any(axis=(1, 2)).mean())
 

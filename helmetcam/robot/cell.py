@@ -42,7 +42,7 @@ Malformed keys raise ``InputError`` naming the key and the problem.
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np

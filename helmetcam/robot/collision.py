@@ -3,9 +3,10 @@
 Shapes: the URDF's collision cylinders/boxes for the robot links; the grinder as two cylinders on
 the flange (motor along the flange axis, the head towards the disc, ending ``body_clearance``
 behind the contact face; the disc itself touches the part by design and is not checked); the part
-as the convex hull of the contact points (a helmet shell is convex from outside and the robot
-never reaches inside it); the table as a box under the part.  A pair collides when the shapes come
-closer than ``collision_margin_m``.  Self-collision of the arm is not checked (the joint limits
+as its real surface, a thin shell triangulated from the contact points (``part_shell``: the
+opening of a helmet stays open, so a grinder outside the rim is not flagged for the cavity, while
+any link crossing the shell is); the table as a box under the part.  A pair collides when the
+shapes come closer than ``collision_margin_m``.  Self-collision of the arm is not checked (the joint limits
 keep the simple shapes of these arms apart).
 """
 
@@ -16,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 SKIP_TABLE = 2       # the first links (base, axis 1) stand beside the table, not above it
+MAX_EDGE_M = 0.02    # longest triangle edge of the part shell (4x the pass spacing of 5 mm);
+                     # wider gaps (missing passes, around the outline) are left open
 
 
 @dataclass
@@ -71,11 +74,48 @@ def tool_segments(tool) -> list[tuple[np.ndarray, np.ndarray, float]]:
     return segs
 
 
-def build_scene(robot, cell, part_points_base: np.ndarray, table_top_z_m: float) -> CollisionScene:
-    """The coal scene in the robot base frame.  part_points_base: (M, 3) contact points, metres."""
+def part_shell(points: np.ndarray, normals: np.ndarray, max_edge_m: float = MAX_EDGE_M) -> tuple[np.ndarray, np.ndarray]:
+    """The part surface as triangles through its contact points: (vertices (V, 3) m, triangles (T, 3) int).
+
+    points, normals: (M, 3) contact points and outward unit normals (any frame).  The points are
+    seen from a centre c on the axis a of the shell (a = mean normal, the dome axis; c at the
+    level of the lowest point along a, i.e. in the opening's plane): a dome is star-shaped from
+    there, so the convex hull of the directions (p - c)/|p - c| (plus the pole -a, which closes
+    the opening and is dropped) is a spherical Delaunay triangulation of the shell.  Triangles
+    with an edge over ``max_edge_m`` (gaps between passes, the outline) or whose normal differs
+    from their vertices' normals by more than 60 deg (a fold where the shell is not star-shaped
+    from c) are left out.
+    """
+    from scipy.spatial import ConvexHull
+    P = np.asarray(points, np.float64)
+    Nn = np.asarray(normals, np.float64)
+    a = Nn.mean(axis=0)
+    a = a / np.linalg.norm(a) if np.linalg.norm(a) > 1e-9 else np.array([0.0, 0.0, 1.0])
+    m = P.mean(axis=0)
+    c = m + (float((P @ a).min()) - m @ a) * a
+    U = P - c
+    U /= np.maximum(np.linalg.norm(U, axis=1), 1e-12)[:, None]
+    tri = ConvexHull(np.vstack([U, -a]), qhull_options="Qt").simplices
+    tri = tri[(tri < len(P)).all(axis=1)]
+    A, B, C = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
+    edge = np.maximum.reduce([np.linalg.norm(A - B, axis=1), np.linalg.norm(B - C, axis=1),
+                              np.linalg.norm(C - A, axis=1)])
+    nt = np.cross(B - A, C - A)
+    nv = Nn[tri].sum(axis=1)
+    cos = np.abs(np.sum(nt * nv, axis=1)) / np.maximum(np.linalg.norm(nt, axis=1) * np.linalg.norm(nv, axis=1), 1e-30)
+    tri = tri[(edge <= max_edge_m) & (cos >= 0.5)]
+    used = np.unique(tri)
+    remap = np.full(len(P), -1, np.int64)
+    remap[used] = np.arange(len(used))
+    return P[used], remap[tri]
+
+
+def build_scene(robot, cell, part_points_base: np.ndarray, part_normals_base: np.ndarray,
+                table_top_z_m: float) -> CollisionScene:
+    """The coal scene in the robot base frame.  part_points_base, part_normals_base: (M, 3) contact
+    points (metres) and their outward normals."""
     import coal
     import pinocchio as pin
-    from scipy.spatial import ConvexHull
     model = robot.pin_model
     gm = pin.buildGeomFromUrdf(model, str(robot.urdf_path), pin.GeometryType.COLLISION)
     fid = robot.flange_frame_id
@@ -89,13 +129,7 @@ def build_scene(robot, cell, part_points_base: np.ndarray, table_top_z_m: float)
         i = gm.addGeometryObject(go)
         robot_ids.append(i)
         table_ids.append(i)
-    if len(part_points_base) > 3000:
-        part_points_base = part_points_base[np.linspace(0, len(part_points_base) - 1, 3000).astype(int)]
-    hull = ConvexHull(part_points_base)
-    verts = part_points_base[hull.vertices]
-    remap = -np.ones(len(part_points_base), int)
-    remap[hull.vertices] = np.arange(len(hull.vertices))
-    tris = remap[hull.simplices]
+    verts, tris = part_shell(part_points_base, part_normals_base)
     mesh = coal.BVHModelOBBRSS()
     mesh.beginModel(len(tris), len(verts))
     mesh.addVertices(np.ascontiguousarray(verts, np.float64))
@@ -135,6 +169,14 @@ def check(scene: CollisionScene, q: np.ndarray, max_hits: int = 300) -> list[tup
                     out.append((i, f"collision {a} vs {b}"))
                     break
     return out
+
+
+def colliding(scene: CollisionScene, q: np.ndarray) -> np.ndarray:
+    """Indices of the rows of q (N, J) in collision with the part or the table (any pair)."""
+    import pinocchio as pin
+    return np.array([i for i, qi in enumerate(np.atleast_2d(q))
+                     if pin.computeCollisions(scene.model, scene.data, scene.geom_model, scene.geom_data, qi, True)],
+                    dtype=np.int64)
 
 
 def rows_to_check(q: np.ndarray, max_step_rad: float = 0.04, max_inserted: int = 12) -> tuple[np.ndarray, np.ndarray]:

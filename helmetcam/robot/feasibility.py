@@ -110,19 +110,27 @@ REASONS = {1: "out of reach", 2: "joint limit", 3: "wrist singularity", 4: "elbo
 
 class PartProximity:
     """Signed clearance of points from the part, from its contact points and outward normals
-    (base frame): s(x) = (x - p_near) . n_near, negative inside (a convex shell seen from
-    outside; the cavity of a helmet counts as inside)."""
+    (scan frame): s(x) = (x - p_near) . n_near, negative inside (a convex shell seen from
+    outside; the cavity of a helmet counts as inside).  The KD-tree is built once per tool path
+    and reused for every placement (queries are moved into the scan frame)."""
 
-    def __init__(self, points_base: np.ndarray, normals_base: np.ndarray):
+    def __init__(self, points_scan: np.ndarray, normals_scan: np.ndarray):
         from scipy.spatial import cKDTree
-        self.p, self.n = np.asarray(points_base), np.asarray(normals_base)
+        self.p, self.n = np.asarray(points_scan), np.asarray(normals_scan)
         self.tree = cKDTree(self.p)
 
-    def signed(self, x: np.ndarray) -> np.ndarray:
+    def signed(self, x: np.ndarray, within_m: float = np.inf) -> np.ndarray:
+        """(...) s(x) for points x (..., 3), metres.  Points with no contact point within
+        ``within_m`` get +inf: only clearances below ``within_m`` are exact (a far point could only
+        be "inside" deep in the cavity, which the grinder body cannot reach without a body point
+        near the shell)."""
         shp = x.shape[:-1]
         x = x.reshape(-1, 3)
-        _, i = self.tree.query(x)
-        return np.sum((x - self.p[i]) * self.n[i], axis=1).reshape(shp)
+        d, i = self.tree.query(x, distance_upper_bound=within_m)
+        out = np.full(len(x), np.inf)
+        near = np.isfinite(d)
+        out[near] = np.sum((x[near] - self.p[i[near]]) * self.n[i[near]], axis=1)
+        return out.reshape(shp)
 
 
 def tool_body_points(tool, n_per_segment: int = 6) -> tuple[np.ndarray, np.ndarray]:
@@ -143,21 +151,22 @@ def tool_body_points(tool, n_per_segment: int = 6) -> tuple[np.ndarray, np.ndarr
     return np.concatenate(pts), np.concatenate(rad)
 
 
-def tool_clearance(T_flange: np.ndarray, tool, part: PartProximity) -> np.ndarray:
-    """(...) smallest clearance (m) of the grinder body from the part for flange poses (..., 4, 4)."""
+def tool_clearance(T_scan_flange: np.ndarray, tool, part: PartProximity, within_m: float = np.inf) -> np.ndarray:
+    """(...) smallest clearance (m) of the grinder body from the part for flange poses
+    T_scan_flange (..., 4, 4) in the part's (scan) frame; exact below ``within_m``, else >= within_m."""
     P, r = tool_body_points(tool)
     if len(P) == 0:
-        return np.full(T_flange.shape[:-2], np.inf)
-    X = np.einsum("...ij,mj->...mi", T_flange[..., :3, :3], P) + T_flange[..., None, :3, 3]
-    return (part.signed(X) - r).min(axis=-1)
+        return np.full(T_scan_flange.shape[:-2], np.inf)
+    X = np.einsum("...ij,mj->...mi", T_scan_flange[..., :3, :3], P) + T_scan_flange[..., None, :3, 3]
+    return (part.signed(X, within_m + r.max()) - r).min(axis=-1)
 
 
 def candidates(robot, toolpath, cell, T_base_scan, gammas=None, circular=None, R_ref=None,
                part: PartProximity | None = None) -> Candidates:
     """IK of every point x tool angle x branch, checked and scored (see module docstring).
 
-    part: when given, tool angles whose grinder body comes closer to the part than the
-    collision margin are excluded (reason "collision")."""
+    part: the part's contact points (scan frame); when given, tool angles whose grinder body
+    comes closer to the part than the collision margin are excluded (reason "collision")."""
     if gammas is None:
         gammas, circular = cell.tool_angles_rad()
     if R_ref is None:
@@ -171,7 +180,8 @@ def candidates(robot, toolpath, cell, T_base_scan, gammas=None, circular=None, R
     c = evaluate(robot, cell, q, ok, T, gammas, bool(circular))
     c.node_cost += direction_cost(T, cell.T_flange_tcp)[:, :, None]
     if part is not None:
-        clear = tool_clearance(T, cell.tool, part) < cell.collision_margin_m + 0.002
+        lim = cell.collision_margin_m + 0.002
+        clear = tool_clearance(np.linalg.inv(T_base_scan) @ T, cell.tool, part, lim) < lim
         hit = clear[:, :, None] & (c.reason == 0)
         c.reason[hit] = 6
         c.node_cost[hit] = np.inf
@@ -330,40 +340,39 @@ def choose(robot, cand: Candidates, pass_index: np.ndarray, forbid=None) -> tupl
     return Choice(ks, bs, total), -1
 
 
-def unwind(robot, q: np.ndarray, pass_index: np.ndarray) -> np.ndarray:
+def unwind(robot, q: np.ndarray, pass_index: np.ndarray, margin_rad: float = 0.0) -> np.ndarray:
     """Continuous joint values along the path for joints with more than one turn of range.
 
-    Unwraps along the path, then shifts each pass by whole turns (per joint) to stay inside the
-    limits, keeping the previous pass's turn where that fits.
+    Unwraps along the path, then shifts each pass by whole turns (per joint) so that the pass
+    stays ``margin_rad`` inside the limits: the previous pass's turn where that fits (no unwinding
+    at the transition), else the turn that puts the pass nearest the middle of the range (the
+    transition before it unwinds the joint).
     """
-    lo, hi = robot.q_min_rad, robot.q_max_rad
-    long_ = (hi - lo) >= 2 * np.pi - 1e-9
+    lo, hi = robot.q_min_rad + margin_rad, robot.q_max_rad - margin_rad
+    long_ = np.flatnonzero((robot.q_max_rad - robot.q_min_rad) >= 2 * np.pi - 1e-9)
     out = q.copy()
-    if not long_.any():
+    if len(long_) == 0 or len(q) == 0:
         return out
-    out[:, long_] = np.unwrap(q[:, long_], axis=0)
-    centre = 0.5 * (lo + hi)
-    starts = np.r_[0, np.flatnonzero(np.diff(pass_index)) + 1, len(q)]
-    prev_shift = None
-    for a, b in zip(starts[:-1], starts[1:]):
-        seg = out[a:b]
-        for j in np.flatnonzero(long_):
-            v = seg[:, j]
-            options = np.arange(-3, 4) * 2 * np.pi
-            fits = [(v + o).min() >= lo[j] and (v + o).max() <= hi[j] for o in options]
-            cand = [o for o, f in zip(options, fits) if f]
-            if not cand:
-                o = options[np.argmin([abs((v + o).mean() - centre[j]) for o in options])]
-            elif prev_shift is not None and any(abs(c - prev_shift[j]) < 1e-9 for c in cand):
-                o = prev_shift[j]
+    v = np.unwrap(q[:, long_], axis=0)
+    starts = np.r_[0, np.flatnonzero(np.diff(pass_index)) + 1]
+    vmin, vmax = np.minimum.reduceat(v, starts, axis=0), np.maximum.reduceat(v, starts, axis=0)
+    vmid = 0.5 * (vmin + vmax)
+    turns = np.arange(-3, 4) * 2 * np.pi
+    shift = np.zeros_like(vmin)
+    prev = np.zeros(len(long_))
+    for p in range(len(starts)):
+        for jj, j in enumerate(long_):
+            fits = (vmin[p, jj] + turns >= lo[j]) & (vmax[p, jj] + turns <= hi[j])
+            centre = np.abs(vmid[p, jj] + turns - 0.5 * (lo[j] + hi[j]))
+            if p > 0 and fits[np.argmin(np.abs(turns - prev[jj]))]:
+                o = prev[jj]
+            elif fits.any():
+                o = turns[fits][np.argmin(centre[fits])]
             else:
-                o = min(cand, key=lambda c: abs((v + c).mean() - centre[j]))
-            seg[:, j] = v + o
-            if prev_shift is None:
-                prev_shift = np.zeros(len(lo))
-            prev_shift[j] = o
-        out[a:b] = seg
-    # re-express the shifts relative to unwrapped values so the next pass continues
+                o = turns[np.argmin(centre)]
+            shift[p, jj] = prev[jj] = o
+    counts = np.diff(np.r_[starts, len(q)])
+    out[:, long_] = v + np.repeat(shift, counts, axis=0)
     return out
 
 

@@ -78,7 +78,6 @@ def ik(p: URParams, T_base_flange: np.ndarray):
     """All eight branches: returns ``(q (N, 8, 6) rad wrapped to (-pi, pi], ok (N, 8) bool)``."""
     T = np.asarray(T_base_flange, np.float64).reshape(-1, 4, 4)
     n = len(T)
-    a, d = p.a, p.d
     R = T[:, :3, :3]
     pos = T[:, :3, 3]
     p05 = pos - p.d6 * R[:, :, 2]

@@ -119,14 +119,16 @@ def auto_place(robot, cell, toolpath, R_ref, progress=None) -> list[tuple[np.nda
                      collision_margin_m=cell.collision_margin_m + 0.005)
     contact = np.asarray(sub.kind) == 0
     scene, T_built = None, None
+    cm = np.asarray(toolpath.kind) == 0
+    if not cm.any():
+        cm = np.ones(len(cm), bool)
+    part = F.PartProximity(toolpath.positions_m[cm][::4], toolpath.normals[cm][::4])
     scored = []
     grid = placement_grid(robot, pf)
     for (x, z, tilt, yaw) in grid:
         T = T_base_part(x, z, tilt, yaw) @ pf.T_part_scan
         low = float((toolpath.positions_m @ T[:3, :3].T + T[:3, 3])[:, 2].min())
         below_floor = cell.table_top_z_m is None and low - cell.table_clearance_m < 0.0
-        cm = np.asarray(toolpath.kind) == 0
-        part = F.PartProximity(toolpath.positions_m[cm][::4] @ T[:3, :3].T + T[:3, 3], toolpath.normals[cm][::4] @ T[:3, :3].T)
         cand = F.candidates(robot, sub, strict, T, gammas=gam, circular=circ, R_ref=Rs, part=part)
         n_bad = int((~np.isfinite(cand.node_cost).any(axis=(1, 2))).sum())
         n_coll, chain_fail, cost = len(rows), 1, np.inf
@@ -134,15 +136,15 @@ def auto_place(robot, cell, toolpath, R_ref, progress=None) -> list[tuple[np.nda
             ch, fail = F.choose(robot, cand, np.asarray(sub.pass_index))
             if ch is not None:
                 chain_fail, cost = 0, ch.cost
-                q = F.unwind(robot, cand.q[np.arange(len(rows)), ch.k, ch.b], np.asarray(sub.pass_index))
                 m = strict.joint_margin_rad
+                q = F.unwind(robot, cand.q[np.arange(len(rows)), ch.k, ch.b], np.asarray(sub.pass_index), m)
                 n_wind = int(((q < robot.q_min_rad + m) | (q > robot.q_max_rad - m)).any(axis=1).sum())
                 P = sub.positions_m @ T[:3, :3].T + T[:3, 3]
                 table_z = (cell.table_top_z_m if cell.table_top_z_m is not None
                            else P[contact, 2].min() - cell.table_clearance_m)
                 if scene is None:
-                    full = toolpath.positions_m[np.asarray(toolpath.kind) == 0]
-                    scene = CO.build_scene(robot, strict, full @ T[:3, :3].T + T[:3, 3], table_z)
+                    scene = CO.build_scene(robot, strict, toolpath.positions_m[cm] @ T[:3, :3].T + T[:3, 3],
+                                           toolpath.normals[cm] @ T[:3, :3].T, table_z)
                     T_built = T
                 scene.move(T, T_built, table_z, 0.5 * (P[:, :2].min(axis=0) + P[:, :2].max(axis=0)))
                 n_coll = len(CO.check(scene, q)) + n_wind

@@ -2,7 +2,8 @@
 
 Steps: placement (given, or searched: ``placement``), IK candidates for every point, tool angle and
 branch, the dynamic programme choosing one branch per pass and smooth tool angles
-(``feasibility``), collision checks (``collision``), approach/retract, TOPP-RA timing (``timing``).
+(``feasibility``), collision checks of the motion (``collision``; waypoints between the rows:
+``waypoints``) with re-planning around collisions, approach/retract, TOPP-RA timing (``timing``).
 
 ``JointTrajectory.config`` bit field (int16 per row), for post-processors:
 
@@ -29,9 +30,12 @@ from ..errors import InfeasibleError, InputError
 from ..progress import QUIET
 from ..types import CONTACT, JointTrajectory
 from . import feasibility as F
+from .waypoints import (N_SUB, coarse_rows, off_part_points, segment_subdivisions,
+                        smooth_cartesian_points)
 
 DEG = np.pi / 180
 MAX_FAILURES = 50
+COLLISION_TRIES = 6        # plans tried per placement, each avoiding the postures that collided before
 SMOOTHING_ROWS = (40.0, 20.0, 10.0, 4.0)   # Gaussian sigmas (rows) tried for the tool angle, strongest first
 
 
@@ -116,9 +120,10 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
 
     The dynamic programme runs on every ``decimate``-th row (auto: ~3000 rows); the chosen tool
     angles are interpolated and smoothed (Gaussian, ``sigma_rows``) over all rows and the IK
-    re-solved on the chosen branch at every row; if a row then fails, the programme is re-run
-    on all rows.  ``forbid``: postures to avoid after collisions, {row: {(branch, gamma or None)}}
-    (gamma None: the whole branch at that row; else the tool angles within one step of gamma).
+    re-solved on the chosen branch at every row (light smoothing only on passes with ``forbid`` rows); if
+    a row then fails, the programme is re-run on all rows.  ``forbid``: postures to avoid after
+    collisions, {row: {(branch, gamma or None)}} (gamma None: the whole branch at that row; else
+    the candidate tool angle gamma, rad).
     """
     if R_ref is None:
         R_ref = F.reference_rotations(toolpath)
@@ -135,11 +140,9 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
         elbow_singularity_rad=cell.elbow_singularity_rad + 2 * DEG)
     contact = np.asarray(toolpath.kind) == CONTACT
     src = contact if contact.any() else np.ones(n, bool)
-    part = F.PartProximity(toolpath.positions_m[src] @ T_base_scan[:3, :3].T + T_base_scan[:3, 3],
-                           toolpath.normals[src] @ T_base_scan[:3, :3].T)
+    part = F.PartProximity(toolpath.positions_m[src], toolpath.normals[src])
     cand = F.candidates(robot, sub, dp_cell, T_base_scan, R_ref=R_ref[rows], part=part)
     pi = pi_all[rows]
-    sub_ip = sub.index_in_pass()
     if not np.isfinite(cand.node_cost).any(axis=(1, 2)).all():
         fails = _failures_from_candidates(robot, cand, sub)
         ip = toolpath.index_in_pass()
@@ -150,14 +153,12 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
     fb = None
     if forbid:
         fb = np.zeros(cand.node_cost.shape, bool)
-        K = len(cand.gammas)
         for j, r in enumerate(rows):
             for (b, gam) in forbid.get(int(r), ()):
                 if gam is None:
                     fb[j, :, b] = True
                     continue
-                d = np.abs(F._wrap(cand.gammas - gam))
-                fb[j, d <= 1.01 * (2 * np.pi / K if cand.circular else np.ptp(cand.gammas) / max(K - 1, 1)), b] = True
+                fb[j, np.abs(F._wrap(cand.gammas - gam)) < 1e-6, b] = True
     choice, fail = F.choose(robot, cand, pi, forbid=fb)
     if choice is None:
         i = min(max(fail, 0) + 1, len(rows) - 1)
@@ -173,6 +174,9 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
     # per pass: the strongest smoothing of the tool angle that keeps every row feasible
     q = reason = lj = Tf = g_s = None
     pending = np.ones(n, bool)
+    # passes with forbidden postures keep close to the programme's angles (strong smoothing could
+    # bring a collision back): only the lightest smoothing there
+    exact = np.isin(pi_all, np.unique(pi_all[list(forbid)])) if forbid else np.zeros(n, bool)
     for sig in SMOOTHING_ROWS + (0.0,):
         g_try = F.smooth_angles_raw(g, pi_all, sig)
         q_t, _, r_t, lj_t, Tf_t = F.resolve(robot, cell, toolpath, T_base_scan, R_ref, g_try, branch)
@@ -180,7 +184,7 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
             q, reason, lj, Tf, g_s = q_t, r_t, lj_t, Tf_t, g_try
         for p in np.unique(pi_all[pending]):
             m = pi_all == p
-            if not (r_t[m] > 0).any() or sig == 0.0:
+            if (not (r_t[m] > 0).any() and (sig <= SMOOTHING_ROWS[-1] or not exact[m].any())) or sig == 0.0:
                 q[m], reason[m], lj[m], Tf[m], g_s[m] = q_t[m], r_t[m], lj_t[m], Tf_t[m], g_try[m]
                 pending[m] = False
         if not pending.any():
@@ -193,8 +197,85 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
         return None, [{"pass": int(pi_all[i]), "index": int(ip[i]), "row": int(i),
                        "reason": F.REASONS[int(reason[i])] + (f" ({robot.joint_names[lj[i]]})" if reason[i] == 2 else "")}
                       for i in bad[:MAX_FAILURES]]
-    q = F.unwind(robot, q, pi_all)
+    q = F.unwind(robot, q, pi_all, cell.joint_margin_rad)
     return JointPlan(q=q, branch=branch, gamma=g_s, T_flange=Tf, cost=choice.cost), []
+
+
+def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, scene):
+    """Check the motion of ``plan`` (rows and transition points) for collisions and re-plan around them.
+
+    On the first collision every candidate posture at the programme's rows is checked with coal
+    and the colliding ones are forbidden; after that the postures used where the motion still
+    collides (between rows, e.g. a reconfiguration at a pass start) are forbidden, and before the
+    last try the whole branch around those rows.  Returns (plan, failures); failures name the
+    colliding rows when ``COLLISION_TRIES`` plans all collide.
+    """
+    from . import collision as CO
+    kind, pi = np.asarray(toolpath.kind), np.asarray(toolpath.pass_index)
+    ip = toolpath.index_in_pass()
+    off_part = ~((kind[:-1] == CONTACT) & (kind[1:] == CONTACT) & (np.diff(pi) == 0))
+    grid, _ = cell.tool_angles_rad()
+    forbid: dict = {}
+
+    def around(i, w, key):
+        for j in range(max(0, i - w), min(len(toolpath), i + w + 1)):
+            if pi[j] == pi[i]:
+                forbid.setdefault(int(j), set()).add(key(j))
+
+    for attempt in range(COLLISION_TRIES):
+        # the motion as timed: rows plus the points off the part (transitions, reconfigurations)
+        seg_t, f_t, q_t = off_part_points(robot, cell.T_flange_tcp, plan.T_flange, plan.q, plan.branch, off_part,
+                                          cell.joint_margin_rad)
+        order = np.argsort(np.r_[np.arange(len(plan.q), dtype=float), seg_t + f_t], kind="stable")
+        qc, k = CO.rows_to_check(np.vstack([plan.q, q_t])[order])
+        rows = np.r_[np.arange(len(plan.q)), seg_t + 1][order][k]
+        hits = CO.check(scene, qc)
+        if not hits:
+            return plan, []
+        hit_rows = np.unique(rows[[h[0] for h in hits]])
+        why = {int(rows[h[0]]): h[1] for h in hits}
+        failures = [{"pass": int(pi[i]), "index": int(ip[i]), "row": int(i), "reason": why[int(i)]}
+                    for i in hit_rows[:MAX_FAILURES]]
+        if attempt == COLLISION_TRIES - 1:
+            break
+        if attempt == 0:
+            for j, keys in colliding_candidates(robot, cell, toolpath, T_base_scan, R_ref, scene).items():
+                forbid.setdefault(j, set()).update(keys)
+        for i in hit_rows:
+            g = float(grid[np.argmin(np.abs(F._wrap(grid - plan.gamma[i])))])
+            around(i, 2, lambda j: (int(plan.branch[j]), g))
+            if attempt == COLLISION_TRIES - 2:
+                around(i, 6, lambda j: (int(plan.branch[j]), None))
+        plan2, _ = plan_joints(robot, cell, toolpath, T_base_scan, forbid=forbid, R_ref=R_ref)
+        if plan2 is None:
+            break
+        plan = plan2
+    return None, failures
+
+
+def colliding_candidates(robot, cell, toolpath, T_base_scan, R_ref, scene, every: int = 2) -> dict:
+    """Candidate postures that collide (coal, ``scene``): {row: {(branch, gamma)}}.
+
+    Checks every feasible (tool angle, branch) candidate at every ``every``-th row the dynamic
+    programme sees (the posture changes little between them: 2 mm steps); a colliding candidate
+    is marked at its row and at the rows up to the next checked row either side, in the same pass.
+    """
+    from . import collision as CO
+    n = len(toolpath)
+    pi = np.asarray(toolpath.pass_index)
+    step = max(1, n // 3000)
+    sel = _decimate(toolpath, step)[::every]
+    spread = step * every
+    cand = F.candidates(robot, _subpath(toolpath, sel), cell, T_base_scan, R_ref=R_ref[sel])
+    i, k, b = np.nonzero(np.isfinite(cand.node_cost))
+    out: dict = {}
+    for h in CO.colliding(scene, cand.q[i, k, b]):
+        r = int(sel[i[h]])
+        key = (int(b[h]), float(cand.gammas[k[h]]))
+        for j in range(max(0, r - spread), min(n, r + spread + 1)):
+            if pi[j] == pi[r]:
+                out.setdefault(j, set()).add(key)
+    return out
 
 
 def limit_failures(robot, cell, q, toolpath) -> list[dict]:
@@ -224,112 +305,13 @@ def _approach_row(robot, cell, T_flange, q_ref, branch, lift_m, normal_base):
     return q
 
 
-def smooth_cartesian_points(robot, T_flange_tcp, T_flange, q, branch, seg_contact, n_seg):
-    """Joint vectors inside the contact segments on a smooth TCP curve through the rows.
-
-    Per run of consecutive contact segments (one pass), the TCP positions of the rows are
-    interpolated by a C2 cubic spline p(c) in the chord length c and the tool rotations by a
-    C2 rotation spline; segment i gets ``n_seg[i]`` - 1 points at equal steps of c, solved by
-    IK on the segment's branch (nearest the joint-space interpolation of its ends; that
-    interpolation is used where the IK fails).  A polyline through the rows has a corner at
-    every row, which no C2 joint spline can follow at constant TCP speed; the smooth curve can.
-    Returns (seg (M,), f (M,), q (M, J)) with f the fraction of the segment's chord parameter.
-    """
-    from scipy.interpolate import CubicSpline
-    from scipy.spatial.transform import Rotation, RotationSpline
-    T_tcp = T_flange @ T_flange_tcp
-    P = T_tcp[:, :3, 3]
-    segs, fs, poses = [], [], []
-    idx = np.flatnonzero(seg_contact)
-    if len(idx) == 0:
-        return np.zeros(0, int), np.zeros(0), np.zeros((0, q.shape[1]))
-    breaks = np.flatnonzero(np.diff(idx) != 1) + 1
-    for run in np.split(idx, breaks):
-        rows = np.r_[run, run[-1] + 1]
-        c = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P[rows], axis=0), axis=1))]
-        if (np.diff(c) <= 1e-9).any():
-            c = np.r_[0.0, np.cumsum(np.maximum(np.diff(c), 1e-9))]
-        k = n_seg[run]
-        sg = np.repeat(run, k - 1)
-        f = np.concatenate([np.arange(1, m) / m for m in k])
-        cq = c[np.repeat(np.arange(len(run)), k - 1)] + f * np.diff(c)[np.repeat(np.arange(len(run)), k - 1)]
-        if len(rows) >= 3:
-            ps = CubicSpline(c, P[rows], bc_type="not-a-knot" if len(rows) >= 4 else "natural")(cq)
-        else:
-            ps = P[rows[0]] + (cq / c[-1])[:, None] * (P[rows[1]] - P[rows[0]])
-        rs = RotationSpline(c, Rotation.from_matrix(T_tcp[rows, :3, :3]))(cq).as_matrix()
-        Tm = np.zeros((len(cq), 4, 4))
-        Tm[:, :3, :3] = rs
-        Tm[:, :3, 3] = ps
-        Tm[:, 3, 3] = 1
-        segs.append(sg); fs.append(f); poses.append(Tm)
-    seg = np.concatenate(segs)
-    f = np.concatenate(fs)
-    Tf = np.concatenate(poses) @ np.linalg.inv(T_flange_tcp)
-    qs, ok = robot.ik_all(Tf)
-    b = np.minimum(branch[seg], qs.shape[1] - 1)
-    qm = qs[np.arange(len(seg)), b]
-    ref = (1 - f)[:, None] * q[seg] + f[:, None] * q[seg + 1]
-    qm = ref + F._wrap(qm - ref)
-    bad = ~ok[np.arange(len(seg)), b] | (np.abs(qm - ref).max(axis=1) > 0.2)
-    qm[bad] = ref[bad]
-    return seg, f, qm
-
-
-def segment_subdivisions(T_flange, T_flange_tcp, mask, q=None, min_n: int = 4, max_n: int = 24,
-                         step_rad: float = 2 * DEG, step_m: float = 0.0005, joint_step_rad: float = 0.4 * DEG) -> np.ndarray:
-    """(N-1,) number of spline pieces per segment: ``mask`` segments get enough Cartesian points
-    for at most ``step_rad`` of tool rotation, ``step_m`` of TCP travel and (given q)
-    ``joint_step_rad`` of joint motion between them."""
-    from scipy.spatial.transform import Rotation
-    n = np.ones(len(T_flange) - 1, int)
-    i = np.flatnonzero(mask)
-    if len(i):
-        Ta = T_flange[i] @ T_flange_tcp
-        Tb = T_flange[i + 1] @ T_flange_tcp
-        ang = np.linalg.norm(Rotation.from_matrix(np.swapaxes(Ta[:, :3, :3], 1, 2) @ Tb[:, :3, :3]).as_rotvec(), axis=1)
-        d = np.linalg.norm(Tb[:, :3, 3] - Ta[:, :3, 3], axis=1)
-        need = np.maximum(ang / step_rad, d / step_m)
-        if q is not None:
-            need = np.maximum(need, np.abs(q[i + 1] - q[i]).max(axis=1) / joint_step_rad)
-        n[i] = np.clip(np.ceil(need), min_n, max_n).astype(int)
-    return n
-
-
-COARSE_STEP = 4         # inner grinding rows: every COARSE_STEP-th row is a TOPP-RA grid point
-COARSE_END_ROWS = 8     # ... except the first and last rows of each pass (speed ramps), all on the grid
-
-
-def coarse_rows(kind, pass_index) -> np.ndarray:
-    """(N,) rows that TOPP-RA may leave out of its grid: inner rows of grinding passes (constant
-    feed), all but every ``COARSE_STEP``-th, keeping ``COARSE_END_ROWS`` at both ends of each run of
-    contact rows.  ``timing.time_path`` adds rows back where the limits need them."""
-    kind, pi = np.asarray(kind), np.asarray(pass_index)
-    c = kind == CONTACT
-    n = len(kind)
-    start = np.r_[True, (pi[1:] != pi[:-1]) | ~c[:-1]] & c
-    run_id = np.cumsum(start) - 1
-    out = np.zeros(n, bool)
-    if not c.any():
-        return out
-    idx = np.flatnonzero(c)
-    first = np.flatnonzero(start)
-    k = idx - first[run_id[idx]]
-    length = np.bincount(run_id[idx])
-    to_end = length[run_id[idx]] - 1 - k
-    out[idx] = (k >= COARSE_END_ROWS) & (to_end >= COARSE_END_ROWS) & (k % COARSE_STEP != 0)
-    return out
-
-
 def solve(toolpath, cell, progress=None) -> RobotResult:
     """Joint trajectory for ``toolpath`` (scan frame, metres) in ``cell``.
 
     Raises InfeasibleError (with failures [{"pass", "index", "row", "reason"}]) when the path
     cannot be run, InputError for an empty or malformed tool path.
     """
-    from . import collision as CO
     from . import placement as PL
-    from . import timing as TM
     progress = progress or QUIET
     robot = cell.robot
     if len(toolpath) == 0:
@@ -376,35 +358,9 @@ def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info) -> RobotRes
     scene = None
     if plan is not None and not failures:
         with progress.stage("robot.collision"):
-            scene = CO.build_scene(robot, cell, P_base[contact] if contact.any() else P_base, table_z)
-            forbid: dict = {}
-            for attempt in range(3):
-                qc, rows = CO.rows_to_check(plan.q)
-                hits = CO.check(scene, qc)
-                if not hits:
-                    break
-                hit_rows = np.unique(rows[[h[0] for h in hits]])
-                ip = toolpath.index_in_pass()
-                why = {int(rows[h[0]]): h[1] for h in hits}
-                coll_failures = [{"pass": int(toolpath.pass_index[i]), "index": int(ip[i]), "row": int(i),
-                                  "reason": why[int(i)]} for i in hit_rows[:MAX_FAILURES]]
-                if attempt == 2:
-                    failures = coll_failures
-                    break
-                # forbid the colliding postures (branch, tool angles near the one used) around
-                # the hits; on the last try the whole branch on those passes
-                for i in hit_rows:
-                    lo_r, hi_r = max(0, i - 6), min(len(toolpath), i + 7)
-                    for j in range(lo_r, hi_r):
-                        if toolpath.pass_index[j] != toolpath.pass_index[i]:
-                            continue
-                        key = (int(plan.branch[j]), None if attempt == 1 else float(plan.gamma[j]))
-                        forbid.setdefault(int(j), set()).add(key)
-                plan2, f2 = plan_joints(robot, cell, toolpath, T_base_scan, forbid=forbid, R_ref=R_ref)
-                if plan2 is None:
-                    failures = coll_failures
-                    break
-                plan = plan2
+            src = contact if contact.any() else np.ones(len(contact), bool)
+            scene = CO.build_scene(robot, cell, P_base[src], N_base[src], table_z)
+            plan, failures = collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan, scene)
     if plan is None or failures:
         first = failures[:3]
         desc = "; ".join(f"pass {f['pass']} point {f['index']}: {f['reason']}" for f in first)
@@ -436,17 +392,23 @@ def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info) -> RobotRes
         n_seg = segment_subdivisions(T_all, cell.T_flange_tcp, seg_contact)
         seg_i, f, q_in = smooth_cartesian_points(robot, cell.T_flange_tcp, T_all, q_all, branch_all,
                                                  seg_contact & (n_seg > 1), n_seg)
-        keys = np.r_[np.arange(n_all, dtype=float), seg_i + f]
+        seg_t, f_t, q_t = off_part_points(robot, cell.T_flange_tcp, T_all, q_all, branch_all, ~seg_contact,
+                                          cell.joint_margin_rad)
+        keys = np.r_[np.arange(n_all, dtype=float), seg_i + f, seg_t + f_t]
         order = np.argsort(keys, kind="stable")
-        n_in = len(seg_i)
-        is_row = np.r_[np.ones(n_all, bool), np.zeros(n_in, bool)][order]
-        q_way = np.vstack([q_all, q_in])[order]
-        v_way = np.r_[v_all, np.full(n_in, feed)][order]
-        k_way = np.r_[kind_all, np.zeros(n_in, int)][order]
+        n_in, n_t = len(seg_i), len(seg_t)
+        is_row = np.r_[np.ones(n_all, bool), np.zeros(n_in + n_t, bool)][order]
+        q_way = np.vstack([q_all, q_in, q_t])[order]
+        v_way = np.r_[v_all, np.full(n_in, feed), np.full(n_t, cell.transition_speed_mps)][order]
+        k_way = np.r_[kind_all, np.zeros(n_in, int), np.ones(n_t, int)][order]
         chord = np.linalg.norm(np.diff(TM.tcp_positions(robot, q_way, cell.T_flange_tcp), axis=0), axis=1)
         dense = (k_way[:-1] != 0) | (k_way[1:] != 0) | (0.05 * np.abs(np.diff(q_way, axis=0)).max(axis=1) > 2 * chord)
+        # a transition split by m Cartesian points: its N_SUB grid intervals shared among the m + 1 pieces
+        row_of_seg = np.floor(keys[order][:-1]).astype(int)
+        pieces = np.bincount(row_of_seg, minlength=n_all)[row_of_seg]
+        dense = np.where(dense, np.maximum(2, np.ceil(N_SUB / pieces)), 1).astype(int)
         coarse_row = coarse_rows(kind_all, pass_all)
-        coarse_way = np.r_[coarse_row, np.zeros(n_in, bool)][order]
+        coarse_way = np.r_[coarse_row, np.zeros(n_in + n_t, bool)][order]
         timing = TM.time_path(robot, q_way, cell.T_flange_tcp, v_way, dense=dense, is_grid=is_row, coarse=coarse_way)
     rows = np.arange(off, off + len(q))
     t_rows = timing.row_t[rows] - timing.row_t[rows[0]]

@@ -22,6 +22,8 @@ import numpy as np
 
 VEL_SCALE = 0.995    # use 99.5 % of the velocity limits and 99 % of the accelerations inside,
 ACC_SCALE = 0.985    # so the sampled trajectory stays within them between grid points
+CHECK_FRACTIONS = np.array([0.25, 0.5, 0.75, 0.9, 0.999])   # where the limits are checked inside grid intervals
+REFINE_ABOVE = 1.005     # ... and the grid refined where |qd| or |qdd| exceeds this share of its limit
 
 
 def tcp_positions(robot, q, T_flange_tcp) -> np.ndarray:
@@ -32,7 +34,7 @@ def tcp_positions(robot, q, T_flange_tcp) -> np.ndarray:
 PATH_PARAMETER = "tcp"
 
 
-def path_parameter(robot, q, T_flange_tcp, joint_scale_m: float = 0.001) -> np.ndarray:
+def path_parameter(robot, q, T_flange_tcp, joint_scale_m: float = 0.01) -> np.ndarray:
     """(N,) strictly increasing path parameter s.
 
     "joint": cumulative Euclidean joint-space distance (rad), so dq/ds has unit length
@@ -115,10 +117,10 @@ class Timing:
 
 def _gridpoints(s: np.ndarray, v: np.ndarray, dense: np.ndarray, n_sub: int, is_grid: np.ndarray):
     """Grid: the waypoints flagged ``is_grid`` (N,), plus ``n_sub`` - 1 points inside the segments
-    flagged ``dense`` (N-1,).  Returns (grid (G,), v per grid point (G,), grid index of every
-    waypoint flagged is_grid)."""
+    flagged ``dense`` (N-1,) (bool), or dense[i] - 1 points (int).  Returns (grid (G,), v per grid
+    point (G,), grid index of every waypoint flagged is_grid)."""
     pts, vs, idx = [], [], []
-    reps = np.where(dense, n_sub, 1)
+    reps = np.where(dense, n_sub, 1) if dense.dtype == bool else np.maximum(dense, 1)
     for i in range(len(s)):
         if is_grid[i]:
             idx.append(len(pts))
@@ -157,13 +159,16 @@ def time_path(robot, q: np.ndarray, T_flange_tcp: np.ndarray, v_max_mps: np.ndar
     """Time-optimal timing of the joint path through waypoints q (W, J) rad with TCP speed caps
     v_max_mps (W,) m/s.
 
-    dense: (W-1,) segments that get ``n_sub`` - 1 extra grid points (sharp turns: transitions);
+    dense: (W-1,) segments that get ``n_sub`` - 1 extra grid points (sharp turns: transitions),
+    or (int) the number of grid intervals of each segment;
     is_grid: (W,) row waypoints (default all; interpolation-only waypoints, such as the points
     that keep the joint spline on the smooth TCP curve, are not);
     coarse: (W,) rows that may be left out of the TOPP-RA grid (inner rows of grinding passes,
     where the speed is the constant feed): they are timed from the grid (``_at``).  Where a left-out
     row would then break a joint velocity/acceleration limit or the TCP speed cap, it and its
-    neighbours join the grid and TOPP-RA runs again (at most ``max_refine`` times).
+    neighbours join the grid; so do the points inside grid intervals (``CHECK_FRACTIONS``, and the
+    waypoints) where the sampled motion breaks a joint limit (TOPP-RA enforces the limits only at
+    the grid points); then TOPP-RA runs again (at most ``max_refine`` times).
     Raises RuntimeError when toppra finds no parametrisation.
     """
     import time
@@ -184,9 +189,16 @@ def time_path(robot, q: np.ndarray, T_flange_tcp: np.ndarray, v_max_mps: np.ndar
     qs_r, qss_r = path(s_rows, 1), path(s_rows, 2)
     rate_r = _tcp_rate(robot, path, s_rows, T_flange_tcp)
     n_solves = 0
+    extra = np.zeros(0)                        # grid points added where the limits were exceeded between points
     while True:
         keep = is_grid & ~coarse
         grid, vg, _ = _gridpoints(s, v_all, dense, n_sub, keep)
+        if len(extra):
+            seg = np.clip(np.searchsorted(s, extra, side="right") - 1, 0, len(s) - 2)
+            grid = np.r_[grid, extra]
+            vg = np.r_[vg, np.maximum(v_all[seg], v_all[seg + 1])]
+            grid, first = np.unique(grid, return_index=True)
+            vg = vg[first]
         cons = [JointVelocityConstraint(VEL_SCALE * robot.qd_max_rad_s),
                 JointAccelerationConstraint(ACC_SCALE * robot.qdd_max_rad_s2),
                 _make_tcp_constraint(robot, T_flange_tcp, vg)]
@@ -202,15 +214,33 @@ def time_path(robot, q: np.ndarray, T_flange_tcp: np.ndarray, v_max_mps: np.ndar
         sdd_seg = (sd[1:] - sd[:-1]) / np.maximum(dt, 1e-12)   # constant sdd per segment, consistent with t
         sdd_grid = np.r_[sdd_seg, 0.0]
         sd_r, t_r = _at(grid, sd, t, s_rows)
+        # TOPP-RA holds the limits at the start of every grid interval (s_i, with its sdd_i); check
+        # them inside the intervals and at their ends too (s_i+1 with sdd_i) and the waypoints inside
+        # intervals, and add the points where they fail to the grid
+        ds_g = np.diff(grid)
+        s_chk = np.r_[(grid[:-1, None] + CHECK_FRACTIONS * ds_g[:, None]).ravel(), s]
+        j = np.clip(np.searchsorted(grid, s_chk, side="right") - 1, 0, len(grid) - 2)
+        x_chk = np.maximum(np.interp(s_chk, grid, sd ** 2), 0.0)     # sd^2 is linear in s per interval
+        qs_c = path(s_chk, 1)
+        acc_c = np.abs(path(s_chk, 2) * x_chk[:, None] + qs_c * sdd_seg[j][:, None]) / robot.qdd_max_rad_s2
+        vel_c = np.abs(qs_c * np.sqrt(x_chk)[:, None]) / robot.qd_max_rad_s
+        fail = (acc_c.max(axis=1) > REFINE_ABOVE) | (vel_c.max(axis=1) > REFINE_ABOVE)
+        add = np.unique(np.minimum(s_chk[fail], grid[j[fail] + 1] - 1e-9))
+        between = len(add) > 0
         cm = coarse[row_idx]
-        if not cm.any() or n_solves > max_refine:
+        if (not cm.any() and not between) or n_solves > max_refine:
             break
+        extra = np.r_[extra, add]
+        if not cm.any():
+            continue
         i = np.clip(np.searchsorted(grid, s_rows, side="right") - 1, 0, len(grid) - 2)
         vel = np.abs(qs_r * sd_r[:, None]) / robot.qd_max_rad_s
         acc = np.abs(qss_r * (sd_r ** 2)[:, None] + qs_r * sdd_seg[i][:, None]) / robot.qdd_max_rad_s2
         over = cm & ((vel.max(axis=1) > VEL_SCALE + 0.002) | (acc.max(axis=1) > ACC_SCALE + 0.01)
                      | (rate_r * sd_r > v_all[row_idx] * 1.002))
         if not over.any():
+            if between:
+                continue
             break
         bad = np.flatnonzero(over)
         near = np.unique(np.clip((bad[:, None] + np.arange(-3, 4)).ravel(), 0, len(row_idx) - 1))
