@@ -168,6 +168,47 @@ def test_hole_patch_covers_exactly_the_removed_region():
     assert d_xy.max() < 9.5 * MM + 2 * spacing
     # on the sphere
     assert np.abs(np.linalg.norm(patch.dense, axis=1) - R).max() < 0.05 * MM
+    # the loose band: from 1.5 to 2 spacings of a removed point, flagged, nowhere else past the lobe
+    wide = fit_patch(0, ring, np.arange(len(ring)), bnd, spacing, 30 * MM, 5 * MM,
+                     removed_p=removed, reach_m=1.5 * spacing, reach_loose_m=2.0 * spacing)
+    from scipy.spatial import cKDTree
+    d_rm = cKDTree(removed[:, :2]).query(wide.dense[:, :2])[0]
+    band = wide.dense_loose & (np.hypot(wide.dense[:, 0], wide.dense[:, 1]) > 7 * MM)
+    assert band.any() and (d_rm[band] > 1.4 * spacing).all() and (d_rm[band] < 2.1 * spacing).all()
+    assert not wide.dense_loose[wide.dense_removed].any()
+
+
+def test_empty_region_covers_an_offcentre_sticker_and_stops_at_the_rim():
+    from helmetcam.repair.holes import empty_region
+    rng = np.random.default_rng(5)
+    # a part below the rim y = 6 mm, 2 points / mm^2, with an empty sticker disc of 3 mm at 0
+    xy = rng.uniform(-15 * MM, 15 * MM, (2000, 2))
+    xy = xy[(xy[:, 1] < 6 * MM) & (np.hypot(xy[:, 0], xy[:, 1]) > 3 * MM)]
+    # the search starts 1.5 mm off the sticker (a mean boundary merged with the rim's)
+    reg = empty_region(xy, np.array([1.2, 0.9]) * MM, 5 * MM, 0.2 * MM, min_radius_m=0.8 * MM)
+    assert reg is not None
+    a = np.deg2rad(np.arange(0, 360, 30))
+    disc = np.vstack([[0.0, 0.0], 2.6 * MM * np.column_stack([np.cos(a), np.sin(a)])])
+    assert reg.contains(disc).all()
+    # the scanner's small gaps, the rim and the free space past it are not in the region
+    gx, gy = np.meshgrid(np.linspace(-15, 15, 121) * MM, np.linspace(-15, 15, 121) * MM)
+    g = np.column_stack([gx.ravel(), gy.ravel()])
+    inside = reg.contains(g)
+    assert not inside[g[:, 1] > 5 * MM].any()
+    assert np.hypot(g[inside, 0], g[inside, 1]).max() < 3.2 * MM
+
+
+def test_clip_by_rim_keeps_the_part_side_of_a_straight_rim_only():
+    from helmetcam.repair.holes import clip_by_rim
+    rng = np.random.default_rng(6)
+    t = rng.uniform(-8 * MM, 8 * MM, 40)
+    rim = np.column_stack([t, 5 * MM + 0.05 * MM * rng.standard_normal(40)])
+    q = np.array([[0.0, 0.0], [3 * MM, 4.6 * MM], [0.0, 5.4 * MM], [-6 * MM, 7 * MM]])
+    assert clip_by_rim(q, np.zeros(2), rim).tolist() == [True, True, False, False]
+    # edges all round the hole are not one rim: no clipping
+    a = rng.uniform(0, 2 * np.pi, 40)
+    ring = 6 * MM * np.column_stack([np.cos(a), np.sin(a)])
+    assert clip_by_rim(q, np.zeros(2), ring).all()
 
 
 def test_sparse_skirt_is_reattached_but_offset_points_are_not():
