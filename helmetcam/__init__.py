@@ -7,5 +7,8 @@ only by the stages that need them.
 
 __version__ = "0.1.0"
 
-from .errors import HelmetcamError, InfeasibleError, InputError  # noqa: F401
-from .types import Cloud, JointTrajectory, ProgramFiles, Surface, ToolPath  # noqa: F401
+from .errors import HelmetcamError, InfeasibleError, InputError
+from .types import Cloud, JointTrajectory, ProgramFiles, Surface, ToolPath
+
+__all__ = ["HelmetcamError", "InfeasibleError", "InputError",
+           "Cloud", "JointTrajectory", "ProgramFiles", "Surface", "ToolPath"]
