@@ -300,3 +300,76 @@ def test_cli_repair_end_to_end(tmp_path, repo_dir):
     r = subprocess.run([sys.executable, "-m", "helmetcam.cli", "repair", str(bad), "-o", str(tmp_path / "x")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and not (tmp_path / "x").exists()
+
+
+def _table_plates(Q, n_t, table_m):
+    """Flat vertical plates among points Q (N,3) m standing on the table (n_t . x = table_m).
+
+    Independent of the repair code: Open3D normals, repeated RANSAC on the steep points and
+    DBSCAN of each plane's inliers.  A plate is a connected inlier set that starts within 20 mm
+    of the table, rises >= 60 mm, covers >= 2000 mm^2 and half its in-plane box, and makes up
+    >= 40 % of its steep region (a part's flange is flat only locally and continues as a wall).
+    Returns a list of (rise_mm, area_mm2) per plate.
+    """
+    import open3d as o3d
+    o3d.utility.random.seed(0)
+    Q = np.array(Q, np.float64)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(Q))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=6 * MM, max_nn=30))
+    h = Q @ n_t - table_m
+    steep = np.flatnonzero((np.abs(np.asarray(pc.normals) @ n_t) < 0.15) & (h < 0.2))
+    region = np.full(len(Q), -1)
+    region[steep] = pc.select_by_index(steep.tolist()).cluster_dbscan(eps=6 * MM, min_points=3)
+    size = np.bincount(region[region >= 0])
+    plates, left = [], steep
+    for _ in range(12):
+        if len(left) < 50:
+            break
+        plane, inl = pc.select_by_index(left.tolist()).segment_plane(1.5 * MM, 3, 500)
+        inl = left[np.asarray(inl)]
+        left = np.setdiff1d(left, inl)
+        n = np.asarray(plane[:3]) / np.linalg.norm(plane[:3])
+        if abs(n @ n_t) > 0.15:
+            continue
+        u = np.cross(n, n_t)
+        u /= np.linalg.norm(u)
+        lab = np.asarray(pc.select_by_index(inl.tolist()).cluster_dbscan(eps=6 * MM, min_points=3))
+        for c in range(lab.max() + 1):
+            m = inl[lab == c]
+            if len(m) < 30 or h[m].min() > 20 * MM or np.ptp(h[m]) < 60 * MM or (region[m] < 0).all():
+                continue
+            a, z = Q[m] @ u, h[m]
+            area = len(np.unique(np.floor(np.stack([a, z], 1) / (5 * MM)).astype(int), axis=0)) * 25.0
+            share = len(m) / size[np.bincount(region[m][region[m] >= 0]).argmax()]
+            if area >= 2000 and area >= 0.5 * np.ptp(a) * np.ptp(z) / MM ** 2 and share >= 0.4:
+                plates.append((np.ptp(z) / MM, area))
+    return plates
+
+
+def test_real_scan_drops_the_fixture_plate(shared_dir):
+    from helmetcam.io import load_scan
+    from helmetcam.repair import repair
+    p = shared_dir / "data" / "real" / "dac_scan.ply"
+    if not p.is_file():
+        pytest.skip("dac_scan.ply is not in shared/data/real")
+    P = load_scan(p, units="m").cloud.points_m
+    res = repair(load_scan(p, units="m").cloud)
+    s = res.summary
+    n_t = np.array(s["support_plane"]["normal"])
+    table = np.percentile(P @ n_t, 1)
+    above = P[P @ n_t > table + s["support_plane"]["band_mm"] * MM]
+    assert len(_table_plates(above, n_t, table)) >= 1            # the scan has plates standing on the table
+    assert _table_plates(res.cloud.points_m, n_t, table) == []   # the kept part has none
+    seg = s["segmentation"]
+    assert seg["fixture_plates"] >= 1 and 300 < seg["fixture_points"] < 0.05 * len(P)
+    # the part loses nothing but the plate: every point kept without the plate step is near the
+    # output unless it lies in the plate's box (seen in the scan: x < 1.33 m, -60 < y < -25 mm,
+    # below the part's shelf at z ~ 75 mm)
+    from scipy.spatial import cKDTree
+    from helmetcam.repair import RepairOptions
+    before = repair(load_scan(p, units="m").cloud, RepairOptions(remove_fixture_plates=False)).cloud.points_m
+    d, _ = cKDTree(res.cloud.points_m).query(before)
+    lost = before[d > 5 * MM]
+    assert len(lost) > 300
+    in_box = (lost[:, 0] < 1.33) & (lost[:, 1] > -0.06) & (lost[:, 1] < -0.025) & (lost[:, 2] < 0.065)
+    assert in_box.all(), lost[~in_box][:5]

@@ -255,6 +255,8 @@ def real_case(shared: Path, progress) -> dict | None:
         out[units] = {"units": loaded.units, "reason": loaded.units_reason, "time_s": dt,
                       "input_points": len(loaded.cloud), "kept_points": len(q),
                       "removed_segment": s["removed_per_stage"]["segment"],
+                      "fixture_points": s["segmentation"].get("fixture_points", 0),
+                      "fixture_plates": s["segmentation"].get("fixture_plates", 0),
                       "support_plane": s["support_plane"].get("found", False),
                       "kept_extent_mm": ((q.max(0) - q.min(0)) / MM).round(1).tolist(),
                       "lowest_kept_above_table_mm": None,
@@ -289,9 +291,10 @@ def run(args, progress) -> dict:
     real = real_case(shared, progress) if shared else None
     if real:
         for units, r in real.items():
-            ok = r["kept_points"] > 0.3 * r["input_points"] and r["support_plane"]
-            table.append(("dac_scan (real)", f"--units {units}", "repairs; part kept, table dropped",
-                          f"{r['units']}, kept {r['kept_points']}/{r['input_points']}, dropped {r['removed_segment']}, "
+            ok = r["kept_points"] > 0.3 * r["input_points"] and r["support_plane"] and r["fixture_plates"] > 0
+            table.append(("dac_scan (real)", f"--units {units}", "repairs; part kept, table + fixture dropped",
+                          f"{r['units']}, kept {r['kept_points']}/{r['input_points']}, dropped {r['removed_segment']} "
+                          f"(fixture {r['fixture_points']} in {r['fixture_plates']} plates), "
                           f"extent {r['kept_extent_mm']} mm, {r['time_s']:.2f} s", ok))
     w = [max(len(str(row[k])) for row in table) for k in range(4)]
     lines = [f"{'case':<{w[0]}}  {'measure':<{w[1]}}  {'target':<{w[2]}}  {'measured':<{w[3]}}  pass"]

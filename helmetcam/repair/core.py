@@ -2,7 +2,7 @@
 
     input Cloud -> (voxel, optional) -> neighbours: the working grid (voxel centroids at about
       1 mm, one KD-tree and one k-NN query) and one KD-tree over the scan points
-    -> segment (support plane, Euclidean clusters on the grid graph)
+    -> segment (support plane, Euclidean clusters on the grid graph, fixture plates on the table)
     -> boundary (normals, maximum angle, sets L_b; largest = real rim, enclosing sets = holes)
     -> markers (eq. 1 removal around each hole) -> smooth (Gaussian-weighted MLS, along normals)
     -> holes (B-spline patches on the raw ring points, eqs. 2-7) -> density (II-E)
@@ -27,8 +27,8 @@ from .holes import density_sync, fit_patch, surrounded
 from .markers import dynamic_radii, remove_marker_damage
 from .options import RepairOptions
 from .result import CLUTTER, MARKER, OTHER, RepairResult
-from .segment import (attach_continuations, attach_sparse, check_not_planar, largest_cluster, support_plane,
-                      voxel_down_sample)
+from .segment import (attach_continuations, attach_sparse, check_not_planar, fixture_plates, largest_cluster,
+                      support_plane, voxel_down_sample)
 from .smooth import fit_local_quadratics, project
 
 MIN_POINTS = 100
@@ -134,6 +134,18 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
                                                 min_points=max(10, MIN_POINTS // 10))
         D_all = neighbour_offsets(G, nb)
         N_all = pca_normals(G, D_all, nb.valid)
+        seg_info.update(fixture_points=0, fixture_plates=0)
+        if drop is not None and opts.remove_fixture_plates:
+            # fixture plates standing on the table and touching the part: drop, re-cluster
+            n_t = np.asarray(plane_info["normal"])
+            plates, n_plates = fixture_plates(G, N_all, part_g, nb, thr, grid_m, n_t, plane_info["offset_mm"] * MM,
+                                              touch_m=plane_info["band_mm"] * MM + 2.0 * grid_m)
+            if n_plates:
+                drop = drop | plates
+                part_g, cluster_info, lab = largest_cluster(nb, thr, members=~drop,
+                                                            min_points=max(10, MIN_POINTS // 10))
+                seg_info.update(cluster_info)
+                seg_info.update(fixture_points=int(plates[cell].sum()), fixture_plates=n_plates)
         part_g, n_att = attach_continuations(G, N_all, lab, part_g, thr)
         seg_info["attached_clusters"] = n_att
         sizes = np.bincount(lab[lab >= 0])

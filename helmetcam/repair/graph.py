@@ -93,16 +93,18 @@ class Neighbours:
         from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import connected_components
         n = len(self.orig)
-        idx = self.idx
-        ok = (self.dist < threshold_m) & (idx >= 0)
         if members is None:
             sub = np.arange(n)
+            idx = self.idx
+            ok = (self.dist < threshold_m) & (idx >= 0)
         else:
             sub = np.flatnonzero(members)
             remap = np.full(n, -1, np.int64)
             remap[sub] = np.arange(len(sub))
-            idx = remap[np.where(idx >= 0, idx, 0)][sub]
-            ok = ok[sub] & (idx >= 0)
+            idx = self.idx[sub]
+            ok = (self.dist[sub] < threshold_m) & (idx >= 0)
+            idx = remap[np.where(ok, idx, 0)]
+            ok &= idx >= 0
         m, k = idx.shape
         cols = np.where(ok, idx, np.arange(m)[:, None])  # a missing edge becomes a self loop
         g = csr_matrix((np.ones(m * k, np.int8), cols.ravel(), np.arange(0, m * k + 1, k)), shape=(m, m))

@@ -28,6 +28,8 @@ class RepairOptions:
     neighbours:         size k of the shared k-nearest-neighbour graph (on the working grid).
     grid_m:             working grid of the neighbour graph (voxel centroids); at least 2 spacings.
     remove_support_plane: drop a dominant plane that the part stands on (the table).
+    remove_fixture_plates: also drop flat vertical plates standing on that table and touching
+                        the part (fixture plates, ``segment.fixture_plates``).
     fill_reach_spacings: past the hole's mean boundary the patch is sampled over the region the
                         marker removal deleted: within this many median point spacings of a
                         removed point (II-E then keeps a sample only where no kept point is near).
@@ -56,6 +58,7 @@ class RepairOptions:
     neighbours: int = 16
     grid_m: float = 1.0 * MM
     remove_support_plane: bool = True
+    remove_fixture_plates: bool = True
     sparse_cluster_max: int = 30
     fill_reach_spacings: float = 1.5
     fill_max_voxel_spacings: float = 2.0

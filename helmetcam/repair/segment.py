@@ -3,7 +3,11 @@
 The part is the largest Euclidean cluster of the scan: points closer than the threshold (paper
 1.5 mm) are joined, on the shared k-nearest-neighbour graph (``graph.Neighbours.components``).
 A part standing on a table touches it, so before clustering the dominant plane that has almost
-all other points on one side of it (the support) is found by RANSAC and dropped.
+all other points on one side of it (the support) is found by RANSAC and dropped.  A fixture
+plate standing on that table and touching the part joins the part's cluster; flat vertical
+plates on the table are found by RANSAC among the cluster's steep points and dropped too
+(``fixture_plates``; not in the paper, whose helmet sat on a bracket that kept it away from
+other objects).
 """
 
 from __future__ import annotations
@@ -30,6 +34,22 @@ def check_not_planar(points_m: np.ndarray, what: str = "the scan") -> None:
                          "give a scan of the curved part, not of a flat surface")
 
 
+def ransac_plane(sub_m: np.ndarray, band_m: float, rng, iterations: int) -> np.ndarray:
+    """RANSAC plane of three random points, all hypotheses scored at once.
+
+    sub_m: (S,3) m (a subsample: the score matrix is S x iterations); band_m: inlier distance.
+    Returns (S,) bool, the inliers of the best plane.
+    """
+    tri = sub_m[rng.integers(0, len(sub_m), (iterations, 3))]
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    ln = np.linalg.norm(nrm, axis=1)
+    ok = ln > 1e-12
+    nrm = nrm[ok] / ln[ok, None]
+    d0 = np.einsum("ij,ij->i", nrm, tri[ok, 0])
+    close = np.abs(sub_m @ nrm.T - d0) < band_m          # (S, I)
+    return close[:, int(np.argmax(close.sum(0)))]
+
+
 def support_plane(points_m: np.ndarray, spacing_m: float, rng=None, iterations: int = 300,
                   min_fraction: float = 0.04, one_side: float = 0.97):
     """RANSAC the dominant plane; keep it only when it is a support (the rest on one side).
@@ -42,20 +62,12 @@ def support_plane(points_m: np.ndarray, spacing_m: float, rng=None, iterations: 
     n = len(points_m)
     band = max(1.0e-3, 2.0 * spacing_m)
     sub = points_m[rng.choice(n, min(n, 6000), replace=False)]
-    tri = sub[rng.integers(0, len(sub), (iterations, 3))]
-    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    ln = np.linalg.norm(nrm, axis=1)
-    ok = ln > 1e-12
-    nrm = nrm[ok] / ln[ok, None]
-    d0 = np.einsum("ij,ij->i", nrm, tri[ok, 0])
-    dist = np.abs(sub @ nrm.T - d0)               # (S, I)
-    score = (dist < band).sum(0)
-    best = int(np.argmax(score))
+    inl = ransac_plane(sub, band, rng, iterations)
     info = {"found": False}
-    if score[best] < min_fraction * len(sub):
+    if inl.sum() < min_fraction * len(sub):
         return None, info
     # refine on the inliers (least squares plane)
-    inl = sub[dist[:, best] < band]
+    inl = sub[inl]
     c = inl.mean(0)
     nvec = np.linalg.svd(inl - c, full_matrices=False)[2][2]
     sd = (points_m - c) @ nvec
@@ -65,10 +77,81 @@ def support_plane(points_m: np.ndarray, spacing_m: float, rng=None, iterations: 
     if above < 0.5:
         nvec, sd, above = -nvec, -sd, 1 - above
     info = {"found": bool(above >= one_side), "inliers": int(on.sum()), "fraction_one_side": float(above),
-            "normal": nvec.tolist(), "band_mm": band * 1e3}
+            "normal": nvec.tolist(), "offset_mm": float(c @ nvec) * 1e3, "band_mm": band * 1e3}
     if above < one_side:
         return None, info
     return on | (sd < 0), info
+
+
+def fixture_plates(G: np.ndarray, normals: np.ndarray, part: np.ndarray, nb, threshold_m: float, grid_m: float,
+                   n_table: np.ndarray, offset_m: float, touch_m: float, band_m: float = 1.5e-3,
+                   max_tilt: float = 0.15, min_height_m: float = 0.06, min_fill: float = 0.5,
+                   min_share: float = 0.5, max_planes: int = 3, ransac_points: int = 400) -> tuple[np.ndarray, int]:
+    """Fixture plates: flat vertical plates standing on the table and touching the part.
+
+    The steep points of the part cluster (|n . n_table| < ``max_tilt``) are split into connected
+    regions; a region whose foot is within ``touch_m`` of the table is searched by RANSAC (``ransac_plane``,
+    inlier band ``band_m``, least-squares refit) for up to ``max_planes`` planes.  A plane is a plate
+    when it is vertical (|n_p . n_table| < ``max_tilt``) and a connected set of its inliers stands
+    on the table (foot within ``touch_m``), rises at least ``min_height_m`` and covers at least
+    ``min_fill`` of its in-plane bounding box (a plane cut through a curved shell, by contrast,
+    meets it along a thin curved band), and when such planes make up at least ``min_share`` of
+    their steep region: a plate is a flat body of its own, whereas a steep flange or foot of the
+    part is flat only locally and continues as a curved wall (it is kept).
+    G: (N,3) grid points m (voxel centroids of size grid_m: one point covers about grid_m^2),
+    normals (N,3) unit, part (N,) bool, nb: ``graph.Neighbours`` on G, threshold_m: join distance,
+    n_table (3,) unit normal of the support plane (towards the part), offset_m its offset
+    (n_table . x = offset_m on the table).
+    Returns (mask (N,) bool of the plate points, number of plates: steep regions dropped).
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+    rng = np.random.default_rng(0)
+    h = G @ n_table - offset_m                      # height above the table, m
+    steep = part & (np.abs(normals @ n_table) < max_tilt)
+    count, lab = nb.components(threshold_m, members=steep)
+    plates = np.zeros(len(G), bool)
+    found = 0
+    for c in range(count):
+        idx = np.flatnonzero(lab == c)
+        if len(idx) < 30 or h[idx].min() > touch_m or np.ptp(h[idx]) < min_height_m:
+            continue
+        region, size = [], len(idx)
+        for _ in range(max_planes):
+            if len(idx) < 30 or h[idx].min() > touch_m:
+                break
+            # RANSAC on a thinned copy (at most ransac_points), refined by least squares,
+            # inliers taken on all points
+            sub = G[idx[:: max(1, len(idx) // ransac_points)]]
+            q = sub[ransac_plane(sub, band_m, rng, 100)]
+            if len(q) < 3:
+                break
+            c0 = q.mean(0)
+            n_p = np.linalg.svd(q - c0, full_matrices=False)[2][2]
+            on = np.abs((G[idx] - c0) @ n_p) < band_m
+            inl, idx = idx[on], idx[~on]
+            if len(inl) < 30:
+                break
+            if abs(n_p @ n_table) >= max_tilt:
+                continue
+            u = np.cross(n_p, n_table)
+            u /= np.linalg.norm(u)
+            pairs = cKDTree(G[inl]).query_pairs(threshold_m, output_type="ndarray")
+            k, sub = connected_components(coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
+                                                     shape=(len(inl), len(inl))), directed=False)
+            for j in range(k):
+                m = inl[sub == j]
+                if len(m) < 30 or h[m].min() > touch_m:
+                    continue
+                w = np.ptp(np.percentile(G[m] @ u, [2, 98]))
+                z = np.ptp(np.percentile(h[m], [2, 98]))
+                if z >= min_height_m and len(m) * grid_m ** 2 >= min_fill * w * z:
+                    region.append(m)
+        if region and sum(len(m) for m in region) >= min_share * size:
+            plates[np.concatenate(region)] = True
+            found += 1                              # one plate, possibly bent (several planes)
+    return plates, found
 
 
 def largest_cluster(nb, threshold_m: float, members=None, min_points: int = 100):
