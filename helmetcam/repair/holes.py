@@ -294,9 +294,10 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     # Farther out (a one-sided ring next to the rim) the cubic extrapolates; keep such samples
     # only where a quadratic fit to the same ring agrees with it, so the cubic is not following
     # the rim's curvature out of the data
-    from scipy.spatial import Delaunay
+    from scipy.spatial import ConvexHull
     far = sel & ~inner
-    far[far] = Delaunay(loc[keep, :2]).find_simplex(g[far]) < 0
+    hull = ConvexHull(loc[keep, :2]).equations          # rows (a, b, c): a x + b y + c <= 0 inside
+    far[far] = (g[far] @ hull[:, :2].T + hull[:, 2]).max(1) > 0
     far[far] = cKDTree(loc[keep, :2]).query(g[far], k=1, distance_upper_bound=3.0 * spacing_m)[0] > 3.0 * spacing_m
     sel &= (g[:, 0] >= bbox[0]) & (g[:, 0] <= bbox[1]) & (g[:, 1] >= bbox[2]) & (g[:, 1] <= bbox[3])
     far &= sel
