@@ -317,3 +317,26 @@ def test_wide_line_width_next_to_a_hole_stays_exact(holed):
     w = metrics.line_widths(metrics.toolpath_passes(r.toolpath), list(r.reference_pass))
     assert len(w) > 0.7 * r.summary["contact_points"]
     assert np.max(np.abs(w - opts.line_width_m)) < 0.06 * MM
+
+
+def test_step_points_equal_chords_per_curve_and_batching_keeps_curves_apart():
+    from helmetcam.plan.passes import step_points
+    step, tol = 2e-3, 0.05e-3
+    curves = []
+    for L, R in ((0.1003, 0.08), (0.0415, 0.03), (0.0049, 0.05), (0.0007, 0.05), (0.2, 0.02)):
+        t = np.linspace(0.0, L / R, 400)
+        curves.append(np.c_[R * np.cos(t), R * np.sin(t), 0.3 * R * t])        # helix: arc L * 1.04
+    X, K = step_points(curves, step, tol)
+    assert len(K) == len(curves) and K.sum() == len(X)
+    ends = np.cumsum(K)
+    for D, P, k in zip(curves, np.split(X, ends[:-1]), K):
+        assert k == len(step_points([D], step, tol)[0])                  # no interaction between curves
+        assert np.allclose(step_points([D], step, tol)[0], P, atol=1e-12)
+        if k < 2:
+            assert np.linalg.norm(D[-1] - D[0]) < step                    # too short for a chord
+            continue
+        c = np.linalg.norm(np.diff(P, axis=0), axis=1)
+        assert np.all(np.abs(c - step) <= tol + 1e-9)
+        assert np.max(c) - np.min(c) < 1e-6                               # equal chords (eq. 14-18 + chord fix)
+        d_end = min(np.linalg.norm(P[0] - D[0]), np.linalg.norm(P[-1] - D[-1]))
+        assert d_end < step                                               # inside the curve, margins < one step

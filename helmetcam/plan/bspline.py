@@ -22,7 +22,7 @@ from scipy.spatial import cKDTree
 
 from .meshquery import MeshQuery
 from .passes import Pass, extend_ends, finalize_many, offset_correct
-from .polyline import PolylineSet, arc_length, gradients, plane_section
+from .polyline import QUICK_TREE, PolylineSet, arc_length, gradients, plane_section
 
 OFFSET_TOL_M = 2e-5     # offset candidates: distance to the neighbouring pass within this of d_w
 
@@ -59,11 +59,12 @@ def _clip_runs(X: np.ndarray, valid: np.ndarray, g: np.ndarray, rim: np.ndarray 
     if not ok.any():
         return []
     gaps = np.linalg.norm(np.diff(X, axis=0), axis=1)
-    h = float(np.median(gaps[ok[1:] & ok[:-1]])) if (ok[1:] & ok[:-1]).any() else np.inf
-    d = np.diff(np.r_[0, ok.astype(np.int8), 0])
-    jump = np.flatnonzero(ok[1:] & ok[:-1] & (gaps > 3.0 * h)) if split_jumps else np.zeros(0, int)
-    first = np.sort(np.r_[np.flatnonzero(d == 1), jump + 1])
-    last = np.sort(np.r_[np.flatnonzero(d == -1) - 1, jump])
+    both = ok[1:] & ok[:-1]
+    h = _median(gaps[both]) if both.any() else np.inf
+    d = np.diff(np.concatenate(([0], ok.astype(np.int8), [0])))
+    jump = np.flatnonzero(both & (gaps > 3.0 * h)) if split_jumps else np.zeros(0, int)
+    first = np.sort(np.concatenate((np.flatnonzero(d == 1), jump + 1)))
+    last = np.sort(np.concatenate((np.flatnonzero(d == -1) - 1, jump)))
     runs = []
     for i, j in zip(first, last):
         head, tail = [], []
@@ -83,10 +84,17 @@ def _clip_runs(X: np.ndarray, valid: np.ndarray, g: np.ndarray, rim: np.ndarray 
                     if 1e-6 < t <= 2.0 * h:
                         lst.append(X[end] + t * u)
         run = np.concatenate([np.array(head).reshape(-1, 3), X[i:j + 1], np.array(tail).reshape(-1, 3)])
-        run = run[np.r_[True, np.linalg.norm(np.diff(run, axis=0), axis=1) > 1e-7]]
+        run = run[np.concatenate(([True], np.linalg.norm(np.diff(run, axis=0), axis=1) > 1e-7))]
         if len(run) >= 2 and np.sum(np.linalg.norm(np.diff(run, axis=0), axis=1)) >= min_len:
             runs.append(run)
     return runs
+
+
+def _median(v: np.ndarray) -> float:
+    """``np.median`` of a non-empty 1-D array without its per-call overhead."""
+    k = len(v) // 2
+    p = np.partition(v, [k - 1, k] if len(v) % 2 == 0 else k)
+    return float(p[k] if len(v) % 2 else 0.5 * (p[k - 1] + p[k]))
 
 
 def seed_curves(chains: list[np.ndarray], yc: float, region: Region, step_m: float) -> list[np.ndarray]:
@@ -216,13 +224,13 @@ class _GrowingIndex:
 
     @staticmethod
     def _tree(passes: list[Pass], ids: list[int]) -> cKDTree:
-        g = np.concatenate([np.full(len(passes[i].points), passes[i].region * PolylineSet.GROUP_GAP_M) for i in ids])
-        return cKDTree(np.c_[np.concatenate([passes[i].points for i in ids]), g])
+        g = np.repeat([passes[i].region * PolylineSet.GROUP_GAP_M for i in ids], [len(passes[i].points) for i in ids])
+        return cKDTree(np.column_stack((np.concatenate([passes[i].points for i in ids]), g)), **QUICK_TREE)
 
     def near(self, X: np.ndarray, regions: np.ndarray, within_m: float) -> np.ndarray:
         """(N,) bool: a contact point of the set in the region ``regions`` (N,) of the point X
         (N, 3) lies within ``within_m`` (the searches stop at that distance)."""
-        Q = np.c_[X, np.asarray(regions, np.float64) * PolylineSet.GROUP_GAP_M]
+        Q = np.column_stack((X, np.asarray(regions, np.float64) * PolylineSet.GROUP_GAP_M))
         hit = np.isfinite(self._base.query(Q, distance_upper_bound=within_m)[0])
         if self._recent is not None:
             hit |= np.isfinite(self._recent.query(Q, distance_upper_bound=within_m)[0])
@@ -264,16 +272,15 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
             E, m = extend_ends(passes[pid].points, ext_len, step_m)
             ext.append((ri, region, sigma, pid, E, m, ji))
     # the extensions follow the surface (projected) and stop at its boundary
-    allE = np.concatenate([np.r_[e[4][:e[5]], e[4][len(e[4]) - e[5]:]] for e in ext])
+    allE = np.concatenate([x for e in ext for x in (e[4][:e[5]], e[4][len(e[4]) - e[5]:])])
     pr = mq.project(allE)
+    off = pr.outside | (pr.residual_m > 0.5e-3)                  # the paper's 0.5 mm rule
     a = 0
     for ri, region, sigma, pid, E, m, ji in ext:
         p = passes[pid]
         head_p, tail_p = pr.points[a:a + m], pr.points[a + m:a + 2 * m]
         head_n, tail_n = pr.normals[a:a + m], pr.normals[a + m:a + 2 * m]
-        far = pr.residual_m > 0.5e-3                              # the paper's 0.5 mm rule
-        head_o = pr.outside[a:a + m] | far[a:a + m]
-        tail_o = pr.outside[a + m:a + 2 * m] | far[a + m:a + 2 * m]
+        head_o, tail_o = off[a:a + m], off[a + m:a + 2 * m]
         a += 2 * m
         nh = np.flatnonzero(head_o[::-1])[0] if head_o.any() else m         # head: far -> near
         nt = np.flatnonzero(tail_o)[0] if tail_o.any() else m

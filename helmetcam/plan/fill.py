@@ -29,21 +29,17 @@ def uncovered(mq: MeshQuery, passes: list[Pass], d_w: float, margin_m: float,
 
     Samples: the mesh vertices and face centroids, thinned to about one per (d_w / 5)^2 of area
     (``area_m2``; all of them when None): a strip a fraction of d_w wide still holds samples."""
-    S = mq.samples
-    if area_m2 is not None:                                     # evenly spread over the sample order
-        n = int(min(len(S), max(area_m2 / (0.2 * d_w) ** 2, 1.0)))
-        S = S[(np.arange(n) * (len(S) / n)).astype(np.int64)]
+    S = mq.samples if area_m2 is None else mq.thinned_samples(int(area_m2 / (0.2 * d_w) ** 2))
     polys = [p.points for p in passes if len(p.points) >= 2]
     if not polys:
         return S
-    C = np.concatenate(polys)
+    ps = PolylineSet(polys)
     lim = 0.5 * d_w + margin_m
-    d, _ = cKDTree(C).query(S, distance_upper_bound=lim)
+    d, _ = ps.tree.query(S, distance_upper_bound=lim)           # its tree holds the contact points
     cand = S[~np.isfinite(d)]                                   # no contact point within lim
     if not len(cand):
         return cand
-    f = PolylineSet(polys).query(cand, k=4)
-    return cand[f.distance > lim]
+    return cand[ps.query(cand, k=4).distance > lim]
 
 
 def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, tolerance_m: float,

@@ -40,10 +40,19 @@ class MeshQuery:
         used[self.faces.ravel()] = True
         # surface samples (vertices in a face, then face centroids), for coverage checks
         self.samples = np.concatenate([self.vertices[used], self.vertices[self.faces].mean(axis=1)])
+        self._thinned: dict[int, np.ndarray] = {}
         self.origin = self.vertices.mean(axis=0)                  # float32 precision: query near 0
         self.scene = o3d.t.geometry.RaycastingScene()
         self.scene.add_triangles(o3d.core.Tensor((self.vertices - self.origin).astype(np.float32)),
                                  o3d.core.Tensor(self.faces.astype(np.uint32)))
+
+    def thinned_samples(self, n: int) -> np.ndarray:
+        """About n (at least 1, at most all) of ``samples``, evenly spread over their order,
+        (n', 3) m; cached per n (a plan asks for the same set at every call)."""
+        n = int(min(len(self.samples), max(n, 1)))
+        if n not in self._thinned:
+            self._thinned[n] = self.samples[(np.arange(n) * (len(self.samples) / n)).astype(np.int64)]
+        return self._thinned[n]
 
     def project(self, points: np.ndarray, outside_ratio: float = 0.3, outside_min_m: float = 2e-5) -> Projection:
         """Project (N, 3) points (m) onto the mesh."""
@@ -55,7 +64,7 @@ class MeshQuery:
             raise ValueError("closest-point query failed (non-finite query points)")
         uv = r["primitive_uvs"].numpy()
         cp = r["points"].numpy() + self.origin                     # float32 near 0: ~1e-8 m
-        w = np.c_[1.0 - uv[:, 0] - uv[:, 1], uv]                    # area coordinates of the corners
+        w = np.column_stack((1.0 - uv[:, 0] - uv[:, 1], uv))        # area coordinates of the corners
         n = np.einsum("nk,nkj->nj", w, self._face_normals[face])
         n /= np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
         res = pts - cp

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .meshquery import MeshQuery
-from .polyline import PolylineSet, arc_length, equidistant_parameters, interpolate, resample_fixed
+from .polyline import PolylineSet, resample_fixed
 
 
 @dataclass
@@ -77,38 +77,94 @@ def newton_step(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, grou
     return pr.points, pr.normals
 
 
-def step_parameters(D: np.ndarray, step_m: float, tolerance_m: float, rounds: int = 2) -> np.ndarray:
-    """Arc-length parameters on the dense curve D (M, 3) of contact points with equal chords.
+def step_points(curves: list[np.ndarray], step_m: float, tolerance_m: float, rounds: int = 2):
+    """Contact points with equal chords on several dense curves D_i (M_i, 3) of points on the
+    mesh, all curves in one pass of array operations.  Returns (points (sum K_i, 3), K_i (n,)).
 
-    Start from eq. (14-18) (``equidistant_parameters``); then arc increments are scaled by
-    step/chord so each chord (not each arc) equals the step.  When the pass is fitted end to end
-    (d'_s) and the equal chord would leave the tolerance, the fixed step with end margins is used.
+    Per curve of arc length L: the corrected step d'_s = L / round(L / d_s) (eq. 14, rounding
+    instead of floor: half the error) makes the pass start and end on the curve's ends; when d'_s
+    would differ from d_s by more than ``tolerance_m`` (short passes) d_s is kept and the remainder
+    split evenly at both ends; a curve shorter than d_s / 2 gets one point in its middle.  The
+    carried remainder L_e of eq. (15-18) is implicit in the cumulative arc length.  Then (``rounds``
+    times) the arc increments are scaled by step/chord so each chord (not each arc) equals the
+    step; when a fitted curve's equal chord would leave the tolerance, the fixed step with end
+    margins is used.  The curves are laid end to end on one arc-length axis, a gap of 1 m apart,
+    so one ``np.interp`` serves all of them (each query is clipped to its own curve).
     """
-    s_D = arc_length(D)
-    L = s_D[-1]
-    s = equidistant_parameters(L, step_m, tolerance_m)
-    fitted = len(s) > 1 and abs(s[0]) < 1e-12 and abs(s[-1] - L) < 1e-9
+    n_c = len(curves)
+    M = np.array([len(D) for D in curves])
+    D = np.concatenate(curves)
+    cid = np.repeat(np.arange(n_c), M)
+    dD = np.diff(D, axis=0)
+    d = np.sqrt(np.einsum("ij,ij->i", dD, dD))
+    d[cid[1:] != cid[:-1]] = 0.0                                 # no length across curves
+    s_D = np.concatenate(([0.0], np.cumsum(d)))
+    head = np.cumsum(M) - M
+    s_D -= np.repeat(s_D[head], M)                               # arc length from each curve start
+    L = s_D[np.cumsum(M) - 1]
+    off = np.cumsum(L + 1.0) - (L + 1.0)                         # curve i starts at off_i
+    xp = s_D + off[cid]
+
+    def points(s, own):
+        u = np.clip(s, 0.0, L[own]) + off[own]
+        return np.stack([np.interp(u, xp, D[:, k]) for k in range(3)], axis=1)
+
+    # eq. (14-18) for every curve at once
+    n = np.maximum(1, np.round(L / step_m)).astype(np.int64)
+    fit = np.abs(L / n - step_m) <= tolerance_m                  # eq. (14): d'_s = L / n
+    d0 = np.where(fit, L / n, step_m)
+    n = np.where(fit, n, np.floor(L / step_m).astype(np.int64))
+    s0 = np.where(fit, 0.0, 0.5 * (L - n * step_m))
+    short = L < 0.5 * step_m                                     # one point in the middle
+    n[short], d0[short], s0[short] = 0, 0.0, 0.5 * L[short]
+    own = np.repeat(np.arange(n_c), n + 1)
+    s = s0[own] + d0[own] * (np.arange(len(own)) - np.repeat(np.cumsum(n + 1) - n - 1, n + 1))
+    last = np.cumsum(n + 1) - 1
+    fitted = (n >= 1) & (np.abs(s[last - n]) < 1e-12) & (np.abs(s[last] - L) < 1e-9)
     for _ in range(rounds):
-        if len(s) < 2:
+        cnt = np.bincount(own, minlength=n_c)
+        if not np.any(cnt >= 2):
             break
-        X = interpolate(D, s_D, s)
-        c = np.linalg.norm(np.diff(X, axis=0), axis=1)
-        w = np.diff(s) / np.maximum(c, 1e-12)
-        if fitted:
-            s_new = np.concatenate(([0.0], np.cumsum(w * L / np.sum(w))))
-            chord = L / np.sum(w)
-            if abs(chord - step_m) > tolerance_m:                    # chords too short: fixed step
-                fitted = False
-                n = int(np.floor(np.sum(c) / step_m))
-                s = 0.5 * (L - n * step_m) + np.arange(n + 1) * step_m
-                continue
-            s = s_new
-        else:
-            inc = np.cumsum(w * step_m)
-            s0 = min(s[0], max(0.0, L - inc[-1]))
-            s = s0 + np.concatenate(([0.0], inc))
-            s = s[s <= L + 1e-9]
-    return s
+        X = points(s, own)
+        pair = np.flatnonzero(own[1:] == own[:-1])               # chords inside a curve
+        po = own[pair]
+        c = np.linalg.norm(X[pair + 1] - X[pair], axis=1)
+        w = (s[pair + 1] - s[pair]) / np.maximum(c, 1e-12)
+        sw = np.bincount(po, w, minlength=n_c)
+        active = cnt >= 2
+        switch = active & fitted & (np.abs(L / np.where(sw > 0, sw, 1.0) - step_m) > tolerance_m)
+        scale = np.where(fitted, L / np.where(sw > 0, sw, 1.0), step_m)
+        inc = _segment_cumsum(w * scale[po], po)
+        first = np.cumsum(cnt) - cnt                             # every curve keeps >= 1 point
+        tail = np.zeros(n_c)                                     # arc of all increments
+        tail[active] = inc[np.cumsum(cnt - 1)[active] - 1]
+        start = np.where(fitted, 0.0, np.minimum(s[first], np.maximum(0.0, L - tail)))
+        s_new = s.copy()
+        s_new[first] = np.where(active, start, s[first])
+        s_new[pair + 1] = start[po] + inc
+        keep = ~active[own] | fitted[own] | (s_new <= L[own] + 1e-9)
+        keep &= ~switch[own]
+        s, own = s_new[keep], own[keep]
+        if switch.any():                                         # chords too short: fixed step
+            ids = np.flatnonzero(switch)
+            n_f = np.floor(np.bincount(po, c, minlength=n_c)[ids] / step_m).astype(np.int64)
+            o_f = np.repeat(ids, n_f + 1)
+            j = np.arange(len(o_f)) - np.repeat(np.cumsum(n_f + 1) - n_f - 1, n_f + 1)
+            s_f = 0.5 * (L[o_f] - np.repeat(n_f, n_f + 1) * step_m) + j * step_m
+            own = np.concatenate((own, o_f))
+            order = np.argsort(own, kind="stable")
+            s, own = np.concatenate((s, s_f))[order], own[order]
+            fitted = fitted & ~switch
+    return points(s, own), np.bincount(own, minlength=n_c)
+
+
+def _segment_cumsum(v: np.ndarray, group: np.ndarray) -> np.ndarray:
+    """Cumulative sums of v (N,) restarted at each new value of the sorted ``group`` (N,)."""
+    if not len(v):
+        return v
+    cs = np.cumsum(v)
+    head = np.concatenate(([0], np.flatnonzero(group[1:] != group[:-1]) + 1))
+    return cs - np.repeat(cs[head] - v[head], np.diff(np.append(head, len(v))))
 
 
 def finalize_many(curves: list[np.ndarray], step_m: float, tolerance_m: float, mq: MeshQuery,
@@ -118,7 +174,11 @@ def finalize_many(curves: list[np.ndarray], step_m: float, tolerance_m: float, m
     mesh boundary by the last projection) are resampled once more on their own contact points."""
     out = _finalize_once(curves, step_m, tolerance_m, mq, ref, d_w, groups)
     for _ in range(2):
-        redo = [i for i, (P, _) in enumerate(out) if len(P) > 2 and _uneven(P, redo_tol_m)]
+        c, o, _ = _chords([P for P, _ in out])
+        nc = np.bincount(o, minlength=len(out))
+        dev = np.zeros(len(out))
+        np.maximum.at(dev, o, np.abs(c - (np.bincount(o, c, minlength=len(out)) / np.maximum(nc, 1))[o]))
+        redo = list(np.flatnonzero((nc >= 2) & (dev > redo_tol_m)))
         if not redo:
             break
         again = _finalize_once([out[i][0] for i in redo], step_m, tolerance_m, mq, ref, d_w,
@@ -134,7 +194,8 @@ def finalize_many(curves: list[np.ndarray], step_m: float, tolerance_m: float, m
             todo = [i for i in todo if len(out[i][0])]
             if not todo:
                 break
-            sel = [np.r_[0:min(3, len(out[i][0])), max(len(out[i][0]) - 3, 0):len(out[i][0])] for i in todo]
+            sel = [np.concatenate((np.arange(min(3, n)), np.arange(max(n - 3, 0), n)))
+                   for n in (len(out[i][0]) for i in todo)]
             pts = np.concatenate([out[i][0][ix] for i, ix in zip(todo, sel)])
             gr = None if groups is None else np.concatenate([np.full(len(ix), groups[i]) for i, ix in zip(todo, sel)])
             f = (ref_plain or ref).query(pts, groups=gr)            # the neighbours without extensions
@@ -154,27 +215,40 @@ def finalize_many(curves: list[np.ndarray], step_m: float, tolerance_m: float, m
                 out[i] = (P[a0:b0], N[a0:b0]) if b0 - a0 >= 2 else (P[:0], N[:0])
                 again.append(i)
             todo = again
-    for i, (P, N) in enumerate(out):
-        # a chord within 3 of an end uneven (against the median; a pass of under 6 points, against
-        # the step and its tolerance): trim that end (a pass left with under 2 points is dropped)
-        if len(P) < 2:
-            continue
-        c = np.linalg.norm(np.diff(P, axis=0), axis=1)
-        off = np.abs(c - np.median(c)) > redo_tol_m if len(P) >= 6 else np.abs(c - step_m) > tolerance_m
-        bad = np.flatnonzero(off)
-        lo = bad[bad < 3]
-        hi = bad[bad >= len(c) - 3]
-        if not len(lo) and not len(hi):
-            continue
-        a0 = int(lo.max()) + 1 if len(lo) else 0
-        b0 = int(hi.min()) + 1 if len(hi) else len(P)
-        out[i] = (P[a0:b0], N[a0:b0]) if b0 - a0 >= 2 else (P[:0], N[:0])
+    # a chord within 3 of an end uneven (against the median; a pass of under 6 points, against the
+    # step and its tolerance): trim that end (a pass left with under 2 points is dropped)
+    c, o, j = _chords([P for P, _ in out])
+    if len(c):
+        nc = np.bincount(o, minlength=len(out))
+        cs = c[np.lexsort((c, o))]                               # chords sorted inside each pass
+        st = np.cumsum(nc) - nc
+        h = nc // 2
+        med = np.where(nc % 2, cs[np.minimum(st + h, len(cs) - 1)],
+                       0.5 * (cs[np.maximum(st + h - 1, 0)] + cs[np.minimum(st + h, len(cs) - 1)]))
+        off = np.where(nc[o] >= 5, np.abs(c - med[o]) > redo_tol_m, np.abs(c - step_m) > tolerance_m)
+        a0 = np.zeros(len(out), np.int64)
+        b0 = nc + 1                                              # len(P): no trim at the far end
+        lo, hi = off & (j < 3), off & (j >= nc[o] - 3)
+        np.maximum.at(a0, o[lo], j[lo] + 1)
+        np.minimum.at(b0, o[hi], j[hi] + 1)
+        for i in np.flatnonzero((a0 > 0) | (b0 <= nc)):
+            P, N = out[i]
+            out[i] = (P[a0[i]:b0[i]], N[a0[i]:b0[i]]) if b0[i] - a0[i] >= 2 else (P[:0], N[:0])
     return out
 
 
-def _uneven(P: np.ndarray, tol_m: float) -> bool:
-    c = np.linalg.norm(np.diff(P, axis=0), axis=1)
-    return bool(np.max(np.abs(c - c.mean())) > tol_m)
+def _chords(polylines: list[np.ndarray]):
+    """The chords of several polylines (K_i, 3), stacked: (lengths (C,) m, polyline index (C,),
+    chord index inside its polyline (C,))."""
+    lens = np.array([len(P) for P in polylines], np.int64)
+    if not len(lens) or lens.sum() < 2:
+        return np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    own = np.repeat(np.arange(len(lens)), lens)
+    same = np.flatnonzero(own[1:] == own[:-1])
+    X = np.concatenate(polylines)
+    c = np.linalg.norm(X[same + 1] - X[same], axis=1)
+    o = own[same]
+    return c, o, same - (np.cumsum(lens) - lens)[o]
 
 
 def _finalize_once(curves: list[np.ndarray], step_m: float, tolerance_m: float, mq: MeshQuery,
@@ -185,19 +259,11 @@ def _finalize_once(curves: list[np.ndarray], step_m: float, tolerance_m: float, 
     With ``ref`` the points are also brought to distance d_w from it (one Newton step: the dense
     curve already lies at d_w at its vertices, only the chord sagitta is corrected).
     """
-    pts, sizes, gr = [], [], []
-    for i, D in enumerate(curves):
-        s = step_parameters(D, step_m, tolerance_m)
-        X = interpolate(D, arc_length(D), s)
-        pts.append(X)
-        sizes.append(len(X))
-        if groups is not None:
-            gr.append(np.full(len(X), groups[i]))
-    if not pts:
+    if not curves:
         return []
-    X = np.concatenate(pts)
+    X, sizes = step_points(curves, step_m, tolerance_m)
     if ref is not None:
-        X, N = newton_step(X, ref, d_w, mq, np.concatenate(gr) if gr else None)
+        X, N = newton_step(X, ref, d_w, mq, None if groups is None else np.repeat(groups, sizes))
     else:
         pr = mq.project(X)
         X, N = pr.points, pr.normals

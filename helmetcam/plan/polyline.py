@@ -1,5 +1,6 @@
-"""Polylines: plane sections of a mesh, arc length, the equidistant resampling of the paper
-(eq. 14-18) and exact point-to-polyline distances with feet (for the line width).
+"""Polylines: plane sections of a mesh, arc length, fixed-step resampling and exact
+point-to-polyline distances with feet (for the line width).  The paper's equidistant
+resampling (eq. 14-18) is ``passes.step_points``.
 
 All lengths metres; polylines are (N, 3) float64 arrays of points in order.
 """
@@ -119,24 +120,9 @@ def interpolate(P: np.ndarray, s_P: np.ndarray, s: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(s, s_P, P[:, k]) for k in range(3)], axis=1)
 
 
-def equidistant_parameters(L: float, step_m: float, tolerance_m: float) -> np.ndarray:
-    """Arc-length positions of equidistant contact points on a curve of length L (paper eq. 14-18).
-
-    The corrected step d'_s = L / round(L / d_s) (eq. 14, rounding instead of floor: half the
-    error) makes the pass start and end on the boundary; when d'_s would differ from d_s by more
-    than ``tolerance_m`` (short passes) d_s is kept and the remainder split evenly at both ends.
-    The carried remainder L_e of eq. (15-18) is implicit in the cumulative arc length.
-    Returns (n,) increasing arc lengths in [0, L].
-    """
-    if L < 0.5 * step_m:
-        return np.array([0.5 * L]) if L > 0 else np.array([0.0])
-    n = max(1, int(round(L / step_m)))
-    d = L / n                                                      # eq. (14)
-    if abs(d - step_m) <= tolerance_m:
-        return np.arange(n + 1) * d
-    n = int(np.floor(L / step_m))
-    margin = 0.5 * (L - n * step_m)
-    return margin + np.arange(n + 1) * step_m
+# cKDTree options for trees built every round and queried a few times: the sliding-midpoint
+# build without the median split and node shrinking takes about half the time, same answers
+QUICK_TREE = {"balanced_tree": False, "compact_nodes": False}
 
 
 @dataclass
@@ -168,18 +154,17 @@ class PolylineSet:
         starts = np.cumsum([0] + [len(p) for p in polylines])
         self.first = np.zeros(len(self.points), bool)
         self.last = np.zeros(len(self.points), bool)
-        for a, b in zip(starts[:-1], starts[1:]):
-            self.first[a] = True
-            self.last[b - 1] = True
+        self.first[starts[:-1]] = True
+        self.last[starts[1:] - 1] = True
         d = np.diff(self.points, axis=0) if len(self.points) > 1 else np.zeros((1, 3))
         self._dP = d
         self._den = np.maximum(np.einsum("ij,ij->i", d, d), 1e-30)
         self._isolated_any = bool(np.any(self.first & self.last))
         if self.grouped:
             g = np.repeat(gr, np.diff(starts)) * self.GROUP_GAP_M
-            self.tree = cKDTree(np.c_[self.points, g])
+            self.tree = cKDTree(np.column_stack((self.points, g)), **QUICK_TREE)
         else:
-            self.tree = cKDTree(self.points)
+            self.tree = cKDTree(self.points, **QUICK_TREE)
 
     def query(self, X: np.ndarray, k: int = 3, groups: np.ndarray | None = None) -> Feet:
         """Closest points on the polylines to X (N, 3): checks the segments around the k nearest
@@ -189,7 +174,7 @@ class PolylineSet:
         n = len(P)
         k = min(k, n)
         if self.grouped:
-            _, idx = self.tree.query(np.c_[X, np.asarray(groups, np.float64) * self.GROUP_GAP_M], k=k)
+            _, idx = self.tree.query(np.column_stack((X, np.asarray(groups, np.float64) * self.GROUP_GAP_M)), k=k)
         else:
             _, idx = self.tree.query(X, k=k)
         idx = np.asarray(idx).reshape(len(X), k)

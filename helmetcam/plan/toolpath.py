@@ -65,31 +65,40 @@ def _frames(n: np.ndarray, f: np.ndarray) -> Rotation:
     return Rotation.from_matrix(np.stack([x, np.cross(z, x), z], axis=2))
 
 
-def _retract(pA, pB, r0: np.ndarray, r1: np.ndarray, z_axis, z_safe_m, step_m, away_m):
-    """Transition rows (positions (M,3), normals (M,3), feeds (M,3)) over the part at height z_safe_m.
+def _retracts(pA, pB, r0: np.ndarray, r1: np.ndarray, z_axis, z_safe_m, step_m, away_m) -> list:
+    """Transition rows over the part at height z_safe_m for R retracts at once: a list of
+    (positions (M_i, 3), normals (M_i, 3), feeds (M_i, 3)).
 
-    pA, pB: lifted end/start points; r0, r1: (3, 3) tool frames (columns x, y, z) at the end of one
-    pass and the start of the next.  The tool backs off ``away_m`` along its own axis keeping r0
-    (near the part it must not tilt), rises to the safe plane while it turns to point along -z_axis
-    (x along the crossing), crosses in steps of at most ``step_m``, and comes down the same way
-    onto the next pass.
+    pA, pB: (R, 3) lifted end/start points; r0, r1: (R, 3, 3) tool frames (columns x, y, z) at the
+    end of one pass and the start of the next.  The tool backs off ``away_m`` along its own axis
+    keeping r0 (near the part it must not tilt), rises to the safe plane while it turns to point
+    along -z_axis (x along the crossing), crosses in steps of at most ``step_m``, and comes down the
+    same way onto the next pass.
     """
-    far_a = pA - away_m * r0[:, 2]
-    far_b = pB - away_m * r1[:, 2]
-    up_a = far_a + (z_safe_m - far_a @ z_axis) * z_axis
-    up_b = far_b + (z_safe_m - far_b @ z_axis) * z_axis
+    far_a = pA - away_m * r0[:, :, 2]
+    far_b = pB - away_m * r1[:, :, 2]
+    up_a = far_a + (z_safe_m - far_a @ z_axis)[:, None] * z_axis
+    up_b = far_b + (z_safe_m - far_b @ z_axis)[:, None] * z_axis
     across = up_b - up_a
-    x = across - (across @ z_axis) * z_axis
-    if np.linalg.norm(x) < 1e-9:
-        x = r0[:, 0] - (r0[:, 0] @ z_axis) * z_axis
-    x /= np.linalg.norm(x)
-    z = -z_axis
-    top = np.stack([x, np.cross(z, x), z], axis=1)
-    n_cross = max(2, int(np.ceil(np.linalg.norm(across) / step_m)))
-    frac = np.arange(1, n_cross) / n_cross
-    pos = [pA, far_a, up_a, *(up_a + f * across for f in frac), up_b, far_b, pB]
-    mats = np.stack([r0, r0, top] + [top] * len(frac) + [top, r1, r1])
-    return np.array(pos), -mats[:, :, 2], mats[:, :, 0]
+    x = across - (across @ z_axis)[:, None] * z_axis
+    flat = np.linalg.norm(x, axis=1) < 1e-9                    # straight up: keep the pass's x
+    x[flat] = r0[flat, :, 0] - (r0[flat, :, 0] @ z_axis)[:, None] * z_axis
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    z = np.broadcast_to(-z_axis, x.shape)
+    top = np.stack([x, np.cross(z, x), z], axis=2)
+    n = np.maximum(2, np.ceil(np.linalg.norm(across, axis=1) / step_m).astype(np.int64))
+    m = n + 5                                                  # pA, far_a, up_a, n - 1 steps, up_b, far_b, pB
+    own = np.repeat(np.arange(len(n)), m)
+    j = np.arange(len(own)) - np.repeat(np.cumsum(m) - m, m)
+    nj = n[own]
+    pos = up_a[own] + ((j - 2) / nj)[:, None] * across[own]    # rows 3 .. n + 1: the crossing
+    for row, P in ((0, pA), (1, far_a), (2, up_a)):
+        pos[j == row] = P
+    for row, P in ((2, up_b), (3, far_b), (4, pB)):
+        pos[j == nj + row] = P
+    mats = np.where((j <= 1)[:, None, None], r0[own], np.where((j >= nj + 3)[:, None, None], r1[own], top[own]))
+    ends = np.cumsum(m)
+    return [(pos[e - k:e], -mats[e - k:e, :, 2], mats[e - k:e, :, 0]) for e, k in zip(ends, m)]
 
 
 def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_along: str,
@@ -138,11 +147,13 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
         Rb = (R0 * Rotation.from_rotvec(2 * rv / 3)).as_matrix()
         z_safe = (float(np.max(np.concatenate([P for P, _ in passes]) @ z_axis)) + lift_m + retract_away_m
                   + retract_clearance_m)
-        for t in range(T):
+        ret = np.flatnonzero(retract)
+        if len(ret):
+            for t, rows in zip(ret, _retracts(pA[ret], pB[ret], r0[ret], r1[ret], z_axis, z_safe,
+                                              retract_step_m, retract_away_m)):
+                trans[t] = rows
+        for t in np.flatnonzero(~retract):
             m = len(mids[t])
-            if retract[t]:
-                trans[t] = _retract(pA[t], pB[t], r0[t], r1[t], z_axis, z_safe, retract_step_m, retract_away_m)
-                continue
             if m:
                 fr = 1 / 3 + np.arange(1, m + 1) / (m + 1) / 3
                 Rm = (Rotation.from_matrix(np.repeat(r0[t][None], m, 0)) *
