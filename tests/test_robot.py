@@ -108,3 +108,33 @@ def test_automatic_placement_feasible(robot, small_path):
     pl = res.summary["cell"]["placement"]
     assert pl["automatic"] and res.summary["feasibility"]["feasible"]
     assert res.summary["feasibility"]["branch_changes_inside_passes"] == 0
+
+
+def test_automatic_placement_keeps_the_table_above_a_floor_robots_base(small_path):
+    """The UR's shoulder is low: placements whose table (clearance under the part) would sink
+    below the base plane are raised, not just ranked last."""
+    from helmetcam.robot import feasibility as F
+    from helmetcam.robot.placement import auto_place
+    cell = load_cell(None, robot="ur10e")
+    ranked = auto_place(cell.robot, cell, small_path, F.reference_rotations(small_path))
+    assert len(ranked) > 4
+    for T, info in ranked:
+        low = (small_path.positions_m @ T[:3, :3].T + T[:3, 3])[:, 2].min()
+        assert low - cell.table_clearance_m >= -1e-9
+    assert max(info["raised_above_floor_m"] for _, info in ranked) > 0.1   # the UR needed it
+
+
+def test_joint_jumps_inside_a_pass_are_flagged_not_across_passes(small_path):
+    from helmetcam.robot.solver import MAX_ROW_STEP_RAD, jump_failures
+    n = len(small_path)
+    q = np.zeros((n, 6))
+    q[:, 0] = np.linspace(0, 0.5, n)                     # smooth motion: no failure
+    assert jump_failures(q, small_path) == []
+    kind, pi = np.asarray(small_path.kind), np.asarray(small_path.pass_index)
+    inside = np.flatnonzero((kind[:-1] == CONTACT) & (kind[1:] == CONTACT) & (np.diff(pi) == 0))[20]
+    across = np.flatnonzero(np.diff(pi) != 0)[0]
+    q2 = q.copy()
+    q2[inside + 1:, 3] += 2 * MAX_ROW_STEP_RAD            # a wrist jump between two points of one pass
+    q2[across + 1:, 4] += 2 * MAX_ROW_STEP_RAD            # a big move between passes is allowed
+    f = jump_failures(q2, small_path)
+    assert [x["row"] for x in f] == [inside] and "jump" in f[0]["reason"]

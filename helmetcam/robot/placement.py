@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 DEG = np.pi / 180
+FLOOR_GAP_M = 0.02      # least height of the table top above the robot base plane (floor-mounted robot)
 
 
 @dataclass(frozen=True)
@@ -97,8 +98,10 @@ def auto_place(robot, cell, toolpath, R_ref, progress=None) -> list[tuple[np.nda
 
     Scoring uses stricter limits than the final check (joint margin +5 deg, singularity +5 deg,
     collision margin +5 mm) so the chosen placement is feasible with margin.  A placement is
-    ranked by (table top below the robot's base plane (a floor-mounted robot), points without any feasible posture, collisions of the chosen postures plus rows
+    ranked by (points without any feasible posture, collisions of the chosen postures plus rows
     where a joint winds past its range, no branch-consistent chain, dynamic-programme cost).
+    Without a given table height, a placement whose table (``table_clearance_m`` under the part)
+    would lie below the robot's base plane (a floor-mounted robot) is raised until it does not.
     """
     from dataclasses import replace
     from . import collision as CO
@@ -125,10 +128,22 @@ def auto_place(robot, cell, toolpath, R_ref, progress=None) -> list[tuple[np.nda
     part = F.PartProximity(toolpath.positions_m[cm][::4], toolpath.normals[cm][::4])
     scored = []
     grid = placement_grid(robot, pf)
+    seen = set()
     for (x, z, tilt, yaw) in grid:
         T = T_base_part(x, z, tilt, yaw) @ pf.T_part_scan
         low = float((toolpath.positions_m @ T[:3, :3].T + T[:3, 3])[:, 2].min())
-        below_floor = cell.table_top_z_m is None and low - cell.table_clearance_m < 0.0
+        raised = 0.0
+        if cell.table_top_z_m is None and low - cell.table_clearance_m < FLOOR_GAP_M:
+            # a floor-mounted robot: the table under the part cannot be below the base plane, so
+            # the part is raised until it is (same x, tilt, yaw); duplicates are skipped
+            raised = FLOOR_GAP_M - (low - cell.table_clearance_m)
+            z += raised
+            T = T_base_part(x, z, tilt, yaw) @ pf.T_part_scan
+            low = float((toolpath.positions_m @ T[:3, :3].T + T[:3, 3])[:, 2].min())
+        key = (round(x, 4), round(z, 4), round(tilt, 4), round(yaw, 4))
+        if key in seen:
+            continue
+        seen.add(key)
         cand = F.candidates(robot, sub, strict, T, gammas=gam, circular=circ, R_ref=Rs, part=part)
         n_bad = int((~np.isfinite(cand.node_cost).any(axis=(1, 2))).sum())
         n_coll, chain_fail, cost = len(rows), 1, np.inf
@@ -152,7 +167,7 @@ def auto_place(robot, cell, toolpath, R_ref, progress=None) -> list[tuple[np.nda
                 "yaw_deg": float(np.rad2deg(yaw)), "unreachable_points": n_bad, "collisions": n_coll,
                 "chain_feasible": not chain_fail, "score": float(cost),
                 "search": f"{len(grid)} placements on {len(rows)} of {len(toolpath)} rows"}
-        info["table_below_robot_base"] = bool(below_floor)
-        scored.append(((int(below_floor), n_bad, n_coll, chain_fail, cost), T, info))
+        info["raised_above_floor_m"] = raised
+        scored.append(((n_bad, n_coll, chain_fail, cost), T, info))
     scored.sort(key=lambda s: s[0])
     return [(T, info) for _, T, info in scored]

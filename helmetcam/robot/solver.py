@@ -35,7 +35,10 @@ from .waypoints import (N_SUB, coarse_rows, off_part_points, segment_subdivision
 
 DEG = np.pi / 180
 MAX_FAILURES = 50
+MAX_ROW_STEP_RAD = 0.25    # largest joint step between neighbouring points of a pass (~2 mm apart)
 COLLISION_TRIES = 6        # plans tried per placement, each avoiding the postures that collided before
+GRID_DQ_RAD = 0.03         # TOPP-RA grid off the part: at most this joint motion per interval ...
+GRID_CHORD_M = 0.02        # ... and this TCP travel
 SMOOTHING_ROWS = (40.0, 20.0, 10.0, 4.0)   # Gaussian sigmas (rows) tried for the tool angle, strongest first
 
 
@@ -202,7 +205,8 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
 
 
 def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, scene):
-    """Check the motion of ``plan`` (rows and transition points) for collisions and re-plan around them.
+    """Check the motion of ``plan`` (rows and transition points) for collisions and joint jumps
+    inside passes (``jump_failures``) and re-plan around them.
 
     On the first collision every candidate posture at the programme's rows is checked with coal
     and the colliding ones are forbidden; after that the postures used where the motion still
@@ -230,10 +234,14 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
         qc, k = CO.rows_to_check(np.vstack([plan.q, q_t])[order])
         rows = np.r_[np.arange(len(plan.q)), seg_t + 1][order][k]
         hits = CO.check(scene, qc)
-        if not hits:
+        jumps = jump_failures(plan.q, toolpath)     # re-planning around collisions can force these
+        if not hits and not jumps:
             return plan, []
-        hit_rows = np.unique(rows[[h[0] for h in hits]])
         why = {int(rows[h[0]]): h[1] for h in hits}
+        for f in jumps:
+            why.setdefault(f["row"], f["reason"])
+            why.setdefault(f["row"] + 1, f["reason"])
+        hit_rows = np.array(sorted(why), dtype=np.int64)
         failures = [{"pass": int(pi[i]), "index": int(ip[i]), "row": int(i), "reason": why[int(i)]}
                     for i in hit_rows[:MAX_FAILURES]]
         if attempt == COLLISION_TRIES - 1:
@@ -286,6 +294,20 @@ def limit_failures(robot, cell, q, toolpath) -> list[dict]:
     ip = toolpath.index_in_pass()
     return [{"pass": int(toolpath.pass_index[i]), "index": int(ip[i]), "row": int(i),
              "reason": f"joint limit ({robot.joint_names[int(np.argmax(bad[i]))]} winds past its range)"}
+            for i in rows[:MAX_FAILURES]]
+
+
+def jump_failures(q, toolpath) -> list[dict]:
+    """Rows inside a pass where some joint moves more than ``MAX_ROW_STEP_RAD`` to the next row: a
+    jump of the tool angle or the wrist that the TCP cannot follow along the pass (the joint
+    spline would swing the tool off the line between the rows)."""
+    kind, pi = np.asarray(toolpath.kind), np.asarray(toolpath.pass_index)
+    seg = (kind[:-1] == CONTACT) & (kind[1:] == CONTACT) & (np.diff(pi) == 0)
+    step = np.abs(np.diff(q, axis=0)).max(axis=1)
+    rows = np.flatnonzero(seg & (step > MAX_ROW_STEP_RAD))
+    ip = toolpath.index_in_pass()
+    return [{"pass": int(pi[i]), "index": int(ip[i]), "row": int(i),
+             "reason": f"joint jump inside the pass ({np.rad2deg(step[i]):.0f} deg to the next point)"}
             for i in rows[:MAX_FAILURES]]
 
 
@@ -402,11 +424,12 @@ def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info) -> RobotRes
         v_way = np.r_[v_all, np.full(n_in, feed), np.full(n_t, cell.transition_speed_mps)][order]
         k_way = np.r_[kind_all, np.zeros(n_in, int), np.ones(n_t, int)][order]
         chord = np.linalg.norm(np.diff(TM.tcp_positions(robot, q_way, cell.T_flange_tcp), axis=0), axis=1)
-        dense = (k_way[:-1] != 0) | (k_way[1:] != 0) | (0.05 * np.abs(np.diff(q_way, axis=0)).max(axis=1) > 2 * chord)
-        # a transition split by m Cartesian points: its N_SUB grid intervals shared among the m + 1 pieces
-        row_of_seg = np.floor(keys[order][:-1]).astype(int)
-        pieces = np.bincount(row_of_seg, minlength=n_all)[row_of_seg]
-        dense = np.where(dense, np.maximum(2, np.ceil(N_SUB / pieces)), 1).astype(int)
+        dq_way = np.abs(np.diff(q_way, axis=0)).max(axis=1)
+        dense = (k_way[:-1] != 0) | (k_way[1:] != 0) | (0.05 * dq_way > 2 * chord)
+        # off-part pieces: grid intervals of at most GRID_DQ_RAD joint motion and GRID_CHORD_M TCP
+        # travel (2 to N_SUB per piece); time_path refines the grid where the limits need it
+        n_int = np.maximum(np.ceil(dq_way / GRID_DQ_RAD), np.ceil(chord / GRID_CHORD_M))
+        dense = np.where(dense, np.clip(n_int, 2, N_SUB), 1).astype(int)
         coarse_row = coarse_rows(kind_all, pass_all)
         coarse_way = np.r_[coarse_row, np.zeros(n_in + n_t, bool)][order]
         timing = TM.time_path(robot, q_way, cell.T_flange_tcp, v_way, dense=dense, is_grid=is_row, coarse=coarse_way)
@@ -444,6 +467,7 @@ def feasibility_summary(robot, cell, toolpath, plan: JointPlan, config, scene) -
             "tool_angle_deg": {"min": float(np.rad2deg(plan.gamma.min())), "max": float(np.rad2deg(plan.gamma.max()))},
             "collision_checked": scene is not None, "collision_margin_m": cell.collision_margin_m,
             "checks": ["reach", "joint limits", "wrist/elbow/shoulder singularity", "collision part/table",
+                       "no joint jump inside passes",
                        "one branch per pass"]}
 
 

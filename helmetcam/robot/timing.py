@@ -22,8 +22,13 @@ import numpy as np
 
 VEL_SCALE = 0.995    # use 99.5 % of the velocity limits and 99 % of the accelerations inside,
 ACC_SCALE = 0.985    # so the sampled trajectory stays within them between grid points
-CHECK_FRACTIONS = np.array([0.25, 0.5, 0.75, 0.9, 0.999])   # where the limits are checked inside grid intervals
+CHECK_FRACTIONS = np.array([0.1, 0.2, 0.35, 0.5, 0.65, 0.8, 0.9, 0.999])   # where the limits are checked inside grid intervals
 REFINE_ABOVE = 1.005     # ... and the grid refined where |qd| or |qdd| exceeds this share of its limit
+MIN_INTERVAL = 1e-8      # least grid interval (path parameter units, ~m)
+LOCAL_HALO = 12          # grid refinement: TOPP-RA re-run on windows this many intervals either side of the new points
+END_SPEED_SHARE = 1 - 1e-6   # a window's end speeds, a hair under the old ones (toppra's tolerance)
+WINDOW_GROWTH = (0, 3, 15)   # ... grown by these multiples of the halo when its end speeds cannot be kept
+MAX_WINDOWS = 400        # ... unless there are more windows than this (then on the whole path)
 
 
 def tcp_positions(robot, q, T_flange_tcp) -> np.ndarray:
@@ -52,7 +57,9 @@ def path_parameter(robot, q, T_flange_tcp, joint_scale_m: float = 0.01) -> np.nd
     return np.r_[0.0, np.cumsum(ds)]
 
 
-def _make_tcp_constraint(robot, T_flange_tcp, v_max):
+def _make_tcp_constraint(robot, T_flange_tcp, v_max, rate=None):
+    """The TCP speed cap as a toppra constraint; rate: optional |dp/ds| (G,) at the grid points,
+    already known (``_tcp_rate``), else computed from the FK."""
     from toppra.constraint import LinearConstraint
 
     class TcpSpeedConstraint(LinearConstraint):
@@ -64,11 +71,8 @@ def _make_tcp_constraint(robot, T_flange_tcp, v_max):
             self._format_string = "    TCP speed limit\n"
 
         def compute_constraint_params(self, path, gridpoints, *args, **kwargs):
-            q = path(gridpoints)
-            qs = path(gridpoints, 1)
-            h = 1e-4 / max(np.abs(qs).max(), 1e-9)
-            dp = (tcp_positions(robot, q + h * qs, T_flange_tcp) - tcp_positions(robot, q - h * qs, T_flange_tcp)) / (2 * h)
-            speed2 = np.maximum(np.sum(dp * dp, axis=1), 1e-12)
+            r = _tcp_rate(robot, path, gridpoints, T_flange_tcp) if rate is None else rate
+            speed2 = np.maximum(r * r, 1e-12)
             xbound = np.zeros((len(gridpoints), 2))
             xbound[:, 1] = v_max ** 2 / speed2
             return None, None, None, None, None, None, xbound
@@ -91,7 +95,8 @@ class Timing:
     compute_s: float
     row_s: np.ndarray = None
     row_t: np.ndarray = None
-    n_solves: int = 1
+    n_solves: int = 1             # TOPP-RA solves over the whole path
+    n_local_solves: int = 0       # ... and over windows of it (grid refinement)
 
     @property
     def row_t_s(self) -> np.ndarray:
@@ -153,9 +158,130 @@ def _tcp_rate(robot, path, s_q, T_flange_tcp):
     return np.linalg.norm(dp, axis=1)
 
 
+class _Window:
+    """The part [s_a, s_b] of a toppra path (same spline, so that a window re-solved with the
+    speeds of its ends kept fits the rest of the parametrisation)."""
+
+    def __init__(self, path, s_a: float, s_b: float):
+        self.path, self.path_interval, self.dof = path, np.array([s_a, s_b]), path.dof
+
+    def __call__(self, s, order=0):
+        return self.path(s, order)
+
+
+def joint_constraints(robot) -> list:
+    """toppra's joint velocity and acceleration constraints at VEL_SCALE / ACC_SCALE of the limits
+    (made once per path: their constructors format the limits into strings)."""
+    from toppra.constraint import JointAccelerationConstraint, JointVelocityConstraint
+    return [JointVelocityConstraint(VEL_SCALE * robot.qd_max_rad_s),
+            JointAccelerationConstraint(ACC_SCALE * robot.qdd_max_rad_s2)]
+
+
+def _toppra(robot, T_flange_tcp, path, grid, vg, joint_cons, sd_start: float = 0.0, sd_end: float = 0.0, rate=None):
+    """sd (G,) at the grid points from TOPP-RA (seidel) with the joint limits ``joint_cons`` and
+    the TCP speed caps vg (G,); None when toppra finds no parametrisation with these end speeds
+    (raises for the whole path); rate: optional |dp/ds| (G,) at the grid points."""
+    import toppra.algorithm as algo
+    cons = joint_cons + [_make_tcp_constraint(robot, T_flange_tcp, vg, rate)]
+    inst = algo.TOPPRA(cons, path, gridpoints=grid, solver_wrapper="seidel")
+    sdd, sd, _, _ = inst.compute_parameterization(sd_start, sd_end, return_data=True)
+    if sd is None or sdd is None or not np.isfinite(sd).all():
+        if isinstance(path, _Window):
+            return None
+        raise RuntimeError("toppra found no time parametrisation")
+    return np.maximum(np.asarray(sd, np.float64), 0.0)
+
+
+def _times(grid, sd):
+    """(t (G,) s, sdd (G-1,)) for constant sdd per grid interval: dt_i = 2 ds_i / (sd_i + sd_i+1)."""
+    dt = 2 * np.diff(grid) / np.maximum(sd[:-1] + sd[1:], 1e-12)
+    return np.r_[0.0, np.cumsum(dt)], (sd[1:] - sd[:-1]) / np.maximum(dt, 1e-12)
+
+
+def _between_failures(robot, path, grid, sd, sdd_seg, s_way, ranges=None) -> np.ndarray:
+    """Path parameters to add to the grid: TOPP-RA holds the limits at the start of every grid
+    interval (s_i, with its sdd_i); they are checked inside the intervals (``CHECK_FRACTIONS``), at
+    their ends (s_i+1 with sdd_i) and at the waypoints s_way, and a point is added at each
+    failure, a tenth of its interval away from the interval's ends (a point next to a grid point
+    would make a tiny, ill-conditioned interval).  ranges: optional (R, 2) path-parameter ranges,
+    the only parts checked (the windows re-solved since the last check)."""
+    ds_g = np.diff(grid)
+    s_chk = np.r_[(grid[:-1, None] + CHECK_FRACTIONS * ds_g[:, None]).ravel(), s_way]
+    if ranges is not None:
+        r = np.asarray(ranges, np.float64).reshape(-1, 2)
+        r = r[np.argsort(r[:, 0])]
+        k = np.searchsorted(r[:, 0], s_chk, side="right") - 1
+        s_chk = s_chk[(k >= 0) & (s_chk <= np.maximum.accumulate(r[:, 1])[np.maximum(k, 0)])]
+        if len(s_chk) == 0:
+            return s_chk
+    j = np.clip(np.searchsorted(grid, s_chk, side="right") - 1, 0, len(grid) - 2)
+    x_chk = np.maximum(np.interp(s_chk, grid, sd ** 2), 0.0)     # sd^2 is linear in s per interval
+    qs_c = path(s_chk, 1)
+    acc_c = np.abs(path(s_chk, 2) * x_chk[:, None] + qs_c * sdd_seg[j][:, None]) / robot.qdd_max_rad_s2
+    vel_c = np.abs(qs_c * np.sqrt(x_chk)[:, None]) / robot.qd_max_rad_s
+    fail = (acc_c.max(axis=1) > REFINE_ABOVE) | (vel_c.max(axis=1) > REFINE_ABOVE)
+    lo, hi = grid[j[fail]], grid[j[fail] + 1]
+    return np.unique(np.clip(s_chk[fail], lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo)))
+
+
+def _merge(grid, vg, add, v_add):
+    """The grid with the points ``add`` (speed caps v_add) joined, without near-duplicates."""
+    g = np.r_[grid, add]
+    v = np.r_[vg, v_add]
+    g, first = np.unique(g, return_index=True)
+    v = v[first]
+    apart = np.r_[True, np.diff(g) > MIN_INTERVAL]
+    if not apart[-1]:                       # the path's end stays; its near-duplicate goes
+        apart[-1], apart[-2] = True, False
+    return g[apart], v[apart]
+
+
+def _local_resolve(robot, T_flange_tcp, path, grid, sd, grid2, vg2, add, joint_cons, halo: int = LOCAL_HALO):
+    """sd on grid2 (grid plus the points ``add``): TOPP-RA re-run only on windows of grid2 around
+    the added points (``halo`` old grid intervals either side, overlapping windows merged), each
+    keeping the old speeds at its ends; outside the windows the old solution stands (grid2
+    contains every old grid point).  Returns (sd2 (G2,), windows solved, their (R, 2) path-parameter
+    ranges), or (None, n, None) when a window found no parametrisation with its end speeds."""
+    j = np.clip(np.searchsorted(grid, add, side="right") - 1, 0, len(grid) - 2)
+    a = np.clip(np.unique(j) - halo, 0, len(grid) - 1)
+    b = np.clip(np.unique(j) + 1 + halo, 0, len(grid) - 1)
+    # merge overlapping windows [a, b] (old grid indices)
+    starts, ends = [a[0]], [b[0]]
+    for lo, hi in zip(a[1:], b[1:]):
+        if lo <= ends[-1]:
+            ends[-1] = max(ends[-1], hi)
+        else:
+            starts.append(lo)
+            ends.append(hi)
+    if len(starts) > MAX_WINDOWS:
+        return None, 0, None
+    sd2 = np.sqrt(np.maximum(np.interp(grid2, grid, sd ** 2), 0.0))
+    old = np.searchsorted(grid2, grid)
+    old = np.minimum(old, len(grid2) - 1)
+    exact = np.abs(grid2[old] - grid) <= MIN_INTERVAL
+    if not exact.all():
+        return None, 0, None
+    n, solved = 0, []
+    rate = _tcp_rate(robot, path, grid2, T_flange_tcp)     # one batched FK for every window
+    for lo, hi in zip(starts, ends):
+        for grow in WINDOW_GROWTH:            # a window whose old end speeds cannot be kept grows
+            ia, ib = old[max(lo - grow * halo, 0)], old[min(hi + grow * halo, len(grid) - 1)]
+            w = _toppra(robot, T_flange_tcp, _Window(path, grid2[ia], grid2[ib]), grid2[ia:ib + 1], vg2[ia:ib + 1],
+                        joint_cons, sd_start=float(sd2[ia]) * END_SPEED_SHARE, sd_end=float(sd2[ib]) * END_SPEED_SHARE,
+                        rate=rate[ia:ib + 1])
+            n += 1
+            if w is not None:
+                sd2[ia:ib + 1] = w
+                solved.append((grid2[ia], grid2[ib]))
+                break
+        else:
+            return None, n, None
+    return sd2, n, np.array(solved)
+
+
 def time_path(robot, q: np.ndarray, T_flange_tcp: np.ndarray, v_max_mps: np.ndarray,
               dense: np.ndarray | None = None, n_sub: int = 20, is_grid: np.ndarray | None = None,
-              coarse: np.ndarray | None = None, max_refine: int = 3) -> Timing:
+              coarse: np.ndarray | None = None, max_refine: int = 6) -> Timing:
     """Time-optimal timing of the joint path through waypoints q (W, J) rad with TCP speed caps
     v_max_mps (W,) m/s.
 
@@ -168,13 +294,13 @@ def time_path(robot, q: np.ndarray, T_flange_tcp: np.ndarray, v_max_mps: np.ndar
     row would then break a joint velocity/acceleration limit or the TCP speed cap, it and its
     neighbours join the grid; so do the points inside grid intervals (``CHECK_FRACTIONS``, and the
     waypoints) where the sampled motion breaks a joint limit (TOPP-RA enforces the limits only at
-    the grid points); then TOPP-RA runs again (at most ``max_refine`` times).
+    the grid points).  TOPP-RA then runs again only on windows around the new points, keeping the
+    speeds at the windows' ends (``_local_resolve``; the whole path only if a window cannot), at
+    most ``max_refine`` times.
     Raises RuntimeError when toppra finds no parametrisation.
     """
     import time
     import toppra
-    import toppra.algorithm as algo
-    from toppra.constraint import JointAccelerationConstraint, JointVelocityConstraint
     t0 = time.perf_counter()
     s = path_parameter(robot, q, T_flange_tcp)
     path = toppra.SplineInterpolator(s, q)
@@ -186,65 +312,42 @@ def time_path(robot, q: np.ndarray, T_flange_tcp: np.ndarray, v_max_mps: np.ndar
     v_all = np.asarray(v_max_mps, np.float64)
     row_idx = np.flatnonzero(is_grid)
     s_rows = s[row_idx]
+    cm = coarse[row_idx]
     qs_r, qss_r = path(s_rows, 1), path(s_rows, 2)
     rate_r = _tcp_rate(robot, path, s_rows, T_flange_tcp)
-    n_solves = 0
-    extra = np.zeros(0)                        # grid points added where the limits were exceeded between points
-    while True:
-        keep = is_grid & ~coarse
-        grid, vg, _ = _gridpoints(s, v_all, dense, n_sub, keep)
-        if len(extra):
-            seg = np.clip(np.searchsorted(s, extra, side="right") - 1, 0, len(s) - 2)
-            grid = np.r_[grid, extra]
-            vg = np.r_[vg, np.maximum(v_all[seg], v_all[seg + 1])]
-            grid, first = np.unique(grid, return_index=True)
-            vg = vg[first]
-        cons = [JointVelocityConstraint(VEL_SCALE * robot.qd_max_rad_s),
-                JointAccelerationConstraint(ACC_SCALE * robot.qdd_max_rad_s2),
-                _make_tcp_constraint(robot, T_flange_tcp, vg)]
-        inst = algo.TOPPRA(cons, path, gridpoints=grid, solver_wrapper="seidel")
-        sdd, sd, _, _ = inst.compute_parameterization(0, 0, return_data=True)
-        n_solves += 1
-        if sd is None or sdd is None:
-            raise RuntimeError("toppra found no time parametrisation")
-        sd = np.maximum(np.asarray(sd, np.float64), 0.0)
-        ds = np.diff(grid)
-        dt = 2 * ds / np.maximum(sd[:-1] + sd[1:], 1e-12)
-        t = np.r_[0.0, np.cumsum(dt)]
-        sdd_seg = (sd[1:] - sd[:-1]) / np.maximum(dt, 1e-12)   # constant sdd per segment, consistent with t
-        sdd_grid = np.r_[sdd_seg, 0.0]
-        sd_r, t_r = _at(grid, sd, t, s_rows)
-        # TOPP-RA holds the limits at the start of every grid interval (s_i, with its sdd_i); check
-        # them inside the intervals and at their ends too (s_i+1 with sdd_i) and the waypoints inside
-        # intervals, and add the points where they fail to the grid
-        ds_g = np.diff(grid)
-        s_chk = np.r_[(grid[:-1, None] + CHECK_FRACTIONS * ds_g[:, None]).ravel(), s]
-        j = np.clip(np.searchsorted(grid, s_chk, side="right") - 1, 0, len(grid) - 2)
-        x_chk = np.maximum(np.interp(s_chk, grid, sd ** 2), 0.0)     # sd^2 is linear in s per interval
-        qs_c = path(s_chk, 1)
-        acc_c = np.abs(path(s_chk, 2) * x_chk[:, None] + qs_c * sdd_seg[j][:, None]) / robot.qdd_max_rad_s2
-        vel_c = np.abs(qs_c * np.sqrt(x_chk)[:, None]) / robot.qd_max_rad_s
-        fail = (acc_c.max(axis=1) > REFINE_ABOVE) | (vel_c.max(axis=1) > REFINE_ABOVE)
-        add = np.unique(np.minimum(s_chk[fail], grid[j[fail] + 1] - 1e-9))
-        between = len(add) > 0
-        cm = coarse[row_idx]
-        if (not cm.any() and not between) or n_solves > max_refine:
+    grid, vg, _ = _gridpoints(s, v_all, dense, n_sub, is_grid & ~coarse)
+    joint_cons = joint_constraints(robot)
+    sd = _toppra(robot, T_flange_tcp, path, grid, vg, joint_cons)
+    n_solves, n_local, changed = 1, 0, None
+    for it in range(max_refine + 1):
+        t, sdd_seg = _times(grid, sd)
+        sd_r, _ = _at(grid, sd, t, s_rows)
+        add = _between_failures(robot, path, grid, sd, sdd_seg, s, changed)
+        if cm.any():
+            # left-out rows that break a limit or the TCP speed cap join the grid with their neighbours
+            i = np.clip(np.searchsorted(grid, s_rows, side="right") - 1, 0, len(grid) - 2)
+            vel = np.abs(qs_r * sd_r[:, None]) / robot.qd_max_rad_s
+            acc = np.abs(qss_r * (sd_r ** 2)[:, None] + qs_r * sdd_seg[i][:, None]) / robot.qdd_max_rad_s2
+            over = cm & ((vel.max(axis=1) > VEL_SCALE + 0.002) | (acc.max(axis=1) > ACC_SCALE + 0.01)
+                         | (rate_r * sd_r > v_all[row_idx] * 1.002))
+            near = np.unique(np.clip((np.flatnonzero(over)[:, None] + np.arange(-3, 4)).ravel(), 0, len(row_idx) - 1))
+            near = near[cm[near]]
+            cm[near] = False
+            add = np.r_[add, s_rows[near]]
+        if len(add) == 0 or it == max_refine:
             break
-        extra = np.r_[extra, add]
-        if not cm.any():
-            continue
-        i = np.clip(np.searchsorted(grid, s_rows, side="right") - 1, 0, len(grid) - 2)
-        vel = np.abs(qs_r * sd_r[:, None]) / robot.qd_max_rad_s
-        acc = np.abs(qss_r * (sd_r ** 2)[:, None] + qs_r * sdd_seg[i][:, None]) / robot.qdd_max_rad_s2
-        over = cm & ((vel.max(axis=1) > VEL_SCALE + 0.002) | (acc.max(axis=1) > ACC_SCALE + 0.01)
-                     | (rate_r * sd_r > v_all[row_idx] * 1.002))
-        if not over.any():
-            if between:
-                continue
-            break
-        bad = np.flatnonzero(over)
-        near = np.unique(np.clip((bad[:, None] + np.arange(-3, 4)).ravel(), 0, len(row_idx) - 1))
-        coarse[row_idx[near]] = False
+        seg = np.clip(np.searchsorted(s, add, side="right") - 1, 0, len(s) - 2)
+        grid2, vg2 = _merge(grid, vg, add, np.maximum(v_all[seg], v_all[seg + 1]))
+        sd2, n, changed = _local_resolve(robot, T_flange_tcp, path, grid, sd, grid2, vg2, add, joint_cons)
+        n_local += n
+        if sd2 is None:                          # a window could not keep its end speeds: solve it all
+            sd2 = _toppra(robot, T_flange_tcp, path, grid2, vg2, joint_cons)
+            n_solves += 1
+        grid, vg, sd = grid2, vg2, sd2
+    t, sdd_seg = _times(grid, sd)
+    sdd_grid = np.r_[sdd_seg, 0.0]
+    sd_r, t_r = _at(grid, sd, t, s_rows)
     speed = rate_r * sd_r
     return Timing(s=grid, sd=sd, sdd=sdd_grid, t_s=t, tcp_speed_mps=speed, path=path,
-                  compute_s=time.perf_counter() - t0, row_s=s_rows, row_t=t_r, n_solves=n_solves)
+                  compute_s=time.perf_counter() - t0, row_s=s_rows, row_t=t_r, n_solves=n_solves,
+                  n_local_solves=n_local)
