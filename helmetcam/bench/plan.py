@@ -125,8 +125,8 @@ def run(args, progress) -> dict:
                 r = plan(surf, opts)
                 res[planner] = evaluate(ts, r, opts, samples)
             again = plan(surf, base).summary
-            res["bspline"]["time_s"] = min(res["bspline"]["time_s"], again["planning_time_s"])
-            res["bspline"]["cpu_s"] = min(res["bspline"]["cpu_s"], again["planning_cpu_s"])
+            if again["planning_time_s"] < res["bspline"]["time_s"]:     # wall and CPU of the faster run
+                res["bspline"]["time_s"], res["bspline"]["cpu_s"] = again["planning_time_s"], again["planning_cpu_s"]
             for dw in (10.0, 15.0):
                 opts = PlanOptions(line_width_m=dw * MM)
                 res[f"bspline_lw{dw:g}"] = evaluate(ts, plan(surf, opts), opts, samples)

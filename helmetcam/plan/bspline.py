@@ -214,7 +214,10 @@ class _GrowingIndex:
             self._base_ids, self._base, self._base_n = set(), None, 0
         new = [i for i in ids if i not in self._base_ids]
         n_new = sum(len(passes[i].points) for i in new)
-        if n_new > 0.25 * self._base_n:
+        if not any(len(passes[i].points) for i in ids):
+            self._base_ids, self._base, self._base_n, self._recent = set(), None, 0, None
+            return self
+        if self._base is None or n_new > 0.25 * self._base_n:
             self._base_ids = set(ids)
             self._base = self._tree(passes, ids)
             self._base_n = self._base.n
@@ -230,6 +233,8 @@ class _GrowingIndex:
     def near(self, X: np.ndarray, regions: np.ndarray, within_m: float) -> np.ndarray:
         """(N,) bool: a contact point of the set in the region ``regions`` (N,) of the point X
         (N, 3) lies within ``within_m`` (the searches stop at that distance)."""
+        if self._base is None:
+            return np.zeros(len(X), bool)
         Q = np.column_stack((X, np.asarray(regions, np.float64) * PolylineSet.GROUP_GAP_M))
         hit = np.isfinite(self._base.query(Q, distance_upper_bound=within_m)[0])
         if self._recent is not None:

@@ -100,7 +100,11 @@ def arc_length(P: np.ndarray) -> np.ndarray:
 
 def gradients(polylines: list[np.ndarray]) -> np.ndarray:
     """Tangents of several polylines at once, stacked (sum K_i, 3): ``np.gradient`` of each
-    (central differences, one-sided at the ends; zero for a one-point polyline)."""
+    (central differences, one-sided at the ends; zero for a one-point polyline; empty
+    polylines are skipped)."""
+    polylines = [p for p in polylines if len(p)]
+    if not polylines:
+        return np.zeros((0, 3))
     P = np.concatenate(polylines)
     lens = np.array([len(p) for p in polylines])
     ends = np.cumsum(lens)
