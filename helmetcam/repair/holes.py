@@ -280,7 +280,6 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
         over, loose = d_rm <= reach_m, (d_rm > reach_m) & np.isfinite(d_rm)
     if empty is not None:
         loose |= empty.contains(g)
-    loose &= (g[:, 0] > bbox[0]) & (g[:, 0] < bbox[1]) & (g[:, 1] > bbox[2]) & (g[:, 1] < bbox[3])
     if rim_p is not None and len(rim_p):
         # the loose samples stay on the part's side of the rim's tangent line, fitted to the
         # rim beside the hole (a sticker edge merged with the rim's set would bend it)
