@@ -114,13 +114,13 @@ def test_automatic_placement_keeps_the_table_above_a_floor_robots_base(small_pat
     """The UR's shoulder is low: placements whose table (clearance under the part) would sink
     below the base plane are raised, not just ranked last."""
     from helmetcam.robot import feasibility as F
-    from helmetcam.robot.placement import auto_place
+    from helmetcam.robot.placement import FLOOR_GAP_M, auto_place
     cell = load_cell(None, robot="ur10e")
     ranked = auto_place(cell.robot, cell, small_path, F.reference_rotations(small_path))
     assert len(ranked) > 4
     for T, info in ranked:
         low = (small_path.positions_m @ T[:3, :3].T + T[:3, 3])[:, 2].min()
-        assert low - cell.table_clearance_m >= -1e-9
+        assert low - cell.table_clearance_m >= FLOOR_GAP_M - 1e-9
     assert max(info["raised_above_floor_m"] for _, info in ranked) > 0.1   # the UR needed it
 
 

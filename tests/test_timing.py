@@ -49,6 +49,7 @@ def test_local_resolve_keeps_the_solution_outside_its_windows():
     sd2, n, ranges = TM._local_resolve(robot, np.eye(4), path, s, sd, grid2, vg2, add, cons, halo=5)
     assert sd2 is not None and n >= 1 and len(ranges) == 1 and ranges[0, 0] < add[0] < ranges[0, 1]
     old = np.searchsorted(grid2, s)
-    far = np.abs(np.arange(len(s)) - 40) > 5 * max(TM.WINDOW_GROWTH) + 6
+    far = (s < ranges[0, 0]) | (s > ranges[0, 1])
+    assert far.sum() > len(s) // 2                       # the window is local
     assert np.allclose(sd2[old][far], sd[far])           # untouched outside the (grown) window
     assert np.isfinite(sd2).all() and (sd2 >= 0).all()

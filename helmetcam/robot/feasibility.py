@@ -110,9 +110,10 @@ REASONS = {1: "out of reach", 2: "joint limit", 3: "wrist singularity", 4: "elbo
 
 class PartProximity:
     """Signed clearance of points from the part, from its contact points and outward normals
-    (scan frame): s(x) = (x - p_near) . n_near, negative inside (a convex shell seen from
-    outside; the cavity of a helmet counts as inside).  The KD-tree is built once per tool path
-    and reused for every placement (queries are moved into the scan frame)."""
+    (scan frame): s(x) = (x - p_near) . n_near, negative just inside the shell; points farther
+    than the query's ``within_m`` from every contact point (deep in the cavity) get +inf.  The
+    KD-tree is built once per planning call and reused for every placement (queries are moved
+    into the scan frame)."""
 
     def __init__(self, points_scan: np.ndarray, normals_scan: np.ndarray):
         from scipy.spatial import cKDTree

@@ -139,7 +139,6 @@ def auto_place(robot, cell, toolpath, R_ref, progress=None) -> list[tuple[np.nda
             raised = FLOOR_GAP_M - (low - cell.table_clearance_m)
             z += raised
             T = T_base_part(x, z, tilt, yaw) @ pf.T_part_scan
-            low = float((toolpath.positions_m @ T[:3, :3].T + T[:3, 3])[:, 2].min())
         key = (round(x, 4), round(z, 4), round(tilt, 4), round(yaw, 4))
         if key in seen:
             continue
