@@ -91,6 +91,26 @@ def test_result_contract(repaired):
     assert s["holes"]["found"] >= s["holes"]["filled"] > 0
 
 
+def test_worker_thread_does_not_change_the_result(repaired, monkeypatch):
+    # the worker thread's pieces (point tree, normals, smoothing) give the same output as
+    # when they run in turn on the calling thread
+    from concurrent.futures import Future
+    from helmetcam.repair import core, repair
+    scan, res = repaired
+
+    class InTurn:
+        def submit(self, fn, *args, **kw):
+            f = Future()
+            f.set_result(fn(*args, **kw))
+            return f
+
+    monkeypatch.setattr(core, "_worker", lambda: InTurn())
+    res2 = repair(Cloud(scan.points_m))
+    assert np.array_equal(res.cloud.points_m, res2.cloud.points_m)
+    assert np.array_equal(res.filled.points_m, res2.filled.points_m)
+    assert np.array_equal(res.removed_kind, res2.removed_kind)
+
+
 def test_dynamic_radius_follows_eq1():
     from helmetcam.repair.markers import dynamic_radii
     r = dynamic_radii(np.array([10, 20, 40]), k_m=2 * MM, r_min_m=0.0, r_max_m=1.0)
@@ -115,6 +135,84 @@ def test_max_angle_boundary_finds_the_edge_of_a_disc():
     r = np.hypot(P[:, 0], P[:, 1])
     assert isb[r > 19.5 * MM].mean() > 0.9
     assert not isb[r < 17 * MM].any()
+
+
+def test_pca_normals_are_the_smallest_eigenvectors_of_the_neighbour_covariance():
+    from helmetcam.repair.boundary import pca_normals, smallest_eigenvector
+    rng = np.random.default_rng(11)
+    # random symmetric 3x3 matrices, positive semi-definite, some rank-deficient
+    X = rng.standard_normal((500, 6, 3))
+    X[:100, :, 2] = 0.3 * X[:100, :, 0]                      # rank 2 (a flat neighbourhood)
+    C = np.einsum("nki,nkj->nij", X, X)
+    v = smallest_eigenvector(C[:, 0, 0], C[:, 1, 1], C[:, 2, 2], C[:, 0, 1], C[:, 1, 2], C[:, 0, 2])
+    w, V = np.linalg.eigh(C)
+    assert np.allclose(np.linalg.norm(v, axis=1), 1.0)
+    assert np.abs(np.einsum("ni,ni->n", v, V[:, :, 0])).min() > 1 - 1e-8
+    # pca_normals: offsets with missing neighbours (zero offsets, masked) give the same normals
+    # as the covariance of the valid neighbours alone
+    k = 10
+    D = rng.standard_normal((200, k, 3)).astype(np.float32) * np.array([1.0, 0.7, 0.05], np.float32) * MM
+    valid = rng.random((200, k)) < 0.8
+    valid[:, 0] = True
+    D[~valid] = 0.0
+    P = rng.standard_normal((200, 3))
+    n = pca_normals(P, D, valid)
+    for i in range(0, 200, 17):
+        d = D[i][valid[i]].astype(np.float64)
+        ref = np.linalg.eigh(np.cov(d.T, bias=True))[1][:, 0]
+        assert abs(n[i] @ ref) > 1 - 1e-6
+
+
+def test_local_quadratic_fits_are_the_weighted_least_squares_solution():
+    from helmetcam.repair.boundary import tangent_basis
+    from helmetcam.repair.smooth import fit_local_quadratics, project
+    rng = np.random.default_rng(12)
+    G, k, sigma = 300, 16, 1.0 * MM
+    C = rng.standard_normal((G, 3))
+    n = rng.standard_normal((G, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    e1, e2 = tangent_basis(n)
+    # neighbours on a quadratic height field over each point's tangent plane, with noise
+    xy = rng.uniform(-2.5, 2.5, (G, k, 2)) * MM
+    xy[:, 0] = 0.0
+    q = rng.standard_normal((G, 6)) * [0.01, 0.02, 0.02, 2.0, 1.0, 3.0]
+    x, y = xy[..., 0], xy[..., 1]
+    z = (q[:, :1] * MM + q[:, 1:2] * x + q[:, 2:3] * y + q[:, 3:4] * x * x + q[:, 4:5] * x * y + q[:, 5:6] * y * y
+         + rng.normal(0, 0.01 * MM, (G, k)))
+    D = (x[..., None] * e1[:, None] + y[..., None] * e2[:, None] + z[..., None] * n[:, None]).astype(np.float32)
+    valid = rng.random((G, k)) < 0.9
+    valid[:, 0] = True
+    valid[:20, 5:] = False                                     # too few for a quadratic: a plane
+    fits = fit_local_quadratics(C, D, valid, n, sigma_m=sigma)
+    s = fits.scale_m
+    for i in range(0, G, 7):
+        m = valid[i]
+        L = D[i][m].astype(np.float64) @ np.column_stack([e1[i], e2[i], n[i]])
+        w = np.exp(-(L[:, 0] ** 2 + L[:, 1] ** 2) / (2 * sigma ** 2))
+        if m.sum() >= 7:
+            u, v = L[:, 0] / s, L[:, 1] / s
+            B = np.column_stack([np.ones_like(u), u, v, u * u, u * v, v * v])
+            ref = np.linalg.solve(B.T @ (w[:, None] * B) + 1e-6 * np.eye(6), B.T @ (w * L[:, 2]))
+            assert np.allclose(fits.coef[i], ref, rtol=1e-3, atol=1e-4 * MM)
+        else:
+            assert np.allclose(fits.coef[i, 1:], 0.0)
+            assert np.isclose(fits.coef[i, 0], (w * L[:, 2]).sum() / w.sum(), rtol=1e-4, atol=1e-9)
+    # a point in a cell moves along the cell's normal only, onto its fit
+    p = C[:5] + 0.4 * MM * e1[:5] - 0.3 * MM * e2[:5] + 0.2 * MM * n[:5]
+    S, N, res = project(p, np.arange(5), fits)
+    assert np.allclose(np.cross(S - p, n[:5]), 0.0, atol=1e-12)
+    assert np.allclose(np.linalg.norm(N, axis=1), 1.0)
+
+
+def test_empty_region_contains_is_the_union_of_its_circles():
+    from helmetcam.repair.holes import EmptyRegion
+    rng = np.random.default_rng(13)
+    reg = EmptyRegion(rng.uniform(-5, 5, (600, 2)) * MM, rng.uniform(0.1, 0.6, 600) * MM)   # several chunks
+    xy = rng.uniform(-6, 6, (3000, 2)) * MM
+    brute = (np.hypot(xy[:, None, 0] - reg.centres_xy[:, 0], xy[:, None, 1] - reg.centres_xy[:, 1])
+             <= reg.radii_m).any(1)
+    assert brute.any() and not brute.all()
+    assert np.array_equal(reg.contains(xy), brute)
 
 
 def test_hole_patch_reproduces_a_sphere():
@@ -196,6 +294,35 @@ def test_empty_region_covers_an_offcentre_sticker_and_stops_at_the_rim():
     inside = reg.contains(g)
     assert not inside[g[:, 1] > 5 * MM].any()
     assert np.hypot(g[inside, 0], g[inside, 1]).max() < 3.2 * MM
+
+
+def test_empty_region_keeps_the_surrounded_circles_near_the_largest():
+    from scipy.spatial import cKDTree
+    from helmetcam.repair.holes import empty_region
+    rng = np.random.default_rng(7)
+    for trial in range(6):
+        # a ring around an empty disc, part of it cut open (a rim): its definition checked on
+        # every candidate (the surround test on all of them)
+        xy = rng.uniform(-12 * MM, 12 * MM, (1500, 2))
+        r = np.hypot(xy[:, 0], xy[:, 1])
+        xy = xy[(r > rng.uniform(2, 5) * MM) & (xy[:, 1] < rng.uniform(3, 12) * MM)]
+        around, search, step, r_min = np.array([0.5, -0.3]) * MM, 6 * MM, 0.3 * MM, 0.8 * MM
+        reg = empty_region(xy, around, search, step, min_radius_m=r_min)
+        n = int(np.ceil(search / step))
+        ax = np.arange(-n, n + 1) * step
+        off = np.stack(np.meshgrid(ax, ax), -1).reshape(-1, 2)
+        cand = around + off[np.hypot(off[:, 0], off[:, 1]) <= search]
+        tree = cKDTree(xy)
+        e = tree.query(cand, k=1)[0]
+        qv = xy[tree.query(cand, k=16)[1]] - cand[:, None]
+        ang = np.sort(np.arctan2(qv[..., 1], qv[..., 0]), 1)
+        gap = np.maximum(np.diff(ang, axis=1).max(1), 2 * np.pi - (ang[:, -1] - ang[:, 0]))
+        ok = (gap < np.deg2rad(120)) & (e >= r_min)
+        if not ok.any():
+            assert reg is None
+            continue
+        big = ok & (e >= max(0.75 * e[ok].max(), r_min))
+        assert reg is not None and np.array_equal(reg.centres_xy, cand[big]) and np.array_equal(reg.radii_m, e[big])
 
 
 def test_clip_by_rim_keeps_the_part_side_of_a_straight_rim_only():

@@ -24,56 +24,62 @@ def neighbour_offsets(points_m: np.ndarray, nb) -> np.ndarray:
     return P[np.where(nb.idx >= 0, nb.idx, own)] - P[:, None, :]
 
 
-def smallest_eigenvector(C: np.ndarray) -> np.ndarray:
-    """Unit eigenvector (N,3) of the smallest eigenvalue of symmetric 3x3 matrices C (N,3,3).
+def _row_sums(a: np.ndarray) -> np.ndarray:
+    """(N,) sums over the neighbours of a (N,k) array (one pass, no BLAS threads)."""
+    return np.einsum("nk->n", a)
 
-    Closed form (trigonometric eigenvalues, then the cross product of two rows of C - l I).
+
+def smallest_eigenvector(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, e: np.ndarray,
+                         f: np.ndarray) -> np.ndarray:
+    """Unit eigenvector (N,3) of the smallest eigenvalue of the symmetric 3x3 matrices
+    [[a, d, f], [d, b, e], [f, e, c]], given by their six distinct entries (N,) each.
+
+    Closed form: the trigonometric eigenvalues, then the longest cross product of two rows
+    of C - lambda I.
     """
-    a, b, c = C[:, 0, 0], C[:, 1, 1], C[:, 2, 2]
-    d, e, f = C[:, 0, 1], C[:, 1, 2], C[:, 0, 2]
     q = (a + b + c) / 3
-    p1 = d * d + e * e + f * f
-    p2 = (a - q) ** 2 + (b - q) ** 2 + (c - q) ** 2 + 2 * p1
-    p = np.sqrt(np.maximum(p2 / 6, 1e-300))
-    B = (C - q[:, None, None] * np.eye(3)) / p[:, None, None]
-    r = np.clip(np.linalg.det(B) / 2, -1, 1)
-    phi = np.arccos(r) / 3
-    lam = q + 2 * p * np.cos(phi + 2 * np.pi / 3)           # smallest eigenvalue
-    M = C - lam[:, None, None] * np.eye(3)
-    c01 = np.cross(M[:, 0], M[:, 1])
-    c02 = np.cross(M[:, 0], M[:, 2])
-    c12 = np.cross(M[:, 1], M[:, 2])
-    cs = np.stack([c01, c02, c12], 1)
-    nn = np.einsum("nij,nij->ni", cs, cs)
-    v = cs[np.arange(len(C)), np.argmax(nn, 1)]
+    p = np.sqrt(np.maximum(((a - q) ** 2 + (b - q) ** 2 + (c - q) ** 2 + 2 * (d * d + e * e + f * f)) / 6, 1e-300))
+    A, B, Cq, D, E, F = (a - q) / p, (b - q) / p, (c - q) / p, d / p, e / p, f / p
+    det = A * (B * Cq - E * E) - D * (D * Cq - E * F) + F * (D * E - B * F)       # det((C - q I) / p)
+    lam = q + 2 * p * np.cos(np.arccos(np.clip(det / 2, -1, 1)) / 3 + 2 * np.pi / 3)
+    a, b, c = a - lam, b - lam, c - lam
+    # rows of C - lam I: r0 = (a, d, f), r1 = (d, b, e), r2 = (f, e, c)
+    cs = np.stack([np.stack([d * e - f * b, f * d - a * e, a * b - d * d], 1),      # r0 x r1
+                   np.stack([d * c - f * e, f * f - a * c, a * e - d * f], 1),      # r0 x r2
+                   np.stack([b * c - e * e, e * f - d * c, d * e - b * f], 1)], 1)  # r1 x r2
+    v = cs[np.arange(len(a)), np.argmax(np.einsum("nij,nij->ni", cs, cs), 1)]
     ln = np.linalg.norm(v, axis=1, keepdims=True)
-    bad = ln[:, 0] < 1e-30
-    v = np.where(bad[:, None], [0.0, 0.0, 1.0], v / np.maximum(ln, 1e-300))
-    return v
+    return np.where(ln < 1e-30, [0.0, 0.0, 1.0], v / np.maximum(ln, 1e-300))
 
 
 def pca_normals(points_m: np.ndarray, D: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """Unit normals (N,3) by PCA of each point's neighbours (offsets D (N,k,3), mask valid (N,k)).
 
+    The covariance's six entries are neighbour sums of products of the offset components.
     Oriented away from the cloud's centroid (outward on a shell).
     """
-    w = valid.astype(np.float32)
-    sw = np.maximum(w.sum(1), 1.0)
-    Dw = D * w[..., None]
-    mean = Dw.sum(1) / sw[:, None]
-    C = np.matmul(Dw.transpose(0, 2, 1), D).astype(np.float64) / sw[:, None, None]
-    C -= np.einsum("ni,nj->nij", mean, mean)
-    n = smallest_eigenvector(C)
+    n_v = np.maximum(_row_sums(valid.astype(np.float32)), 1.0).astype(np.float64)
+    x, y, z = (np.where(valid, D[..., i], np.float32(0)) for i in range(3))
+    mean = [_row_sums(u) / n_v for u in (x, y, z)]
+
+    def cov(i, j, u, v):
+        return _row_sums(u * v) / n_v - mean[i] * mean[j]
+
+    n = smallest_eigenvector(cov(0, 0, x, x), cov(1, 1, y, y), cov(2, 2, z, z),
+                             cov(0, 1, x, y), cov(1, 2, y, z), cov(0, 2, x, z))
     out = points_m - points_m.mean(0)
     return np.where((np.einsum("ij,ij->i", n, out) < 0)[:, None], -n, n)
 
 
 def tangent_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit tangent vectors (N,3) orthogonal to the unit normals n (N,3)."""
-    a = np.where((np.abs(n[:, 0]) < 0.9)[:, None], [1.0, 0, 0], [0, 1.0, 0])
-    e1 = np.cross(n, a)
+    """Two unit tangent vectors (N,3) orthogonal to the unit normals n (N,3):
+    e1 = n x a / |n x a| with a = x (or y where |n_x| >= 0.9), e2 = n x e1."""
+    x, y, z = n[:, 0], n[:, 1], n[:, 2]
+    use_x = np.abs(x) < 0.9
+    e1 = np.stack([np.where(use_x, 0.0, -z), np.where(use_x, z, 0.0), np.where(use_x, -y, x)], 1)
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    return e1, np.cross(n, e1)
+    a, b, c = e1[:, 0], e1[:, 1], e1[:, 2]
+    return e1, np.stack([y * c - z * b, z * a - x * c, x * b - y * a], 1)
 
 
 def max_angle_boundary(D: np.ndarray, dist: np.ndarray, normals: np.ndarray, angle_rad: float,
@@ -84,15 +90,19 @@ def max_angle_boundary(D: np.ndarray, dist: np.ndarray, normals: np.ndarray, ang
     ok = dist[:, 1:] < radius_m
     d = D[:, 1:]
     e1, e2 = tangent_basis(normals)
-    ang = np.arctan2(np.einsum("nkj,nj->nk", d, e2.astype(np.float32)),
-                     np.einsum("nkj,nj->nk", d, e1.astype(np.float32)))
+
+    def along(e):   # (N,k-1) tangential coordinates of the offsets
+        e = e.astype(np.float32)
+        return d[..., 0] * e[:, None, 0] + d[..., 1] * e[:, None, 1] + d[..., 2] * e[:, None, 2]
+
+    ang = np.arctan2(along(e2), along(e1))
     # missing neighbours repeat the first valid angle: they add no gap
     first = np.take_along_axis(ang, np.argmax(ok, axis=1)[:, None], 1)
     ang = np.where(ok, ang, first)
     ang.sort(axis=1)
     gaps = np.diff(ang, axis=1)
     wrap = 2 * np.pi - (ang[:, -1] - ang[:, 0])
-    gmax = np.maximum(gaps.max(1), wrap)
+    gmax = np.maximum(np.ascontiguousarray(gaps.T).max(0), wrap)      # (a row-wise max of short rows is slow)
     return (gmax > angle_rad) | (ok.sum(1) < 3)
 
 
@@ -111,7 +121,7 @@ def boundary_sets(points_m: np.ndarray, is_boundary: np.ndarray, threshold_m: fl
     if len(b) == 0:
         return []
     pairs = cKDTree(points_m[b]).query_pairs(threshold_m, output_type="ndarray")
-    g = coo_matrix((np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(len(b), len(b)))
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(b), len(b)))
     count, lab = connected_components(g, directed=False)
     sizes = np.bincount(lab, minlength=count)
     order = np.argsort(lab, kind="stable")
@@ -204,16 +214,19 @@ def holes_joined_to_edges(points_m: np.ndarray, normals: np.ndarray, D: np.ndarr
     ok = ok[gap < np.deg2rad(120)]
     order = ok[np.argsort(-empty[ok])]
     found: list[tuple[np.ndarray, dict]] = []
-    centres = [np.asarray(c) for c in known_centres]
+    centres = np.empty((len(known_centres) + len(order), 3))      # the known ones, then the found ones
+    centres[:len(known_centres)] = np.reshape(known_centres, (-1, 3))
+    n_c = len(known_centres)
     for i in order:
         c, r = cand[i], empty[i]
-        if any(np.linalg.norm(c - k) < max(r, 3 * grid_m) for k in centres):
+        if (np.linalg.norm(centres[:n_c] - c, axis=1) < max(r, 3 * grid_m)).any():
             continue
         around = nb.ball(c, r + 1.5 * grid_m)
         members = around[is_boundary[around]]
         if len(members) < 6:
             continue
-        centres.append(c)
+        centres[n_c] = c
+        n_c += 1
         found.append((members, {"centre_m": c, "radius_m": float(r), "empty_m": float(r)}))
     return found
 

@@ -9,12 +9,19 @@
 
 The grid graph does the neighbourhood work once at the scale the paper's tests need (1.5 mm
 clustering, 3 mm boundary radius); the point tree answers the radius searches on the points.
+Three independent pieces run on one worker thread beside the main one (cKDTree builds and
+numpy's large loops release the GIL): the point tree while the grid graph is built, the
+offsets and normals while the part is clustered, and the smoothing (fits and projection)
+while the boundary and the markers are found.  The results do not depend on the timing.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -82,6 +89,57 @@ class _PartTree:
         return d, np.maximum(cur, 0)
 
 
+@functools.cache
+def _worker() -> ThreadPoolExecutor:
+    """The repair's one worker thread, beside the calling one (the machine has two cores).
+    Its tasks never wait on each other, so concurrent repairs only queue."""
+    return ThreadPoolExecutor(1, thread_name_prefix="helmetcam-repair")
+
+
+def _offsets_normals(G: np.ndarray, nb: Neighbours) -> tuple[np.ndarray, np.ndarray]:
+    """The neighbour offsets (G,k,3) float32 of the grid points G (G,3) m and their PCA
+    normals (G,3)."""
+    D = neighbour_offsets(G, nb)
+    return D, pca_normals(G, D, nb.valid)
+
+
+def _smooth(P: np.ndarray, cell: np.ndarray, G: np.ndarray, D: np.ndarray, valid: np.ndarray,
+            normals: np.ndarray, grid_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """II-C on the working grid: the MLS fits (sigma = grid_m) and the points P (N,3) projected
+    on the fit of their cell (N,).  Returns ``project``'s (points, normals, residuals)."""
+    return project(P, cell, fit_local_quadratics(G, D, valid, normals, sigma_m=grid_m))
+
+
+@dataclass(frozen=True, eq=False)
+class _WorkingGrid:
+    """The working grid: voxel size and k-NN radius (m), centroids (G,3) m in the graph's
+    order, grid index (N,) of each point, the k-NN graph over the centroids."""
+
+    grid_m: float
+    radius_m: float
+    points_m: np.ndarray
+    cell: np.ndarray
+    nb: Neighbours
+
+
+def _working_grid(P: np.ndarray, grid_m: float, opts: RepairOptions) -> _WorkingGrid:
+    """Voxel centroids of P (N,3) m at ``grid_m`` or coarser, and their neighbour graph.
+
+    A grid of single scanner points would keep their noise and random gaps: with fewer than
+    2.2 points per occupied voxel the voxel grows to hold about 3.
+    """
+    G, cell = voxel_grid(P, grid_m)
+    per_voxel = len(P) / len(G)
+    if per_voxel < 2.2:
+        grid_m *= float(np.sqrt(3.0 / per_voxel))
+        G, cell = voxel_grid(P, grid_m)
+    radius = max(opts.boundary_radius_m, 2.6 * grid_m)
+    nb, order = Neighbours.build(G, opts.neighbours, radius_m=radius)
+    inv_order = np.empty(len(order), np.int64)
+    inv_order[order] = np.arange(len(order))
+    return _WorkingGrid(grid_m, radius, G[order], inv_order[cell], nb)
+
+
 def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress | None = None) -> RepairResult:
     """Repair a raw scan (paper section II).
 
@@ -102,6 +160,7 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
         times[name] = time.perf_counter() - t0
 
     t_all = time.perf_counter()
+    pool = _worker()
     P_in = _check_input(cloud)
     counts: dict[str, int] = {"input": len(P_in)}
 
@@ -110,30 +169,25 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
         counts["after_voxel"] = len(P)
 
     with stage("neighbours"):
-        tree = cKDTree(P)                                   # the point tree (radius searches)
+        # working grid: voxels of at least 2 spacings.  The spacing needs the point tree, which
+        # is built on the worker thread (cKDTree builds without the GIL) while the grid at
+        # opts.grid_m is set up here; a scan sparser than that (2 spacings > grid_m) gets it redone
+        future = pool.submit(cKDTree, P)
+        wg = _working_grid(P, opts.grid_m, opts)
+        tree = future.result()
         spacing = _spacing(P, tree)
-        # working grid: at least 2 spacings and about 3 points per occupied voxel (a grid of
-        # single scanner points would keep their noise and random gaps)
-        grid_m = max(opts.grid_m, 2.0 * spacing)
-        G, cell = voxel_grid(P, grid_m)
-        per_voxel = len(P) / len(G)
-        if per_voxel < 2.2:
-            grid_m *= float(np.sqrt(3.0 / per_voxel))
-            G, cell = voxel_grid(P, grid_m)
-        radius = max(opts.boundary_radius_m, 2.6 * grid_m)
-        nb, order = Neighbours.build(G, opts.neighbours, radius_m=radius)
-        G = G[order]
-        inv_order = np.empty(len(order), np.int64)
-        inv_order[order] = np.arange(len(order))
-        cell = inv_order[cell]                              # grid index (graph numbering) per point
+        if 2.0 * spacing > opts.grid_m:
+            wg = _working_grid(P, 2.0 * spacing, opts)
+        grid_m, radius, G, cell, nb = wg.grid_m, wg.radius_m, wg.points_m, wg.cell, wg.nb
 
     with stage("segment"):
         thr = max(opts.cluster_m, 2.0 * grid_m, opts.cluster_spacing_factor * spacing)
+        # the neighbour offsets and PCA normals on the worker thread, the clustering here
+        offsets_normals = pool.submit(_offsets_normals, G, nb)
         drop, plane_info = (support_plane(G, grid_m) if opts.remove_support_plane else (None, {"found": False}))
         part_g, seg_info, lab = largest_cluster(nb, thr, members=None if drop is None else ~drop,
                                                 min_points=max(10, MIN_POINTS // 10))
-        D_all = neighbour_offsets(G, nb)
-        N_all = pca_normals(G, D_all, nb.valid)
+        D_all, N_all = offsets_normals.result()
         seg_info.update(fixture_points=0, fixture_plates=0)
         if drop is not None and opts.remove_fixture_plates:
             # fixture plates standing on the table and touching the part: drop, re-cluster
@@ -174,6 +228,10 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
         D = D_all[part_g]
         D[~nb.valid] = 0.0
         Ng = N_all[part_g]
+        # the smoothing surface needs only the grid, its graph and normals: it is fitted and
+        # the points projected on a worker thread while the boundary and the markers are found
+        # (its large numpy loops run without the GIL)
+        smoothing = pool.submit(_smooth, Pp, cell_p, G, D, nb.valid, Ng, grid_m)
         isb = max_angle_boundary(D, nb.dist, Ng, np.deg2rad(opts.boundary_angle_deg), radius)
         thr_b = max(opts.cluster_m, 2.5 * grid_m)
         sets = boundary_sets(G, isb, thr_b)
@@ -193,8 +251,7 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
         counts["removed_markers"] = int((~kept).sum())
 
     with stage("smooth"):
-        fits = fit_local_quadratics(G, D, nb.valid, Ng, sigma_m=grid_m)
-        S, Ns, res = project(Pp, cell_p, fits)
+        S, Ns, res = smoothing.result()
         sig = 1.4826 * float(np.median(np.abs(res[kept])))
         outlier = kept & (np.abs(res) > max(6 * sig, 0.15 * MM, 0.1 * grid_m))
         keep2 = kept & ~outlier
@@ -243,6 +300,7 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
 
     with stage("density"):
         kept_idx = np.flatnonzero(keep2)
+        S_kept = S[kept_idx]
 
         def nearest_kept(p):
             d, i = ptree.query(p, k=8)
@@ -269,7 +327,7 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
                 cur = np.flatnonzero(alive)
                 pos = np.full(n0, -1, np.int64)
                 pos[cur] = np.arange(len(cur))
-                ok = surrounded(fill_p[cur], fill_n[cur], S[kept_idx], ptree, keep2, k=16,
+                ok = surrounded(fill_p[cur], fill_n[cur], S_kept, ptree, keep2, k=16,
                                 max_gap_rad=gap_max[test], radius_m=r_sur, which=pos[test])
                 gone = test[~ok]
                 if len(gone) == 0 or len(cur) - len(gone) < 2:
@@ -285,7 +343,7 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
             fill_p, fill_n = fill_p[alive], fill_n[alive]
             counts["fill_dropped_outside"] = int(n0 - len(fill_p))
 
-    out_p = np.concatenate([S[kept_idx], fill_p])
+    out_p = np.concatenate([S_kept, fill_p])
     out_n = np.concatenate([Ns[kept_idx], fill_n])
     removed_all = np.concatenate(removed)
     kinds_all = np.concatenate(kinds)

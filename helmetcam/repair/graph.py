@@ -81,7 +81,7 @@ class Neighbours:
         if len(hits) == 0:
             return np.empty(0, np.int64)
         flat = np.fromiter((j for h in hits for j in h), np.int64)
-        cur = self.local[np.unique(flat)]
+        cur = self.local[unique(flat)]
         return cur[cur >= 0]
 
     def components(self, threshold_m: float, members: np.ndarray | None = None) -> tuple[int, np.ndarray]:
@@ -107,7 +107,8 @@ class Neighbours:
             ok &= idx >= 0
         m, k = idx.shape
         cols = np.where(ok, idx, np.arange(m)[:, None])  # a missing edge becomes a self loop
-        g = csr_matrix((np.ones(m * k, np.int8), cols.ravel(), np.arange(0, m * k + 1, k)), shape=(m, m))
+        # float64 weights: csgraph works in float64 and would convert (and re-sort) any other type
+        g = csr_matrix((np.ones(m * k), cols.ravel(), np.arange(0, m * k + 1, k)), shape=(m, m))
         count, lab = connected_components(g, directed=True, connection="weak")
         out = np.full(n, -1, np.int64)
         out[sub] = lab
@@ -116,13 +117,20 @@ class Neighbours:
 
 def voxel_grid(points_m: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
     """The working grid: (centroids (G,3) metres, cell (N,) int64 of each point)."""
-    key = np.floor((points_m - points_m.min(0)) / voxel_m).astype(np.int64)
+    key = ((points_m - points_m.min(0)) / voxel_m).astype(np.int64)       # >= 0: truncation is the floor
     dims = key.max(0) + 1
     flat = (key[:, 0] * dims[1] + key[:, 1]) * dims[2] + key[:, 2]
     _, inv, cnt = np.unique(flat, return_inverse=True, return_counts=True)
     g = len(cnt)
     cen = np.stack([np.bincount(inv, points_m[:, j], g) for j in range(3)], 1) / cnt[:, None]
     return cen, inv.reshape(-1)
+
+
+def unique(a: np.ndarray) -> np.ndarray:
+    """The sorted distinct values of the 1-D array a (``np.unique`` by a plain sort: numpy 2's
+    hash-based ``np.unique`` is several times slower on index arrays)."""
+    a = np.sort(a)
+    return a[np.r_[True, a[1:] != a[:-1]]] if len(a) else a
 
 
 def ball(tree, q: np.ndarray, r: float) -> np.ndarray:
@@ -132,4 +140,4 @@ def ball(tree, q: np.ndarray, r: float) -> np.ndarray:
     if len(q) == 0:
         return np.empty(0, np.int64)
     hits = tree.query_ball_point(q, r, return_sorted=False)
-    return np.unique(np.concatenate([np.asarray(h, np.int64) for h in hits]))
+    return unique(np.concatenate([np.asarray(h, np.int64) for h in hits]))

@@ -52,7 +52,7 @@ class HolePatch:
     dense_loose: np.ndarray = field(default_factory=lambda: np.empty(0, bool))
     removed_region: np.ndarray = field(default_factory=lambda: np.empty(0, bool))   # per ``points``
     loose_region: np.ndarray = field(default_factory=lambda: np.empty(0, bool))      # per ``points``
-    frame: tuple = ()
+    frame: tuple = ()                 # (c (3,), R (3,3) rows e1, e2, n): dense_local = (dense - c) @ R.T
 
     def summary(self) -> dict:
         return {"hole": self.hole, "centre_mm": (self.centre_m * 1e3).round(3).tolist(),
@@ -118,13 +118,13 @@ class EmptyRegion:
     centres_xy: np.ndarray       # (C,2)
     radii_m: np.ndarray          # (C,)
 
-    def contains(self, xy: np.ndarray) -> np.ndarray:
-        """(N,) bool: points xy (N,2) inside one of the circles."""
-        from scipy.spatial import cKDTree
+    def contains(self, xy: np.ndarray, chunk: int = 256) -> np.ndarray:
+        """(N,) bool: points xy (N,2) inside one of the circles (a handful: a direct test)."""
         out = np.zeros(len(xy), bool)
-        hits = cKDTree(xy).query_ball_point(self.centres_xy, self.radii_m)
-        if len(hits):
-            out[np.concatenate([np.asarray(h, np.int64) for h in hits])] = True
+        for i in range(0, len(self.radii_m), chunk):
+            c, r = self.centres_xy[i:i + chunk], self.radii_m[i:i + chunk]
+            d2 = (xy[:, None, 0] - c[:, 0]) ** 2 + (xy[:, None, 1] - c[:, 1]) ** 2
+            out |= (d2 <= r * r).any(1)
         return out
 
 
@@ -149,12 +149,25 @@ def empty_region(ring_xy: np.ndarray, around_xy: np.ndarray, search_m: float, st
     cand, e = cand[e >= min_radius_m], e[e >= min_radius_m]      # only these can qualify
     if len(cand) == 0:
         return None
-    _, ii = tree.query(cand, k=int(min(16, len(ring_xy))))
-    q = ring_xy[ii] - cand[:, None, :]
-    ang = np.sort(np.arctan2(q[..., 1], q[..., 0]), axis=1)
-    gap = np.maximum(np.diff(ang, axis=1).max(1), 2 * np.pi - (ang[:, -1] - ang[:, 0]))
-    e = np.where(gap < np.deg2rad(120), e, -1.0)
-    big = e >= max(frac * e.max(), min_radius_m)
+    k = int(min(16, len(ring_xy)))
+
+    def surround(idx):
+        _, ii = tree.query(cand[idx], k=k)
+        q = ring_xy[ii] - cand[idx, None, :]
+        ang = np.sort(np.arctan2(q[..., 1], q[..., 0]), axis=1)
+        return np.maximum(np.diff(ang, axis=1).max(1), 2 * np.pi - (ang[:, -1] - ang[:, 0])) < np.deg2rad(120)
+
+    # the surround test only where it decides: from the largest radii down.  The candidates
+    # within frac of the largest radius first; when one of them is surrounded, the largest
+    # surrounded radius is among them and only the rest above frac of it can still qualify
+    ok = np.zeros(len(cand), bool)
+    first = e >= frac * e.max()
+    ok[first] = surround(first)
+    rest = ~first & (e >= frac * e[ok].max()) if ok.any() else ~first
+    ok[rest] = surround(rest)
+    if not ok.any():
+        return None
+    big = ok & (e >= max(frac * e[ok].max(), min_radius_m))
     return EmptyRegion(cand[big], e[big]) if big.any() else None
 
 
@@ -344,12 +357,9 @@ def density_sync(patch: HolePatch, nearest_kept_m, kept_spacing_m: float,
     if max_voxel_m is not None:
         v = min(v, max_voxel_m)
     patch.voxel_m = v
-    c, R = patch.frame
-    loc = patch.dense_local.copy()
-    loc[:, 2] = 0.0                      # one voxel layer across the thin patch
-    key = np.floor(loc / v)
-    _, inv = np.unique(key[:, :2], axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
+    key = np.floor(patch.dense_local[:, :2] / v).astype(np.int64)     # one voxel layer across the thin patch
+    key -= key.min(0)
+    _, inv = np.unique(key[:, 0] * (key[:, 1].max() + 1) + key[:, 1], return_inverse=True)
     m = int(inv.max()) + 1
     cnt = np.bincount(inv, minlength=m)[:, None]
     p = np.stack([np.bincount(inv, patch.dense[:, j], m) for j in range(3)], 1) / cnt
@@ -398,14 +408,16 @@ def surrounded(fill_p: np.ndarray, fill_n: np.ndarray, kept_smoothed: np.ndarray
     q_all = np.concatenate([qk, qf], 1)
     if radius_m is None:
         o = np.argsort(d_all, axis=1)[:, :k]
+        d_all = np.take_along_axis(d_all, o, 1)
+        q_all = np.take_along_axis(q_all, o[..., None], 1)
     else:   # every neighbour within the radius (a dense fill must not hide the kept points)
-        o = np.argsort(d_all, axis=1)
         d_all = np.where(d_all <= radius_m, d_all, np.inf)
-    q = np.take_along_axis(q_all, o[..., None], 1) - fill_p[:, None, :]
-    ok = np.isfinite(np.take_along_axis(d_all, o, 1))
+    q = q_all - fill_p[:, None, :]
+    ok = np.isfinite(d_all)
     e1, e2 = tangent_basis(fill_n)
     ang = np.arctan2(np.einsum("mkj,mj->mk", q, e2), np.einsum("mkj,mj->mk", q, e1))
-    first = ang[:, :1]
+    # the missing neighbours repeat the nearest one's angle: they add no gap
+    first = np.take_along_axis(ang, np.argmin(d_all, 1)[:, None], 1)
     ang = np.sort(np.where(ok, ang, first), axis=1)
     gap = np.maximum(np.diff(ang, axis=1).max(1), 2 * np.pi - (ang[:, -1] - ang[:, 0]))
     return gap < max_gap_rad

@@ -195,9 +195,11 @@ def attach_continuations(G: np.ndarray, normals: np.ndarray, lab: np.ndarray, pa
     d, j = cKDTree(G[pidx]).query(G[others], k=1, distance_upper_bound=reach * threshold_m)
     close = np.isfinite(d)
     attached = 0
-    for c in np.unique(lab[others[close]]):
-        sel = np.flatnonzero(close & (lab[others] == c))
-        if (lab == c).sum() < 3:
+    sizes = np.bincount(lab[lab >= 0])
+    lab_o = lab[others]
+    for c in np.unique(lab_o[close]):
+        sel = np.flatnonzero(close & (lab_o == c))
+        if sizes[c] < 3:
             continue
         b = sel[np.argmin(d[sel])]
         i, k = others[b], pidx[j[b]]
@@ -230,23 +232,35 @@ def attach_sparse(G: np.ndarray, normals: np.ndarray, part: np.ndarray, candidat
     nrm = normals.copy()
     cand = np.flatnonzero(candidates & ~part)
     total = 0
+    if len(cand) == 0 or not part.any():
+        return part, total, nrm
+    # the nearest part point of each candidate; the part only grows, so after the first
+    # query only the points attached in the last round can come nearer
+    reach_m = reach * threshold_m
+    pidx = np.flatnonzero(part)
+    d, j = cKDTree(G[pidx]).query(G[cand], k=1, distance_upper_bound=reach_m)
+    near = pidx[np.minimum(j, len(pidx) - 1)]
     for _ in range(rounds):
-        if len(cand) == 0 or not part.any():
-            break
-        pidx = np.flatnonzero(part)
-        d, j = cKDTree(G[pidx]).query(G[cand], k=1, distance_upper_bound=reach * threshold_m)
         close = np.isfinite(d)
         if not close.any():
             break
-        c, k = cand[close], pidx[j[close]]
+        c, k = cand[close], near[close]
         step = G[c] - G[k]
         off = np.abs(np.einsum("ij,ij->i", step, nrm[k]))
         t2 = np.maximum(np.einsum("ij,ij->i", step, step) - off ** 2, 0.0)
         ok = off < tol_m + t2 / (2.0 * radius_m)
         if not ok.any():
             break
-        part[c[ok]] = True
-        nrm[c[ok]] = nrm[k[ok]]
-        total += int(ok.sum())
-        cand = cand[~np.isin(cand, c[ok])]
+        new = c[ok]
+        part[new] = True
+        nrm[new] = nrm[k[ok]]
+        total += len(new)
+        left = np.ones(len(cand), bool)
+        left[np.flatnonzero(close)[ok]] = False
+        cand, d, near = cand[left], d[left], near[left]
+        if len(cand) == 0:
+            break
+        d_new, j_new = cKDTree(G[new]).query(G[cand], k=1, distance_upper_bound=reach_m)
+        nearer = d_new < d
+        d[nearer], near[nearer] = d_new[nearer], new[j_new[nearer]]
     return part, total, nrm

@@ -35,31 +35,46 @@ class LocalFits:
     scale_m: float
 
 
+# the basis [1, x, y, x^2, xy, y^2] as exponents (a, b) of x^a y^b
+BASIS = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
+
+
 def fit_local_quadratics(C: np.ndarray, D: np.ndarray, valid: np.ndarray, normals: np.ndarray,
                          sigma_m: float) -> LocalFits:
-    """Gaussian-weighted quadratic MLS fits at grid points C (G,3) from neighbour offsets D (G,k,3)."""
+    """Gaussian-weighted quadratic MLS fits at grid points C (G,3) from neighbour offsets D (G,k,3).
+
+    The normal equations A coef = rhs of the weighted least squares in the basis
+    [1, x, y, x^2, xy, y^2] are built from weighted moment sums (no batched small matrix
+    products): A_ij = sum_k w x^(a_i+a_j) y^(b_i+b_j) needs the 15 moments m_ab (a + b <= 4),
+    rhs_i = sum_k w z x^a_i y^b_i the 6 moments r_ab (a + b <= 2).
+    """
     e1, e2 = tangent_basis(normals)
-    F = np.stack([e1, e2, normals], 2).astype(np.float32)           # (G,3,3) columns e1, e2, n
-    L = np.matmul(D, F)                                              # (G,k,3) local coordinates
     s = 2.0 * sigma_m
-    L /= np.float32(s)
+    L = np.matmul(D, (np.stack([e1, e2, normals], 2) / s).astype(np.float32))    # (G,k,3) local coordinates / s
     x, y, z = (np.ascontiguousarray(L[..., i]) for i in range(3))
     w = np.where(valid, np.exp(np.float32(-0.5 * s * s / sigma_m ** 2) * (x * x + y * y)), np.float32(0))
-    # normal equations of the weighted least squares in the basis [1, x, y, x^2, xy, y^2]:
-    # A = B^T W B, rhs = B^T W z, batched over the grid points
-    B = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], 2)           # (G,k,6)
-    BwT = (B * w[..., None]).transpose(0, 2, 1)                              # (G,6,k)
-    A = np.matmul(BwT, B).astype(np.float64)
+    m, r = {}, {}
+    wx = w                                                       # w x^a
+    for a in range(5):
+        t = wx                                                   # w x^a y^b
+        for b in range(5 - a):
+            m[a, b] = np.einsum("gk->g", t)
+            if a + b <= 2:
+                r[a, b] = np.einsum("gk->g", t * z)
+            if a + b < 4:
+                t = t * y
+        if a < 4:
+            wx = wx * x
+    moments = list(m)
+    pick = [[moments.index((ai + aj, bi + bj)) for aj, bj in BASIS] for ai, bi in BASIS]
+    A = np.array([m[ab] for ab in moments], np.float64)[np.ravel(pick)].reshape(6, 6, -1).transpose(2, 0, 1)
     A += 1e-6 * np.eye(6)
-    rhs = np.matmul(BwT, z[..., None])[..., 0].astype(np.float64) * s
-    coef = np.zeros((len(C), 6))
-    enough = valid.sum(1) >= 7
-    if enough.any():
-        coef[enough] = np.linalg.solve(A[enough], rhs[enough][..., None])[..., 0]
+    rhs = s * np.stack([r[ab] for ab in BASIS], 1).astype(np.float64)
+    coef = np.linalg.solve(A, rhs[..., None])[..., 0]
     # too few neighbours for a quadratic: the weighted mean height (a plane)
-    few = ~enough
-    if few.any():
-        coef[few, 0] = s * (w[few] * z[few]).sum(1) / np.maximum(w[few].sum(1), 1e-12)
+    few = valid.sum(1) < 7
+    coef[few] = 0.0
+    coef[few, 0] = rhs[few, 0] / np.maximum(m[0, 0][few], 1e-12)
     return LocalFits(C, e1, e2, normals, coef, s)
 
 
