@@ -35,7 +35,7 @@ def uncovered(mq: MeshQuery, passes: list[Pass], d_w: float, margin_m: float,
         return S
     ps = PolylineSet(polys)
     lim = 0.5 * d_w + margin_m
-    d, _ = ps.tree.query(S, distance_upper_bound=lim)           # its tree holds the contact points
+    d, _ = ps.tree.query(S, distance_upper_bound=lim, workers=-1)   # its tree holds the contact points
     cand = S[~np.isfinite(d)]                                   # no contact point within lim
     if not len(cand):
         return cand
