@@ -88,6 +88,9 @@ def test_result_contract(repaired):
     assert s["units"] == "mm"
     for k in ("segment", "boundary", "markers", "smooth", "holes", "density"):
         assert k in s["times_s"]
+    # the work of the worker thread is timed apart (it overlaps the stages above)
+    assert set(s["worker_times_s"]) == {"point_tree", "offsets_normals", "smoothing"}
+    assert all(0 < t < s["times_s"]["total"] for t in s["worker_times_s"].values())
     assert s["holes"]["found"] >= s["holes"]["filled"] > 0
 
 

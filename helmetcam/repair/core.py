@@ -161,6 +161,17 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
 
     t_all = time.perf_counter()
     pool = _worker()
+    worker_times: dict[str, float] = {}
+
+    def on_worker(name, fn, *args):
+        """Run fn(*args) on the worker thread; its own wall time goes to ``worker_times``."""
+        def job():
+            t0 = time.perf_counter()
+            try:
+                return fn(*args)
+            finally:
+                worker_times[name] = time.perf_counter() - t0
+        return pool.submit(job)
     P_in = _check_input(cloud)
     counts: dict[str, int] = {"input": len(P_in)}
 
@@ -172,7 +183,7 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
         # working grid: voxels of at least 2 spacings.  The spacing needs the point tree, which
         # is built on the worker thread (cKDTree builds without the GIL) while the grid at
         # opts.grid_m is set up here; a scan sparser than that (2 spacings > grid_m) gets it redone
-        future = pool.submit(cKDTree, P)
+        future = on_worker("point_tree", cKDTree, P)
         wg = _working_grid(P, opts.grid_m, opts)
         tree = future.result()
         spacing = _spacing(P, tree)
@@ -183,7 +194,7 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
     with stage("segment"):
         thr = max(opts.cluster_m, 2.0 * grid_m, opts.cluster_spacing_factor * spacing)
         # the neighbour offsets and PCA normals on the worker thread, the clustering here
-        offsets_normals = pool.submit(_offsets_normals, G, nb)
+        offsets_normals = on_worker("offsets_normals", _offsets_normals, G, nb)
         drop, plane_info = (support_plane(G, grid_m) if opts.remove_support_plane else (None, {"found": False}))
         part_g, seg_info, lab = largest_cluster(nb, thr, members=None if drop is None else ~drop,
                                                 min_points=max(10, MIN_POINTS // 10))
@@ -231,7 +242,7 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
         # the smoothing surface needs only the grid, its graph and normals: it is fitted and
         # the points projected on a worker thread while the boundary and the markers are found
         # (its large numpy loops run without the GIL)
-        smoothing = pool.submit(_smooth, Pp, cell_p, G, D, nb.valid, Ng, grid_m)
+        smoothing = on_worker("smoothing", _smooth, Pp, cell_p, G, D, nb.valid, Ng, grid_m)
         isb = max_angle_boundary(D, nb.dist, Ng, np.deg2rad(opts.boundary_angle_deg), radius)
         thr_b = max(opts.cluster_m, 2.5 * grid_m)
         sets = boundary_sets(G, isb, thr_b)
@@ -370,7 +381,10 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
                   "removal_radius_mm": [round(float(r) / MM, 3) for r in used],
                   "list": [p.summary() for p in patches]},
         "noise_sigma_mm": sig / MM,
+        # stage wall times on the calling thread; the work done meanwhile on the worker thread
+        # (its wall time, overlapping those stages) is listed apart
         "times_s": dict(times, total=time.perf_counter() - t_all),
+        "worker_times_s": dict(worker_times),
     }
     return RepairResult(cloud=Cloud(out_p, out_n, cloud.frame), filled=Cloud(fill_p, fill_n, cloud.frame),
                         removed=Cloud(removed_all, None, cloud.frame), removed_kind=kinds_all, summary=summary)
