@@ -216,6 +216,14 @@ def test_empty_region_contains_is_the_union_of_its_circles():
              <= reg.radii_m).any(1)
     assert brute.any() and not brute.all()
     assert np.array_equal(reg.contains(xy), brute)
+    assert np.array_equal(reg.contains(xy, direct_max=0), brute)        # the KD-tree path
+
+
+def test_graph_unique_is_numpys_unique():
+    from helmetcam.repair.graph import unique
+    rng = np.random.default_rng(3)
+    for a in (rng.integers(0, 50, 1000), rng.integers(-5, 5, 7), np.zeros(0, np.int64), np.array([4])):
+        assert np.array_equal(unique(a), np.unique(a))
 
 
 def test_hole_patch_reproduces_a_sphere():

@@ -102,6 +102,7 @@ def measure_case(shape: str, seed: int, progress, warm: bool = True) -> dict:
         t, c = time.perf_counter() - t0, time.process_time() - c0
         if t < t_ours:
             t_ours, cpu_ours, stage_times = t, c, res.summary["times_s"]
+            worker_times = res.summary.get("worker_times_s", {})
     # same-run baseline of the machine's speed: one KD-tree and one 16-NN query of all points
     t0 = time.perf_counter()
     cKDTree(scan.points_m).query(scan.points_m, k=16, workers=-1)
@@ -174,6 +175,7 @@ def measure_case(shape: str, seed: int, progress, warm: bool = True) -> dict:
         "cpu_s": cpu_ours, "timed_runs": TIMED_RUNS,
         "reference_knn16_s": t_ref,
         "stage_times_s": stage_times,
+        "worker_times_s": worker_times,          # overlapping the stages above (one worker thread)
         "filled_points": int(n_fill),
         "fill_mean_mm": float(d_fill.mean()) if n_fill else float("nan"),
         "fill_p99_mm": float(np.percentile(d_fill, 99)) if n_fill else float("nan"),

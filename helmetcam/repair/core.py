@@ -10,7 +10,7 @@
 The grid graph does the neighbourhood work once at the scale the paper's tests need (1.5 mm
 clustering, 3 mm boundary radius); the point tree answers the radius searches on the points.
 Three independent pieces run on one worker thread beside the main one (cKDTree builds and
-numpy's large loops release the GIL): the point tree while the grid graph is built, the
+numpy's large loops mostly run without the GIL): the point tree while the grid voxels are made, the
 offsets and normals while the part is clustered, and the smoothing (fits and projection)
 while the boundary and the markers are found.  The results do not depend on the timing.
 """
@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -92,8 +92,12 @@ class _PartTree:
 @functools.cache
 def _worker() -> ThreadPoolExecutor:
     """The repair's one worker thread, beside the calling one (the machine has two cores).
-    Its tasks never wait on each other, so concurrent repairs only queue."""
+    Its tasks never wait on each other, so concurrent repairs only queue.  A forked child gets
+    a new one (the parent's thread does not exist there)."""
     return ThreadPoolExecutor(1, thread_name_prefix="helmetcam-repair")
+
+
+os.register_at_fork(after_in_child=_worker.cache_clear)
 
 
 def _offsets_normals(G: np.ndarray, nb: Neighbours) -> tuple[np.ndarray, np.ndarray]:
@@ -110,34 +114,16 @@ def _smooth(P: np.ndarray, cell: np.ndarray, G: np.ndarray, D: np.ndarray, valid
     return project(P, cell, fit_local_quadratics(G, D, valid, normals, sigma_m=grid_m))
 
 
-@dataclass(frozen=True, eq=False)
-class _WorkingGrid:
-    """The working grid: voxel size and k-NN radius (m), centroids (G,3) m in the graph's
-    order, grid index (N,) of each point, the k-NN graph over the centroids."""
-
-    grid_m: float
-    radius_m: float
-    points_m: np.ndarray
-    cell: np.ndarray
-    nb: Neighbours
-
-
-def _working_grid(P: np.ndarray, grid_m: float, opts: RepairOptions) -> _WorkingGrid:
-    """Voxel centroids of P (N,3) m at ``grid_m`` or coarser, and their neighbour graph.
-
-    A grid of single scanner points would keep their noise and random gaps: with fewer than
-    2.2 points per occupied voxel the voxel grows to hold about 3.
-    """
+def _grid_voxels(P: np.ndarray, grid_m: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """Voxel centroids of P (N,3) m at ``grid_m`` or coarser: (voxel m, centroids (G,3) m,
+    grid index (N,) of each point).  A grid of single scanner points would keep their noise and
+    random gaps: with fewer than 2.2 points per occupied voxel the voxel grows to hold about 3."""
     G, cell = voxel_grid(P, grid_m)
     per_voxel = len(P) / len(G)
     if per_voxel < 2.2:
         grid_m *= float(np.sqrt(3.0 / per_voxel))
         G, cell = voxel_grid(P, grid_m)
-    radius = max(opts.boundary_radius_m, 2.6 * grid_m)
-    nb, order = Neighbours.build(G, opts.neighbours, radius_m=radius)
-    inv_order = np.empty(len(order), np.int64)
-    inv_order[order] = np.arange(len(order))
-    return _WorkingGrid(grid_m, radius, G[order], inv_order[cell], nb)
+    return grid_m, G, cell
 
 
 def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress | None = None) -> RepairResult:
@@ -181,15 +167,20 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
 
     with stage("neighbours"):
         # working grid: voxels of at least 2 spacings.  The spacing needs the point tree, which
-        # is built on the worker thread (cKDTree builds without the GIL) while the grid at
-        # opts.grid_m is set up here; a scan sparser than that (2 spacings > grid_m) gets it redone
+        # is built on the worker thread (cKDTree builds without the GIL) while the voxels at
+        # opts.grid_m are made here; a scan sparser than that (2 spacings > grid_m) gets them
+        # redone.  Then the one k-NN graph over the voxel centroids, in the tree's leaf order.
         future = on_worker("point_tree", cKDTree, P)
-        wg = _working_grid(P, opts.grid_m, opts)
+        grid_m, G, cell = _grid_voxels(P, opts.grid_m)
         tree = future.result()
         spacing = _spacing(P, tree)
         if 2.0 * spacing > opts.grid_m:
-            wg = _working_grid(P, 2.0 * spacing, opts)
-        grid_m, radius, G, cell, nb = wg.grid_m, wg.radius_m, wg.points_m, wg.cell, wg.nb
+            grid_m, G, cell = _grid_voxels(P, 2.0 * spacing)
+        radius = max(opts.boundary_radius_m, 2.6 * grid_m)
+        nb, order = Neighbours.build(G, opts.neighbours, radius_m=radius)
+        inv_order = np.empty(len(order), np.int64)
+        inv_order[order] = np.arange(len(order))
+        G, cell = G[order], inv_order[cell]                 # graph numbering
 
     with stage("segment"):
         thr = max(opts.cluster_m, 2.0 * grid_m, opts.cluster_spacing_factor * spacing)

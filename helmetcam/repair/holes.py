@@ -52,7 +52,6 @@ class HolePatch:
     dense_loose: np.ndarray = field(default_factory=lambda: np.empty(0, bool))
     removed_region: np.ndarray = field(default_factory=lambda: np.empty(0, bool))   # per ``points``
     loose_region: np.ndarray = field(default_factory=lambda: np.empty(0, bool))      # per ``points``
-    frame: tuple = ()                 # (c (3,), R (3,3) rows e1, e2, n): dense_local = (dense - c) @ R.T
 
     def summary(self) -> dict:
         return {"hole": self.hole, "centre_mm": (self.centre_m * 1e3).round(3).tolist(),
@@ -118,9 +117,16 @@ class EmptyRegion:
     centres_xy: np.ndarray       # (C,2)
     radii_m: np.ndarray          # (C,)
 
-    def contains(self, xy: np.ndarray, chunk: int = 256) -> np.ndarray:
-        """(N,) bool: points xy (N,2) inside one of the circles (a handful: a direct test)."""
+    def contains(self, xy: np.ndarray, chunk: int = 256, direct_max: int = 5_000_000) -> np.ndarray:
+        """(N,) bool: points xy (N,2) inside one of the circles.  A direct test in blocks of
+        ``chunk`` circles while N x circles stays under ``direct_max``, else a KD-tree search."""
         out = np.zeros(len(xy), bool)
+        if len(xy) * len(self.radii_m) > direct_max:
+            from scipy.spatial import cKDTree
+            hits = cKDTree(xy).query_ball_point(self.centres_xy, self.radii_m)
+            if len(hits):
+                out[np.concatenate([np.asarray(h, np.int64) for h in hits])] = True
+            return out
         for i in range(0, len(self.radii_m), chunk):
             c, r = self.centres_xy[i:i + chunk], self.radii_m[i:i + chunk]
             d2 = (xy[:, None, 0] - c[:, 0]) ** 2 + (xy[:, None, 1] - c[:, 1]) ** 2
@@ -331,7 +337,6 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     patch.dense_outer = outer
     patch.dense_removed = over
     patch.dense_loose = loose & ~inner & ~over
-    patch.frame = (c, R)
     nl = np.column_stack([-zx, -zy, np.ones_like(zx)])
     nl /= np.linalg.norm(nl, axis=1, keepdims=True)
     patch.dense_normals = nl @ R
