@@ -138,3 +138,26 @@ def test_joint_jumps_inside_a_pass_are_flagged_not_across_passes(small_path):
     q2[across + 1:, 4] += 2 * MAX_ROW_STEP_RAD            # a big move between passes is allowed
     f = jump_failures(q2, small_path)
     assert [x["row"] for x in f] == [inside] and "jump" in f[0]["reason"]
+
+
+def test_replans_reuse_the_candidates_and_plan_the_same(small_path, monkeypatch):
+    # re-plans of one path and placement share the IK candidates through the cache; the plan
+    # (with or without forbidden postures) is the same as computed afresh
+    from helmetcam.robot import feasibility as F
+    from helmetcam.robot.solver import plan_joints
+    cell = _placed("kuka_kr16_2", small_path)
+    T_bs = cell.T_base_scan
+    fresh, _ = plan_joints(cell.robot, cell, small_path, T_bs)
+    grid, _ = cell.tool_angles_rad()
+    g = float(grid[np.argmin(np.abs(F._wrap(grid - fresh.gamma[3])))])
+    forbid = {j: {(int(fresh.branch[j]), g)} for j in range(8)}      # the chosen postures at the start
+    fresh_f, _ = plan_joints(cell.robot, cell, small_path, T_bs, forbid=forbid)
+    assert not np.array_equal(fresh_f.q, fresh.q)                        # the forbid matters
+    calls = []
+    real = F.candidates
+    monkeypatch.setattr(F, "candidates", lambda *a, **k: calls.append(1) or real(*a, **k))
+    cache: dict = {}
+    again, _ = plan_joints(cell.robot, cell, small_path, T_bs, cache=cache)
+    again_f, _ = plan_joints(cell.robot, cell, small_path, T_bs, forbid=forbid, cache=cache)
+    assert len(calls) == 1
+    assert np.array_equal(again.q, fresh.q) and np.array_equal(again_f.q, fresh_f.q)

@@ -181,8 +181,12 @@ def candidates(robot, toolpath, cell, T_base_scan, gammas=None, circular=None, R
     c = evaluate(robot, cell, q, ok, T, gammas, bool(circular))
     c.node_cost += direction_cost(T, cell.T_flange_tcp)[:, :, None]
     if part is not None:
+        # the grinder body's clearance, only where some branch is otherwise feasible
         lim = cell.collision_margin_m + 0.002
-        clear = tool_clearance(np.linalg.inv(T_base_scan) @ T, cell.tool, part, lim) < lim
+        ok_nk = (c.reason == 0).any(axis=-1)
+        clear = np.zeros(ok_nk.shape, bool)
+        if ok_nk.any():
+            clear[ok_nk] = tool_clearance(np.linalg.inv(T_base_scan) @ T[ok_nk], cell.tool, part, lim) < lim
         hit = clear[:, :, None] & (c.reason == 0)
         c.reason[hit] = 6
         c.node_cost[hit] = np.inf

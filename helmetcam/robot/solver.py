@@ -118,7 +118,7 @@ def _subpath(toolpath, rows):
 
 
 def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: float = 3.0,
-                R_ref=None, decimate: int | None = None) -> tuple[JointPlan | None, list[dict]]:
+                R_ref=None, decimate: int | None = None, cache: dict | None = None) -> tuple[JointPlan | None, list[dict]]:
     """IK + branch/angle choice over the whole path.  Returns (plan, failures); plan None when infeasible.
 
     The dynamic programme runs on every ``decimate``-th row (auto: ~3000 rows); the chosen tool
@@ -126,7 +126,9 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
     re-solved on the chosen branch at every row (light smoothing only on passes with ``forbid`` rows); if
     a row then fails, the programme is re-run on all rows.  ``forbid``: postures to avoid after
     collisions, {row: {(branch, gamma or None)}} (gamma None: the whole branch at that row; else
-    the candidate tool angle gamma, rad).
+    the candidate tool angle gamma, rad).  ``cache``: a dict kept by the caller across re-plans
+    of the same path and placement; the IK candidates of the rows the programme sees (which do not
+    depend on ``forbid``) are computed once per ``decimate`` and kept there.
     """
     if R_ref is None:
         R_ref = F.reference_rotations(toolpath)
@@ -134,17 +136,23 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
     pi_all = np.asarray(toolpath.pass_index)
     if decimate is None:
         decimate = max(1, n // 3000)
-    rows = _decimate(toolpath, decimate)
-    sub = _subpath(toolpath, rows)
-    from dataclasses import replace
-    dp_cell = cell if decimate == 1 else replace(   # a little stricter on the rows the DP sees
-        cell, joint_margin_rad=cell.joint_margin_rad + 2 * DEG,
-        wrist_singularity_rad=cell.wrist_singularity_rad + 2 * DEG,
-        elbow_singularity_rad=cell.elbow_singularity_rad + 2 * DEG)
-    contact = np.asarray(toolpath.kind) == CONTACT
-    src = contact if contact.any() else np.ones(n, bool)
-    part = F.PartProximity(toolpath.positions_m[src], toolpath.normals[src])
-    cand = F.candidates(robot, sub, dp_cell, T_base_scan, R_ref=R_ref[rows], part=part)
+    hit = None if cache is None else cache.get(("candidates", decimate))
+    if hit is None:
+        rows = _decimate(toolpath, decimate)
+        sub = _subpath(toolpath, rows)
+        from dataclasses import replace
+        dp_cell = cell if decimate == 1 else replace(   # a little stricter on the rows the DP sees
+            cell, joint_margin_rad=cell.joint_margin_rad + 2 * DEG,
+            wrist_singularity_rad=cell.wrist_singularity_rad + 2 * DEG,
+            elbow_singularity_rad=cell.elbow_singularity_rad + 2 * DEG)
+        contact = np.asarray(toolpath.kind) == CONTACT
+        src = contact if contact.any() else np.ones(n, bool)
+        part = F.PartProximity(toolpath.positions_m[src], toolpath.normals[src])
+        cand = F.candidates(robot, sub, dp_cell, T_base_scan, R_ref=R_ref[rows], part=part)
+        if cache is not None:
+            cache[("candidates", decimate)] = (rows, sub, cand)
+    else:
+        rows, sub, cand = hit
     pi = pi_all[rows]
     if not np.isfinite(cand.node_cost).any(axis=(1, 2)).all():
         fails = _failures_from_candidates(robot, cand, sub)
@@ -194,7 +202,7 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
             break
     if (reason > 0).any():
         if decimate > 1:
-            return plan_joints(robot, cell, toolpath, T_base_scan, forbid, sigma_rows, R_ref, decimate=1)
+            return plan_joints(robot, cell, toolpath, T_base_scan, forbid, sigma_rows, R_ref, decimate=1, cache=cache)
         bad = np.flatnonzero(reason > 0)
         ip = toolpath.index_in_pass()
         return None, [{"pass": int(pi_all[i]), "index": int(ip[i]), "row": int(i),
@@ -204,7 +212,7 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
     return JointPlan(q=q, branch=branch, gamma=g_s, T_flange=Tf, cost=choice.cost), []
 
 
-def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, scene):
+def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, scene, cache: dict | None = None):
     """Check the motion of ``plan`` (rows and transition points) for collisions and joint jumps
     inside passes (``jump_failures``) and re-plan around them.
 
@@ -212,7 +220,7 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
     and the colliding ones are forbidden; after that the postures used where the motion still
     collides (between rows, e.g. a reconfiguration at a pass start) are forbidden, and before the
     last try the whole branch around those rows.  Returns (plan, failures); failures name the
-    colliding rows when ``COLLISION_TRIES`` plans all collide.
+    colliding rows when ``COLLISION_TRIES`` plans all collide.  ``cache``: see ``plan_joints``.
     """
     from . import collision as CO
     kind, pi = np.asarray(toolpath.kind), np.asarray(toolpath.pass_index)
@@ -254,7 +262,7 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
             around(i, 2, lambda j: (int(plan.branch[j]), g))
             if attempt == COLLISION_TRIES - 2:
                 around(i, 6, lambda j: (int(plan.branch[j]), None))
-        plan2, _ = plan_joints(robot, cell, toolpath, T_base_scan, forbid=forbid, R_ref=R_ref)
+        plan2, _ = plan_joints(robot, cell, toolpath, T_base_scan, forbid=forbid, R_ref=R_ref, cache=cache)
         if plan2 is None:
             break
         plan = plan2
@@ -374,7 +382,8 @@ def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info) -> RobotRes
     table_z = cell.table_top_z_m if cell.table_top_z_m is not None else \
         float(P_base[contact].min(axis=0)[2] if contact.any() else P_base[:, 2].min()) - cell.table_clearance_m
     with progress.stage("robot.ik"):
-        plan, failures = plan_joints(robot, cell, toolpath, T_base_scan, R_ref=R_ref)
+        replans: dict = {}                  # IK candidates kept across the re-plans below
+        plan, failures = plan_joints(robot, cell, toolpath, T_base_scan, R_ref=R_ref, cache=replans)
     if plan is not None:
         failures = limit_failures(robot, cell, plan.q, toolpath)
     scene = None
@@ -382,7 +391,7 @@ def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info) -> RobotRes
         with progress.stage("robot.collision"):
             src = contact if contact.any() else np.ones(len(contact), bool)
             scene = CO.build_scene(robot, cell, P_base[src], N_base[src], table_z)
-            plan, failures = collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan, scene)
+            plan, failures = collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan, scene, cache=replans)
     if plan is None or failures:
         first = failures[:3]
         desc = "; ".join(f"pass {f['pass']} point {f['index']}: {f['reason']}" for f in first)
