@@ -82,6 +82,14 @@ def tangent_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return e1, np.stack([y * c - z * b, z * a - x * c, x * b - y * a], 1)
 
 
+def largest_angular_gap(ang: np.ndarray) -> np.ndarray:
+    """(...) the largest gap (rad) between neighbouring angles of each row of ``ang`` (..., n),
+    sorted ascending along the last axis, the gap across +-pi included (2 pi for one angle)."""
+    a = np.ascontiguousarray(np.moveaxis(ang, -1, 0))           # (a row-wise max of short rows is slow)
+    wrap = 2 * np.pi - (a[-1] - a[0])
+    return np.maximum((a[1:] - a[:-1]).max(0), wrap) if len(a) > 1 else np.full(a.shape[1:], 2 * np.pi)
+
+
 def max_angle_boundary(D: np.ndarray, dist: np.ndarray, normals: np.ndarray, angle_rad: float,
                        radius_m: float) -> np.ndarray:
     """The maximum-angle criterion: (N,) bool, True where the largest angular gap between the
@@ -100,10 +108,7 @@ def max_angle_boundary(D: np.ndarray, dist: np.ndarray, normals: np.ndarray, ang
     first = np.take_along_axis(ang, np.argmax(ok, axis=1)[:, None], 1)
     ang = np.where(ok, ang, first)
     ang.sort(axis=1)
-    gaps = np.diff(ang, axis=1)
-    wrap = 2 * np.pi - (ang[:, -1] - ang[:, 0])
-    gmax = np.maximum(np.ascontiguousarray(gaps.T).max(0), wrap)      # (a row-wise max of short rows is slow)
-    return (gmax > angle_rad) | (ok.sum(1) < 3)
+    return (largest_angular_gap(ang) > angle_rad) | (ok.sum(1) < 3)
 
 
 def boundary_sets(points_m: np.ndarray, is_boundary: np.ndarray, threshold_m: float,
@@ -154,8 +159,7 @@ def is_hole(points_m: np.ndarray, members: np.ndarray, nb, spacing_m: float,
     sub = xy[:: max(1, len(xy) // 48)]
     d = sub[None, :, :] - cand[:, None, :]                    # (C,B',2)
     ang = np.sort(np.arctan2(d[..., 1], d[..., 0]), axis=1)
-    gaps = np.maximum(np.diff(ang, axis=1).max(1), 2 * np.pi - (ang[:, -1] - ang[:, 0]))
-    surrounded = gaps < np.deg2rad(120)
+    surrounded = largest_angular_gap(ang) < np.deg2rad(120)
     info = {"centre_m": c0, "radius_m": 0.0, "empty_m": 0.0}
     if not surrounded.any():
         return False, info
@@ -169,8 +173,7 @@ def is_hole(points_m: np.ndarray, members: np.ndarray, nb, spacing_m: float,
     a = np.arctan2(dd[..., 1], dd[..., 0])
     first = a[np.arange(len(a)), np.argmax(near, 1)]
     a = np.sort(np.where(near, a, first[:, None]), axis=1)
-    gap2 = np.maximum(np.diff(a, axis=1).max(1), 2 * np.pi - (a[:, -1] - a[:, 0]))
-    tight = (gap2 < np.deg2rad(120)) & (near.sum(1) >= 8) & (empty >= 1.5 * spacing_m)
+    tight = (largest_angular_gap(a) < np.deg2rad(120)) & (near.sum(1) >= 8) & (empty >= 1.5 * spacing_m)
     best = int(np.argmax(np.where(tight, empty, -1.0))) if tight.any() else int(np.argmax(empty))
     c = cand3[best]
     rho = float(np.median(np.linalg.norm(q - c, axis=1)))
@@ -210,8 +213,7 @@ def holes_joined_to_edges(points_m: np.ndarray, normals: np.ndarray, D: np.ndarr
     d = nb.tree.data[ii] - cand[ok][:, None, :]
     e1, e2 = tangent_basis(cn[ok])
     ang = np.sort(np.arctan2(np.einsum("ckj,cj->ck", d, e2), np.einsum("ckj,cj->ck", d, e1)), axis=1)
-    gap = np.maximum(np.diff(ang, axis=1).max(1), 2 * np.pi - (ang[:, -1] - ang[:, 0]))
-    ok = ok[gap < np.deg2rad(120)]
+    ok = ok[largest_angular_gap(ang) < np.deg2rad(120)]
     order = ok[np.argsort(-empty[ok])]
     found: list[tuple[np.ndarray, dict]] = []
     centres = np.empty((len(known_centres) + len(order), 3))      # the known ones, then the found ones

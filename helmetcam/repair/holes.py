@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .boundary import largest_angular_gap, tangent_basis
+
 
 
 @dataclass
@@ -161,7 +163,7 @@ def empty_region(ring_xy: np.ndarray, around_xy: np.ndarray, search_m: float, st
         _, ii = tree.query(cand[idx], k=k)
         q = ring_xy[ii] - cand[idx, None, :]
         ang = np.sort(np.arctan2(q[..., 1], q[..., 0]), axis=1)
-        return np.maximum(np.diff(ang, axis=1).max(1), 2 * np.pi - (ang[:, -1] - ang[:, 0])) < np.deg2rad(120)
+        return largest_angular_gap(ang) < np.deg2rad(120)
 
     # the surround test only where it decides: from the largest radii down.  The candidates
     # within frac of the largest radius first; when one of them is surrounded, the largest
@@ -262,7 +264,7 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     # a hole open to the rim (its boundary does not go round) is not closed over the rim
     cb = bl[:, :2].mean(0)
     ang = np.sort(np.arctan2(bl[:, 1] - cb[1], bl[:, 0] - cb[0]))
-    gap = max(np.diff(ang).max(), 2 * np.pi - (ang[-1] - ang[0]))
+    gap = float(largest_angular_gap(ang))
     if gap > np.deg2rad(150):
         patch.status = f"skipped: boundary open over {np.rad2deg(gap):.0f} deg (a notch in the rim, not a hole)"
         return patch
@@ -398,7 +400,6 @@ def surrounded(fill_p: np.ndarray, fill_n: np.ndarray, kept_smoothed: np.ndarray
     the result then has len(which) entries.
     """
     from scipy.spatial import cKDTree
-    from .boundary import tangent_basis
     pos = np.cumsum(keep) - 1                                  # part index -> kept index
     fill_all = fill_p
     if which is not None:
@@ -423,6 +424,4 @@ def surrounded(fill_p: np.ndarray, fill_n: np.ndarray, kept_smoothed: np.ndarray
     ang = np.arctan2(np.einsum("mkj,mj->mk", q, e2), np.einsum("mkj,mj->mk", q, e1))
     # the missing neighbours repeat the nearest one's angle: they add no gap
     first = np.take_along_axis(ang, np.argmin(d_all, 1)[:, None], 1)
-    ang = np.sort(np.where(ok, ang, first), axis=1)
-    gap = np.maximum(np.diff(ang, axis=1).max(1), 2 * np.pi - (ang[:, -1] - ang[:, 0]))
-    return gap < max_gap_rad
+    return largest_angular_gap(np.sort(np.where(ok, ang, first), axis=1)) < max_gap_rad
