@@ -358,12 +358,15 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
 
 
 @contextlib.contextmanager
-def staged_output(out_dir: str | os.PathLike, replace_dirs: tuple[str, ...] = ()) -> Iterator[Path]:
+def staged_output(out_dir: str | os.PathLike, replace_dirs: tuple[str, ...] = (),
+                  remove: tuple[str, ...] = ()) -> Iterator[Path]:
     """Yield a temporary folder beside ``out_dir``; on success move its contents into ``out_dir``.
 
     On an exception nothing in ``out_dir`` changes and the temporary folder is removed.
     replace_dirs: sub-folders (relative) that are replaced whole rather than merged, so that stale
     files of an earlier run (e.g. ``programs/kuka_krl``) do not survive.
+    remove: files or folders (relative) of an earlier run deleted from ``out_dir`` on success,
+    because the new contents make them stale (e.g. programs of a path that is now infeasible).
     """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -377,6 +380,12 @@ def staged_output(out_dir: str | os.PathLike, replace_dirs: tuple[str, ...] = ()
         raise
     try:
         out.mkdir(parents=True, exist_ok=True)
+        for rel in remove:
+            stale = out / rel
+            if stale.is_dir() and not stale.is_symlink():
+                shutil.rmtree(stale)
+            elif stale.exists() or stale.is_symlink():
+                stale.unlink()
         for rel in replace_dirs:
             if (tmp / rel).is_dir() and (out / rel).is_dir():
                 shutil.rmtree(out / rel)

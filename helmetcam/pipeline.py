@@ -16,7 +16,11 @@ Stage interfaces (each a plain function returning new data):
 * ``postprocessors.registry.load(name).render(PostJob) -> ProgramFiles``
 
 All outputs of one command are written into a temporary folder and moved into OUT at the end
-(``io.staged_output``), so a failing stage leaves OUT as it was.
+(``io.staged_output``), so a failing stage leaves OUT as it was.  One exception: when the robot
+finds the planned path infeasible (exit 3), ``run`` still writes what the repair and the plan
+made, with ``report.json`` listing the failures (``feasibility``), and removes the programs and
+the trajectory of an earlier run from OUT, so the failing points can be looked at
+(``helmetcam preview OUT`` shows them) and nothing stale is left to run.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ import time
 from pathlib import Path
 
 from . import __version__
-from .errors import HelmetcamError, InputError, StageError
+from .errors import HelmetcamError, InfeasibleError, InputError, StageError
 from .io import (LoadedScan, atomic_write_text, json_text, load_scan, read_report,
                  staged_output, toolpath_csv_text, trajectory_csv_text, write_cloud_ply, write_surface_ply)
 from .progress import Progress
@@ -191,25 +195,32 @@ def run_command(args, progress: Progress) -> dict:
     loaded = load_input(args, progress)
     rep = run_repair(loaded, args, progress)
     surface, planned = run_plan(rep.cloud, None, args, progress)
-    robot = run_robot(planned.toolpath, cell, progress)
+    report = {"version": __version__, "input": input_summary(args.scan, loaded), "units": "mm",
+              "repair": rep.summary, "plan": planned.summary}
+    try:
+        robot = run_robot(planned.toolpath, cell, progress)
+    except StageError as exc:
+        if not isinstance(exc.error, InfeasibleError):
+            raise
+        _write_infeasible(args, report, rep, surface, planned, cell, exc.error, progress, t0)
+        raise
     job = PostJob.from_stages(planned.toolpath, robot.trajectory, robot.summary.get("cell", {}))
     programs = render_posts(names, job, progress)
-    report = {"version": __version__, "input": input_summary(args.scan, loaded), "units": "mm",
-              "repair": rep.summary, "plan": planned.summary,
-              "feasibility": robot.summary.get("feasibility", {}), "timing": robot.summary.get("timing", {}),
-              "cell": robot.summary.get("cell", {})}
+    report.update({"feasibility": robot.summary.get("feasibility", {}), "timing": robot.summary.get("timing", {}),
+                   "cell": robot.summary.get("cell", {})})
     with staged_output(args.output, replace_dirs=tuple(f"programs/{n}" for n in names)) as tmp:
-        write_cloud_ply(tmp / "cloud_repaired.ply", rep.cloud)
-        write_cloud_ply(tmp / "hole_fill.ply", rep.filled)
-        if len(rep.removed):
-            write_cloud_ply(tmp / "removed.ply", rep.removed, colors=rep.removed_colors())
-        write_surface_ply(tmp / "surface.ply", surface)
-        atomic_write_text(tmp / "toolpath.csv", toolpath_csv_text(planned.toolpath))
+        _write_repair_and_plan(tmp, rep, surface, planned)
         atomic_write_text(tmp / "trajectory.csv", trajectory_csv_text(robot.trajectory))
         report["programs"] = write_programs(tmp, programs)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
         atomic_write_text(tmp / "report.json", json_text(report))
     progress.say(f"wrote {args.output}/ (programs: {', '.join(names)})")
+    _write_pages(args, progress)
+    return report
+
+
+def _write_pages(args, progress: Progress) -> None:
+    """The HTML report (unless --no-report) and the static preview page (--html) of OUT."""
     if not args.no_report:
         from .preview.report import write_report
         with stage("report", progress):
@@ -218,7 +229,32 @@ def run_command(args, progress: Progress) -> dict:
         from .preview.html import write_static_html
         with stage("preview", progress):
             write_static_html(args.output, args.html, progress=progress)
-    return report
+
+
+def _write_repair_and_plan(tmp: Path, rep, surface, planned) -> None:
+    """The repair's clouds, the surface and the tool path of a run, into the staging folder."""
+    write_cloud_ply(tmp / "cloud_repaired.ply", rep.cloud)
+    write_cloud_ply(tmp / "hole_fill.ply", rep.filled)
+    if len(rep.removed):
+        write_cloud_ply(tmp / "removed.ply", rep.removed, colors=rep.removed_colors())
+    write_surface_ply(tmp / "surface.ply", surface)
+    atomic_write_text(tmp / "toolpath.csv", toolpath_csv_text(planned.toolpath))
+
+
+def _write_infeasible(args, report: dict, rep, surface, planned, cell, exc: InfeasibleError,
+                      progress: Progress, t0: float) -> None:
+    """An infeasible run's OUT: the repair and the plan, report.json with the failures, and no
+    programs or trajectory (an earlier run's are removed: they belong to another path)."""
+    report["feasibility"] = {"feasible": False, "message": str(exc), "failures": list(exc.failures),
+                             "n_failures_listed": len(exc.failures)}
+    report["cell"] = cell.summary()
+    with staged_output(args.output, remove=("programs", "trajectory.csv", "report_joints.png")) as tmp:
+        _write_repair_and_plan(tmp, rep, surface, planned)
+        report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
+        atomic_write_text(tmp / "report.json", json_text(report))
+    progress.say(f"wrote {args.output}/ without programs (the path is infeasible): report.json lists the "
+                 f"failing points, `helmetcam preview {args.output}` shows them in black")
+    _write_pages(args, progress)
 
 
 def post_command(args, progress: Progress) -> dict:

@@ -73,3 +73,28 @@ def test_failed_run_leaves_output_untouched(finished_run, tmp_path):
     assert code == 2
     after = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
     assert before == after
+
+
+def test_infeasible_run_writes_the_plan_and_its_failures(finished_run, tmp_path):
+    # exit 3: the repair and the plan are written with the failing points in report.json; the
+    # earlier run's programs and trajectory (of another path) are removed, nothing is left to run
+    import shutil
+    from helmetcam.preview.scene import load_output
+    scan, out = finished_run
+    out2 = tmp_path / "OUT"
+    shutil.copytree(out, out2)
+    assert (out2 / "programs").is_dir() and (out2 / "trajectory.csv").is_file()
+    cell = tmp_path / "far.toml"
+    cell.write_text('robot = "abb_irb2400"\n[placement]\nxyz_mm = [6000, 0, 600]\nrpy_deg = [0, 0, 0]\n')
+    code = main(["run", str(scan), "-o", str(out2), "--cell", str(cell), "--post", "all", "-q", "--no-report"])
+    assert code == 3
+    assert not (out2 / "programs").exists() and not (out2 / "trajectory.csv").exists()
+    rep = json.loads((out2 / "report.json").read_text())
+    feas = rep["feasibility"]
+    assert feas["feasible"] is False and feas["failures"] and "programs" not in rep
+    tp = read_toolpath_csv(out2 / "toolpath.csv")
+    assert all(0 <= f["row"] < len(tp) and f["pass"] == tp.pass_index[f["row"]] for f in feas["failures"])
+    assert all("reach" in f["reason"] for f in feas["failures"])       # 6 m away: out of reach
+    data = load_output(out2)
+    assert data.failed_m is not None and len(data.failed_m) == len(feas["failures"])
+    assert "infeasible" in data.missing["robot"]

@@ -13,6 +13,7 @@ surface         surface.ply                                         steel-blue m
 passes          toolpath.csv contact rows, one line per pass        ``PASS_COLORS`` by pass
 contact_frames  toolpath.csv, a subsample of contact points        RGB triads (x feed, z tool)
 transitions     toolpath.csv transition moves                       thin grey lines
+infeasible      report.json ``feasibility.failures`` (exit 3 runs)  large black points
 workpiece       report.json ``cell.T_base_scan``                    a large triad
 table           report.json ``cell`` (table) or the part's bottom   a translucent slab
 robot           trajectory.csv + ``robots/<cell.robot>``            animated model (robotviz)
@@ -43,7 +44,7 @@ from ..progress import QUIET, Progress
 from ..types import CONTACT, TRANSITION, Surface, ToolPath
 
 LAYERS = ("scan_raw", "cloud_repaired", "removed", "hole_fill", "surface", "passes", "contact_frames",
-          "transitions", "workpiece", "robot_base", "table", "robot")
+          "transitions", "infeasible", "workpiece", "robot_base", "table", "robot")
 # distinctive, saturated pass colours (RGB 0-255): none grey, red, green or orange, so that the
 # scan, the removed (red) and hole-fill (green) points and the robots' paint (KUKA orange, ABB and
 # UR greys) cannot be mistaken for a pass
@@ -51,6 +52,7 @@ PASS_COLORS = ((230, 0, 230), (0, 200, 235), (150, 60, 255), (255, 210, 0), (30,
 GREY = (150, 150, 150)
 REPAIRED = (170, 185, 200)
 RED = (230, 20, 20)
+FAILED = (10, 10, 10)        # the failing points of an infeasible run (red is the removed points')
 GREEN = (20, 200, 40)
 SURFACE = 0x9fb4c8
 TRANSITION_GREY = 0x707070
@@ -80,6 +82,7 @@ class OutputData:
     raw_m, repaired_m, removed_m, hole_fill_m: (N, 3) point arrays or None; removed_rgb (N, 3) uint8.
     surface: Surface in the display frame or None.  toolpath: ToolPath in the display frame or None.
     trajectory: trajectory.csv as read, or None.  robot: the robot name from the report, or None.
+    failed_m: (F, 3) the tool-path points the robot check named as failing (an infeasible run), or None.
     missing: layer -> why it is not drawn.
     """
 
@@ -95,6 +98,7 @@ class OutputData:
     hole_fill_m: np.ndarray | None = None
     surface: Surface | None = None
     toolpath: ToolPath | None = None
+    failed_m: np.ndarray | None = None
     trajectory: TrajectoryTable | None = None
     robot: str | None = None
     T_flange_tcp: np.ndarray = field(default_factory=lambda: np.eye(4))
@@ -257,6 +261,12 @@ def load_output(out_dir, max_raw_points: int = MAX_RAW_POINTS, progress: Progres
         for layer in ("passes", "contact_frames", "transitions"):
             missing[layer] = "no toolpath.csv (run `helmetcam plan`)"
 
+    feas = report.get("feasibility") or {}
+    if feas.get("feasible") is False and data.toolpath is not None:
+        rows = [f.get("row") for f in feas.get("failures") or []]
+        rows = np.array([r for r in rows if isinstance(r, int) and 0 <= r < len(data.toolpath)], np.int64)
+        if len(rows):
+            data.failed_m = data.toolpath.positions_m[rows]
     data.robot = cell.get("robot") or None
     p = out / "trajectory.csv"
     if p.is_file():
@@ -265,7 +275,8 @@ def load_output(out_dir, max_raw_points: int = MAX_RAW_POINTS, progress: Progres
         except InputError as exc:
             missing["robot"] = str(exc)
     else:
-        missing["robot"] = "no trajectory.csv (run `helmetcam run`)"
+        missing["robot"] = ("no trajectory: the path is infeasible on the robot (report.json feasibility)"
+                            if feas.get("feasible") is False else "no trajectory.csv (run `helmetcam run`)")
     if "robot" not in missing and data.robot is None:
         missing["robot"] = "report.json names no robot (cell.robot)"
     if frame == "scan":
@@ -476,6 +487,9 @@ def draw_scene(vis, data: OutputData, include_robot: bool = True, progress: Prog
         done("surface", len(sf.faces))
     if data.toolpath is not None:
         _draw_toolpath(root, data.toolpath, diag, s, done)
+    if data.failed_m is not None:
+        _points(root["infeasible"], data.failed_m, FAILED, 8 * point_m)
+        done("infeasible", len(data.failed_m))
     if data.frame == "robot base":
         _triad(root["workpiece"], max(0.05, diag / 3))
         root["workpiece"].set_transform(data.T_display_scan)
