@@ -161,3 +161,21 @@ def test_replans_reuse_the_candidates_and_plan_the_same(small_path, monkeypatch)
     again_f, _ = plan_joints(cell.robot, cell, small_path, T_bs, forbid=forbid, cache=cache)
     assert len(calls) == 1
     assert np.array_equal(again.q, fresh.q) and np.array_equal(again_f.q, fresh_f.q)
+
+
+def test_failure_reason_names_the_grinder_body_when_it_took_the_last_postures(small_path):
+    # a row dead because the postures inside the limits all hit the part says so (with the
+    # other postures' reason after it); a row dead for the limits alone says only that
+    from helmetcam.robot import feasibility as F
+    from helmetcam.robot.solver import _failures_from_candidates
+    from helmetcam.robot.models import load_robot
+    robot = load_robot("kuka_kr16_2")
+    N, K, B, J = 2, 3, 2, 6
+    reason = np.full((N, K, B), 2, np.int8)
+    reason[0, 0, :] = 6                                    # row 0: the only in-limit postures collide
+    lim = np.full((N, K, B), 1, np.int8)
+    cand = F.Candidates(q=np.zeros((N, K, B, J)), node_cost=np.full((N, K, B), np.inf), reason=reason,
+                        limit_joint=lim, gammas=np.zeros(K), circular=True, T_flange=np.zeros((N, K, 4, 4)))
+    f = _failures_from_candidates(robot, cand, small_path, rows=np.array([0, 1]))
+    assert f[0]["reason"].startswith("the grinder body hits the part") and "joint limit (joint_a2)" in f[0]["reason"]
+    assert f[1]["reason"] == "joint limit (joint_a2)"

@@ -73,13 +73,20 @@ def _failures_from_candidates(robot, cand: F.Candidates, toolpath, rows=None) ->
         codes = codes[codes > 0]
         if len(codes) == 0:
             continue
-        code = np.bincount(codes).argmax()
-        why = F.REASONS[int(code)]
-        if code == 2:
-            lj = cand.limit_joint[i].ravel()
-            lj = lj[lj >= 0]
-            if len(lj):
-                why += f" ({robot.joint_names[np.bincount(lj).argmax()]})"
+        # the grinder body is checked only on postures the arm reaches: when some were dropped
+        # for it, that is what failed (the other postures' most common reason after it)
+        hit = (codes == 6).any()
+        rest = codes[codes != 6]
+        why = "the grinder body hits the part in every posture the robot can take there" if hit else ""
+        if len(rest):
+            code = np.bincount(rest).argmax()
+            other = F.REASONS[int(code)]
+            if code == 2:
+                lj = cand.limit_joint[i].ravel()
+                lj = lj[lj >= 0]
+                if len(lj):
+                    other += f" ({robot.joint_names[np.bincount(lj).argmax()]})"
+            why = f"{why}; the other postures: {other}" if hit else other
         out.append({"pass": int(toolpath.pass_index[i]), "index": int(idx_in_pass[i]), "row": int(i), "reason": why})
     return out
 
