@@ -75,6 +75,29 @@ def test_robot_scene_detects_a_real_collision_and_not_a_clear_pose():
             assert "vs part" in found[0][1]
 
 
+def test_batched_colliding_matches_one_check_per_configuration():
+    # the batched (pooled, threaded) check gives the rows the per-row coal check gives, with the
+    # collision margin, after the part has been moved
+    import pinocchio as pin
+    cell = load_cell(None, robot="kuka_kr16_2")
+    r = cell.robot
+    flange = r.fk(r.q_home_rad[None])[0, :3, 3]
+    P, N = _dome(flange - [0, 0, 0.1], radius_m=0.25)
+    scene = CO.build_scene(r, cell, P, N, table_top_z_m=-0.5)
+    T_move = np.eye(4)
+    T_move[:3, 3] = [0.02, 0.0, -0.01]
+    scene.move(T_move, np.eye(4), -0.5, flange[:2])
+    rng = np.random.default_rng(5)
+    q = r.q_home_rad + rng.uniform(-0.6, 0.6, (400, r.n_joints))
+    ref = [i for i, qi in enumerate(q)
+           if pin.computeCollisions(scene.model, scene.data, scene.geom_model, scene.geom_data, qi, True)]
+    assert 0 < len(ref) < len(q)
+    assert CO.colliding(scene, q).tolist() == ref
+    named = CO.check(scene, q, max_hits=10)
+    assert [i for i, _ in named] == ref[:10] and all(" vs " in why for _, why in named)
+    assert CO.colliding(scene, q[:0]).tolist() == []
+
+
 def test_unwind_keeps_continuous_joints_inside_the_limits_with_margin():
     r = load_cell(None, robot="ur10e").robot
     n_pass, n = 10, 50

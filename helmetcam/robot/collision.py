@@ -156,27 +156,39 @@ def build_scene(robot, cell, part_points_base: np.ndarray, part_normals_base: np
 
 
 def check(scene: CollisionScene, q: np.ndarray, max_hits: int = 300) -> list[tuple[int, str]]:
-    """Rows of q (N, J) in collision: list of (row, "link vs part|table"), at most ``max_hits``."""
+    """Rows of q (N, J) in collision: list of (row, "link vs part|table"), at most ``max_hits``.
+    The rows come from one batched check (``colliding``); the pair is named for those only."""
     import pinocchio as pin
+    q = np.atleast_2d(q)
     out = []
-    for i, qi in enumerate(np.atleast_2d(q)):
-        if len(out) >= max_hits:
-            break
-        if pin.computeCollisions(scene.model, scene.data, scene.geom_model, scene.geom_data, qi, False):
-            for k, res in enumerate(scene.geom_data.collisionResults):
-                if res.isCollision():
-                    a, b = scene.pair_names[k]
-                    out.append((i, f"collision {a} vs {b}"))
-                    break
+    for i in colliding(scene, q)[:max_hits]:
+        pin.computeCollisions(scene.model, scene.data, scene.geom_model, scene.geom_data, q[i], False)
+        for k, res in enumerate(scene.geom_data.collisionResults):
+            if res.isCollision():
+                a, b = scene.pair_names[k]
+                out.append((int(i), f"collision {a} vs {b}"))
+                break
     return out
 
 
 def colliding(scene: CollisionScene, q: np.ndarray) -> np.ndarray:
-    """Indices of the rows of q (N, J) in collision with the part or the table (any pair)."""
+    """Indices of the rows of q (N, J) in collision with the part or the table (any pair).
+
+    One batched call over all rows (pinocchio's ``computeCollisionsInParallel`` on a pool of
+    copies of the scene, one per thread; each row stops at its first collision)."""
+    import os
+
     import pinocchio as pin
-    return np.array([i for i, qi in enumerate(np.atleast_2d(q))
-                     if pin.computeCollisions(scene.model, scene.data, scene.geom_model, scene.geom_data, qi, True)],
-                    dtype=np.int64)
+    q = np.atleast_2d(q)
+    if len(q) == 0:
+        return np.zeros(0, np.int64)
+    threads = max(1, min(4, os.cpu_count() or 1))
+    pool = pin.GeometryPool(scene.model, scene.geom_model, threads)     # the scene as placed now
+    for gd in pool.getGeometryDatas():
+        for req, ref in zip(gd.collisionRequests, scene.geom_data.collisionRequests):
+            req.security_margin = ref.security_margin
+    hit = pin.computeCollisionsInParallel(threads, pool, np.asfortranarray(q.T, dtype=np.float64), True)
+    return np.flatnonzero(np.asarray(hit, bool)).astype(np.int64)
 
 
 def rows_to_check(q: np.ndarray, max_step_rad: float = 0.04, max_inserted: int = 12) -> tuple[np.ndarray, np.ndarray]:
