@@ -84,15 +84,16 @@ def test_batched_colliding_matches_one_check_per_configuration():
     flange = r.fk(r.q_home_rad[None])[0, :3, 3]
     P, N = _dome(flange - [0, 0, 0.1], radius_m=0.25)
     scene = CO.build_scene(r, cell, P, N, table_top_z_m=-0.5)
+    rng = np.random.default_rng(5)
+    q = r.q_home_rad + rng.uniform(-0.6, 0.6, (400, r.n_joints))
+    before = CO.colliding(scene, q)                                       # the pool exists before the move
     T_move = np.eye(4)
     T_move[:3, 3] = [0.02, 0.0, -0.01]
     scene.move(T_move, np.eye(4), -0.5, flange[:2])
-    rng = np.random.default_rng(5)
-    q = r.q_home_rad + rng.uniform(-0.6, 0.6, (400, r.n_joints))
     ref = [i for i, qi in enumerate(q)
            if pin.computeCollisions(scene.model, scene.data, scene.geom_model, scene.geom_data, qi, True)]
     assert 0 < len(ref) < len(q)
-    assert CO.colliding(scene, q).tolist() == ref
+    assert CO.colliding(scene, q).tolist() == ref and before.tolist() != ref      # the move mattered
     named = CO.check(scene, q, max_hits=10)
     assert [i for i, _ in named] == ref[:10] and all(" vs " in why for _, why in named)
     assert CO.colliding(scene, q[:0]).tolist() == []

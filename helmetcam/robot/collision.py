@@ -33,6 +33,7 @@ class CollisionScene:
     table_id: int = -1
     T_base_part0: np.ndarray = None     # pose the part hull was built in
     table_size: np.ndarray = None
+    _pool: object = None                # pinocchio GeometryPool for batched checks (``pool``)
 
     def move(self, T_base_scan_new: np.ndarray, T_base_scan_built: np.ndarray, table_top_z_m: float,
              part_centre_xy: np.ndarray) -> None:
@@ -44,6 +45,19 @@ class CollisionScene:
         c = np.r_[part_centre_xy, table_top_z_m - th / 2]
         self.geom_model.geometryObjects[self.table_id].placement = pin.SE3(np.eye(3), c)
         self.table_top_z_m = table_top_z_m
+        if self._pool is not None:
+            self._pool.sync(self.geom_model, pin.StdVec_Index([self.part_id, self.table_id]))
+
+    def pool(self, threads: int):
+        """Copies of the scene for ``threads`` threads (pinocchio GeometryPool), made once and
+        kept in step with ``move``; the collision margin as in ``geom_data``."""
+        import pinocchio as pin
+        if self._pool is None or self._pool.size() < threads:
+            self._pool = pin.GeometryPool(self.model, self.geom_model, threads)
+            for gd in self._pool.getGeometryDatas():
+                for req, ref in zip(gd.collisionRequests, self.geom_data.collisionRequests):
+                    req.security_margin = ref.security_margin
+        return self._pool
 
 
 def _cyl_between(a, b):
@@ -183,11 +197,7 @@ def colliding(scene: CollisionScene, q: np.ndarray) -> np.ndarray:
     if len(q) == 0:
         return np.zeros(0, np.int64)
     threads = max(1, min(4, os.cpu_count() or 1))
-    pool = pin.GeometryPool(scene.model, scene.geom_model, threads)     # the scene as placed now
-    for gd in pool.getGeometryDatas():
-        for req, ref in zip(gd.collisionRequests, scene.geom_data.collisionRequests):
-            req.security_margin = ref.security_margin
-    hit = pin.computeCollisionsInParallel(threads, pool, np.asfortranarray(q.T, dtype=np.float64), True)
+    hit = pin.computeCollisionsInParallel(threads, scene.pool(threads), np.asfortranarray(q.T, dtype=np.float64), True)
     return np.flatnonzero(np.asarray(hit, bool)).astype(np.int64)
 
 
