@@ -371,6 +371,9 @@ def staged_output(out_dir: str | os.PathLike, replace_dirs: tuple[str, ...] = ()
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder; choose another -o")
+    for rel in remove:
+        if Path(rel).is_absolute() or ".." in Path(rel).parts:
+            raise ValueError(f"staged_output: remove={rel!r} must be a path inside the output folder")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:

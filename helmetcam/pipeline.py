@@ -208,7 +208,8 @@ def run_command(args, progress: Progress) -> dict:
     programs = render_posts(names, job, progress)
     report.update({"feasibility": robot.summary.get("feasibility", {}), "timing": robot.summary.get("timing", {}),
                    "cell": robot.summary.get("cell", {})})
-    with staged_output(args.output, replace_dirs=tuple(f"programs/{n}" for n in names)) as tmp:
+    with staged_output(args.output, replace_dirs=tuple(f"programs/{n}" for n in names),
+                       remove=_stale_pages(args)) as tmp:
         _write_repair_and_plan(tmp, rep, surface, planned)
         atomic_write_text(tmp / "trajectory.csv", trajectory_csv_text(robot.trajectory))
         report["programs"] = write_programs(tmp, programs)
@@ -217,6 +218,15 @@ def run_command(args, progress: Progress) -> dict:
     progress.say(f"wrote {args.output}/ (programs: {', '.join(names)})")
     _write_pages(args, progress)
     return report
+
+
+REPORT_PAGES = ("report.html", "report_step_linewidth.png", "report_hole_fill.png", "report_joints.png",
+                "report_stages.png")
+
+
+def _stale_pages(args) -> tuple[str, ...]:
+    """The report pages of an earlier run that --no-report would leave describing another run."""
+    return REPORT_PAGES if args.no_report else ()
 
 
 def _write_pages(args, progress: Progress) -> None:
@@ -248,13 +258,16 @@ def _write_infeasible(args, report: dict, rep, surface, planned, cell, exc: Infe
     report["feasibility"] = {"feasible": False, "message": str(exc), "failures": list(exc.failures),
                              "n_failures_listed": len(exc.failures)}
     report["cell"] = cell.summary()
-    with staged_output(args.output, remove=("programs", "trajectory.csv", "report_joints.png")) as tmp:
+    with staged_output(args.output, remove=("programs", "trajectory.csv", "report_joints.png") + _stale_pages(args)) as tmp:
         _write_repair_and_plan(tmp, rep, surface, planned)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
         atomic_write_text(tmp / "report.json", json_text(report))
     progress.say(f"wrote {args.output}/ without programs (the path is infeasible): report.json lists the "
                  f"failing points, `helmetcam preview {args.output}` shows them in black")
-    _write_pages(args, progress)
+    try:                                  # the pages are extras here: exit 3 stays the answer
+        _write_pages(args, progress)
+    except Exception as page_exc:         # noqa: BLE001 (any failure of the optional pages)
+        progress.say(f"warning: the report pages were not written ({type(page_exc).__name__}: {page_exc})")
 
 
 def post_command(args, progress: Progress) -> dict:

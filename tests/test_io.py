@@ -139,3 +139,21 @@ def test_surface_ply_roundtrip(tmp_path):
     back = read_surface_ply(tmp_path / "surface.ply")
     np.testing.assert_allclose(back.vertices_m, v, atol=1e-12)
     np.testing.assert_array_equal(back.faces, f)
+
+
+def test_staged_output_removes_stale_entries_only_inside_the_folder(tmp_path):
+    from helmetcam.io import atomic_write_text, staged_output
+    out = tmp_path / "OUT"
+    (out / "programs" / "kuka_krl").mkdir(parents=True)
+    (out / "programs" / "kuka_krl" / "a.src").write_text("x")
+    (out / "trajectory.csv").write_text("x")
+    (tmp_path / "beside.txt").write_text("keep")
+    with staged_output(out, remove=("programs", "trajectory.csv", "not_there.png")) as tmp:
+        atomic_write_text(tmp / "toolpath.csv", "new")
+    assert not (out / "programs").exists() and not (out / "trajectory.csv").exists()
+    assert (out / "toolpath.csv").read_text() == "new"
+    for bad in ("../beside.txt", str(tmp_path / "beside.txt")):
+        with pytest.raises(ValueError):
+            with staged_output(out, remove=(bad,)):
+                pass
+    assert (tmp_path / "beside.txt").read_text() == "keep"

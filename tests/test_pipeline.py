@@ -84,11 +84,13 @@ def test_infeasible_run_writes_the_plan_and_its_failures(finished_run, tmp_path)
     out2 = tmp_path / "OUT"
     shutil.copytree(out, out2)
     assert (out2 / "programs").is_dir() and (out2 / "trajectory.csv").is_file()
+    (out2 / "report.html").write_text("an earlier run's page")       # --no-report: it would go stale
     cell = tmp_path / "far.toml"
     cell.write_text('robot = "abb_irb2400"\n[placement]\nxyz_mm = [6000, 0, 600]\nrpy_deg = [0, 0, 0]\n')
     code = main(["run", str(scan), "-o", str(out2), "--cell", str(cell), "--post", "all", "-q", "--no-report"])
     assert code == 3
     assert not (out2 / "programs").exists() and not (out2 / "trajectory.csv").exists()
+    assert not (out2 / "report.html").exists()
     rep = json.loads((out2 / "report.json").read_text())
     feas = rep["feasibility"]
     assert feas["feasible"] is False and feas["failures"] and "programs" not in rep

@@ -263,8 +263,12 @@ def load_output(out_dir, max_raw_points: int = MAX_RAW_POINTS, progress: Progres
 
     feas = report.get("feasibility") or {}
     if feas.get("feasible") is False and data.toolpath is not None:
-        rows = [f.get("row") for f in feas.get("failures") or []]
-        rows = np.array([r for r in rows if isinstance(r, int) and 0 <= r < len(data.toolpath)], np.int64)
+        # a failure names its row and pass: both must match (a tool path planned again since
+        # then has other rows)
+        pi = data.toolpath.pass_index
+        rows = np.array([f["row"] for f in feas.get("failures") or []
+                         if isinstance(f.get("row"), int) and 0 <= f["row"] < len(pi) and f.get("pass") == pi[f["row"]]],
+                        np.int64)
         if len(rows):
             data.failed_m = data.toolpath.positions_m[rows]
     data.robot = cell.get("robot") or None

@@ -196,7 +196,8 @@ def colliding(scene: CollisionScene, q: np.ndarray) -> np.ndarray:
     q = np.atleast_2d(q)
     if len(q) == 0:
         return np.zeros(0, np.int64)
-    threads = max(1, min(4, os.cpu_count() or 1))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    threads = max(1, min(4, cores))
     hit = pin.computeCollisionsInParallel(threads, scene.pool(threads), np.asfortranarray(q.T, dtype=np.float64), True)
     return np.flatnonzero(np.asarray(hit, bool)).astype(np.int64)
 
