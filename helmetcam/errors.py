@@ -24,14 +24,17 @@ class InputError(HelmetcamError, ValueError):
 class InfeasibleError(HelmetcamError):
     """The planned path is not feasible on the robot (exit code 3).
 
-    failures: list of dicts ``{"pass": int, "index": int, "reason": str}`` (may be empty).
+    failures: list of dicts ``{"pass": int, "index": int, "row": int, "reason": str}`` (may be empty).
+    cell: the cell summary of the try that failed (robot, the placement ``T_base_scan`` it was
+    checked at, the tool), or None.
     """
 
     exit_code = 3
 
-    def __init__(self, message: str, failures: list | None = None):
+    def __init__(self, message: str, failures: list | None = None, cell: dict | None = None):
         super().__init__(message)
         self.failures = list(failures or [])
+        self.cell = cell
 
 
 class StageError(HelmetcamError):

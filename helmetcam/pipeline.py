@@ -257,7 +257,7 @@ def _write_infeasible(args, report: dict, rep, surface, planned, cell, exc: Infe
     programs or trajectory (an earlier run's are removed: they belong to another path)."""
     report["feasibility"] = {"feasible": False, "message": str(exc), "failures": list(exc.failures),
                              "n_failures_listed": len(exc.failures)}
-    report["cell"] = cell.summary()
+    report["cell"] = exc.cell or cell.summary()         # the placement the failures were found at
     with staged_output(args.output, remove=("programs", "trajectory.csv", "report_joints.png") + _stale_pages(args)) as tmp:
         _write_repair_and_plan(tmp, rep, surface, planned)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)

@@ -97,6 +97,7 @@ def test_infeasible_run_writes_the_plan_and_its_failures(finished_run, tmp_path)
     tp = read_toolpath_csv(out2 / "toolpath.csv")
     assert all(0 <= f["row"] < len(tp) and f["pass"] == tp.pass_index[f["row"]] for f in feas["failures"])
     assert all("reach" in f["reason"] for f in feas["failures"])       # 6 m away: out of reach
+    assert np.allclose(np.array(rep["cell"]["T_base_scan"])[:3, 3], [6.0, 0.0, 0.6])   # where they were found
     data = load_output(out2)
     assert data.failed_m is not None and len(data.failed_m) == len(feas["failures"])
     assert "infeasible" in data.missing["robot"]

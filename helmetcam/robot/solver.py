@@ -405,7 +405,8 @@ def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info) -> RobotRes
         more = f" (+{len(failures) - 3} more)" if len(failures) > 3 else ""
         where = "automatic placement" if placement_info.get("automatic") else "the given placement"
         raise InfeasibleError(f"path not feasible on {robot.name} with {where}: {desc}{more}; "
-                              "move the part (cell [placement]) or change the tool/robot", failures)
+                              "move the part (cell [placement]) or change the tool/robot", failures,
+                              cell=dict(cell.summary(), T_base_scan=T_base_scan.tolist(), placement=placement_info))
     # --- approach and retract rows (timed, not part of the output rows)
     q = plan.q
     qa = _approach_row(robot, cell, plan.T_flange[0], q[0], int(plan.branch[0]), cell.approach_m, N_base[0]) \
