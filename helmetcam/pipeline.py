@@ -175,16 +175,27 @@ def plan_command(args, progress: Progress) -> dict:
     loaded, src = _plan_input(args, progress)
     surface, result = run_plan(loaded.cloud, loaded.mesh, args, progress)
     report = read_report(args.output) if Path(args.input).resolve() == Path(args.output).resolve() else {}
+    # a robot run's results in OUT belong to the old tool path: they go (files and report keys)
+    for key in ROBOT_KEYS:
+        report.pop(key, None)
+    stale = [rel for rel in ROBOT_FILES if (Path(args.output) / rel).exists()]
     report.update({"version": __version__, "units": "mm", "plan": result.summary})
     report.setdefault("input", input_summary(src, loaded))
-    with staged_output(args.output) as tmp:
+    with staged_output(args.output, remove=ROBOT_FILES) as tmp:
         write_surface_ply(tmp / "surface.ply", surface)
         atomic_write_text(tmp / "toolpath.csv", toolpath_csv_text(result.toolpath))
         report["stages"] = {**report.get("stages", {}), **progress.times_s, "total": time.perf_counter() - t0}
         atomic_write_text(tmp / "report.json", json_text(report))
     progress.say(f"wrote {args.output}/surface.ply, toolpath.csv, report.json "
                  f"({result.toolpath.n_passes} passes, {int(result.toolpath.is_contact.sum())} contact points)")
+    if stale:
+        progress.say(f"removed {', '.join(stale)} from {args.output}/: they were made for the earlier tool path "
+                     "(run `helmetcam run` again for new ones)")
     return report
+
+
+ROBOT_KEYS = ("feasibility", "timing", "cell", "programs")       # report.json keys of the robot stage
+ROBOT_FILES = ("programs", "trajectory.csv", "report_joints.png")  # its files in OUT
 
 
 def run_command(args, progress: Progress) -> dict:
@@ -258,7 +269,7 @@ def _write_infeasible(args, report: dict, rep, surface, planned, cell, exc: Infe
     report["feasibility"] = {"feasible": False, "message": str(exc), "failures": list(exc.failures),
                              "n_failures_listed": len(exc.failures)}
     report["cell"] = exc.cell or cell.summary()         # the placement the failures were found at
-    with staged_output(args.output, remove=("programs", "trajectory.csv", "report_joints.png") + _stale_pages(args)) as tmp:
+    with staged_output(args.output, remove=ROBOT_FILES + _stale_pages(args)) as tmp:
         _write_repair_and_plan(tmp, rep, surface, planned)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
         atomic_write_text(tmp / "report.json", json_text(report))

@@ -101,3 +101,17 @@ def test_infeasible_run_writes_the_plan_and_its_failures(finished_run, tmp_path)
     data = load_output(out2)
     assert data.failed_m is not None and len(data.failed_m) == len(feas["failures"])
     assert "infeasible" in data.missing["robot"]
+
+
+def test_plan_into_a_run_folder_removes_the_robot_results_of_the_old_path(finished_run, tmp_path):
+    # programs and a trajectory made for the earlier tool path must not sit beside a new one
+    import shutil
+    _, out = finished_run
+    out2 = tmp_path / "OUT"
+    shutil.copytree(out, out2)
+    code = main(["plan", str(out2), "-o", str(out2), "--line-width-mm", "8", "-q"])      # the folder: its report is read
+    assert code == 0
+    assert not (out2 / "programs").exists() and not (out2 / "trajectory.csv").exists()
+    rep = json.loads((out2 / "report.json").read_text())
+    assert rep["plan"]["line_width_mm"] == 8 and not {"feasibility", "timing", "programs", "cell"} & set(rep)
+    assert "repair" in rep                                               # the rest of the report stays
