@@ -511,3 +511,10 @@ def test_real_scan_drops_the_fixture_plate(shared_dir):
     assert len(lost) > 300
     in_box = (lost[:, 0] < 1.33) & (lost[:, 1] > -0.06) & (lost[:, 1] < -0.025) & (lost[:, 2] < 0.065)
     assert in_box.all(), lost[~in_box][:5]
+
+
+def test_members_by_label_groups_every_labelled_entry_once():
+    from helmetcam.repair.graph import members_by_label
+    lab = np.array([2, -1, 0, 2, 2, 0, -1, 3])
+    groups = members_by_label(lab, 4)
+    assert [g.tolist() for g in groups] == [[2, 5], [], [0, 3, 4], [7]]

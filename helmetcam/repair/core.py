@@ -29,7 +29,7 @@ from ..errors import InputError
 from ..progress import QUIET, Progress
 from ..types import Cloud
 from .boundary import boundary_sets, classify_sets, max_angle_boundary, neighbour_offsets, pca_normals
-from .graph import Neighbours, ball, voxel_grid
+from .graph import Neighbours, ball, members_by_label, voxel_grid
 from .holes import density_sync, fit_patch, surrounded
 from .markers import dynamic_radii, remove_marker_damage
 from .options import RepairOptions
@@ -267,8 +267,7 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
     patches = []
     with stage("holes"):
         reach = opts.fill_reach_spacings * spacing
-        by_owner = np.argsort(owner, kind="stable")                # removed points grouped by hole
-        cuts = np.searchsorted(owner[by_owner], np.arange(len(hole_bnd) + 1))
+        deleted = members_by_label(owner, len(hole_bnd))            # removed points grouped by hole
         for h, b in enumerate(hole_bnd):
             joined = h >= len(holes) - hs.n_joined
             b = b[keep2[b]]
@@ -283,7 +282,7 @@ def repair(cloud: Cloud, opts: RepairOptions | None = None, progress: Progress |
                 ring = np.asarray(ptree.query_ball_point(c, rho + 2 * opts.ring_m, return_sorted=False), np.int64)
                 ring = ring[keep2[ring]]
             patch = fit_patch(h, Pp[ring], ring, Pp[b], spacing, opts.max_hole_m, opts.ring_m,
-                              removed_p=Pp[by_owner[cuts[h]:cuts[h + 1]]], reach_m=reach, reach_loose_m=opts.fill_loose_reach_spacings * spacing,
+                              removed_p=Pp[deleted[h]], reach_m=reach, reach_loose_m=opts.fill_loose_reach_spacings * spacing,
                               max_voxel_m=opts.fill_max_voxel_spacings * spacing,
                               rim_p=edges_p[np.linalg.norm(edges_p - c, axis=1) < rho + opts.ring_m])
             if len(patch.dense) and joined:

@@ -133,6 +133,14 @@ def unique(a: np.ndarray) -> np.ndarray:
     return a[np.r_[True, a[1:] != a[:-1]]] if len(a) else a
 
 
+def members_by_label(labels: np.ndarray, n: int) -> list[np.ndarray]:
+    """For each label 0..n-1, the indices (int64, ascending) of the entries of ``labels`` (N,)
+    carrying it (one stable sort; entries with other labels, e.g. -1, are left out)."""
+    order = np.argsort(labels, kind="stable")
+    cuts = np.searchsorted(labels[order], np.arange(n + 1))
+    return [order[cuts[h]:cuts[h + 1]] for h in range(n)]
+
+
 def ball(tree, q: np.ndarray, r: float) -> np.ndarray:
     """Unique indices of the points of ``tree`` (anything with ``query_ball_point``) within r of
     any query point q (K,3) metres."""

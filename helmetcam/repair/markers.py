@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .graph import ball
+from .graph import ball, members_by_label
 
 MM = 1e-3
 
@@ -75,11 +75,9 @@ def remove_marker_damage(P: np.ndarray, ptree, G: np.ndarray, holes: list[np.nda
         hit = ball(ptree, q, r) if r > 0 else np.empty(0, np.int64)
         owner[hit[owner[hit] < 0]] = h
     kept = owner < 0
-    by_owner = np.argsort(owner, kind="stable")                  # the deleted points grouped by hole
-    cuts = np.searchsorted(owner[by_owner], np.arange(len(holes) + 1))
     bnd = []
-    for h in range(len(holes)):
-        gone = np.concatenate([P[by_owner[cuts[h]:cuts[h + 1]]], G[holes[h]]])
+    for h, deleted in enumerate(members_by_label(owner, len(holes))):
+        gone = np.concatenate([P[deleted], G[holes[h]]])
         near = ball(ptree, gone[:: max(1, len(gone) // 400)], 1.2 * grid_m)
         bnd.append(near[kept[near]])
     return owner, np.array(used), bnd
