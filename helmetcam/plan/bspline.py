@@ -18,11 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import splev, splprep
-from scipy.spatial import cKDTree
 
 from .meshquery import MeshQuery
 from .passes import Pass, extend_ends, finalize_many, offset_correct
-from .polyline import QUICK_TREE, PolylineSet, arc_length, gradients, plane_section
+from .polyline import PolylineSet, arc_length, gradients, plane_section
 
 OFFSET_TOL_M = 2e-5     # offset candidates: distance to the neighbouring pass within this of d_w
 
@@ -53,48 +52,16 @@ def _clip_runs(X: np.ndarray, valid: np.ndarray, g: np.ndarray, rim: np.ndarray 
                min_len: float = 0.0, split_jumps: bool = False) -> list[np.ndarray]:
     """Split the ordered candidates X (N, 3) into runs of valid points inside (g >= 0); a run is
     closed at a region boundary by the linear crossing point and at the rim by the boundary point
-    ``rim`` of the first outside candidate."""
-    ok = valid & (g >= 0)
-    n = len(X)
-    if not ok.any():
+    ``rim`` of the first outside candidate (compiled: ``kernels.clip_runs``)."""
+    from .kernels import clip_runs
+    if not np.any(valid & (g >= 0)):
         return []
-    gaps = np.linalg.norm(np.diff(X, axis=0), axis=1)
-    both = ok[1:] & ok[:-1]
-    h = _median(gaps[both]) if both.any() else np.inf
-    d = np.diff(np.concatenate(([0], ok.astype(np.int8), [0])))
-    jump = np.flatnonzero(both & (gaps > 3.0 * h)) if split_jumps else np.zeros(0, int)
-    first = np.sort(np.concatenate((np.flatnonzero(d == 1), jump + 1)))
-    last = np.sort(np.concatenate((np.flatnonzero(d == -1) - 1, jump)))
-    runs = []
-    for i, j in zip(first, last):
-        head, tail = [], []
-        for end, nb, lst in ((i, i - 1, head), (j, j + 1, tail)):
-            if not 0 <= nb < n:
-                continue
-            if valid[nb] and g[nb] < 0:                          # region boundary: crossing point
-                t = g[end] / (g[end] - g[nb])
-                lst.append(X[end] + t * (X[nb] - X[end]))
-            elif rim is not None and not valid[nb] and np.isfinite(rim[nb]).all():
-                # rim: the curve continued along its end tangent up to the boundary point's foot
-                inner = end + 1 if end == i else end - 1
-                if i <= inner <= j:
-                    u = X[end] - X[inner]
-                    u /= max(np.linalg.norm(u), 1e-15)
-                    t = float(np.dot(rim[nb] - X[end], u))
-                    if 1e-6 < t <= 2.0 * h:
-                        lst.append(X[end] + t * u)
-        run = np.concatenate([np.array(head).reshape(-1, 3), X[i:j + 1], np.array(tail).reshape(-1, 3)])
-        run = run[np.concatenate(([True], np.linalg.norm(np.diff(run, axis=0), axis=1) > 1e-7))]
-        if len(run) >= 2 and np.sum(np.linalg.norm(np.diff(run, axis=0), axis=1)) >= min_len:
-            runs.append(run)
-    return runs
-
-
-def _median(v: np.ndarray) -> float:
-    """``np.median`` of a non-empty 1-D array without its per-call overhead."""
-    k = len(v) // 2
-    p = np.partition(v, [k - 1, k] if len(v) % 2 == 0 else k)
-    return float(p[k] if len(v) % 2 else 0.5 * (p[k - 1] + p[k]))
+    X = np.ascontiguousarray(X, np.float64)
+    has_rim = rim is not None
+    P, lens = clip_runs(X, np.ascontiguousarray(valid, np.bool_), np.ascontiguousarray(g, np.float64),
+                        np.ascontiguousarray(rim, np.float64) if has_rim else X, has_rim, float(min_len),
+                        bool(split_jumps))
+    return np.split(P, np.cumsum(lens)[:-1]) if len(lens) else []
 
 
 def seed_curves(chains: list[np.ndarray], yc: float, region: Region, step_m: float) -> list[np.ndarray]:
@@ -127,9 +94,11 @@ def _bspline_dense(C: np.ndarray, step_m: float) -> np.ndarray:
 
 def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, shards: int,
                 tolerance_m: float, max_passes: int = 5000, chains: list | None = None) -> list[Pass]:
-    """All passes of the bspline planner.  The regions advance together (one batched projection
-    per Newton step for all of them); each pass records its region, offset count k and the pass
-    it was offset from."""
+    """All passes of the bspline planner: the seeds, then the passes of every region, offset
+    round after round (``_grow``).  The regions grow independently, so two groups of them grow
+    at once, one in a forked child process (``forkjoin``); the result does not depend on it.
+    Each pass records its region, offset count k and the pass it was offset from."""
+    from . import forkjoin
     xc, yc = 0.5 * extent_m[0], 0.5 * extent_m[1]
     passes: list[Pass] = []
     regions = regions_for(shards)
@@ -156,10 +125,31 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
             P, N = passes[i].points, passes[i].normals
             tot += np.sum(np.cross(np.gradient(P, axis=0), N)[:, 0])
         sigma[ri] = float(np.sign(tot) or 1.0) * region.side
+    n0 = len(passes)
+
+    def grow(ris):
+        return _grow(mq, list(passes), regions, ris, current, sigma, xc, yc, step_m, d_w, tolerance_m, max_passes)
+
+    half = len(regions) // 2                                 # 4 regions: the two E2 halves
+    new_a, new_b = forkjoin.both(lambda: grow(range(half)), lambda: grow(range(half, len(regions))))
+    shift = len(new_a)                                       # b's passes follow a's
+    for p in new_b:
+        p.ref = p.ref + shift if p.ref >= n0 else p.ref
+        p.neighbours = tuple(i + shift if i >= n0 else i for i in p.neighbours)
+    return passes + new_a + new_b
+
+
+def _grow(mq, passes: list[Pass], regions: list[Region], ris, current, sigma, xc, yc, step_m, d_w,
+          tolerance_m, max_passes) -> list[Pass]:
+    """The offset passes of the regions ``ris`` (indices into ``regions``), grown from their
+    seeds ``current[ri]`` (pass ids in ``passes``, the seeds) with offset sign ``sigma[ri]``;
+    ``passes`` is extended here, and its new passes are returned (their ref / neighbours index
+    into the extended list)."""
+    n0 = len(passes)
     # fronts: (region, sigma, pass ids, shadow); forward fronts first, then the shadow phase:
     # offsets backwards from every pass into ground no pass has reached (behind a hole, where the
     # forward offsets were cut off), continued until they die out.
-    fronts = [(ri, regions[ri], sigma[ri], ids, False) for ri, ids in current.items() if ids]
+    fronts = [(ri, regions[ri], sigma[ri], list(current[ri]), False) for ri in ris if current[ri]]
     k = 0
     k_shadow0 = -1
     indexes = {False: _GrowingIndex(1.5 * d_w), True: _GrowingIndex(0.75 * d_w)}   # by phase
@@ -171,7 +161,7 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
             phase_shadow = True
             k_shadow0 = k
             fronts = [(ri, regions[ri], -sigma[ri], [i for i, p in enumerate(passes) if p.region == ri], True)
-                      for ri in range(len(regions))]
+                      for ri in ris]
             fronts = [f for f in fronts if f[3]]
             if not fronts:
                 break
@@ -192,16 +182,16 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
             passes.append(p)
             nxt.setdefault(ji, []).append(len(passes) - 1)
         fronts = [(f[0], f[1], f[2], nxt[ji], f[4]) for ji, f in enumerate(fronts) if ji in nxt]
-    return passes
+    return passes[n0:]
 
 
 class _GrowingIndex:
     """Which points lie near the contact points of their own region among a set of passes that
-    only grows from round to round (the passes behind the fronts): a KD-tree of the set at its last
-    rebuild plus a small one of the passes added since, rebuilt when those outgrow a quarter of it
-    (a cKDTree takes no insertions; rebuilding the whole set every round costs O(rounds^2)).
-    Regions are kept apart by a fourth coordinate (as in ``PolylineSet``).  lim_m: the distance
-    below which a new point counts as running over these passes."""
+    only grows from round to round (the passes behind the fronts): a grid (``cellgrid``) of the set
+    at its last rebuild plus a small one of the passes added since, rebuilt when those outgrow a
+    quarter of it (rebuilding the whole set every round costs O(rounds^2)).  Regions are the
+    grid's groups.  lim_m: the distance below which a new point counts as running over these
+    passes."""
 
     def __init__(self, lim_m: float):
         self.lim_m = lim_m
@@ -225,20 +215,20 @@ class _GrowingIndex:
         self._recent = self._tree(passes, new) if new else None
         return self
 
-    @staticmethod
-    def _tree(passes: list[Pass], ids: list[int]) -> cKDTree:
-        g = np.repeat([passes[i].region * PolylineSet.GROUP_GAP_M for i in ids], [len(passes[i].points) for i in ids])
-        return cKDTree(np.column_stack((np.concatenate([passes[i].points for i in ids]), g)), **QUICK_TREE)
+    def _tree(self, passes: list[Pass], ids: list[int]):
+        from .cellgrid import SegmentGrid
+        P = np.concatenate([passes[i].points for i in ids])
+        g = np.repeat([passes[i].region for i in ids], [len(passes[i].points) for i in ids])
+        return SegmentGrid(P, P, g, self.lim_m)
 
     def near(self, X: np.ndarray, regions: np.ndarray, within_m: float) -> np.ndarray:
         """(N,) bool: a contact point of the set in the region ``regions`` (N,) of the point X
         (N, 3) lies within ``within_m`` (the searches stop at that distance)."""
         if self._base is None:
             return np.zeros(len(X), bool)
-        Q = np.column_stack((X, np.asarray(regions, np.float64) * PolylineSet.GROUP_GAP_M))
-        hit = np.isfinite(self._base.query(Q, distance_upper_bound=within_m)[0])
+        hit = self._base.query(X, regions, within_m, any_within=True)[2] >= 0
         if self._recent is not None:
-            hit |= np.isfinite(self._recent.query(Q, distance_upper_bound=within_m)[0])
+            hit |= self._recent.query(X, regions, within_m, any_within=True)[2] >= 0
         return hit
 
 
@@ -269,6 +259,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     (front index, Pass).  ``older``: a ``_GrowingIndex`` or None: a new point nearer to the
     passes of its region there than its ``lim_m`` would run over ground already covered (an offset
     folding round an end, or a shadow offset running back over the forward passes)."""
+    from .cellgrid import SegmentGrid
     ext_len = d_w + 2 * step_m
     srcs, nrms, grp, owner, sig = [], [], [], [], []
     ext = []
@@ -296,7 +287,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
         grp.append(ri)
         owner.append((ri, region, pid, ji))
         sig.append(np.full(len(Ek), sigma))
-    ref = PolylineSet(srcs, groups=grp)                      # the neighbouring passes (+ extensions)
+    ref = PolylineSet(srcs, groups=grp, cell_m=d_w)          # the neighbouring passes (+ extensions)
     S = np.concatenate(srcs)
     Nz = np.concatenate(nrms)
     G = np.concatenate([np.full(len(s), g) for s, g in zip(srcs, grp)])
@@ -312,7 +303,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     X, N, outside, dist, feet, first = offset_correct(X0, ref, d_w, mq, G, tol_m=OFFSET_TOL_M)
     side_ok = np.sum((X - feet.foot) * Nx, axis=1) > 0.5 * d_w
     valid = (~outside) & (np.abs(dist - d_w) < 0.01 * d_w + 1e-5) & side_ok & ~feet.at_end
-    rim = np.where(outside[:, None], first.points, np.nan)   # boundary points of off-mesh guesses
+    rim = np.where(outside[:, None], first, np.nan)          # boundary points of off-mesh guesses
     clear_of_older = ~older.near(X, G, older.lim_m) if older is not None else np.ones(len(X), bool)
     runs, meta = [], []
     accepted: dict[int, list[np.ndarray]] = {}
@@ -322,8 +313,8 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
         vs[1:] &= adv > 0
         vs &= clear_of_older[a:b]
         if accepted.get(ri):                                     # overlap with a sibling's offset
-            near = cKDTree(np.concatenate(accepted[ri])).query(Xs)[0] < 0.5 * d_w
-            vs &= ~near
+            A = np.concatenate(accepted[ri])
+            vs &= SegmentGrid(A, A, np.zeros(len(A)), 0.5 * d_w).query(Xs, 0, 0.5 * d_w, any_within=True)[2] < 0
         keep = vs & (region.inside(Xs, xc, yc) >= 0)
         if keep.any():
             accepted.setdefault(ri, []).append(Xs[keep])
@@ -337,7 +328,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
             runs.append(run)
             meta.append((ri, near_pid, ji))
     out = []
-    plain = PolylineSet([passes[o[2]].points for o in owner], groups=[o[0] for o in owner])
+    plain = PolylineSet([passes[o[2]].points for o in owner], groups=[o[0] for o in owner], cell_m=d_w)
     for (P, NN), (ri, pid, ji) in zip(finalize_many(runs, step_m, tolerance_m, mq, ref, d_w, [m[0] for m in meta],
                                                     ref_plain=plain), meta):
         if len(P) >= 2:

@@ -20,7 +20,6 @@ from scipy.spatial import cKDTree
 
 from .meshquery import MeshQuery
 from .passes import Pass, finalize_many
-from .polyline import PolylineSet
 
 
 def uncovered(mq: MeshQuery, passes: list[Pass], d_w: float, margin_m: float,
@@ -29,17 +28,14 @@ def uncovered(mq: MeshQuery, passes: list[Pass], d_w: float, margin_m: float,
 
     Samples: the mesh vertices and face centroids, thinned to about one per (d_w / 5)^2 of area
     (``area_m2``; all of them when None): a strip a fraction of d_w wide still holds samples."""
-    S = mq.samples if area_m2 is None else mq.thinned_samples(int(area_m2 / (0.2 * d_w) ** 2))
+    n = len(mq.samples) if area_m2 is None else int(area_m2 / (0.2 * d_w) ** 2)
+    lim = 0.5 * d_w + margin_m
+    grid = mq.sample_grid(n, 3.0 * lim)             # the samples in a grid (cached per surface and n)
+    S = mq.thinned_samples(n)
     polys = [p.points for p in passes if len(p.points) >= 2]
     if not polys:
         return S
-    ps = PolylineSet(polys)
-    lim = 0.5 * d_w + margin_m
-    d, _ = ps.tree.query(S, distance_upper_bound=lim, workers=-1)   # its tree holds the contact points
-    cand = S[~np.isfinite(d)]                                   # no contact point within lim
-    if not len(cand):
-        return cand
-    return cand[ps.query(cand, k=4).distance > lim]
+    return S[~grid.near(polys, lim)]
 
 
 def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, tolerance_m: float,

@@ -1,9 +1,12 @@
-"""Closest points on a triangle mesh with interpolated normals (open3d RaycastingScene).
+"""Closest points on a triangle mesh with interpolated normals.
 
 ``MeshQuery.project(points)`` is the paper's "triangular mesh nearest point" correction: the
 closest point on the mesh, the normal n_z there by barycentric (area-coordinate) interpolation of
 the vertex normals, and whether the point lies beyond the mesh boundary (the closest point is
-on the rim or a hole edge and the residual is tangential).
+on the rim or a hole edge and the residual is tangential).  The answer is the exact closest
+point (float64, compiled, one call for all points): a walk over the mesh from a nearby face
+(``meshwalk``) finds it fast, and the exact search of ``cellgrid.TriangleGrid`` confirms it (no
+face closer than the walk's distance) or, where the walk stopped on the boundary, replaces it.
 """
 
 from __future__ import annotations
@@ -11,6 +14,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from .cellgrid import _TRI, PointGrid, TriangleGrid, _nearest
+from .jit import njit
+from .meshwalk import MeshWalk, _walk_one
 
 
 @dataclass(frozen=True)
@@ -26,25 +33,62 @@ class Projection:
     outside: np.ndarray
 
 
+@njit
+def project_one(M, px, py, pz, hint, outside_ratio, outside_min_m):
+    """The projection of the point p onto the mesh M (``MeshQuery.kernel_data``): a walk from
+    face ``hint`` (-1: none), or the exact search where the walk cannot vouch.  Returns (q (3,) closest point, n (3,) unit
+    interpolated normal, face, distance, outside)."""
+    W, G, FN = M
+    f, w1, w2, d2, good, _ = _walk_one(W, px, py, pz, hint, 32)
+    if not good:                                         # stopped on the boundary: the exact search
+        _, f, w1, w2 = _nearest(_TRI, G, px, py, pz, 0, np.inf, False)
+    else:                                                # any face closer than the walk's minimum?
+        _, g, g1, g2 = _nearest(_TRI, G, px, py, pz, 0, np.sqrt(d2) * (1.0 - 1e-12), False)
+        if g >= 0:
+            f, w1, w2 = g, g1, g2
+    T = W[0]
+    w0 = 1.0 - w1 - w2
+    q = np.empty(3)
+    n = np.empty(3)
+    for k in range(3):
+        q[k] = w0 * T[f, 0, k] + w1 * T[f, 1, k] + w2 * T[f, 2, k]
+        n[k] = w0 * FN[f, 0, k] + w1 * FN[f, 1, k] + w2 * FN[f, 2, k]
+    n /= np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    rx, ry, rz = px - q[0], py - q[1], pz - q[2]
+    d = np.sqrt(rx * rx + ry * ry + rz * rz)
+    rn = rx * n[0] + ry * n[1] + rz * n[2]
+    outside = max(d * d - rn * rn, 0.0) > (outside_ratio * d) ** 2 and d > outside_min_m
+    return q, n, f, d, outside
+
+
+@njit
+def _project_all(M, P, hint, outside_ratio, outside_min_m):
+    N = P.shape[0]
+    Q, Nq = np.empty((N, 3)), np.empty((N, 3))
+    face, dist, outside = np.empty(N, np.int64), np.empty(N), np.empty(N, np.bool_)
+    for i in range(N):
+        q, n, f, d, o = project_one(M, P[i, 0], P[i, 1], P[i, 2], hint[i], outside_ratio, outside_min_m)
+        Q[i], Nq[i], face[i], dist[i], outside[i] = q, n, f, d, o
+    return Q, Nq, face, dist, outside
+
+
 class MeshQuery:
     """Closest-point queries on a mesh.  vertices (V, 3) metres, faces (F, 3), normals (V, 3)."""
 
     def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, vertex_normals: np.ndarray):
-        import open3d as o3d
-        self._o3d = o3d
         self.vertices = np.asarray(vertices_m, np.float64)
         self.faces = np.asarray(faces, np.int64)
         self.vertex_normals = np.asarray(vertex_normals, np.float64)
-        self._face_normals = self.vertex_normals[self.faces]     # (F, 3 corners, 3): one gather a query
+        self.corner_normals = np.ascontiguousarray(self.vertex_normals[self.faces])   # (F, 3, 3)
         used = np.zeros(len(self.vertices), bool)
         used[self.faces.ravel()] = True
         # surface samples (vertices in a face, then face centroids), for coverage checks
         self.samples = np.concatenate([self.vertices[used], self.vertices[self.faces].mean(axis=1)])
         self._thinned: dict[int, np.ndarray] = {}
-        self.origin = self.vertices.mean(axis=0)                  # float32 precision: query near 0
-        self.scene = o3d.t.geometry.RaycastingScene()
-        self.scene.add_triangles(o3d.core.Tensor((self.vertices - self.origin).astype(np.float32)),
-                                 o3d.core.Tensor(self.faces.astype(np.uint32)))
+        self._sample_grids: dict[tuple, object] = {}
+        self.grid = TriangleGrid(self.vertices, self.faces)
+        self.walk = MeshWalk(self.vertices, self.faces, self.grid.C)
+        self.kernel_data = (self.walk.kernel_data, self.grid.kernel_data, self.corner_normals)
 
     def thinned_samples(self, n: int) -> np.ndarray:
         """About n (at least 1, at most all) of ``samples``, evenly spread over their order,
@@ -54,22 +98,21 @@ class MeshQuery:
             self._thinned[n] = self.samples[(np.arange(n) * (len(self.samples) / n)).astype(np.int64)]
         return self._thinned[n]
 
-    def project(self, points: np.ndarray, outside_ratio: float = 0.3, outside_min_m: float = 2e-5) -> Projection:
-        """Project (N, 3) points (m) onto the mesh."""
-        pts = np.asarray(points, np.float64).reshape(-1, 3)
-        o3d = self._o3d
-        r = self.scene.compute_closest_points(o3d.core.Tensor((pts - self.origin).astype(np.float32)))
-        face = r["primitive_ids"].numpy().astype(np.int64)
-        if len(face) and face.max() >= len(self.faces):
+    def sample_grid(self, n: int, cell_m: float):
+        """``cellgrid.PointGrid`` of ``thinned_samples(n)`` in cells of cell_m; cached per (n, cell)."""
+        key = (int(min(len(self.samples), max(n, 1))), float(cell_m))
+        if key not in self._sample_grids:
+            self._sample_grids[key] = PointGrid(self.thinned_samples(key[0]), cell_m)
+        return self._sample_grids[key]
+
+    def project(self, points: np.ndarray, outside_ratio: float = 0.3, outside_min_m: float = 2e-5,
+                hint_face: np.ndarray | None = None) -> Projection:
+        """Project (N, 3) points (m) onto the mesh.  hint_face: (N,) int, a face near each point
+        (-1: none), where its walk starts."""
+        pts = np.ascontiguousarray(np.asarray(points, np.float64).reshape(-1, 3))
+        if not np.isfinite(pts).all():
             raise ValueError("closest-point query failed (non-finite query points)")
-        uv = r["primitive_uvs"].numpy()
-        cp = r["points"].numpy() + self.origin                     # float32 near 0: ~1e-8 m
-        w = np.column_stack((1.0 - uv[:, 0] - uv[:, 1], uv))        # area coordinates of the corners
-        n = np.einsum("nk,nkj->nj", w, self._face_normals[face])
-        n /= np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
-        res = pts - cp
-        dist = np.sqrt(np.einsum("ij,ij->i", res, res))
-        rn = np.einsum("ij,ij->i", res, n)
-        tang2 = np.maximum(dist * dist - rn * rn, 0.0)
-        outside = (tang2 > (outside_ratio * dist) ** 2) & (dist > outside_min_m)
-        return Projection(cp, n, face, dist, outside)
+        hint = np.full(len(pts), -1, np.int64) if hint_face is None else np.asarray(hint_face, np.int64).reshape(-1)
+        if len(hint) != len(pts) or (len(hint) and (hint.min() < -1 or hint.max() >= len(self.faces))):
+            raise ValueError(f"hint_face: give one face in -1..{len(self.faces) - 1} per point")
+        return Projection(*_project_all(self.kernel_data, pts, hint, float(outside_ratio), float(outside_min_m)))

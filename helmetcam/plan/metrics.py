@@ -34,22 +34,23 @@ def step_stats(passes: list[np.ndarray], step_m: float) -> dict:
             "min_mm": float(s.min() / MM), "max_mm": float(s.max() / MM)}
 
 
-def line_widths(passes: list[np.ndarray], refs: list) -> np.ndarray:
+def line_widths(passes: list[np.ndarray], refs: list, cell_m: float | None = None) -> np.ndarray:
     """Line widths (m) of all contact points that have an interior foot on their neighbouring
     pass.  refs: per pass the index of its neighbouring pass, or a tuple of indices when that
-    pass is split into pieces (the nearest piece counts); -1 or () for none."""
+    pass is split into pieces (the nearest piece counts); -1 or () for none.  cell_m: the search
+    grid's cell (``PolylineSet``; about the line width is fastest)."""
     out = []
     for P, r in zip(passes, refs):
         ids = [i for i in ((r,) if np.isscalar(r) else r) if i >= 0 and len(passes[i]) >= 2]
         if not ids or not len(P):
             continue
-        f = PolylineSet([passes[i] for i in ids]).query(P)
+        f = PolylineSet([passes[i] for i in ids], cell_m=cell_m).query(P)
         out.append(f.distance[~f.at_end])
     return np.concatenate(out) if out else np.zeros(0)
 
 
 def line_width_stats(passes: list[np.ndarray], refs: list[int], d_w: float) -> dict:
-    w = line_widths(passes, refs)
+    w = line_widths(passes, refs, d_w)
     if not len(w):
         return {"n": 0}
     return {"n": int(len(w)), "mean_mm": float(w.mean() / MM), "max_dev_mm": float(np.max(np.abs(w - d_w)) / MM),
@@ -61,8 +62,8 @@ def coverage(passes: list[np.ndarray], samples_m: np.ndarray, d_w: float, margin
     polys = [P for P in passes if len(P)]
     if not polys or not len(samples_m):
         return 0.0
-    f = PolylineSet(polys).query(samples_m, k=4)
-    return float(np.mean(f.distance <= 0.5 * d_w + margin_m))
+    lim = 0.5 * d_w + margin_m
+    return float(np.mean(PolylineSet(polys, cell_m=lim).within(samples_m, lim)))
 
 
 def toolpath_passes(tp: ToolPath) -> list[np.ndarray]:

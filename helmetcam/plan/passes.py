@@ -39,30 +39,17 @@ def offset_correct(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, g
     first guess takes none), at most ``max_iterations``.
 
     Returns (points (N, 3) on the mesh, normals (N, 3), outside (N,) bool, distance (N,) m,
-    feet (``polyline.Feet``), first projection).
+    feet (``polyline.Feet``), first projection (N, 3)).  Each point's steps run in one compiled
+    loop (``kernels.offset_correct``).
     """
-    first = mq.project(X)
-    outside = first.outside.copy()               # beyond the boundary at any step: off the mesh
-    X, n = first.points.copy(), first.normals.copy()
-    G = None if groups is None else np.asarray(groups)
-    f = ref.query(X, groups=G)
-    todo = np.flatnonzero(~outside & (np.abs(f.distance - d_w) >= tol_m))
-    for _ in range(max_iterations):
-        if not len(todo):
-            break
-        Xi, ni = X[todo], n[todo]
-        u = Xi - f.foot[todo]
-        u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-15)
-        g = u - np.sum(u * ni, axis=1, keepdims=True) * ni              # surface gradient of distance
-        gm2 = np.maximum(np.sum(g * g, axis=1, keepdims=True), 0.04)
-        pr = mq.project(Xi - (f.distance[todo] - d_w)[:, None] * g / gm2)
-        outside[todo] |= pr.outside
-        X[todo], n[todo] = pr.points, pr.normals
-        fi = ref.query(pr.points, groups=None if G is None else G[todo])
-        for name in ("distance", "foot", "seg", "t", "at_end"):
-            getattr(f, name)[todo] = getattr(fi, name)
-        todo = todo[~outside[todo] & (np.abs(fi.distance - d_w) >= tol_m)]
-    return X, n, outside, f.distance, f, first
+    from . import kernels
+    from .polyline import Feet
+    X0 = np.ascontiguousarray(X, np.float64)
+    g = ref.group_index(len(X0), groups)
+    X, n, outside, dist, foot, item, t, first = kernels.offset_correct(
+        mq.kernel_data, ref.grid.kernel_data, X0, g, float(d_w), float(tol_m), int(max_iterations), 0.3, 2e-5)
+    seg, at_end = ref.segment_ends(item, t)
+    return X, n, outside, dist, Feet(dist, foot, seg, t, at_end), first
 
 
 def newton_step(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, groups=None):
@@ -70,16 +57,15 @@ def newton_step(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, grou
     one projection.  The step follows the spatial gradient u of the distance (the projection
     removes its normal part: for a neighbour at d_w on a surface of radius R, u.n ~ d_w / 2R, and
     the step's relative error (u.n)^2 is below 1 % for d_w / R < 0.2).  Returns (points, normals)."""
-    f = ref.query(X, groups=groups)
-    u = X - f.foot
-    u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-15)
-    pr = mq.project(X - (f.distance - d_w)[:, None] * u)
-    return pr.points, pr.normals
+    from . import kernels
+    X = np.ascontiguousarray(X, np.float64)
+    return kernels.newton_step(mq.kernel_data, ref.grid.kernel_data, X, ref.group_index(len(X), groups),
+                               float(d_w), 0.3, 2e-5)
 
 
 def step_points(curves: list[np.ndarray], step_m: float, tolerance_m: float, rounds: int = 2):
     """Contact points with equal chords on several dense curves D_i (M_i, 3) of points on the
-    mesh, all curves in one pass of array operations.  Returns (points (sum K_i, 3), K_i (n,)).
+    mesh, all curves in one call.  Returns (points (sum K_i, 3), K_i (n,)).
 
     Per curve of arc length L: the corrected step d'_s = L / round(L / d_s) (eq. 14, rounding
     instead of floor: half the error) makes the pass start and end on the curve's ends; when d'_s
@@ -88,83 +74,13 @@ def step_points(curves: list[np.ndarray], step_m: float, tolerance_m: float, rou
     carried remainder L_e of eq. (15-18) is implicit in the cumulative arc length.  Then (``rounds``
     times) the arc increments are scaled by step/chord so each chord (not each arc) equals the
     step; when a fitted curve's equal chord would leave the tolerance, the fixed step with end
-    margins is used.  The curves are laid end to end on one arc-length axis, a gap of 1 m apart,
-    so one ``np.interp`` serves all of them (each query is clipped to its own curve).
+    margins is used.  The loop over the curves is compiled (``kernels``).
     """
-    n_c = len(curves)
-    M = np.array([len(D) for D in curves])
-    D = np.concatenate(curves)
-    cid = np.repeat(np.arange(n_c), M)
-    dD = np.diff(D, axis=0)
-    d = np.sqrt(np.einsum("ij,ij->i", dD, dD))
-    d[cid[1:] != cid[:-1]] = 0.0                                 # no length across curves
-    s_D = np.concatenate(([0.0], np.cumsum(d)))
-    head = np.cumsum(M) - M
-    s_D -= np.repeat(s_D[head], M)                               # arc length from each curve start
-    L = s_D[np.cumsum(M) - 1]
-    off = np.cumsum(L + 1.0) - (L + 1.0)                         # curve i starts at off_i
-    xp = s_D + off[cid]
-
-    def points(s, own):
-        u = np.clip(s, 0.0, L[own]) + off[own]
-        return np.stack([np.interp(u, xp, D[:, k]) for k in range(3)], axis=1)
-
-    # eq. (14-18) for every curve at once
-    n = np.maximum(1, np.round(L / step_m)).astype(np.int64)
-    fit = np.abs(L / n - step_m) <= tolerance_m                  # eq. (14): d'_s = L / n
-    d0 = np.where(fit, L / n, step_m)
-    n = np.where(fit, n, np.floor(L / step_m).astype(np.int64))
-    s0 = np.where(fit, 0.0, 0.5 * (L - n * step_m))
-    short = L < 0.5 * step_m                                     # one point in the middle
-    n[short], d0[short], s0[short] = 0, 0.0, 0.5 * L[short]
-    own = np.repeat(np.arange(n_c), n + 1)
-    s = s0[own] + d0[own] * (np.arange(len(own)) - np.repeat(np.cumsum(n + 1) - n - 1, n + 1))
-    last = np.cumsum(n + 1) - 1
-    fitted = (n >= 1) & (np.abs(s[last - n]) < 1e-12) & (np.abs(s[last] - L) < 1e-9)
-    for _ in range(rounds):
-        cnt = np.bincount(own, minlength=n_c)
-        if not np.any(cnt >= 2):
-            break
-        X = points(s, own)
-        pair = np.flatnonzero(own[1:] == own[:-1])               # chords inside a curve
-        po = own[pair]
-        c = np.linalg.norm(X[pair + 1] - X[pair], axis=1)
-        w = (s[pair + 1] - s[pair]) / np.maximum(c, 1e-12)
-        sw = np.bincount(po, w, minlength=n_c)
-        active = cnt >= 2
-        switch = active & fitted & (np.abs(L / np.where(sw > 0, sw, 1.0) - step_m) > tolerance_m)
-        scale = np.where(fitted, L / np.where(sw > 0, sw, 1.0), step_m)
-        inc = _segment_cumsum(w * scale[po], po)
-        first = np.cumsum(cnt) - cnt                             # every curve keeps >= 1 point
-        tail = np.zeros(n_c)                                     # arc of all increments
-        tail[active] = inc[np.cumsum(cnt - 1)[active] - 1]
-        start = np.where(fitted, 0.0, np.minimum(s[first], np.maximum(0.0, L - tail)))
-        s_new = s.copy()
-        s_new[first] = np.where(active, start, s[first])
-        s_new[pair + 1] = start[po] + inc
-        keep = ~active[own] | fitted[own] | (s_new <= L[own] + 1e-9)
-        keep &= ~switch[own]
-        s, own = s_new[keep], own[keep]
-        if switch.any():                                         # chords too short: fixed step
-            ids = np.flatnonzero(switch)
-            n_f = np.floor(np.bincount(po, c, minlength=n_c)[ids] / step_m).astype(np.int64)
-            o_f = np.repeat(ids, n_f + 1)
-            j = np.arange(len(o_f)) - np.repeat(np.cumsum(n_f + 1) - n_f - 1, n_f + 1)
-            s_f = 0.5 * (L[o_f] - np.repeat(n_f, n_f + 1) * step_m) + j * step_m
-            own = np.concatenate((own, o_f))
-            order = np.argsort(own, kind="stable")
-            s, own = np.concatenate((s, s_f))[order], own[order]
-            fitted = fitted & ~switch
-    return points(s, own), np.bincount(own, minlength=n_c)
-
-
-def _segment_cumsum(v: np.ndarray, group: np.ndarray) -> np.ndarray:
-    """Cumulative sums of v (N,) restarted at each new value of the sorted ``group`` (N,)."""
-    if not len(v):
-        return v
-    cs = np.cumsum(v)
-    head = np.concatenate(([0], np.flatnonzero(group[1:] != group[:-1]) + 1))
-    return cs - np.repeat(cs[head] - v[head], np.diff(np.append(head, len(v))))
+    from .kernels import step_many
+    lens = np.array([len(D) for D in curves], np.int64)
+    starts = np.concatenate(([0], np.cumsum(lens)))
+    return step_many(np.ascontiguousarray(np.concatenate(curves), np.float64), starts, float(step_m),
+                     float(tolerance_m), int(rounds))
 
 
 def finalize_many(curves: list[np.ndarray], step_m: float, tolerance_m: float, mq: MeshQuery,

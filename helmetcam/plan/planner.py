@@ -72,7 +72,7 @@ def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
     from . import metrics
 
     progress = progress or QUIET
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0, c0 = time.perf_counter(), _cpu_s()
     prep = cached(surface)
     from_cache = prep is not None
     if prep is None:                                  # a Surface not made by make_surface
@@ -107,7 +107,7 @@ def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
     tp_work = assemble(oriented, opts.lift_m, opts.lift_along, np.array([0, 0, 1.0]), opts.feed_mps, mq)
     toolpath = tp_work.transformed(pose.T_scan_work, "scan")
     planning_time = time.perf_counter() - t0
-    planning_cpu = time.process_time() - c0            # CPU of this process: less load-dependent
+    planning_cpu = _cpu_s() - c0                       # CPU (with a forked child's): less load-dependent
     pos_of = {old: new for new, old in enumerate(order)}
     refs = tuple(tuple(sorted(pos_of[j] for j in (passes[i].neighbours or (passes[i].ref,)) if j in pos_of))
                  for i in order)
@@ -128,6 +128,16 @@ def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
     progress.say(f"planned {summary['passes']} passes, {summary['contact_points']} contact points "
                  f"({opts.planner}, {planning_time:.3f} s)")
     return PlanResult(toolpath, summary, refs)
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its children that have ended (``forkjoin``)."""
+    try:
+        import resource
+    except ImportError:                                  # no resource module (Windows): no children
+        return time.process_time()
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def _execution_order(passes) -> list[int]:

@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 
 def plane_section(vertices: np.ndarray, faces: np.ndarray, origin: np.ndarray, normal: np.ndarray,
@@ -124,11 +123,6 @@ def interpolate(P: np.ndarray, s_P: np.ndarray, s: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(s, s_P, P[:, k]) for k in range(3)], axis=1)
 
 
-# cKDTree options for trees built every round and queried a few times: the sliding-midpoint
-# build without the median split and node shrinking takes about half the time, same answers
-QUICK_TREE = {"balanced_tree": False, "compact_nodes": False}
-
-
 @dataclass
 class Feet:
     """distance: (N,) m; foot: (N, 3) closest points; seg: (N,) segment index (global);
@@ -144,78 +138,64 @@ class Feet:
 class PolylineSet:
     """Exact Euclidean distance from points to a set of polylines (the neighbouring pass).
 
-    polylines: list of (K_i, 3) arrays.  Segments join consecutive points of each polyline only.
-    """
+    polylines: list of (K_i, 3) arrays.  Segments join consecutive points of each polyline only;
+    a one-point polyline is its point.  groups: optional int per polyline (0 to 2**20); a query then searches
+    only the polylines of its own group.  cell_m: the grid cell (``cellgrid``), best about the
+    distance the queries are answered at (default four times the median segment length)."""
 
-    GROUP_GAP_M = 1e3   # groups are kept apart in a 4-D tree by this coordinate offset
-
-    def __init__(self, polylines: list[np.ndarray], groups: list[int] | None = None):
+    def __init__(self, polylines: list[np.ndarray], groups: list[int] | None = None,
+                 cell_m: float | None = None):
+        from .cellgrid import SegmentGrid
         keep = [i for i, p in enumerate(polylines) if len(p)]
-        polylines = [np.asarray(polylines[i], np.float64) for i in keep]
-        gr = np.zeros(len(polylines)) if groups is None else np.asarray([groups[i] for i in keep], np.float64)
-        self.points = np.concatenate(polylines) if polylines else np.zeros((0, 3))
+        lens = np.array([len(polylines[i]) for i in keep], np.int64)
+        self.points = np.concatenate([polylines[i] for i in keep]).astype(np.float64) if keep else np.zeros((0, 3))
         self.grouped = groups is not None
-        starts = np.cumsum([0] + [len(p) for p in polylines])
-        self.first = np.zeros(len(self.points), bool)
-        self.last = np.zeros(len(self.points), bool)
-        self.first[starts[:-1]] = True
-        self.last[starts[1:] - 1] = True
-        d = np.diff(self.points, axis=0) if len(self.points) > 1 else np.zeros((1, 3))
-        self._dP = d
-        self._den = np.maximum(np.einsum("ij,ij->i", d, d), 1e-30)
-        self._isolated_any = bool(np.any(self.first & self.last))
-        if self.grouped:
-            g = np.repeat(gr, np.diff(starts)) * self.GROUP_GAP_M
-            self.tree = cKDTree(np.column_stack((self.points, g)), **QUICK_TREE)
-        else:
-            self.tree = cKDTree(self.points, **QUICK_TREE)
+        gr = np.array([groups[i] for i in keep] if self.grouped else np.zeros(len(keep)), np.int64)
+        if len(gr) and (gr.min() < 0 or gr.max() >= 1 << 20):
+            raise ValueError("polyline groups must be integers in [0, 2**20)")
+        ends = np.cumsum(lens)
+        n = len(self.points)
+        self.first = np.zeros(n, bool)
+        self.last = np.zeros(n, bool)
+        self.first[ends - lens] = True
+        self.last[ends - 1] = True
+        # segment s starts at point s (s and s + 1 in one polyline), or is a one-point polyline
+        self._seg = np.flatnonzero(~self.last | self.first)
+        end = np.where(self.last[self._seg], self._seg, self._seg + 1)
+        A, B = self.points[self._seg], self.points[end]
+        if cell_m is None:
+            L = np.linalg.norm(B - A, axis=1)
+            cell_m = 4.0 * float(np.median(L[L > 0])) if np.any(L > 0) else 1e-3
+        self.grid = SegmentGrid(A, B, np.repeat(gr, lens)[self._seg], cell_m)
 
-    def query(self, X: np.ndarray, k: int = 3, groups: np.ndarray | None = None) -> Feet:
-        """Closest points on the polylines to X (N, 3): checks the segments around the k nearest
-        vertices (exact for points farther than about one vertex spacing from a sharp corner).
-        With groups, (N,) group of each point: only polylines of the same group are searched."""
-        P = self.points
-        n = len(P)
-        k = min(k, n)
-        if self.grouped:
-            _, idx = self.tree.query(np.column_stack((X, np.asarray(groups, np.float64) * self.GROUP_GAP_M)), k=k)
-        else:
-            _, idx = self.tree.query(X, k=k)
-        idx = np.asarray(idx).reshape(len(X), k)
-        # candidate segments (i, i+1): for each vertex the one before and the one after
-        segs = np.concatenate([idx - 1, idx], axis=1)              # segment s joins s and s+1
-        segs_c = np.clip(segs, 0, max(n - 2, 0))
-        ok = (segs >= 0) & (segs < n - 1) & ~self.last[segs_c]     # no segment across polylines
-        A = P[segs_c]
-        AB = self._dP[segs_c]
-        AX = X[:, None, :] - A
-        t = np.clip(np.einsum("nkj,nkj->nk", AX, AB) / self._den[segs_c], 0.0, 1.0)
-        R = AX - t[..., None] * AB                                 # X - foot
-        d2 = np.einsum("nkj,nkj->nk", R, R)
-        d2[~ok] = np.inf
-        r = np.arange(len(X))
-        j = np.argmin(d2, axis=1)
-        best = d2[r, j]
-        seg = segs_c[r, j]
-        tt = t[r, j]
-        foot = X - R[r, j]
-        use_v = ~np.isfinite(best)
-        if self._isolated_any:                                     # one-point polylines
-            iso = self.first[idx] & self.last[idx]
-            if iso.any():
-                Dv = X[:, None, :] - P[idx]
-                dv2 = np.where(iso, np.einsum("nkj,nkj->nk", Dv, Dv), np.inf)
-                jv = np.argmin(dv2, axis=1)
-                use_v = use_v | (dv2[r, jv] < best)
-        if use_v.any():
-            Dv = X[use_v][:, None, :] - P[idx[use_v]]
-            dv2 = np.einsum("nkj,nkj->nk", Dv, Dv)
-            jv = np.argmin(dv2, axis=1)
-            iv = idx[use_v][np.arange(len(jv)), jv]
-            foot[use_v] = P[iv]
-            seg[use_v] = iv
-            tt[use_v] = 0.0
-            best[use_v] = dv2[np.arange(len(jv)), jv]
-        dist = np.sqrt(best)
-        at_end = use_v | ((tt <= 1e-9) & self.first[seg]) | ((tt >= 1 - 1e-9) & self.last[np.minimum(seg + 1, n - 1)])
-        return Feet(dist, foot, seg, tt, at_end)
+    def query(self, X: np.ndarray, groups: np.ndarray | None = None, max_m: float = np.inf) -> Feet:
+        """Closest points on the polylines to X (N, 3), exact.  With groups, (N,) group of each
+        point: only polylines of the same group are searched.  max_m: points with no polyline
+        within it get distance inf (and their own position as foot, segment 0, at_end True)."""
+        X = np.asarray(X, np.float64).reshape(-1, 3)
+        dist, foot, s, t = self.grid.query(X, self.group_index(len(X), groups), max_m)
+        seg, at_end = self.segment_ends(s, t)
+        return Feet(dist, foot, seg, t, at_end)
+
+    def segment_ends(self, item: np.ndarray, t: np.ndarray):
+        """For grid items (N,) (-1: none) and their parameters t (N,): (segment index (N,), the
+        index of its first point, 0 where none; at_end (N,), the foot is a polyline end or none)."""
+        none = item < 0
+        n = len(self.points)
+        if not n:
+            return np.zeros(len(item), np.int64), np.ones(len(item), bool)
+        seg = np.where(none, 0, self._seg[np.maximum(item, 0)])
+        at_end = none | ((t <= 1e-9) & self.first[seg]) | ((t >= 1 - 1e-9) & self.last[np.minimum(seg + 1, n - 1)])
+        return seg, at_end
+
+    def within(self, X: np.ndarray, dist_m: float, groups: np.ndarray | None = None) -> np.ndarray:
+        """(N,) bool: a polyline (of the point's group) passes within dist_m of X (N, 3); each
+        search stops at the first one found."""
+        X = np.asarray(X, np.float64).reshape(-1, 3)
+        return self.grid.query(X, self.group_index(len(X), groups), dist_m, any_within=True)[2] >= 0
+
+    def group_index(self, n: int, groups) -> np.ndarray:
+        """Group of each of n query points (a group with no polyline finds none)."""
+        if self.grouped and groups is not None:
+            return np.asarray(groups, np.int64).reshape(n)
+        return np.zeros(n, np.int64)

@@ -1,0 +1,448 @@
+"""Exact nearest-item queries in a hashed uniform grid (numba kernels): the segments of a set of
+polylines (``SegmentGrid``, the neighbouring pass) and the triangles of a mesh
+(``TriangleGrid``, the closest point on the surface).
+
+The planner asks, tens of thousands of times a plan, for the closest point on the neighbouring
+pass (the line width is the distance to that polyline) and on the mesh (the paper's "triangular
+mesh nearest point").  Each item is stored in every grid cell its bounding box touches; a query
+searches rings of cells outwards from its own, skipping cells farther than the best item found so
+far, and stops when no unvisited cell can hold a closer one: the answer is the exact Euclidean
+nearest item.  Cells are keyed by (group, i, j, k) in an open-addressing hash table, so a set
+that spans the part but fills a thin band costs memory for the band only; groups (the planner's
+regions) are searched separately.  One call answers all query points (no per-point Python), and
+the kernels release the GIL, so large queries run in two threads.
+
+Closest point on a triangle: the region test of Ericson (Real-Time Collision Detection, 5.1.5),
+float64.  A one-point polyline is a zero-length segment.  All lengths in metres.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from .jit import njit
+
+_EMPTY = np.int64(-1)
+_SEG, _TRI = 0, 1                   # item kinds
+_SPLIT_N = 20_000                   # queries above this many points run in two threads
+
+
+@njit
+def _hash_slot(key, mask):
+    h = (key * np.int64(-7046029254386353131)) >> np.int64(17)      # multiplicative hash
+    return h & mask
+
+
+@njit
+def _lookup(t_key, key, mask):
+    slot = _hash_slot(key, mask)
+    while True:
+        k = t_key[slot]
+        if k == key:
+            return slot
+        if k == _EMPTY:
+            return -1
+        slot = (slot + 1) & mask
+
+
+@njit
+def _gap(q, a, h):
+    """Squared distance from the coordinate q to the interval [a, a + h]."""
+    d = a - q if q < a else (q - a - h if q > a + h else 0.0)
+    return d * d
+
+
+@njit
+def _segments(A, B):
+    """Items of the segments A[s] -> B[s] (S, 3): C (S, 2, 3) = (A, B - A), squared lengths (at
+    least 1e-30) and bounding boxes (S, 3) x 2."""
+    S = A.shape[0]
+    C = np.empty((S, 2, 3))
+    den = np.empty(S)
+    bmin = np.empty((S, 3))
+    bmax = np.empty((S, 3))
+    for s in range(S):
+        q = 0.0
+        for k in range(3):
+            d = B[s, k] - A[s, k]
+            C[s, 0, k] = A[s, k]
+            C[s, 1, k] = d
+            q += d * d
+            bmin[s, k] = min(A[s, k], B[s, k])
+            bmax[s, k] = max(A[s, k], B[s, k])
+        den[s] = max(q, 1e-30)
+    return C, den, bmin, bmax
+
+
+@njit
+def _build(bmin, bmax, grp, h, C, den):
+    """The grid of items with bounding boxes bmin/bmax (S, 3) of groups grp (S,) >= 0 in cells of
+    size h; C (S, k, 3), den (S,): the items' geometry.  Returns (lo (3,), dims (3,), table keys,
+    table start, table count, items grouped by cell, their C, den and bounding spheres in that
+    order); two counting passes, no sort.  The copies per entry put the items of a cell together
+    in memory: a query reads a few contiguous blocks, not scattered rows."""
+    S = bmin.shape[0]
+    lo = np.zeros(3)
+    hi = np.zeros(3)
+    for k in range(3):
+        if S:
+            lo[k], hi[k] = bmin[0, k], bmax[0, k]
+        for s in range(1, S):
+            lo[k] = min(lo[k], bmin[s, k])
+            hi[k] = max(hi[k], bmax[s, k])
+    dims = np.ones(3, np.int64)
+    for k in range(3):
+        dims[k] = np.int64(np.floor((hi[k] - lo[k]) / h)) + 1
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    c_lo = np.empty((S, 3), np.int64)
+    c_hi = np.empty((S, 3), np.int64)
+    cnt = 0
+    for s in range(S):
+        c = 1
+        for k in range(3):
+            c_lo[s, k] = min(max(np.int64(np.floor((bmin[s, k] - lo[k]) / h)), 0), dims[k] - 1)
+            c_hi[s, k] = min(max(np.int64(np.floor((bmax[s, k] - lo[k]) / h)), 0), dims[k] - 1)
+            c *= c_hi[s, k] - c_lo[s, k] + 1
+        cnt += c
+    size = 16
+    while size < 2 * cnt:
+        size *= 2
+    mask = np.int64(size - 1)
+    t_key = np.full(size, _EMPTY)
+    t_count = np.zeros(size, np.int64)
+    for s in range(S):                                  # count the entries of every cell
+        for ix in range(c_lo[s, 0], c_hi[s, 0] + 1):
+            for iy in range(c_lo[s, 1], c_hi[s, 1] + 1):
+                for iz in range(c_lo[s, 2], c_hi[s, 2] + 1):
+                    key = ((grp[s] * nx + ix) * ny + iy) * nz + iz
+                    slot = _hash_slot(key, mask)
+                    while t_key[slot] != _EMPTY and t_key[slot] != key:
+                        slot = (slot + 1) & mask
+                    t_key[slot] = key
+                    t_count[slot] += 1
+    t_start = np.zeros(size, np.int64)
+    acc = 0
+    for i in range(size):
+        t_start[i] = acc
+        acc += t_count[i]
+    fill = t_start.copy()
+    items = np.empty(cnt, np.int64)
+    for s in range(S):                                  # the entries, grouped by cell
+        for ix in range(c_lo[s, 0], c_hi[s, 0] + 1):
+            for iy in range(c_lo[s, 1], c_hi[s, 1] + 1):
+                for iz in range(c_lo[s, 2], c_hi[s, 2] + 1):
+                    slot = _lookup(t_key, ((grp[s] * nx + ix) * ny + iy) * nz + iz, mask)
+                    items[fill[slot]] = s
+                    fill[slot] += 1
+    EC = np.empty((cnt, C.shape[1], 3))
+    Eden = np.empty(cnt)
+    Ecen = np.empty((cnt, 4))
+    for e in range(cnt):
+        s = items[e]
+        for j in range(C.shape[1]):
+            for k in range(3):
+                EC[e, j, k] = C[s, j, k]
+        Eden[e] = den[s]
+        r2 = 0.0
+        for k in range(3):                              # the box centre, the box's half diagonal
+            Ecen[e, k] = 0.5 * (bmin[s, k] + bmax[s, k])
+            r2 += (0.5 * (bmax[s, k] - bmin[s, k])) ** 2
+        Ecen[e, 3] = np.sqrt(r2) * (1.0 + 1e-12) + 1e-15
+    return lo, dims, t_key, t_start, t_count, items, EC, Eden, Ecen
+
+
+@njit
+def _on_segment(C, den, s, px, py, pz):
+    """Squared distance from p to segment s and its parameter t in [0, 1]."""
+    ax, ay, az = px - C[s, 0, 0], py - C[s, 0, 1], pz - C[s, 0, 2]
+    t = (ax * C[s, 1, 0] + ay * C[s, 1, 1] + az * C[s, 1, 2]) / den[s]
+    t = min(max(t, 0.0), 1.0)
+    rx, ry, rz = ax - t * C[s, 1, 0], ay - t * C[s, 1, 1], az - t * C[s, 1, 2]
+    return rx * rx + ry * ry + rz * rz, t
+
+
+INSIDE, AT_VERTEX, ON_EDGE = 0, 1, 2     # where on a triangle its closest point lies (``_on_triangle``)
+
+
+@njit
+def _on_triangle(T, f, px, py, pz):
+    """Squared distance from p to triangle f (corners T[f], (3, 3)), the area coordinates (w1, w2)
+    of its closest point (w0 = 1 - w1 - w2) and where that point lies: (d2, w1, w2, kind, which),
+    kind INSIDE, AT_VERTEX (corner ``which``) or ON_EDGE (from corner ``which`` to the next);
+    Ericson's region test."""
+    ax, ay, az = T[f, 0, 0], T[f, 0, 1], T[f, 0, 2]
+    abx, aby, abz = T[f, 1, 0] - ax, T[f, 1, 1] - ay, T[f, 1, 2] - az
+    acx, acy, acz = T[f, 2, 0] - ax, T[f, 2, 1] - ay, T[f, 2, 2] - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    ab_ab = abx * abx + aby * aby + abz * abz
+    ab_ac = abx * acx + aby * acy + abz * acz
+    ac_ac = acx * acx + acy * acy + acz * acz
+    d3, d4 = d1 - ab_ab, d2 - ab_ac                               # ab.(p-b), ac.(p-b)
+    d5, d6 = d1 - ab_ac, d2 - ac_ac                               # ab.(p-c), ac.(p-c)
+    kind, which, w1, w2 = INSIDE, 0, 0.0, 0.0
+    vc = d1 * d4 - d3 * d2
+    vb = d5 * d2 - d1 * d6
+    va = d3 * d6 - d5 * d4
+    if d1 <= 0.0 and d2 <= 0.0:
+        kind, which = AT_VERTEX, 0
+    elif d3 >= 0.0 and d4 <= d3:
+        kind, which, w1 = AT_VERTEX, 1, 1.0
+    elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        kind, which, w1 = ON_EDGE, 0, d1 / (d1 - d3)
+    elif d6 >= 0.0 and d5 <= d6:
+        kind, which, w2 = AT_VERTEX, 2, 1.0
+    elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        kind, which, w2 = ON_EDGE, 2, d2 / (d2 - d6)
+    elif va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0:
+        w2 = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        kind, which, w1 = ON_EDGE, 1, 1.0 - w2
+    else:
+        s = va + vb + vc
+        if s > 0.0:
+            w1, w2 = vb / s, vc / s
+        else:                                                     # degenerate triangle
+            kind, which = AT_VERTEX, 0
+    qx = ax + w1 * abx + w2 * acx - px
+    qy = ay + w1 * aby + w2 * acy - py
+    qz = az + w1 * abz + w2 * acz - pz
+    return qx * qx + qy * qy + qz * qz, w1, w2, kind, which
+
+
+@njit
+def _nearest(kind, G, q0, q1, q2, g, max_d, any_within):
+    """Nearest item (segment or triangle, by ``kind``) of group g to the point q within max_d
+    (inf: no bound); with any_within, the first item found within max_d instead.  G: the grid
+    (``_Grid.kernel_data``).  Returns (distance, inf where none; item, -1 where none; p1, p2:
+    t of a segment, or (w1, w2) of a triangle)."""
+    C, lo, dims, t_key, t_start, t_count, items, EC, Eden, Ecen, h = G
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    mask = np.int64(len(t_key) - 1)
+    best2 = np.inf if max_d == np.inf else max_d * max_d * (1.0 + 1e-12)
+    bs = -1
+    b1 = 0.0
+    b2 = 0.0
+    if g < 0:
+        return np.inf, -1, 0.0, 0.0
+    c0 = np.int64(np.floor((q0 - lo[0]) / h))
+    c1 = np.int64(np.floor((q1 - lo[1]) / h))
+    c2 = np.int64(np.floor((q2 - lo[2]) / h))
+    # rings beyond this one hold no cell of the grid
+    r_max = max(max(c0, nx - 1 - c0), max(max(c1, ny - 1 - c1), max(c2, nz - 1 - c2)))
+    found = False
+    r = 0
+    while r <= r_max and not found:
+        lim = (r - 1) * h                           # unvisited cells are at least this far
+        if lim > 0.0 and (best2 <= lim * lim or lim > max_d):
+            break
+        x0, x1 = max(c0 - r, 0), min(c0 + r, nx - 1)
+        y0, y1 = max(c1 - r, 0), min(c1 + r, ny - 1)
+        for ix in range(x0, x1 + 1):
+            if found:
+                break
+            ex = ix == c0 - r or ix == c0 + r
+            dx = _gap(q0, lo[0] + ix * h, h)
+            for iy in range(y0, y1 + 1):
+                if found:
+                    break
+                dxy = dx + _gap(q1, lo[1] + iy * h, h)
+                if dxy >= best2:
+                    continue
+                if ex or iy == c1 - r or iy == c1 + r:      # a face of the shell: all of z
+                    z_a, z_b, z_step = max(c2 - r, 0), min(c2 + r, nz - 1), 1
+                else:                                       # inside it: its two z ends
+                    z_a, z_b, z_step = c2 - r, c2 + r, 2 * r
+                for iz in range(z_a, z_b + 1, z_step):
+                    if iz < 0 or iz >= nz or dxy + _gap(q2, lo[2] + iz * h, h) >= best2:
+                        continue                            # outside, or no closer than the best
+                    slot = _lookup(t_key, ((g * nx + ix) * ny + iy) * nz + iz, mask)
+                    if slot < 0:
+                        continue
+                    for e in range(t_start[slot], t_start[slot] + t_count[slot]):
+                        # bounding sphere first: most items of a cell are farther than the best
+                        sx, sy, sz = q0 - Ecen[e, 0], q1 - Ecen[e, 1], q2 - Ecen[e, 2]
+                        dc = np.sqrt(sx * sx + sy * sy + sz * sz) - Ecen[e, 3]
+                        if dc > 0.0 and dc * dc >= best2:
+                            continue
+                        s = items[e]
+                        if kind == _SEG:
+                            d2, p1 = _on_segment(EC, Eden, e, q0, q1, q2)
+                            p2 = 0.0
+                        else:
+                            d2, p1, p2, _, _ = _on_triangle(EC, e, q0, q1, q2)
+                        if d2 < best2 or (d2 == best2 and s < bs):
+                            best2, bs, b1, b2 = d2, s, p1, p2
+                            if any_within and d2 <= max_d * max_d:
+                                found = True
+                                break
+                    if found:
+                        break
+        r += 1
+    best = np.sqrt(best2)
+    if bs < 0 or best > max_d:
+        return np.inf, -1, 0.0, 0.0
+    return best, bs, b1, b2
+
+
+@njit
+def _query(kind, X, qg, G, max_d, any_within):
+    """``_nearest`` of every X[n] (N, 3) in group qg[n] (-1: none).  Returns (distance (N,), inf
+    where none; foot (N, 3), X where none; item (N,), -1 where none; parameters (N, 2))."""
+    N = X.shape[0]
+    C = G[0]
+    dist = np.full(N, np.inf)
+    foot = X.copy()
+    item = np.full(N, -1, np.int64)
+    par = np.zeros((N, 2))
+    for n in range(N):
+        d, s, p1, p2 = _nearest(kind, G, X[n, 0], X[n, 1], X[n, 2], qg[n], max_d, any_within)
+        if s < 0:
+            continue
+        dist[n], item[n], par[n, 0], par[n, 1] = d, s, p1, p2
+        for k in range(3):
+            if kind == _SEG:
+                foot[n, k] = C[s, 0, k] + p1 * C[s, 1, k]
+            else:
+                foot[n, k] = C[s, 0, k] + p1 * (C[s, 1, k] - C[s, 0, k]) + p2 * (C[s, 2, k] - C[s, 0, k])
+    return dist, foot, item, par
+
+
+@njit
+def _items_near(G, A, B, lim):
+    """Which items of the point grid G (zero-length segments, group 0) lie within lim of any of
+    the segments A[s] -> B[s] (S, 3): (n items,) bool.  Each segment visits the cells of its
+    bounding box grown by lim."""
+    C, lo, dims, t_key, t_start, t_count, items, EC, Eden, Ecen, h = G
+    ny, nz = dims[1], dims[2]
+    mask = np.int64(len(t_key) - 1)
+    hit = np.zeros(C.shape[0], np.bool_)
+    lim2 = lim * lim
+    for s in range(A.shape[0]):
+        ax, ay, az = A[s, 0], A[s, 1], A[s, 2]
+        dx, dy, dz = B[s, 0] - ax, B[s, 1] - ay, B[s, 2] - az
+        den = max(dx * dx + dy * dy + dz * dz, 1e-30)
+        c_lo = np.empty(3, np.int64)
+        c_hi = np.empty(3, np.int64)
+        for k in range(3):
+            a, b = min(A[s, k], B[s, k]) - lim, max(A[s, k], B[s, k]) + lim
+            c_lo[k] = max(np.int64(np.floor((a - lo[k]) / h)), 0)
+            c_hi[k] = min(np.int64(np.floor((b - lo[k]) / h)), dims[k] - 1)
+        for ix in range(c_lo[0], c_hi[0] + 1):
+            for iy in range(c_lo[1], c_hi[1] + 1):
+                for iz in range(c_lo[2], c_hi[2] + 1):
+                    slot = _lookup(t_key, (ix * ny + iy) * nz + iz, mask)
+                    if slot < 0:
+                        continue
+                    for e in range(t_start[slot], t_start[slot] + t_count[slot]):
+                        i = items[e]
+                        if hit[i]:
+                            continue
+                        px, py, pz = EC[e, 0, 0] - ax, EC[e, 0, 1] - ay, EC[e, 0, 2] - az
+                        t = min(max((px * dx + py * dy + pz * dz) / den, 0.0), 1.0)
+                        rx, ry, rz = px - t * dx, py - t * dy, pz - t * dz
+                        if rx * rx + ry * ry + rz * rz <= lim2:
+                            hit[i] = True
+    return hit
+
+
+class _Grid:
+    """Items C of one kind in a grid of cells of ``h`` m (built by the subclasses).
+    ``kernel_data``: the tuple the kernels take (C, lo, dims, hash table, entries, h)."""
+
+    kind = _SEG
+
+    def _set(self, C, table, h):
+        self.C, self.h = C, float(h)
+        self.kernel_data = (C, *table, self.h)
+
+    def _query(self, X, groups, max_m: float, any_within: bool):
+        X = np.ascontiguousarray(np.asarray(X, np.float64).reshape(-1, 3))
+        g = np.ascontiguousarray(np.broadcast_to(groups, (len(X),)), np.int64)
+        G, max_m, any_within = self.kernel_data, float(max_m), bool(any_within)
+        if len(X) < _SPLIT_N:
+            return _query(self.kind, X, g, G, max_m, any_within)
+        m = len(X) // 2                         # in two halves at once (the kernel releases the GIL)
+        first = _pool().submit(_query, self.kind, X[:m], g[:m], G, max_m, any_within)
+        b = _query(self.kind, X[m:], g[m:], G, max_m, any_within)
+        a = first.result()
+        return tuple(np.concatenate((u, v)) for u, v in zip(a, b))
+
+
+class SegmentGrid(_Grid):
+    """Segments A[s] -> B[s] (S, 3) m, each of a group ``groups`` (S,) int >= 0, in cells of
+    ``cell_m`` (best about the distance the queries are answered at)."""
+
+    kind = _SEG
+
+    def __init__(self, A: np.ndarray, B: np.ndarray, groups: np.ndarray, cell_m: float):
+        C, den, bmin, bmax = _segments(np.ascontiguousarray(A, np.float64), np.ascontiguousarray(B, np.float64))
+        self._set(C, _build(bmin, bmax, np.ascontiguousarray(groups, np.int64), float(cell_m), C, den), cell_m)
+        self.n = len(C)
+
+    def query(self, X: np.ndarray, groups: np.ndarray, max_m: float = np.inf, any_within: bool = False):
+        """Nearest segment to each X (N, 3) among those of its group (N,) (-1: none), searched
+        within max_m; with any_within, the first one found within max_m (for "is any within").
+        Returns (distance (N,) m, inf where none; foot (N, 3), X where none; segment id (N,)
+        int64, -1 where none; t (N,) in [0, 1] along the segment)."""
+        d, foot, s, par = self._query(X, groups, max_m, any_within)
+        return d, foot, s, par[:, 0].copy()
+
+
+class PointGrid(SegmentGrid):
+    """Points P (N, 3) m (one group) in cells of ``cell_m`` (for ``near``, about three times its
+    distance is fastest): ``near`` marks those close to a set of polylines (the coverage of a
+    tool path)."""
+
+    def __init__(self, P: np.ndarray, cell_m: float):
+        P = np.ascontiguousarray(P, np.float64)
+        super().__init__(P, P, np.zeros(len(P), np.int64), cell_m)
+
+    def near(self, polylines: list[np.ndarray], lim_m: float) -> np.ndarray:
+        """(N,) bool: the point lies within lim_m of a segment of the polylines (each (K_i, 3))."""
+        segs = [(p[:-1], p[1:]) if len(p) > 1 else (p, p) for p in polylines if len(p)]
+        if not segs or not self.n:
+            return np.zeros(self.n, bool)
+        A = np.ascontiguousarray(np.concatenate([a for a, _ in segs]), np.float64)
+        B = np.ascontiguousarray(np.concatenate([b for _, b in segs]), np.float64)
+        if len(A) < _SPLIT_N // 4:
+            return _items_near(self.kernel_data, A, B, float(lim_m))
+        m = len(A) // 2                         # two halves of the segments at once
+        first = _pool().submit(_items_near, self.kernel_data, A[:m], B[:m], float(lim_m))
+        hit = _items_near(self.kernel_data, A[m:], B[m:], float(lim_m))
+        return hit | first.result()
+
+
+class TriangleGrid(_Grid):
+    """The triangles of a mesh: vertices (V, 3) m, faces (F, 3), in cells of ``cell_m`` (default
+    twice the median edge length)."""
+
+    kind = _TRI
+
+    def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, cell_m: float | None = None):
+        C = np.ascontiguousarray(np.asarray(vertices_m, np.float64)[np.asarray(faces, np.int64)])
+        if cell_m is None:
+            e = np.linalg.norm(C[:, 1] - C[:, 0], axis=1)
+            cell_m = 2.0 * float(np.median(e)) if len(e) and np.median(e) > 0 else 1e-3
+        self._set(C, _build(C.min(axis=1), C.max(axis=1), np.zeros(len(C), np.int64), float(cell_m), C,
+                            np.ones(len(C))), cell_m)
+
+    def query(self, X: np.ndarray):
+        """Closest points on the mesh to X (N, 3): (distance (N,) m, point (N, 3), face (N,)
+        int64, area coordinates (N, 3) of the point in its face's corners)."""
+        d, foot, f, par = self._query(X, 0, np.inf, False)
+        w = np.column_stack((1.0 - par[:, 0] - par[:, 1], par))
+        return d, foot, f, w
+
+
+@functools.cache
+def _pool():
+    """One worker thread for the second half of large queries (forked children get their own)."""
+    return ThreadPoolExecutor(1, thread_name_prefix="helmetcam-cellgrid")
+
+
+os.register_at_fork(after_in_child=_pool.cache_clear)

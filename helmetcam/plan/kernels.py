@@ -1,0 +1,250 @@
+"""Compiled loops of the planner's rounds (numba): contact points at an exact step along dense
+curves (paper eq. 14-18, ``step_many``), the runs of valid offset candidates (``clip_runs``) and
+the Newton steps that bring points onto the mesh at the line width from the neighbouring pass
+(``offset_correct``, ``newton_step``; each point projected and measured in the same loop).
+
+``passes`` and ``bspline._clip_runs`` document the methods; here they loop over the curves or
+points in one call, so a planner round with a few short passes costs a few kernel calls instead
+of some hundred small numpy operations.  Lengths in metres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .cellgrid import _SEG, _nearest
+from .jit import njit
+from .meshquery import project_one
+
+
+@njit
+def _interp(s, s_D, D, L):
+    """Points (K, 3) at arc lengths s (clipped to [0, L]) of the dense curve D (M, 3) whose
+    cumulative arc length is s_D (M,)."""
+    u = np.minimum(np.maximum(s, 0.0), L)
+    X = np.empty((len(s), 3))
+    for k in range(3):
+        X[:, k] = np.interp(u, s_D, D[:, k])
+    return X
+
+
+@njit
+def _one_curve(D, step, tol, rounds):
+    """The arc lengths (K,) of the contact points on one dense curve D (M, 3) and its arc length
+    table (M,) and length L."""
+    M = D.shape[0]
+    s_D = np.zeros(M)
+    for i in range(1, M):
+        dx, dy, dz = D[i, 0] - D[i - 1, 0], D[i, 1] - D[i - 1, 1], D[i, 2] - D[i - 1, 2]
+        s_D[i] = s_D[i - 1] + np.sqrt(dx * dx + dy * dy + dz * dz)
+    L = s_D[M - 1]
+    # eq. (14-18): d'_s = L / n when it stays within the tolerance, else the step with end margins
+    n = max(1, np.int64(np.rint(L / step)))
+    fit = abs(L / n - step) <= tol
+    d0 = L / n if fit else step
+    if not fit:
+        n = np.int64(np.floor(L / step))
+    s0 = 0.0 if fit else 0.5 * (L - n * step)
+    if L < 0.5 * step:                                  # one point in the middle
+        n, d0, s0 = 0, 0.0, 0.5 * L
+    s = s0 + d0 * np.arange(n + 1).astype(np.float64)
+    fitted = n >= 1 and abs(s[0]) < 1e-12 and abs(s[n] - L) < 1e-9
+    for _ in range(rounds):
+        if len(s) < 2:
+            break
+        X = _interp(s, s_D, D, L)
+        K = len(s)
+        c = np.empty(K - 1)
+        w = np.empty(K - 1)
+        sw = 0.0
+        for j in range(K - 1):
+            dx, dy, dz = X[j + 1, 0] - X[j, 0], X[j + 1, 1] - X[j, 1], X[j + 1, 2] - X[j, 2]
+            c[j] = np.sqrt(dx * dx + dy * dy + dz * dz)
+            w[j] = (s[j + 1] - s[j]) / max(c[j], 1e-12)
+            sw += w[j]
+        ratio = L / (sw if sw > 0 else 1.0)
+        if fitted and abs(ratio - step) > tol:          # chords too short: the fixed step
+            n_f = np.int64(np.floor(c.sum() / step))
+            s = 0.5 * (L - n_f * step) + step * np.arange(n_f + 1).astype(np.float64)
+            fitted = False
+            continue
+        scale = ratio if fitted else step
+        inc = np.cumsum(w * scale)
+        start = 0.0 if fitted else min(s[0], max(0.0, L - inc[K - 2]))
+        s_new = np.empty(K)
+        s_new[0] = start
+        s_new[1:] = start + inc
+        if not fitted:
+            s_new = s_new[s_new <= L + 1e-9]
+        s = s_new
+    return s, s_D, L
+
+
+@njit
+def step_many(D_all, starts, step, tol, rounds):
+    """Contact points of the curves D_all[starts[i]:starts[i + 1]] (dense, (M_i, 3) each).
+    Returns (points (sum K_i, 3), K_i (n,))."""
+    n_c = len(starts) - 1
+    out = []
+    counts = np.zeros(n_c, np.int64)
+    total = 0
+    for i in range(n_c):
+        D = D_all[starts[i]:starts[i + 1]]
+        s, s_D, L = _one_curve(D, step, tol, rounds)
+        X = _interp(s, s_D, D, L)
+        out.append(X)
+        counts[i] = len(X)
+        total += len(X)
+    P = np.empty((total, 3))
+    a = 0
+    for i in range(n_c):
+        P[a:a + counts[i]] = out[i]
+        a += counts[i]
+    return P, counts
+
+
+@njit
+def clip_runs(X, valid, g, rim, has_rim, min_len, split_jumps):
+    """Runs of the ordered candidates X (N, 3) that are valid and inside (g >= 0), each closed at
+    a region boundary by the linear crossing point and, with ``has_rim``, at the rim by the
+    boundary point rim[nb] (N, 3; NaN: none) of the first outside candidate nb, continued along
+    the end tangent; split_jumps: also split where a gap is over 3 median gaps.  Consecutive
+    points closer than 0.1 um are merged; runs shorter than 2 points or min_len are dropped.
+    Returns (points (R, 3), run lengths (n_runs,))."""
+    n = X.shape[0]
+    ok = valid & (g >= 0)
+    gaps = np.empty(max(n - 1, 0))
+    for i in range(n - 1):
+        dx, dy, dz = X[i + 1, 0] - X[i, 0], X[i + 1, 1] - X[i, 1], X[i + 1, 2] - X[i, 2]
+        gaps[i] = np.sqrt(dx * dx + dy * dy + dz * dz)
+    both = ok[1:] & ok[:-1]
+    h = np.median(gaps[both]) if both.any() else np.inf
+    out = np.empty((3 * n, 3))
+    lens = np.empty(n, np.int64)
+    n_out = 0
+    n_runs = 0
+    run = np.empty((n + 2, 3))
+    i = 0
+    while i < n:
+        if not ok[i]:
+            i += 1
+            continue
+        j = i                                           # the run i..j
+        while j + 1 < n and ok[j + 1] and not (split_jumps and gaps[j] > 3.0 * h):
+            j += 1
+        m = 0
+        for side in range(2):
+            end, nb = (i, i - 1) if side == 0 else (j, j + 1)
+            pt = np.empty(3)
+            have = False
+            if 0 <= nb < n:
+                if valid[nb] and g[nb] < 0:                      # region boundary: crossing point
+                    t = g[end] / (g[end] - g[nb])
+                    for k in range(3):
+                        pt[k] = X[end, k] + t * (X[nb, k] - X[end, k])
+                    have = True
+                elif has_rim and not valid[nb] and np.isfinite(rim[nb, 0]) and np.isfinite(rim[nb, 1]) \
+                        and np.isfinite(rim[nb, 2]):
+                    inner = end + 1 if side == 0 else end - 1   # the end tangent, up to the rim point
+                    if i <= inner <= j:
+                        u = X[end] - X[inner]
+                        u = u / max(np.sqrt(np.sum(u * u)), 1e-15)
+                        t = np.sum((rim[nb] - X[end]) * u)
+                        if 1e-6 < t <= 2.0 * h:
+                            pt[:] = X[end] + t * u
+                            have = True
+            if side == 0:
+                if have:
+                    run[m] = pt
+                    m += 1
+                run[m:m + j - i + 1] = X[i:j + 1]
+                m += j - i + 1
+            elif have:
+                run[m] = pt
+                m += 1
+        a = n_out                                       # merge near-duplicates, then the length
+        total = 0.0
+        for k in range(m):
+            if k > 0:
+                dx, dy, dz = run[k, 0] - run[k - 1, 0], run[k, 1] - run[k - 1, 1], run[k, 2] - run[k - 1, 2]
+                if np.sqrt(dx * dx + dy * dy + dz * dz) <= 1e-7:
+                    continue
+            if n_out > a:
+                dx, dy, dz = run[k, 0] - out[n_out - 1, 0], run[k, 1] - out[n_out - 1, 1], run[k, 2] - out[n_out - 1, 2]
+                total += np.sqrt(dx * dx + dy * dy + dz * dz)
+            out[n_out] = run[k]
+            n_out += 1
+        if n_out - a >= 2 and total >= min_len:
+            lens[n_runs] = n_out - a
+            n_runs += 1
+        else:
+            n_out = a
+        i = j + 1
+    return out[:n_out], lens[:n_runs]
+
+
+@njit
+def _foot(C, s, t):
+    """The point at parameter t on segment s of a ``cellgrid`` segment set C."""
+    return C[s, 0, 0] + t * C[s, 1, 0], C[s, 0, 1] + t * C[s, 1, 1], C[s, 0, 2] + t * C[s, 1, 2]
+
+
+@njit
+def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, outside_min_m):
+    """``passes.offset_correct`` for every point X0[i] (N, 3): project onto the mesh M
+    (``MeshQuery.kernel_data``), then Newton steps on the distance to the polylines G (a
+    ``cellgrid.SegmentGrid``'s kernel data, group groups[i]) until it is within tol of d_w, each
+    step projected (walk from the current face).  Returns (points (N, 3), normals (N, 3), outside
+    (N,), distance (N,), foot (N, 3), segment item (N,), t (N,), first projection (N, 3))."""
+    N = X0.shape[0]
+    C = G[0]
+    X, Nn, first, foot = np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 3))
+    outside = np.empty(N, np.bool_)
+    dist, tt = np.empty(N), np.empty(N)
+    seg = np.empty(N, np.int64)
+    for i in range(N):
+        q, n, f, _, out = project_one(M, X0[i, 0], X0[i, 1], X0[i, 2], -1, outside_ratio, outside_min_m)
+        first[i] = q
+        d, s, t, _ = _nearest(_SEG, G, q[0], q[1], q[2], groups[i], np.inf, False)
+        it = 0
+        while not out and s >= 0 and abs(d - d_w) >= tol and it < max_iterations:
+            fx, fy, fz = _foot(C, s, t)
+            ux, uy, uz = q[0] - fx, q[1] - fy, q[2] - fz
+            un = max(np.sqrt(ux * ux + uy * uy + uz * uz), 1e-15)
+            ux, uy, uz = ux / un, uy / un, uz / un
+            un = ux * n[0] + uy * n[1] + uz * n[2]              # surface gradient of the distance
+            gx, gy, gz = ux - un * n[0], uy - un * n[1], uz - un * n[2]
+            k = (d - d_w) / max(gx * gx + gy * gy + gz * gz, 0.04)
+            q, n, f, _, o2 = project_one(M, q[0] - k * gx, q[1] - k * gy, q[2] - k * gz, f, outside_ratio,
+                                         outside_min_m)
+            out = out or o2
+            d, s, t, _ = _nearest(_SEG, G, q[0], q[1], q[2], groups[i], np.inf, False)
+            it += 1
+        X[i], Nn[i], outside[i], dist[i], seg[i], tt[i] = q, n, out, d, s, t
+        if s >= 0:
+            foot[i, 0], foot[i, 1], foot[i, 2] = _foot(C, s, t)
+        else:
+            foot[i] = q
+    return X, Nn, outside, dist, foot, seg, tt, first
+
+
+@njit
+def newton_step(M, G, X, groups, d_w, outside_ratio, outside_min_m):
+    """``passes.newton_step`` for every point X[i] (N, 3): one Newton step along the spatial
+    gradient of the distance to the polylines G (group groups[i]), then the projection onto the
+    mesh M.  Returns (points (N, 3), normals (N, 3))."""
+    N = X.shape[0]
+    C = G[0]
+    P, Nn = np.empty((N, 3)), np.empty((N, 3))
+    for i in range(N):
+        x0, x1, x2 = X[i, 0], X[i, 1], X[i, 2]
+        d, s, t, _ = _nearest(_SEG, G, x0, x1, x2, groups[i], np.inf, False)
+        if s >= 0:
+            fx, fy, fz = _foot(C, s, t)
+            ux, uy, uz = x0 - fx, x1 - fy, x2 - fz
+            un = max(np.sqrt(ux * ux + uy * uy + uz * uz), 1e-15)
+            k = (d - d_w) / un
+            x0, x1, x2 = x0 - k * ux, x1 - k * uy, x2 - k * uz
+        q, n, _, _, _ = project_one(M, x0, x1, x2, -1, outside_ratio, outside_min_m)
+        P[i], Nn[i] = q, n
+    return P, Nn

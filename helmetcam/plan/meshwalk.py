@@ -1,0 +1,157 @@
+"""Closest points on a triangle mesh by walking over it from a start face (numba), the fast path
+of ``meshquery.project_one``.
+
+A planner query lies near the answer: it is offset a few millimetres from a point on the mesh,
+or is the next Newton iterate of one.  ``_walk_one`` starts at a hint face (the previous
+iterate's) or, without one or when that face is more than a grid cell away, at the face stored
+for the query's cell of a coarse grid (cells of two median edge lengths; a face of the vertex
+nearest the cell centre) if that one is closer, and walks:
+
+* the closest point q on the current triangle (``cellgrid._on_triangle``, Ericson's region test);
+* q inside the face: done;  q on an edge: move to the face across it if its closest point is
+  strictly closer;  q on a vertex: move to the closest of the faces around the vertex if strictly
+  closer;  otherwise stop (a local minimum of the distance over the mesh).
+
+The distance strictly decreases at every move, so the walk never cycles.  It does not vouch for
+its answer (``good`` False) where it stopped on a boundary (or non-manifold) edge or vertex (the
+query may lie beyond the mesh) or when a move was due at the step cap; the caller then runs the
+exact search (``cellgrid.TriangleGrid``).  A minimum the walk vouches for is still only local
+(another part of the mesh, across a fold or a gap, may be closer), so the caller asks the exact
+search for any face closer than it: with the walk's distance as the bound, that search looks at
+a few cells only.  The grid start matters on meshes with a pole (the bench meshes: rings and
+sectors around a crown vertex, whose faces near the crown are slivers a walk would cross one by
+one).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .cellgrid import INSIDE, ON_EDGE, _on_triangle
+from .jit import njit
+
+
+@njit
+def _grid_face(grid, lo, h, px, py, pz):
+    """A mesh face near p from the grid (cell size h, origin lo): -1 if none."""
+    nx, ny, nz = grid.shape
+    x, y, z = (px - lo[0]) / h, (py - lo[1]) / h, (pz - lo[2]) / h
+    if not (0.0 <= x < nx and 0.0 <= y < ny and 0.0 <= z < nz):
+        return -1
+    return grid[int(x), int(y), int(z)]
+
+
+@njit
+def _walk_one(W, px, py, pz, f, max_steps):
+    """Walk the query p from face f (-1: from its grid face).  W: ``MeshWalk.kernel_data``.
+    Returns (face, w1, w2, d2, good, moves): the face and the area coordinates (w0 = 1 - w1 - w2)
+    of the closest point found, its squared distance, and whether the walk vouches for it (face
+    -1: the query lies outside the grid)."""
+    T, F, nbr, vf_start, vf_faces, on_boundary, grid, lo, h = W
+    if f < 0:                                                 # no hint: the grid's face
+        f = _grid_face(grid, lo, h, px, py, pz)
+        if f < 0:                                             # far from the mesh: not vouched for
+            return -1, 0.0, 0.0, np.inf, False, 0
+    d2, w1, w2, kind, which = _on_triangle(T, f, px, py, pz)
+    g = -1 if kind == INSIDE or d2 <= h * h else _grid_face(grid, lo, h, px, py, pz)
+    if g >= 0:
+        gd2, g1, g2, gk, gw = _on_triangle(T, g, px, py, pz)
+        if gd2 < d2:
+            f, kind, which, w1, w2, d2 = g, gk, gw, g1, g2, gd2
+    good = False
+    n_steps = 0
+    while True:
+        if kind == INSIDE:
+            good = True
+            break
+        best, bk, bw, b1, b2, bd2 = -1, 0, 0, 0.0, 0.0, d2
+        if kind == ON_EDGE:
+            g = nbr[f, which]
+            if g < 0:                                         # boundary or non-manifold edge
+                break
+            gd2, g1, g2, gk, gw = _on_triangle(T, g, px, py, pz)
+            if gd2 < bd2:
+                best, bk, bw, b1, b2, bd2 = g, gk, gw, g1, g2, gd2
+        else:
+            v = F[f, which]
+            for j in range(vf_start[v], vf_start[v + 1]):
+                g = vf_faces[j]
+                if g == f:
+                    continue
+                gd2, g1, g2, gk, gw = _on_triangle(T, g, px, py, pz)
+                if gd2 < bd2:
+                    best, bk, bw, b1, b2, bd2 = g, gk, gw, g1, g2, gd2
+            if best < 0:
+                good = not on_boundary[v]
+                break
+        if best < 0:                                          # edge with a neighbour no closer
+            good = True
+            break
+        if n_steps >= max_steps:                              # a move is due at the step cap
+            break
+        f, kind, which, w1, w2, d2 = best, bk, bw, b1, b2, bd2
+        n_steps += 1
+    return f, w1, w2, d2, good, n_steps
+
+
+class MeshWalk:
+    """What the walk needs of a mesh: vertices_m (V, 3) m, faces (F, 3); corners (F, 3, 3) the
+    faces' corner positions (vertices_m[faces] when None).
+
+    Builds (numpy, ~0.15 s for 290k faces) ``neighbour`` (F, 3) int64: the face across edge
+    k = (corner k, corner k+1), -1 on a boundary or non-manifold edge; the faces around each vertex
+    as CSR (``vertex_face_start`` (V+1,), ``vertex_faces``); ``on_boundary`` (V,) bool, the vertex
+    is on such an edge; the start ``grid``; ``kernel_data``, the tuple ``_walk_one`` takes."""
+
+    def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, corners: np.ndarray | None = None,
+                 cell_edges: float = 2.0):
+        self.vertices = np.ascontiguousarray(vertices_m, np.float64)
+        self.faces = np.ascontiguousarray(faces, np.int64)
+        nv, nf = len(self.vertices), len(self.faces)
+        F = self.faces
+        self.corners = np.ascontiguousarray(self.vertices[F] if corners is None else corners, np.float64)
+        a, b = F.ravel(), F[:, [1, 2, 0]].ravel()                 # half-edge 3f+k: corner k -> k+1
+        key = np.minimum(a, b) * nv + np.maximum(a, b)
+        order = np.argsort(key)
+        ks = key[order]
+        first = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+        count = np.diff(np.r_[first, len(ks)])
+        pair = first[count == 2]                                  # edges used by exactly two faces
+        h0, h1 = order[pair], order[pair + 1]
+        nbr = np.full(3 * nf, -1, np.int64)
+        nbr[h0], nbr[h1] = h1 // 3, h0 // 3
+        self.neighbour = nbr.reshape(nf, 3)
+        self.on_boundary = np.zeros(nv, bool)
+        self.on_boundary[a[nbr < 0]] = True
+        self.on_boundary[b[nbr < 0]] = True
+        by_vertex = np.argsort(a, kind="stable")
+        self.vertex_face_start = np.r_[0, np.cumsum(np.bincount(a, minlength=nv))].astype(np.int64)
+        self.vertex_faces = by_vertex // 3
+        self._build_grid(cell_edges)
+        self.kernel_data = (self.corners, self.faces, self.neighbour, self.vertex_face_start, self.vertex_faces,
+                            self.on_boundary, self.grid, self.grid_origin_m, self.grid_cell_m)
+
+    def _build_grid(self, cell_edges: float):
+        """``grid`` (nx, ny, nz) int32: per cell of size ``grid_cell_m`` (m, ``cell_edges`` median edge
+        lengths) a face of the vertex nearest its centre, empty cells next to one filled from it,
+        else -1 (one fetch: the walk's start when the hint face is far)."""
+        used = np.flatnonzero(self.vertex_face_start[1:] > self.vertex_face_start[:-1])
+        e = np.linalg.norm(self.corners[:, 1] - self.corners[:, 0], axis=1)
+        lo, hi = self.vertices[used].min(axis=0), self.vertices[used].max(axis=0)
+        h = max(cell_edges * float(np.median(e)), float(np.prod(hi - lo + 1e-9)) ** (1 / 3) / 160, 1e-9)
+        self.grid_origin_m, self.grid_cell_m = lo - 2 * h, h
+        dims = np.floor((hi - lo) / h).astype(np.int64) + 5          # two empty cells on every side
+        rel = (self.vertices[used] - self.grid_origin_m) / h
+        cell = np.floor(rel).astype(np.int64)
+        flat = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+        o = np.lexsort((np.sum((rel - cell - 0.5) ** 2, axis=1), flat))
+        take = o[np.r_[True, flat[o][1:] != flat[o][:-1]]]
+        grid = np.full(int(np.prod(dims)), -1, np.int32)
+        occ, rep = flat[take], self.vertex_faces[self.vertex_face_start[used[take]]].astype(np.int32)
+        grid[occ] = rep
+        d = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)])
+        d = d[np.argsort(np.sum(d * d, axis=1), kind="stable")[1:]]
+        for step in (d[:, 0] * dims[1] + d[:, 1]) * dims[2] + d[:, 2]:     # face neighbours first
+            t = occ + step
+            empty = grid[t] < 0
+            grid[t[empty]] = rep[empty]
+        self.grid = grid.reshape(tuple(dims))
