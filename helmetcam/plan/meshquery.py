@@ -3,10 +3,10 @@
 ``MeshQuery.project(points)`` is the paper's "triangular mesh nearest point" correction: the
 closest point on the mesh, the normal n_z there by barycentric (area-coordinate) interpolation of
 the vertex normals, and whether the point lies beyond the mesh boundary (the closest point is
-on the rim or a hole edge and the residual is tangential).  The answer is the exact closest
-point (float64, compiled, one call for all points): a walk over the mesh from a nearby face
-(``meshwalk``) finds it fast, and the exact search of ``cellgrid.TriangleGrid`` confirms it (no
-face closer than the walk's distance) or, where the walk stopped on the boundary, replaces it.
+on the rim or a hole edge and the residual is tangential).  The search is exact, in float64
+(``cellgrid.TriangleGrid``, compiled, one call for all points); a query given the face of a
+point close by (the planner's Newton iterates) walks from there instead (``meshwalk``) when the
+walk ends inside the mesh within a tenth of an edge length of the surface.
 """
 
 from __future__ import annotations
@@ -33,19 +33,23 @@ class Projection:
     outside: np.ndarray
 
 
+_WALK_TRUST = 0.05 ** 2     # a walk's minimum is taken within 0.05 walk-grid cells of the mesh
+
+
 @njit
 def project_one(M, px, py, pz, hint, outside_ratio, outside_min_m):
-    """The projection of the point p onto the mesh M (``MeshQuery.kernel_data``): a walk from
-    face ``hint`` (-1: none), or the exact search where the walk cannot vouch.  Returns (q (3,) closest point, n (3,) unit
+    """The projection of the point p onto the mesh M (``MeshQuery.kernel_data``): the exact search,
+    or, with a ``hint`` face (-1: none) of a point close by, a walk from there when it ends
+    inside the mesh within 0.05 walk-grid cells (about 0.1 edge lengths) of the surface, where
+    no other part of a shell can be closer.  Returns (q (3,) closest point, n (3,) unit
     interpolated normal, face, distance, outside)."""
     W, G, FN = M
-    f, w1, w2, d2, good, _ = _walk_one(W, px, py, pz, hint, 32)
-    if not good:                                         # stopped on the boundary: the exact search
+    good = False
+    if hint >= 0:                                        # a walk from the face of a point close by
+        f, w1, w2, d2, good, _ = _walk_one(W, px, py, pz, hint, 32)
+        good = good and d2 <= _WALK_TRUST * W[8] * W[8]
+    if not good:
         _, f, w1, w2 = _nearest(_TRI, G, px, py, pz, 0, np.inf, False)
-    else:                                                # any face closer than the walk's minimum?
-        _, g, g1, g2 = _nearest(_TRI, G, px, py, pz, 0, np.sqrt(d2) * (1.0 - 1e-12), False)
-        if g >= 0:
-            f, w1, w2 = g, g1, g2
     T = W[0]
     w0 = 1.0 - w1 - w2
     q = np.empty(3)

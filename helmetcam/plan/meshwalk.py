@@ -1,11 +1,11 @@
 """Closest points on a triangle mesh by walking over it from a start face (numba), the fast path
-of ``meshquery.project_one``.
+of ``meshquery.project_one`` for the planner's Newton iterates.
 
-A planner query lies near the answer: it is offset a few millimetres from a point on the mesh,
-or is the next Newton iterate of one.  ``_walk_one`` starts at a hint face (the previous
-iterate's) or, without one or when that face is more than a grid cell away, at the face stored
-for the query's cell of a coarse grid (cells of two median edge lengths; a face of the vertex
-nearest the cell centre) if that one is closer, and walks:
+A Newton iterate lies within micrometres of the mesh, next to the previous iterate, whose face is
+known.  ``_walk_one`` starts at that hint face (or, when the hint is -1 or its closest point is
+more than a grid cell away, at the face stored for the query's cell of a coarse grid: cells of
+two median edge lengths, a face of the vertex nearest the cell centre, if that one is closer)
+and walks:
 
 * the closest point q on the current triangle (``cellgrid._on_triangle``, Ericson's region test);
 * q inside the face: done;  q on an edge: move to the face across it if its closest point is
@@ -14,13 +14,9 @@ nearest the cell centre) if that one is closer, and walks:
 
 The distance strictly decreases at every move, so the walk never cycles.  It does not vouch for
 its answer (``good`` False) where it stopped on a boundary (or non-manifold) edge or vertex (the
-query may lie beyond the mesh) or when a move was due at the step cap; the caller then runs the
-exact search (``cellgrid.TriangleGrid``).  A minimum the walk vouches for is still only local
-(another part of the mesh, across a fold or a gap, may be closer), so the caller asks the exact
-search for any face closer than it: with the walk's distance as the bound, that search looks at
-a few cells only.  The grid start matters on meshes with a pole (the bench meshes: rings and
-sectors around a crown vertex, whose faces near the crown are slivers a walk would cross one by
-one).
+query may lie beyond the mesh) or when a move was due at the step cap.  A minimum it vouches for
+is local: ``project_one`` takes it only for queries very close to the surface (where no other
+part of a shell can be closer) and otherwise runs the exact search (``cellgrid.TriangleGrid``).
 """
 from __future__ import annotations
 
