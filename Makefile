@@ -32,7 +32,7 @@ $(STAMP): pyproject.toml
 	@if [ -f samples/plugin_gcode/pyproject.toml ]; then \
 	  $(BIN)/python -m pip install -q -e samples/plugin_gcode >> $(VENV)/pip.log 2>&1 || { \
 	    echo "error: installing the sample plugin failed (log: $(VENV)/pip.log)"; exit 1; }; fi
-	$(BIN)/python -c "import open3d, pinocchio, toppra, meshcat, trimesh, scipy" || { \
+	$(BIN)/python -c "import open3d, pinocchio, toppra, meshcat, trimesh, scipy, numba" || { \
 	  echo "error: the installed packages do not import; see the messages above"; exit 1; }
 	touch $(STAMP)
 
