@@ -124,9 +124,24 @@ def _build(bmin, bmax, grp, h, C, den):
                         slot = (slot + 1) & mask
                     t_key[slot] = key
                     t_count[slot] += 1
+    # the cells' entries laid out in Morton (Z-curve) order of the cells, so that cells close in
+    # space are close in memory (a query and the next one along a pass read nearby blocks)
+    occ = np.flatnonzero(t_key != _EMPTY)
+    code = np.empty(len(occ), np.int64)
+    for j in range(len(occ)):
+        key = t_key[occ[j]]
+        iz = key % nz
+        iy = (key // nz) % ny
+        ix = (key // (nz * ny)) % nx
+        gg = key // (nz * ny * nx)
+        m = np.int64(0)
+        for b in range(20):
+            m |= (((ix >> b) & 1) << (3 * b + 2)) | (((iy >> b) & 1) << (3 * b + 1)) | (((iz >> b) & 1) << (3 * b))
+        code[j] = (gg << 60) | m
     t_start = np.zeros(size, np.int64)
     acc = 0
-    for i in range(size):
+    for j in np.argsort(code):
+        i = occ[j]
         t_start[i] = acc
         acc += t_count[i]
     fill = t_start.copy()
