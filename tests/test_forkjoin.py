@@ -48,3 +48,35 @@ def test_plan_is_the_same_with_and_without_the_child(monkeypatch, shards):
     for name in ("positions_m", "normals", "feeds", "pass_index", "kind"):
         assert np.array_equal(getattr(forked.toolpath, name), getattr(serial.toolpath, name)), name
     assert forked.reference_pass == serial.reference_pass
+
+
+@needs_fork
+def test_large_results_come_through_the_pipe_and_the_child_cpu_is_counted():
+    before = forkjoin.child_cpu_s()
+
+    def busy():
+        x = np.random.default_rng(0).random((300_000, 3))
+        for _ in range(20):
+            x = np.sort(x, axis=0)
+        return x
+    a, b = forkjoin.both(lambda: 1, busy)
+    assert a == 1 and b.shape == (300_000, 3) and b.nbytes > 1 << 16
+    assert forkjoin.child_cpu_s() > before
+
+
+@needs_fork
+def test_the_child_is_stopped_when_this_side_fails():
+    import time
+
+    def bad():
+        raise KeyError("broken here")
+    t0 = time.perf_counter()
+    with pytest.raises(KeyError):
+        forkjoin.both(bad, lambda: time.sleep(30))
+    assert time.perf_counter() - t0 < 10                       # not waiting for the child's 30 s
+
+
+@needs_fork
+def test_an_unpicklable_result_is_an_error_here():
+    with pytest.raises(Exception):
+        forkjoin.both(lambda: 1, lambda: (lambda: 0))

@@ -31,3 +31,33 @@ def test_clip_runs_merges_near_duplicates_and_keeps_order():
     runs = _clip_runs(X, np.ones(4, bool), np.ones(4))
     assert len(runs) == 1 and len(runs[0]) == 3                          # 0.01 um apart: one point
     assert np.all(np.diff(runs[0][:, 0]) > 0)
+
+
+def test_offset_correct_moves_points_onto_the_mesh_at_the_line_width():
+    """Points near a plane z = 0, their neighbouring pass the line y = 0: after the Newton steps
+    every point lies on the plane at distance d_w from the line, with its foot; a point whose
+    group holds no polyline is only projected."""
+    from helmetcam.plan.meshquery import MeshQuery
+    from helmetcam.plan.passes import offset_correct
+    from helmetcam.plan.polyline import PolylineSet
+    g = np.linspace(-0.05, 0.05, 51)
+    X, Y = np.meshgrid(g, g, indexing="ij")
+    V = np.column_stack((X.ravel(), Y.ravel(), np.zeros(X.size)))
+    i, j = np.meshgrid(np.arange(50), np.arange(50), indexing="ij")
+    a = (i * 51 + j).ravel()
+    F = np.concatenate([np.column_stack((a, a + 51, a + 52)), np.column_stack((a, a + 52, a + 1))])
+    mq = MeshQuery(V, F, np.tile([0, 0, 1.0], (len(V), 1)))
+    line = np.column_stack((np.linspace(-0.04, 0.04, 41), np.zeros(41), np.zeros(41)))
+    ref = PolylineSet([line], groups=[0], cell_m=5 * MM)
+    rng = np.random.default_rng(2)
+    P = np.column_stack((rng.uniform(-0.03, 0.03, 300), rng.uniform(3 * MM, 7 * MM, 300), rng.uniform(-1, 1, 300) * MM))
+    groups = np.zeros(300, np.int64)
+    groups[-5:] = 1                                                     # no polyline in group 1
+    Xc, N, outside, dist, feet, first = offset_correct(P, ref, 5 * MM, mq, groups, tol_m=1e-9)
+    np.testing.assert_allclose(Xc[:, 2], 0.0, atol=1e-15)
+    np.testing.assert_allclose(np.abs(Xc[:-5, 1]), 5 * MM, atol=1e-9)
+    np.testing.assert_allclose(dist[:-5], 5 * MM, atol=1e-9)
+    np.testing.assert_allclose(feet.foot[:-5, 1:], 0.0, atol=1e-15)
+    np.testing.assert_allclose(Xc[-5:, :2], P[-5:, :2], atol=1e-15)       # projected only
+    assert np.all(np.isinf(dist[-5:])) and not outside.any()
+    np.testing.assert_allclose(first[:, :2], P[:, :2], atol=1e-15)

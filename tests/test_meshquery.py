@@ -146,3 +146,36 @@ def test_kernels_compile_without_a_disk_cache():
 def test_import_helmetcam_does_not_load_numba():
     code = "import sys, helmetcam, helmetcam.plan; assert 'numba' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_face_with_coincident_corners_is_its_edge():
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [1, 1, 0.0]])
+    F = np.array([[0, 1, 2], [1, 3, 2], [3, 4, 2]])                 # the last face: corners 3 and 4 coincide
+    mq = MeshQuery(V, F, np.tile([0, 0, 1.0], (5, 1)))
+    rng = np.random.default_rng(0)
+    P = np.column_stack((rng.random(200) * 1.2, rng.random(200) * 1.2, rng.random(200) * 0.2))
+    r = mq.project(P)
+    want = np.column_stack((np.clip(P[:, 0], 0, 1), np.clip(P[:, 1], 0, 1), np.zeros(len(P))))
+    np.testing.assert_allclose(r.points, want, atol=1e-12)
+    assert np.all(np.isfinite(r.normals))
+
+
+def test_walk_next_to_a_concave_crease_finds_the_closer_face():
+    """A V-shaped mesh (two planes meeting at 120 deg along x = 0): queries close to one side's
+    surface near the crease, walked from a face of that side, end on the exact closest point."""
+    xs, ys = np.linspace(-10e-3, 10e-3, 21), np.linspace(0, 10e-3, 11)
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    Z = np.abs(X) * np.tan(np.radians(30))
+    V = np.column_stack((X.ravel(), Y.ravel(), Z.ravel()))
+    i, j = np.meshgrid(np.arange(20), np.arange(10), indexing="ij")
+    a = (i * 11 + j).ravel()
+    F = np.concatenate([np.column_stack((a, a + 11, a + 12)), np.column_stack((a, a + 12, a + 1))])
+    mq = MeshQuery(V, F, np.tile([0, 0, 1.0], (len(V), 1)))
+    rng = np.random.default_rng(5)
+    Q = np.column_stack((rng.uniform(-3e-3, 3e-3, 2000), rng.uniform(2e-3, 8e-3, 2000), np.zeros(2000)))
+    Q[:, 2] = np.abs(Q[:, 0]) * np.tan(np.radians(30)) + rng.uniform(0, 0.08e-3, 2000)   # just above
+    hint = mq.grid.query(Q - [[0, 0, 0.5e-3]])[2]                    # a face below, possibly the far side
+    r = mq.project(Q, hint_face=hint)
+    d, P, _, _ = mq.grid.query(Q)
+    np.testing.assert_allclose(r.residual_m, d, atol=1e-12)
+    np.testing.assert_allclose(r.points, P, atol=1e-9)

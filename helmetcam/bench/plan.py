@@ -116,7 +116,7 @@ def run(args, progress) -> dict:
         with progress.stage(f"bench.plan.{name}"):
             ts, surf = _surface(name)
             samples = ts.sample(20_000 if quick else 60_000, rng)[0]
-            if not warmed:                                   # library start-up (open3d) not timed
+            if not warmed:                                   # start-up (library and compiled-kernel loads) not timed
                 plan(surf, base)
                 warmed = True
             res = {}

@@ -127,10 +127,14 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
         sigma[ri] = float(np.sign(tot) or 1.0) * region.side
     n0 = len(passes)
 
-    def grow(ris):
-        return _grow(mq, list(passes), regions, ris, current, sigma, xc, yc, step_m, d_w, tolerance_m, max_passes)
+    def grow(ris):                                           # max_passes: shared by the two halves
+        return _grow(mq, list(passes), regions, ris, current, sigma, xc, yc, step_m, d_w, tolerance_m,
+                     n0 + (max_passes - n0) // 2)
 
     half = len(regions) // 2                                 # 4 regions: the two E2 halves
+    if forkjoin.usable():
+        from .kernels import warm
+        warm(mq)                                             # compiled here, not again in the child
     new_a, new_b = forkjoin.both(lambda: grow(range(half)), lambda: grow(range(half, len(regions))))
     shift = len(new_a)                                       # b's passes follow a's
     for p in new_b:

@@ -83,7 +83,7 @@ def _build(bmin, bmax, grp, h, C, den):
     """The grid of items with bounding boxes bmin/bmax (S, 3) of groups grp (S,) >= 0 in cells of
     size h; C (S, k, 3), den (S,): the items' geometry.  Returns (lo (3,), dims (3,), table keys,
     table start, table count, items grouped by cell, their C, den and bounding spheres in that
-    order); two counting passes, no sort.  The copies per entry put the items of a cell together
+    order, items per group); two counting passes, no sort.  The copies per entry put the items of a cell together
     in memory: a query reads a few contiguous blocks, not scattered rows."""
     S = bmin.shape[0]
     lo = np.zeros(3)
@@ -124,24 +124,9 @@ def _build(bmin, bmax, grp, h, C, den):
                         slot = (slot + 1) & mask
                     t_key[slot] = key
                     t_count[slot] += 1
-    # the cells' entries laid out in Morton (Z-curve) order of the cells, so that cells close in
-    # space are close in memory (a query and the next one along a pass read nearby blocks)
-    occ = np.flatnonzero(t_key != _EMPTY)
-    code = np.empty(len(occ), np.int64)
-    for j in range(len(occ)):
-        key = t_key[occ[j]]
-        iz = key % nz
-        iy = (key // nz) % ny
-        ix = (key // (nz * ny)) % nx
-        gg = key // (nz * ny * nx)
-        m = np.int64(0)
-        for b in range(20):
-            m |= (((ix >> b) & 1) << (3 * b + 2)) | (((iy >> b) & 1) << (3 * b + 1)) | (((iz >> b) & 1) << (3 * b))
-        code[j] = (gg << 60) | m
     t_start = np.zeros(size, np.int64)
     acc = 0
-    for j in np.argsort(code):
-        i = occ[j]
+    for i in range(size):
         t_start[i] = acc
         acc += t_count[i]
     fill = t_start.copy()
@@ -167,7 +152,10 @@ def _build(bmin, bmax, grp, h, C, den):
             Ecen[e, k] = 0.5 * (bmin[s, k] + bmax[s, k])
             r2 += (0.5 * (bmax[s, k] - bmin[s, k])) ** 2
         Ecen[e, 3] = np.sqrt(r2) * (1.0 + 1e-12) + 1e-15
-    return lo, dims, t_key, t_start, t_count, items, EC, Eden, Ecen
+    group_n = np.zeros(grp.max() + 1 if S else 1, np.int64)
+    for s in range(S):
+        group_n[grp[s]] += 1
+    return lo, dims, t_key, t_start, t_count, items, EC, Eden, Ecen, group_n
 
 
 @njit
@@ -188,7 +176,7 @@ def _on_triangle(T, f, px, py, pz):
     """Squared distance from p to triangle f (corners T[f], (3, 3)), the area coordinates (w1, w2)
     of its closest point (w0 = 1 - w1 - w2) and where that point lies: (d2, w1, w2, kind, which),
     kind INSIDE, AT_VERTEX (corner ``which``) or ON_EDGE (from corner ``which`` to the next);
-    Ericson's region test."""
+    Ericson's region test; a face with coincident corners is treated as its edges."""
     ax, ay, az = T[f, 0, 0], T[f, 0, 1], T[f, 0, 2]
     abx, aby, abz = T[f, 1, 0] - ax, T[f, 1, 1] - ay, T[f, 1, 2] - az
     acx, acy, acz = T[f, 2, 0] - ax, T[f, 2, 1] - ay, T[f, 2, 2] - az
@@ -209,13 +197,13 @@ def _on_triangle(T, f, px, py, pz):
     elif d3 >= 0.0 and d4 <= d3:
         kind, which, w1 = AT_VERTEX, 1, 1.0
     elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-        kind, which, w1 = ON_EDGE, 0, d1 / (d1 - d3)
+        kind, which, w1 = ON_EDGE, 0, d1 / max(d1 - d3, 1e-300)      # d1 - d3 = |ab|^2
     elif d6 >= 0.0 and d5 <= d6:
         kind, which, w2 = AT_VERTEX, 2, 1.0
     elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-        kind, which, w2 = ON_EDGE, 2, d2 / (d2 - d6)
+        kind, which, w2 = ON_EDGE, 2, d2 / max(d2 - d6, 1e-300)      # d2 - d6 = |ac|^2
     elif va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0:
-        w2 = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        w2 = (d4 - d3) / max((d4 - d3) + (d5 - d6), 1e-300)           # = |bc|^2
         kind, which, w1 = ON_EDGE, 1, 1.0 - w2
     else:
         s = va + vb + vc
@@ -235,22 +223,23 @@ def _nearest(kind, G, q0, q1, q2, g, max_d, any_within):
     (inf: no bound); with any_within, the first item found within max_d instead.  G: the grid
     (``_Grid.kernel_data``).  Returns (distance, inf where none; item, -1 where none; p1, p2:
     t of a segment, or (w1, w2) of a triangle)."""
-    C, lo, dims, t_key, t_start, t_count, items, EC, Eden, Ecen, h = G
+    C, lo, dims, t_key, t_start, t_count, items, EC, Eden, Ecen, group_n, h = G
     nx, ny, nz = dims[0], dims[1], dims[2]
     mask = np.int64(len(t_key) - 1)
     best2 = np.inf if max_d == np.inf else max_d * max_d * (1.0 + 1e-12)
     bs = -1
     b1 = 0.0
     b2 = 0.0
-    if g < 0:
+    if g < 0 or g >= len(group_n) or group_n[g] == 0:     # no item of this group
         return np.inf, -1, 0.0, 0.0
     c0 = np.int64(np.floor((q0 - lo[0]) / h))
     c1 = np.int64(np.floor((q1 - lo[1]) / h))
     c2 = np.int64(np.floor((q2 - lo[2]) / h))
-    # rings beyond this one hold no cell of the grid
+    # rings beyond r_max hold no cell of the grid, rings before r0 none either (q outside its box)
     r_max = max(max(c0, nx - 1 - c0), max(max(c1, ny - 1 - c1), max(c2, nz - 1 - c2)))
+    r0 = max(max(max(-c0, c0 - nx + 1), max(-c1, c1 - ny + 1)), max(max(-c2, c2 - nz + 1), 0))
     found = False
-    r = 0
+    r = r0
     while r <= r_max and not found:
         lim = (r - 1) * h                           # unvisited cells are at least this far
         if lim > 0.0 and (best2 <= lim * lim or lim > max_d):
@@ -332,21 +321,18 @@ def _items_near(G, A, B, lim):
     """Which items of the point grid G (zero-length segments, group 0) lie within lim of any of
     the segments A[s] -> B[s] (S, 3): (n items,) bool.  Each segment visits the cells of its
     bounding box grown by lim."""
-    C, lo, dims, t_key, t_start, t_count, items, EC, Eden, Ecen, h = G
+    C, lo, dims, t_key, t_start, t_count, items, EC, Eden, Ecen, group_n, h = G
     ny, nz = dims[1], dims[2]
     mask = np.int64(len(t_key) - 1)
     hit = np.zeros(C.shape[0], np.bool_)
+    S, den, bmin, bmax = _segments(A, B)
     lim2 = lim * lim
     for s in range(A.shape[0]):
-        ax, ay, az = A[s, 0], A[s, 1], A[s, 2]
-        dx, dy, dz = B[s, 0] - ax, B[s, 1] - ay, B[s, 2] - az
-        den = max(dx * dx + dy * dy + dz * dz, 1e-30)
         c_lo = np.empty(3, np.int64)
         c_hi = np.empty(3, np.int64)
         for k in range(3):
-            a, b = min(A[s, k], B[s, k]) - lim, max(A[s, k], B[s, k]) + lim
-            c_lo[k] = max(np.int64(np.floor((a - lo[k]) / h)), 0)
-            c_hi[k] = min(np.int64(np.floor((b - lo[k]) / h)), dims[k] - 1)
+            c_lo[k] = max(np.int64(np.floor((bmin[s, k] - lim - lo[k]) / h)), 0)
+            c_hi[k] = min(np.int64(np.floor((bmax[s, k] + lim - lo[k]) / h)), dims[k] - 1)
         for ix in range(c_lo[0], c_hi[0] + 1):
             for iy in range(c_lo[1], c_hi[1] + 1):
                 for iz in range(c_lo[2], c_hi[2] + 1):
@@ -355,14 +341,21 @@ def _items_near(G, A, B, lim):
                         continue
                     for e in range(t_start[slot], t_start[slot] + t_count[slot]):
                         i = items[e]
-                        if hit[i]:
-                            continue
-                        px, py, pz = EC[e, 0, 0] - ax, EC[e, 0, 1] - ay, EC[e, 0, 2] - az
-                        t = min(max((px * dx + py * dy + pz * dz) / den, 0.0), 1.0)
-                        rx, ry, rz = px - t * dx, py - t * dy, pz - t * dz
-                        if rx * rx + ry * ry + rz * rz <= lim2:
+                        if not hit[i] and _on_segment(S, den, s, EC[e, 0, 0], EC[e, 0, 1], EC[e, 0, 2])[0] <= lim2:
                             hit[i] = True
     return hit
+
+
+def _cell_for(bmin: np.ndarray, bmax: np.ndarray, cell_m: float, per_item: float = 64.0) -> float:
+    """cell_m, or a larger cell where the items' boxes would fill more than ``per_item`` cells
+    each on average (long segments in small cells: the grid's memory grows with their volume)."""
+    h = float(cell_m)
+    if not len(bmin):
+        return h
+    ext = bmax - bmin
+    while np.mean(np.prod(np.floor(ext / h) + 2.0, axis=1)) > per_item:
+        h *= 2.0
+    return h
 
 
 class _Grid:
@@ -390,13 +383,15 @@ class _Grid:
 
 class SegmentGrid(_Grid):
     """Segments A[s] -> B[s] (S, 3) m, each of a group ``groups`` (S,) int >= 0, in cells of
-    ``cell_m`` (best about the distance the queries are answered at)."""
+    ``cell_m`` (best about the distance the queries are answered at; grown where the segments are
+    long against it, ``_cell_for``)."""
 
     kind = _SEG
 
     def __init__(self, A: np.ndarray, B: np.ndarray, groups: np.ndarray, cell_m: float):
         C, den, bmin, bmax = _segments(np.ascontiguousarray(A, np.float64), np.ascontiguousarray(B, np.float64))
-        self._set(C, _build(bmin, bmax, np.ascontiguousarray(groups, np.int64), float(cell_m), C, den), cell_m)
+        h = _cell_for(bmin, bmax, cell_m)
+        self._set(C, _build(bmin, bmax, np.ascontiguousarray(groups, np.int64), h, C, den), h)
         self.n = len(C)
 
     def query(self, X: np.ndarray, groups: np.ndarray, max_m: float = np.inf, any_within: bool = False):

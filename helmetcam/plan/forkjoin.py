@@ -6,9 +6,12 @@ starts with everything the parent has (the mesh, its query structures, compiled 
 cost of a few milliseconds.  The child sends its result back pickled through a pipe.
 
 ``both(a, b)`` returns (a(), b()).  It runs them one after the other instead where forking is
-not possible or not useful: no ``os.fork`` (Windows), one usable core, inside a forked child
-already, or ``HELMETCAM_PLAN_PROCESSES=1`` in the environment.  An exception in the child is
-raised again here (with the child's traceback text in the message when it cannot be pickled).
+not safe or not useful: not Linux (macOS's system libraries are not fork-safe; Windows has no
+fork), one usable core, inside a forked child already, or ``HELMETCAM_PLAN_PROCESSES=1`` in the
+environment.  An exception in the child is raised again here (with the child's traceback text in
+the message when it cannot be pickled); when ``a`` raises here, the child is killed.  The
+child's CPU time is added to ``child_cpu_s()`` (it is reaped later, so the kernel's accounting
+of waited-for children would miss it).
 """
 
 from __future__ import annotations
@@ -16,14 +19,24 @@ from __future__ import annotations
 import atexit
 import os
 import pickle
+import signal
+import sys
+import time
 import traceback
 
 _IN_CHILD = False
+_CHILD_CPU_S = 0.0
+
+
+def child_cpu_s() -> float:
+    """CPU seconds the children of ``both`` have used so far (a running total)."""
+    return _CHILD_CPU_S
 
 
 def usable() -> bool:
     """Whether ``both`` will fork."""
-    if not hasattr(os, "fork") or _IN_CHILD or os.environ.get("HELMETCAM_PLAN_PROCESSES", "") == "1":
+    if (not sys.platform.startswith("linux") or not hasattr(os, "fork") or _IN_CHILD
+            or os.environ.get("HELMETCAM_PLAN_PROCESSES", "") == "1"):
         return False
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return cores >= 2
@@ -42,12 +55,12 @@ def both(a, b):
         try:
             os.close(r)
             try:
-                data = pickle.dumps((True, b()), protocol=pickle.HIGHEST_PROTOCOL)
+                data = pickle.dumps((True, b(), time.process_time()), protocol=pickle.HIGHEST_PROTOCOL)
             except BaseException as exc:             # noqa: BLE001 - sent to the parent
                 try:
-                    data = pickle.dumps((False, exc), protocol=pickle.HIGHEST_PROTOCOL)
+                    data = pickle.dumps((False, exc, time.process_time()), protocol=pickle.HIGHEST_PROTOCOL)
                 except Exception:
-                    data = pickle.dumps((False, RuntimeError(traceback.format_exc())))
+                    data = pickle.dumps((False, RuntimeError(traceback.format_exc()), time.process_time()))
             view = memoryview(len(data).to_bytes(8, "little") + data)
             while view:
                 view = view[os.write(w, view):]
@@ -59,12 +72,30 @@ def both(a, b):
     try:
         res_a = a()
     except BaseException:
-        _collect(r, pid)
+        os.close(r)
+        _kill(pid)
         raise
     ok, res_b = _collect(r, pid)
     if not ok:
         raise res_b
     return res_a, res_b
+
+
+def _kill(pid: int) -> None:
+    """Stop the child and reap it."""
+    try:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    except (ProcessLookupError, ChildProcessError):
+        pass
+
+
+def _reaped(pid: int, block: bool = False) -> bool:
+    """Whether the child pid has ended (reaped now, or by someone else)."""
+    try:
+        return bool(os.waitpid(pid, 0 if block else os.WNOHANG)[0])
+    except ChildProcessError:
+        return True
 
 
 _UNREAPED: list[int] = []      # children that sent their result and may still be exiting
@@ -73,8 +104,9 @@ _UNREAPED: list[int] = []      # children that sent their result and may still b
 def _collect(r: int, pid: int):
     """Read the child's pickled (ok, value) from the pipe r (length first).  The child is reaped
     later: a large process takes milliseconds to exit, and its result is complete already."""
+    global _CHILD_CPU_S
     for old in list(_UNREAPED):
-        if os.waitpid(old, os.WNOHANG)[0]:
+        if _reaped(old):
             _UNREAPED.remove(old)
     buf = bytearray()
     need = 8
@@ -89,17 +121,17 @@ def _collect(r: int, pid: int):
     finally:
         os.close(r)
     if len(buf) < need or need == 8:
-        _, status = os.waitpid(pid, 0)
-        return False, RuntimeError(f"the planning child process ended without a result (wait status {status})")
-    if not os.waitpid(pid, os.WNOHANG)[0]:
+        _reaped(pid, block=True)
+        return False, RuntimeError("the planning child process ended without a result (killed, or out of memory?); "
+                                   "run with HELMETCAM_PLAN_PROCESSES=1 to plan in one process")
+    if not _reaped(pid):
         _UNREAPED.append(pid)
-    return pickle.loads(bytes(buf[8:]))
+    ok, value, cpu_s = pickle.loads(bytes(buf[8:]))
+    _CHILD_CPU_S += cpu_s
+    return ok, value
 
 
 @atexit.register
 def _reap() -> None:
     for pid in _UNREAPED:
-        try:
-            os.waitpid(pid, 0)
-        except ChildProcessError:
-            pass
+        _reaped(pid, block=True)

@@ -14,7 +14,7 @@ import numpy as np
 
 from .cellgrid import _SEG, _nearest
 from .jit import njit
-from .meshquery import project_one
+from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, project_one
 
 
 @njit
@@ -90,6 +90,9 @@ def step_many(D_all, starts, step, tol, rounds):
     total = 0
     for i in range(n_c):
         D = D_all[starts[i]:starts[i + 1]]
+        if D.shape[0] == 0:                             # an empty curve: no points
+            out.append(np.empty((0, 3)))
+            continue
         s, s_D, L = _one_curve(D, step, tol, rounds)
         X = _interp(s, s_D, D, L)
         out.append(X)
@@ -248,3 +251,20 @@ def newton_step(M, G, X, groups, d_w, outside_ratio, outside_min_m):
         q, n, _, _, _ = project_one(M, x0, x1, x2, -1, outside_ratio, outside_min_m)
         P[i], Nn[i] = q, n
     return P, Nn
+
+
+def warm(mq) -> None:
+    """Compile (or load from the disk cache) the kernels of a planner round, on a few points of
+    the mesh ``mq`` (a ``MeshQuery``): done before ``forkjoin`` forks, so that the child does not
+    compile them a second time.  Cheap once loaded (a few microseconds a kernel)."""
+    from .cellgrid import PointGrid, SegmentGrid
+    P = np.ascontiguousarray(mq.vertices[mq.faces[:3, 0]], np.float64)
+    g = np.zeros(len(P), np.int64)
+    grid = SegmentGrid(P[:-1], P[1:], g[:-1], 1e-3)
+    grid.query(P, g, np.inf, False)
+    PointGrid(P, 1e-3).near([P], 1e-3)
+    mq.project(P)
+    offset_correct(mq.kernel_data, grid.kernel_data, P, g, 1e-3, 1e-6, 1, OUTSIDE_RATIO, OUTSIDE_MIN_M)
+    newton_step(mq.kernel_data, grid.kernel_data, P, g, 1e-3, OUTSIDE_RATIO, OUTSIDE_MIN_M)
+    step_many(P, np.array([0, len(P)], np.int64), 1e-3, 1e-5, 1)
+    clip_runs(P, np.ones(len(P), np.bool_), np.ones(len(P)), P, True, 0.0, True)

@@ -33,21 +33,22 @@ class Projection:
     outside: np.ndarray
 
 
-_WALK_TRUST = 0.05 ** 2     # a walk's minimum is taken within 0.05 walk-grid cells of the mesh
+_WALK_TRUST = 0.1 ** 2      # a walk's minimum is taken within 0.1 median edge lengths of the mesh
+OUTSIDE_RATIO, OUTSIDE_MIN_M = 0.3, 2e-5    # ``project``'s test for a query beyond the boundary
 
 
 @njit
 def project_one(M, px, py, pz, hint, outside_ratio, outside_min_m):
     """The projection of the point p onto the mesh M (``MeshQuery.kernel_data``): the exact search,
     or, with a ``hint`` face (-1: none) of a point close by, a walk from there when it ends
-    inside the mesh within 0.05 walk-grid cells (about 0.1 edge lengths) of the surface, where
-    no other part of a shell can be closer.  Returns (q (3,) closest point, n (3,) unit
+    inside the mesh within 0.1 median edge lengths of the surface (a point that close to a
+    shell has its foot among the faces the walk looked at).  Returns (q (3,) closest point, n (3,) unit
     interpolated normal, face, distance, outside)."""
     W, G, FN = M
     good = False
     if hint >= 0:                                        # a walk from the face of a point close by
-        f, w1, w2, d2, good, _ = _walk_one(W, px, py, pz, hint, 32)
-        good = good and d2 <= _WALK_TRUST * W[8] * W[8]
+        f, w1, w2, d2, good = _walk_one(W, px, py, pz, hint, 32)
+        good = good and d2 <= _WALK_TRUST * W[9] * W[9]
     if not good:
         _, f, w1, w2 = _nearest(_TRI, G, px, py, pz, 0, np.inf, False)
     T = W[0]
@@ -90,8 +91,12 @@ class MeshQuery:
         self.samples = np.concatenate([self.vertices[used], self.vertices[self.faces].mean(axis=1)])
         self._thinned: dict[int, np.ndarray] = {}
         self._sample_grids: dict[tuple, object] = {}
-        self.grid = TriangleGrid(self.vertices, self.faces)
-        self.walk = MeshWalk(self.vertices, self.faces, self.grid.C)
+        if not len(self.faces):
+            raise ValueError("a MeshQuery needs at least one face")
+        C = self.vertices[self.faces]
+        edge = float(np.median(np.linalg.norm(C[:, 1] - C[:, 0], axis=1)))
+        self.grid = TriangleGrid(self.vertices, self.faces, 2.0 * edge if edge > 0 else None)
+        self.walk = MeshWalk(self.vertices, self.faces, self.grid.C, median_edge_m=edge)
         self.kernel_data = (self.walk.kernel_data, self.grid.kernel_data, self.corner_normals)
 
     def thinned_samples(self, n: int) -> np.ndarray:
@@ -109,7 +114,7 @@ class MeshQuery:
             self._sample_grids[key] = PointGrid(self.thinned_samples(key[0]), cell_m)
         return self._sample_grids[key]
 
-    def project(self, points: np.ndarray, outside_ratio: float = 0.3, outside_min_m: float = 2e-5,
+    def project(self, points: np.ndarray, outside_ratio: float = OUTSIDE_RATIO, outside_min_m: float = OUTSIDE_MIN_M,
                 hint_face: np.ndarray | None = None) -> Projection:
         """Project (N, 3) points (m) onto the mesh.  hint_face: (N,) int, a face near each point
         (-1: none), where its walk starts."""

@@ -8,9 +8,10 @@ two median edge lengths, a face of the vertex nearest the cell centre, if that o
 and walks:
 
 * the closest point q on the current triangle (``cellgrid._on_triangle``, Ericson's region test);
-* q inside the face: done;  q on an edge: move to the face across it if its closest point is
-  strictly closer;  q on a vertex: move to the closest of the faces around the vertex if strictly
-  closer;  otherwise stop (a local minimum of the distance over the mesh).
+* q on an edge: move to the face across it if its closest point is strictly closer;  q on a
+  vertex: move to the closest of the faces around the vertex if strictly closer;  q inside the
+  face: the same over the faces around its three corners (a concave crease next to the face can
+  hold a closer point);  otherwise stop (a local minimum of the distance over the mesh).
 
 The distance strictly decreases at every move, so the walk never cycles.  It does not vouch for
 its answer (``good`` False) where it stopped on a boundary (or non-manifold) edge or vertex (the
@@ -22,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cellgrid import INSIDE, ON_EDGE, _on_triangle
+from .cellgrid import AT_VERTEX, INSIDE, ON_EDGE, _on_triangle
 from .jit import njit
 
 
@@ -39,54 +40,52 @@ def _grid_face(grid, lo, h, px, py, pz):
 @njit
 def _walk_one(W, px, py, pz, f, max_steps):
     """Walk the query p from face f (-1: from its grid face).  W: ``MeshWalk.kernel_data``.
-    Returns (face, w1, w2, d2, good, moves): the face and the area coordinates (w0 = 1 - w1 - w2)
-    of the closest point found, its squared distance, and whether the walk vouches for it (face
-    -1: the query lies outside the grid)."""
-    T, F, nbr, vf_start, vf_faces, on_boundary, grid, lo, h = W
+    Returns (face, w1, w2, d2, good): the face and the area coordinates (w0 = 1 - w1 - w2) of the
+    closest point found, its squared distance, and whether the walk vouches for it (face -1: the
+    query lies outside the grid)."""
+    T, F, nbr, vf_start, vf_faces, on_boundary, grid, lo, h, _ = W
     if f < 0:                                                 # no hint: the grid's face
         f = _grid_face(grid, lo, h, px, py, pz)
         if f < 0:                                             # far from the mesh: not vouched for
-            return -1, 0.0, 0.0, np.inf, False, 0
+            return -1, 0.0, 0.0, np.inf, False
     d2, w1, w2, kind, which = _on_triangle(T, f, px, py, pz)
     g = -1 if kind == INSIDE or d2 <= h * h else _grid_face(grid, lo, h, px, py, pz)
     if g >= 0:
         gd2, g1, g2, gk, gw = _on_triangle(T, g, px, py, pz)
         if gd2 < d2:
             f, kind, which, w1, w2, d2 = g, gk, gw, g1, g2, gd2
-    good = False
     n_steps = 0
     while True:
-        if kind == INSIDE:
-            good = True
-            break
         best, bk, bw, b1, b2, bd2 = -1, 0, 0, 0.0, 0.0, d2
         if kind == ON_EDGE:
             g = nbr[f, which]
             if g < 0:                                         # boundary or non-manifold edge
-                break
+                return f, w1, w2, d2, False
             gd2, g1, g2, gk, gw = _on_triangle(T, g, px, py, pz)
             if gd2 < bd2:
                 best, bk, bw, b1, b2, bd2 = g, gk, gw, g1, g2, gd2
         else:
-            v = F[f, which]
-            for j in range(vf_start[v], vf_start[v + 1]):
-                g = vf_faces[j]
-                if g == f:
+            # at a corner: the faces around it; inside: the faces around all three corners (a
+            # concave crease next to the face can hold a closer point than the face's own)
+            for c in range(3):
+                if kind == AT_VERTEX and c != which:
                     continue
-                gd2, g1, g2, gk, gw = _on_triangle(T, g, px, py, pz)
-                if gd2 < bd2:
-                    best, bk, bw, b1, b2, bd2 = g, gk, gw, g1, g2, gd2
-            if best < 0:
-                good = not on_boundary[v]
-                break
-        if best < 0:                                          # edge with a neighbour no closer
-            good = True
-            break
+                v = F[f, c]
+                for j in range(vf_start[v], vf_start[v + 1]):
+                    g = vf_faces[j]
+                    if g == f:
+                        continue
+                    gd2, g1, g2, gk, gw = _on_triangle(T, g, px, py, pz)
+                    if gd2 < bd2:
+                        best, bk, bw, b1, b2, bd2 = g, gk, gw, g1, g2, gd2
+            if best < 0 and kind == AT_VERTEX:
+                return f, w1, w2, d2, not on_boundary[F[f, which]]
+        if best < 0:                                          # nothing closer next to it
+            return f, w1, w2, d2, True
         if n_steps >= max_steps:                              # a move is due at the step cap
-            break
+            return f, w1, w2, d2, False
         f, kind, which, w1, w2, d2 = best, bk, bw, b1, b2, bd2
         n_steps += 1
-    return f, w1, w2, d2, good, n_steps
 
 
 class MeshWalk:
@@ -96,10 +95,11 @@ class MeshWalk:
     Builds (numpy, ~0.15 s for 290k faces) ``neighbour`` (F, 3) int64: the face across edge
     k = (corner k, corner k+1), -1 on a boundary or non-manifold edge; the faces around each vertex
     as CSR (``vertex_face_start`` (V+1,), ``vertex_faces``); ``on_boundary`` (V,) bool, the vertex
-    is on such an edge; the start ``grid``; ``kernel_data``, the tuple ``_walk_one`` takes."""
+    is on such an edge; the start ``grid``; ``median_edge_m``; ``kernel_data``, the tuple
+    ``_walk_one`` takes."""
 
     def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, corners: np.ndarray | None = None,
-                 cell_edges: float = 2.0):
+                 cell_edges: float = 2.0, median_edge_m: float | None = None):
         self.vertices = np.ascontiguousarray(vertices_m, np.float64)
         self.faces = np.ascontiguousarray(faces, np.int64)
         nv, nf = len(self.vertices), len(self.faces)
@@ -122,18 +122,20 @@ class MeshWalk:
         by_vertex = np.argsort(a, kind="stable")
         self.vertex_face_start = np.r_[0, np.cumsum(np.bincount(a, minlength=nv))].astype(np.int64)
         self.vertex_faces = by_vertex // 3
+        if median_edge_m is None:
+            median_edge_m = float(np.median(np.linalg.norm(self.corners[:, 1] - self.corners[:, 0], axis=1))) if nf else 0.0
+        self.median_edge_m = float(median_edge_m)
         self._build_grid(cell_edges)
         self.kernel_data = (self.corners, self.faces, self.neighbour, self.vertex_face_start, self.vertex_faces,
-                            self.on_boundary, self.grid, self.grid_origin_m, self.grid_cell_m)
+                            self.on_boundary, self.grid, self.grid_origin_m, self.grid_cell_m, self.median_edge_m)
 
     def _build_grid(self, cell_edges: float):
         """``grid`` (nx, ny, nz) int32: per cell of size ``grid_cell_m`` (m, ``cell_edges`` median edge
         lengths) a face of the vertex nearest its centre, empty cells next to one filled from it,
         else -1 (one fetch: the walk's start when the hint face is far)."""
         used = np.flatnonzero(self.vertex_face_start[1:] > self.vertex_face_start[:-1])
-        e = np.linalg.norm(self.corners[:, 1] - self.corners[:, 0], axis=1)
         lo, hi = self.vertices[used].min(axis=0), self.vertices[used].max(axis=0)
-        h = max(cell_edges * float(np.median(e)), float(np.prod(hi - lo + 1e-9)) ** (1 / 3) / 160, 1e-9)
+        h = max(cell_edges * self.median_edge_m, float(np.prod(hi - lo + 1e-9)) ** (1 / 3) / 160, 1e-9)
         self.grid_origin_m, self.grid_cell_m = lo - 2 * h, h
         dims = np.floor((hi - lo) / h).astype(np.int64) + 5          # two empty cells on every side
         rel = (self.vertices[used] - self.grid_origin_m) / h

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .meshquery import MeshQuery
+from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, MeshQuery
 from .polyline import PolylineSet, resample_fixed
 
 
@@ -47,7 +47,8 @@ def offset_correct(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, g
     X0 = np.ascontiguousarray(X, np.float64)
     g = ref.group_index(len(X0), groups)
     X, n, outside, dist, foot, item, t, first = kernels.offset_correct(
-        mq.kernel_data, ref.grid.kernel_data, X0, g, float(d_w), float(tol_m), int(max_iterations), 0.3, 2e-5)
+        mq.kernel_data, ref.grid.kernel_data, X0, g, float(d_w), float(tol_m), int(max_iterations),
+        OUTSIDE_RATIO, OUTSIDE_MIN_M)
     seg, at_end = ref.segment_ends(item, t)
     return X, n, outside, dist, Feet(dist, foot, seg, t, at_end), first
 
@@ -60,7 +61,7 @@ def newton_step(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, grou
     from . import kernels
     X = np.ascontiguousarray(X, np.float64)
     return kernels.newton_step(mq.kernel_data, ref.grid.kernel_data, X, ref.group_index(len(X), groups),
-                               float(d_w), 0.3, 2e-5)
+                               float(d_w), OUTSIDE_RATIO, OUTSIDE_MIN_M)
 
 
 def step_points(curves: list[np.ndarray], step_m: float, tolerance_m: float, rounds: int = 2):

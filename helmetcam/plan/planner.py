@@ -131,13 +131,9 @@ def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
 
 
 def _cpu_s() -> float:
-    """CPU seconds of this process and of its children that have ended (``forkjoin``)."""
-    try:
-        import resource
-    except ImportError:                                  # no resource module (Windows): no children
-        return time.process_time()
-    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+    """CPU seconds of this process and of the planner's forked children (``forkjoin``)."""
+    from . import forkjoin
+    return time.process_time() + forkjoin.child_cpu_s()
 
 
 def _execution_order(passes) -> list[int]:

@@ -173,6 +173,8 @@ class PolylineSet:
         point: only polylines of the same group are searched.  max_m: points with no polyline
         within it get distance inf (and their own position as foot, segment 0, at_end True)."""
         X = np.asarray(X, np.float64).reshape(-1, 3)
+        if not np.isfinite(X).all():
+            raise ValueError("polyline distance query with non-finite points")
         dist, foot, s, t = self.grid.query(X, self.group_index(len(X), groups), max_m)
         seg, at_end = self.segment_ends(s, t)
         return Feet(dist, foot, seg, t, at_end)
