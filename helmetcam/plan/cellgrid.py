@@ -81,9 +81,9 @@ def _segments(A, B):
 @njit
 def _build(bmin, bmax, grp, h, C, den):
     """The grid of items with bounding boxes bmin/bmax (S, 3) of groups grp (S,) >= 0 in cells of
-    size h; C (S, k, 3), den (S,): the items' geometry.  Returns (lo (3,), dims (3,), table keys,
-    table start, table count, items grouped by cell, their C, den and bounding spheres in that
-    order, items per group); two counting passes, no sort.  The copies per entry put the items of a cell together
+    size h (grown for long items); C (S, k, 3), den (S,): the items' geometry.  Returns (lo (3,),
+    dims (3,), table keys, table start, table count, items grouped by cell, their C, den and
+    bounding spheres in that order, items per group, the cell size); two counting passes, no sort.  The copies per entry put the items of a cell together
     in memory: a query reads a few contiguous blocks, not scattered rows."""
     S = bmin.shape[0]
     lo = np.zeros(3)
@@ -94,6 +94,18 @@ def _build(bmin, bmax, grp, h, C, den):
         for s in range(1, S):
             lo[k] = min(lo[k], bmin[s, k])
             hi[k] = max(hi[k], bmax[s, k])
+    # long items in small cells: grow the cell until the boxes fill 64 cells each on average
+    # (the grid's memory grows with the items' volume in cells)
+    while S:
+        tot = 0.0
+        for s in range(S):
+            c = 1.0
+            for k in range(3):
+                c *= np.floor((bmax[s, k] - bmin[s, k]) / h) + 2.0
+            tot += c
+        if tot <= 64.0 * S:
+            break
+        h *= 2.0
     dims = np.ones(3, np.int64)
     for k in range(3):
         dims[k] = np.int64(np.floor((hi[k] - lo[k]) / h)) + 1
@@ -155,7 +167,7 @@ def _build(bmin, bmax, grp, h, C, den):
     group_n = np.zeros(grp.max() + 1 if S else 1, np.int64)
     for s in range(S):
         group_n[grp[s]] += 1
-    return lo, dims, t_key, t_start, t_count, items, EC, Eden, Ecen, group_n
+    return lo, dims, t_key, t_start, t_count, items, EC, Eden, Ecen, group_n, h
 
 
 @njit
@@ -346,27 +358,15 @@ def _items_near(G, A, B, lim):
     return hit
 
 
-def _cell_for(bmin: np.ndarray, bmax: np.ndarray, cell_m: float, per_item: float = 64.0) -> float:
-    """cell_m, or a larger cell where the items' boxes would fill more than ``per_item`` cells
-    each on average (long segments in small cells: the grid's memory grows with their volume)."""
-    h = float(cell_m)
-    if not len(bmin):
-        return h
-    ext = bmax - bmin
-    while np.mean(np.prod(np.floor(ext / h) + 2.0, axis=1)) > per_item:
-        h *= 2.0
-    return h
-
-
 class _Grid:
     """Items C of one kind in a grid of cells of ``h`` m (built by the subclasses).
     ``kernel_data``: the tuple the kernels take (C, lo, dims, hash table, entries, h)."""
 
     kind = _SEG
 
-    def _set(self, C, table, h):
-        self.C, self.h = C, float(h)
-        self.kernel_data = (C, *table, self.h)
+    def _set(self, C, table):
+        self.C, self.h = C, float(table[-1])
+        self.kernel_data = (C, *table)
 
     def _query(self, X, groups, max_m: float, any_within: bool):
         X = np.ascontiguousarray(np.asarray(X, np.float64).reshape(-1, 3))
@@ -384,14 +384,13 @@ class _Grid:
 class SegmentGrid(_Grid):
     """Segments A[s] -> B[s] (S, 3) m, each of a group ``groups`` (S,) int >= 0, in cells of
     ``cell_m`` (best about the distance the queries are answered at; grown where the segments are
-    long against it, ``_cell_for``)."""
+    long against it)."""
 
     kind = _SEG
 
     def __init__(self, A: np.ndarray, B: np.ndarray, groups: np.ndarray, cell_m: float):
         C, den, bmin, bmax = _segments(np.ascontiguousarray(A, np.float64), np.ascontiguousarray(B, np.float64))
-        h = _cell_for(bmin, bmax, cell_m)
-        self._set(C, _build(bmin, bmax, np.ascontiguousarray(groups, np.int64), h, C, den), h)
+        self._set(C, _build(bmin, bmax, np.ascontiguousarray(groups, np.int64), float(cell_m), C, den))
         self.n = len(C)
 
     def query(self, X: np.ndarray, groups: np.ndarray, max_m: float = np.inf, any_within: bool = False):
@@ -439,7 +438,7 @@ class TriangleGrid(_Grid):
             e = np.linalg.norm(C[:, 1] - C[:, 0], axis=1)
             cell_m = 2.0 * float(np.median(e)) if len(e) and np.median(e) > 0 else 1e-3
         self._set(C, _build(C.min(axis=1), C.max(axis=1), np.zeros(len(C), np.int64), float(cell_m), C,
-                            np.ones(len(C))), cell_m)
+                            np.ones(len(C))))
 
     def query(self, X: np.ndarray):
         """Closest points on the mesh to X (N, 3): (distance (N,) m, point (N, 3), face (N,)

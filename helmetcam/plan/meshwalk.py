@@ -10,8 +10,9 @@ and walks:
 * the closest point q on the current triangle (``cellgrid._on_triangle``, Ericson's region test);
 * q on an edge: move to the face across it if its closest point is strictly closer;  q on a
   vertex: move to the closest of the faces around the vertex if strictly closer;  q inside the
-  face: the same over the faces around its three corners (a concave crease next to the face can
-  hold a closer point);  otherwise stop (a local minimum of the distance over the mesh).
+  face and within twice the query's distance of an edge: the same over the faces around its
+  three corners (a concave crease next to the face can hold a closer point);  otherwise stop (a
+  local minimum of the distance over the mesh).
 
 The distance strictly decreases at every move, so the walk never cycles.  It does not vouch for
 its answer (``good`` False) where it stopped on a boundary (or non-manifold) edge or vertex (the
@@ -35,6 +36,23 @@ def _grid_face(grid, lo, h, px, py, pz):
     if not (0.0 <= x < nx and 0.0 <= y < ny and 0.0 <= z < nz):
         return -1
     return grid[int(x), int(y), int(z)]
+
+
+@njit
+def _edge_clearance2(T, f, w1, w2):
+    """Squared distance from the point with area coordinates (1 - w1 - w2, w1, w2) on face f to
+    the nearest of its edges (in the face's plane)."""
+    w0 = 1.0 - w1 - w2
+    best = np.inf
+    for k in range(3):
+        a, b = k, (k + 1) % 3
+        ex, ey, ez = T[f, b, 0] - T[f, a, 0], T[f, b, 1] - T[f, a, 1], T[f, b, 2] - T[f, a, 2]
+        px = w0 * T[f, 0, 0] + w1 * T[f, 1, 0] + w2 * T[f, 2, 0] - T[f, a, 0]
+        py = w0 * T[f, 0, 1] + w1 * T[f, 1, 1] + w2 * T[f, 2, 1] - T[f, a, 1]
+        pz = w0 * T[f, 0, 2] + w1 * T[f, 1, 2] + w2 * T[f, 2, 2] - T[f, a, 2]
+        cx, cy, cz = ey * pz - ez * py, ez * px - ex * pz, ex * py - ey * px
+        best = min(best, (cx * cx + cy * cy + cz * cz) / max(ex * ex + ey * ey + ez * ez, 1e-300))
+    return best
 
 
 @njit
@@ -65,8 +83,11 @@ def _walk_one(W, px, py, pz, f, max_steps):
             if gd2 < bd2:
                 best, bk, bw, b1, b2, bd2 = g, gk, gw, g1, g2, gd2
         else:
-            # at a corner: the faces around it; inside: the faces around all three corners (a
-            # concave crease next to the face can hold a closer point than the face's own)
+            # at a corner: the faces around it; inside: the faces around all three corners when
+            # the foot lies within 2 d of an edge (a concave crease next to the face can hold a
+            # closer point than the face's own, within 2 d of the foot)
+            if kind == INSIDE and _edge_clearance2(T, f, w1, w2) >= 4.0 * d2:
+                return f, w1, w2, d2, True
             for c in range(3):
                 if kind == AT_VERTEX and c != which:
                     continue
