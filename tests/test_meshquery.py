@@ -179,3 +179,13 @@ def test_walk_next_to_a_concave_crease_finds_the_closer_face():
     d, P, _, _ = mq.grid.query(Q)
     np.testing.assert_allclose(r.residual_m, d, atol=1e-12)
     np.testing.assert_allclose(r.points, P, atol=1e-9)
+
+
+def test_a_bounded_projection_gives_up_beyond_its_radius():
+    mq = MeshQuery(SQ_V, SQ_F, SQ_N)
+    P = np.array([[0.5, 0.4, 0.05], [0.5, 0.4, 0.5], [3.0, 0.5, 0.0]])
+    full, near = mq.project(P), mq.project(P, max_m=0.1)
+    np.testing.assert_array_equal(near.points[0], full.points[0])
+    assert near.residual_m[0] == full.residual_m[0] and near.face[0] == full.face[0]
+    assert np.all(np.isinf(near.residual_m[1:])) and near.outside[1:].all() and np.all(near.face[1:] == -1)
+    np.testing.assert_array_equal(near.points[1:], P[1:])

@@ -273,7 +273,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
             ext.append((ri, region, sigma, pid, E, m, ji))
     # the extensions follow the surface (projected) and stop at its boundary
     allE = np.concatenate([x for e in ext for x in (e[4][:e[5]], e[4][len(e[4]) - e[5]:])])
-    pr = mq.project(allE)
+    pr = mq.project(allE, max_m=0.5e-3)                      # (farther ones are off: not searched far)
     off = pr.outside | (pr.residual_m > 0.5e-3)                  # the paper's 0.5 mm rule
     a = 0
     for ri, region, sigma, pid, E, m, ji in ext:

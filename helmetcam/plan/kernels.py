@@ -206,7 +206,7 @@ def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, ou
     dist, tt = np.empty(N), np.empty(N)
     seg = np.empty(N, np.int64)
     for i in range(N):
-        q, n, f, _, out = project_one(M, X0[i, 0], X0[i, 1], X0[i, 2], -1, outside_ratio, outside_min_m)
+        q, n, f, _, out = project_one(M, X0[i, 0], X0[i, 1], X0[i, 2], -1, outside_ratio, outside_min_m, np.inf)
         first[i] = q
         d, s, t, _ = _nearest(_SEG, G, q[0], q[1], q[2], groups[i], np.inf, False)
         it = 0
@@ -219,7 +219,7 @@ def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, ou
             gx, gy, gz = ux - un * n[0], uy - un * n[1], uz - un * n[2]
             k = (d - d_w) / max(gx * gx + gy * gy + gz * gz, 0.04)
             q, n, f, _, o2 = project_one(M, q[0] - k * gx, q[1] - k * gy, q[2] - k * gz, f, outside_ratio,
-                                         outside_min_m)
+                                         outside_min_m, np.inf)
             out = out or o2
             d, s, t, _ = _nearest(_SEG, G, q[0], q[1], q[2], groups[i], np.inf, False)
             it += 1
@@ -248,7 +248,7 @@ def newton_step(M, G, X, groups, d_w, outside_ratio, outside_min_m):
             un = max(np.sqrt(ux * ux + uy * uy + uz * uz), 1e-15)
             k = (d - d_w) / un
             x0, x1, x2 = x0 - k * ux, x1 - k * uy, x2 - k * uz
-        q, n, _, _, _ = project_one(M, x0, x1, x2, -1, outside_ratio, outside_min_m)
+        q, n, _, _, _ = project_one(M, x0, x1, x2, -1, outside_ratio, outside_min_m, np.inf)
         P[i], Nn[i] = q, n
     return P, Nn
 

@@ -38,19 +38,24 @@ OUTSIDE_RATIO, OUTSIDE_MIN_M = 0.3, 2e-5    # ``project``'s test for a query bey
 
 
 @njit
-def project_one(M, px, py, pz, hint, outside_ratio, outside_min_m):
+def project_one(M, px, py, pz, hint, outside_ratio, outside_min_m, max_d):
     """The projection of the point p onto the mesh M (``MeshQuery.kernel_data``): the exact search,
     or, with a ``hint`` face (-1: none) of a point close by, a walk from there when it ends
     inside the mesh within 0.1 median edge lengths of the surface (a point that close to a
     shell has its foot among the faces the walk looked at).  Returns (q (3,) closest point, n (3,) unit
-    interpolated normal, face, distance, outside)."""
+    interpolated normal, face, distance, outside); with no face within max_d: (p, 0, -1, inf,
+    True), found without searching farther."""
     W, G, FN = M
     good = False
     if hint >= 0:                                        # a walk from the face of a point close by
         f, w1, w2, d2, good = _walk_one(W, px, py, pz, hint, 32)
         good = good and d2 <= _WALK_TRUST * W[9] * W[9]
     if not good:
-        _, f, w1, w2 = _nearest(_TRI, G, px, py, pz, 0, np.inf, False)
+        _, f, w1, w2 = _nearest(_TRI, G, px, py, pz, 0, max_d, False)
+        if f < 0:
+            q = np.empty(3)
+            q[0], q[1], q[2] = px, py, pz
+            return q, np.zeros(3), -1, np.inf, True
     T = W[0]
     w0 = 1.0 - w1 - w2
     q = np.empty(3)
@@ -67,12 +72,12 @@ def project_one(M, px, py, pz, hint, outside_ratio, outside_min_m):
 
 
 @njit
-def _project_all(M, P, hint, outside_ratio, outside_min_m):
+def _project_all(M, P, hint, outside_ratio, outside_min_m, max_d):
     N = P.shape[0]
     Q, Nq = np.empty((N, 3)), np.empty((N, 3))
     face, dist, outside = np.empty(N, np.int64), np.empty(N), np.empty(N, np.bool_)
     for i in range(N):
-        q, n, f, d, o = project_one(M, P[i, 0], P[i, 1], P[i, 2], hint[i], outside_ratio, outside_min_m)
+        q, n, f, d, o = project_one(M, P[i, 0], P[i, 1], P[i, 2], hint[i], outside_ratio, outside_min_m, max_d)
         Q[i], Nq[i], face[i], dist[i], outside[i] = q, n, f, d, o
     return Q, Nq, face, dist, outside
 
@@ -115,13 +120,15 @@ class MeshQuery:
         return self._sample_grids[key]
 
     def project(self, points: np.ndarray, outside_ratio: float = OUTSIDE_RATIO, outside_min_m: float = OUTSIDE_MIN_M,
-                hint_face: np.ndarray | None = None) -> Projection:
+                hint_face: np.ndarray | None = None, max_m: float = np.inf) -> Projection:
         """Project (N, 3) points (m) onto the mesh.  hint_face: (N,) int, a face near each point
-        (-1: none), where its walk starts."""
+        (-1: none), where its walk starts.  max_m: a point with no face within it is not searched
+        farther and comes back as itself, with normal 0, face -1, residual inf, outside True."""
         pts = np.ascontiguousarray(np.asarray(points, np.float64).reshape(-1, 3))
         if not np.isfinite(pts).all():
             raise ValueError("closest-point query failed (non-finite query points)")
         hint = np.full(len(pts), -1, np.int64) if hint_face is None else np.asarray(hint_face, np.int64).reshape(-1)
         if len(hint) != len(pts) or (len(hint) and (hint.min() < -1 or hint.max() >= len(self.faces))):
             raise ValueError(f"hint_face: give one face in -1..{len(self.faces) - 1} per point")
-        return Projection(*_project_all(self.kernel_data, pts, hint, float(outside_ratio), float(outside_min_m)))
+        return Projection(*_project_all(self.kernel_data, pts, hint, float(outside_ratio), float(outside_min_m),
+                                        float(max_m)))
