@@ -59,7 +59,7 @@ def test_search_radius_and_any_within(segs):
     inside = full.distance <= lim
     assert np.allclose(near.distance[inside], full.distance[inside], atol=1e-15)
     assert np.all(np.isinf(near.distance[~inside])) and np.all(near.at_end[~inside])
-    assert np.array_equal(ps.within(X, lim, groups=g), inside)
+    assert np.array_equal(ps.grid.query(X, g, lim, any_within=True)[2] >= 0, inside)   # first found within lim
 
 
 def test_one_point_polylines_ends_and_absent_groups():

@@ -220,19 +220,18 @@ class _GrowingIndex:
         return self
 
     def _tree(self, passes: list[Pass], ids: list[int]):
-        from .cellgrid import SegmentGrid
+        from .cellgrid import PointGrid
         P = np.concatenate([passes[i].points for i in ids])
-        g = np.repeat([passes[i].region for i in ids], [len(passes[i].points) for i in ids])
-        return SegmentGrid(P, P, g, self.lim_m)
+        return PointGrid(P, self.lim_m, np.repeat([passes[i].region for i in ids], [len(passes[i].points) for i in ids]))
 
     def near(self, X: np.ndarray, regions: np.ndarray, within_m: float) -> np.ndarray:
         """(N,) bool: a contact point of the set in the region ``regions`` (N,) of the point X
         (N, 3) lies within ``within_m`` (the searches stop at that distance)."""
         if self._base is None:
             return np.zeros(len(X), bool)
-        hit = self._base.query(X, regions, within_m, any_within=True)[2] >= 0
+        hit = self._base.within(X, regions, within_m)
         if self._recent is not None:
-            hit |= self._recent.query(X, regions, within_m, any_within=True)[2] >= 0
+            hit |= self._recent.within(X, regions, within_m)
         return hit
 
 
@@ -263,7 +262,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     (front index, Pass).  ``older``: a ``_GrowingIndex`` or None: a new point nearer to the
     passes of its region there than its ``lim_m`` would run over ground already covered (an offset
     folding round an end, or a shadow offset running back over the forward passes)."""
-    from .cellgrid import SegmentGrid
+    from .cellgrid import PointGrid
     ext_len = d_w + 2 * step_m
     srcs, nrms, grp, owner, sig = [], [], [], [], []
     ext = []
@@ -317,8 +316,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
         vs[1:] &= adv > 0
         vs &= clear_of_older[a:b]
         if accepted.get(ri):                                     # overlap with a sibling's offset
-            A = np.concatenate(accepted[ri])
-            vs &= SegmentGrid(A, A, np.zeros(len(A)), 0.5 * d_w).query(Xs, 0, 0.5 * d_w, any_within=True)[2] < 0
+            vs &= ~PointGrid(np.concatenate(accepted[ri]), 0.5 * d_w).within(Xs, 0, 0.5 * d_w)
         keep = vs & (region.inside(Xs, xc, yc) >= 0)
         if keep.any():
             accepted.setdefault(ri, []).append(Xs[keep])

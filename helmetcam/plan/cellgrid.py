@@ -403,16 +403,25 @@ class SegmentGrid(_Grid):
 
 
 class PointGrid(SegmentGrid):
-    """Points P (N, 3) m (one group) in cells of ``cell_m`` (for ``near``, about three times its
-    distance is fastest): ``near`` marks those close to a set of polylines (the coverage of a
-    tool path)."""
+    """Points P (N, 3) m, each of a group ``groups`` (N,) int >= 0 (default all 0), in cells of
+    ``cell_m``.  ``within``: is a point of the query's group close to it; ``near`` (one-group
+    grids; cells about three times its distance are fastest): which points are close to a set of
+    polylines (the coverage of a tool path)."""
 
-    def __init__(self, P: np.ndarray, cell_m: float):
+    def __init__(self, P: np.ndarray, cell_m: float, groups: np.ndarray | None = None):
         P = np.ascontiguousarray(P, np.float64)
-        super().__init__(P, P, np.zeros(len(P), np.int64), cell_m)
+        super().__init__(P, P, np.zeros(len(P), np.int64) if groups is None else groups, cell_m)
+        self._one_group = groups is None or not np.any(np.asarray(groups))
+
+    def within(self, X: np.ndarray, groups, lim_m: float) -> np.ndarray:
+        """(N,) bool: a point of the group ``groups`` (N,) (or one int for all) of X (N, 3) lies
+        within lim_m of it (each search stops at the first one found)."""
+        return self.query(X, groups, lim_m, any_within=True)[2] >= 0
 
     def near(self, polylines: list[np.ndarray], lim_m: float) -> np.ndarray:
         """(N,) bool: the point lies within lim_m of a segment of the polylines (each (K_i, 3))."""
+        if not self._one_group:
+            raise ValueError("PointGrid.near needs a grid of one group")
         segs = [(p[:-1], p[1:]) if len(p) > 1 else (p, p) for p in polylines if len(p)]
         if not segs or not self.n:
             return np.zeros(self.n, bool)

@@ -62,8 +62,9 @@ def coverage(passes: list[np.ndarray], samples_m: np.ndarray, d_w: float, margin
     polys = [P for P in passes if len(P)]
     if not polys or not len(samples_m):
         return 0.0
+    from .cellgrid import PointGrid
     lim = 0.5 * d_w + margin_m
-    return float(np.mean(PolylineSet(polys, cell_m=lim).within(samples_m, lim)))
+    return float(np.mean(PointGrid(samples_m, 3.0 * lim).near(polys, lim)))
 
 
 def toolpath_passes(tp: ToolPath) -> list[np.ndarray]:

@@ -190,12 +190,6 @@ class PolylineSet:
         at_end = none | ((t <= 1e-9) & self.first[seg]) | ((t >= 1 - 1e-9) & self.last[np.minimum(seg + 1, n - 1)])
         return seg, at_end
 
-    def within(self, X: np.ndarray, dist_m: float, groups: np.ndarray | None = None) -> np.ndarray:
-        """(N,) bool: a polyline (of the point's group) passes within dist_m of X (N, 3); each
-        search stops at the first one found."""
-        X = np.asarray(X, np.float64).reshape(-1, 3)
-        return self.grid.query(X, self.group_index(len(X), groups), dist_m, any_within=True)[2] >= 0
-
     def group_index(self, n: int, groups) -> np.ndarray:
         """Group of each of n query points (a group with no polyline finds none)."""
         if self.grouped and groups is not None:
