@@ -98,8 +98,7 @@ class MeshQuery:
         self._sample_grids: dict[tuple, object] = {}
         if not len(self.faces):
             raise ValueError("a MeshQuery needs at least one face")
-        C = self.vertices[self.faces]
-        edge = float(np.median(np.linalg.norm(C[:, 1] - C[:, 0], axis=1)))
+        edge = float(np.median(np.linalg.norm(self.vertices[self.faces[:, 1]] - self.vertices[self.faces[:, 0]], axis=1)))
         self.grid = TriangleGrid(self.vertices, self.faces, 2.0 * edge if edge > 0 else None)
         self.walk = MeshWalk(self.vertices, self.faces, self.grid.C, median_edge_m=edge)
         self.kernel_data = (self.walk.kernel_data, self.grid.kernel_data, self.corner_normals)
