@@ -61,3 +61,43 @@ def test_offset_correct_moves_points_onto_the_mesh_at_the_line_width():
     np.testing.assert_allclose(Xc[-5:, :2], P[-5:, :2], atol=1e-15)       # projected only
     assert np.all(np.isinf(dist[-5:])) and not outside.any()
     np.testing.assert_allclose(first[:, :2], P[:, :2], atol=1e-15)
+
+
+def _plane(half_m=0.05, n=51):
+    from helmetcam.plan.meshquery import MeshQuery
+    g = np.linspace(-half_m, half_m, n)
+    X, Y = np.meshgrid(g, g, indexing="ij")
+    V = np.column_stack((X.ravel(), Y.ravel(), np.zeros(X.size)))
+    i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
+    a = (i * n + j).ravel()
+    F = np.concatenate([np.column_stack((a, a + n, a + n + 1)), np.column_stack((a, a + n + 1, a + 1))])
+    return MeshQuery(V, F, np.tile([0, 0, 1.0], (len(V), 1)))
+
+
+def test_finalize_many_gives_equal_chords_at_the_line_width_and_trims_what_leaves_the_mesh():
+    """Dense curves near the plane z = 0 at about d_w from the line y = 0: the contact points lie
+    on the plane at d_w from the line with equal chords (the step, or the corrected step of a curve
+    that ends on the rim); a curve running past the mesh edge x = 0.05 is cut back so that every
+    chord stays even; without a reference the points are only projected."""
+    from helmetcam.plan.passes import finalize_many
+    from helmetcam.plan.polyline import PolylineSet
+    mq = _plane()
+    d_w, step, tol = 5 * MM, 2 * MM, 0.05 * MM
+    line = np.column_stack((np.linspace(-0.04, 0.07, 111), np.zeros(111), np.zeros(111)))
+    ref = PolylineSet([line], groups=[0], cell_m=d_w)
+    x1 = np.linspace(-0.03, 0.0301, 400)
+    x2 = np.linspace(0.0011, 0.06, 400)                                 # past the mesh edge at 0.05
+    c1 = np.column_stack((x1, d_w + 2e-5 * np.sin(300 * x1), np.full_like(x1, 1e-5)))
+    c2 = np.column_stack((x2, np.full_like(x2, d_w), np.zeros_like(x2)))
+    out = finalize_many([c1, c2], step, tol, mq, ref, d_w, [0, 0], ref_plain=ref)
+    for P, N in out:
+        assert len(P) >= 10
+        c = np.linalg.norm(np.diff(P, axis=0), axis=1)
+        assert np.ptp(c) < 2e-6 and abs(c.mean() - step) <= tol
+        np.testing.assert_allclose(P[:, 2], 0.0, atol=1e-15)
+        np.testing.assert_allclose(P[:, 1], d_w, atol=1e-8)            # at the line width (one Newton step)
+        np.testing.assert_allclose(N, np.tile([0, 0, 1.0], (len(N), 1)), atol=1e-12)
+    assert out[1][0][:, 0].max() <= 0.05 + 1e-12 and out[1][0][:, 0].max() > 0.05 - step
+    P, N = finalize_many([c1], step, tol, mq)[0]                        # no reference: projected
+    np.testing.assert_allclose(P[:, 2], 0.0, atol=1e-15)
+    assert np.ptp(np.linalg.norm(np.diff(P, axis=0), axis=1)) < 2e-6

@@ -189,3 +189,26 @@ def test_a_bounded_projection_gives_up_beyond_its_radius():
     assert near.residual_m[0] == full.residual_m[0] and near.face[0] == full.face[0]
     assert np.all(np.isinf(near.residual_m[1:])) and near.outside[1:].all() and np.all(near.face[1:] == -1)
     np.testing.assert_array_equal(near.points[1:], P[1:])
+
+
+def test_trust_takes_the_walks_local_minimum_and_only_within_its_radius():
+    """Two parallel sheets 1 mm apart; a query 0.6 mm above the lower sheet walked from a face of
+    it: by default (0.1 edges) the exact search answers (the upper sheet, 0.4 mm away); with
+    trust_m = 1 mm the walk's local minimum on the lower sheet is taken; exact answers for points
+    within the default radius either way."""
+    xs = np.linspace(0, 10e-3, 11)
+    X, Y = np.meshgrid(xs, xs, indexing="ij")
+    sheet = np.column_stack((X.ravel(), Y.ravel(), np.zeros(X.size)))
+    V = np.concatenate([sheet, sheet + [0, 0, 1e-3]])
+    i, j = np.meshgrid(np.arange(10), np.arange(10), indexing="ij")
+    a = (i * 11 + j).ravel()
+    F1 = np.concatenate([np.column_stack((a, a + 11, a + 12)), np.column_stack((a, a + 12, a + 1))])
+    mq = MeshQuery(V, np.concatenate([F1, F1 + len(sheet)]), np.tile([0, 0, 1.0], (len(V), 1)))
+    Q = np.array([[5.3e-3, 4.6e-3, 0.6e-3], [5.3e-3, 4.6e-3, 0.05e-3]])
+    hint = mq.grid.query(Q * [1, 1, 0])[2]                            # faces of the lower sheet
+    assert np.all(hint < len(F1))
+    exact = mq.project(Q, hint_face=hint)
+    walked = mq.project(Q, hint_face=hint, trust_m=1e-3)
+    np.testing.assert_allclose(exact.residual_m, [0.4e-3, 0.05e-3], atol=1e-12)
+    np.testing.assert_allclose(walked.residual_m, [0.6e-3, 0.05e-3], atol=1e-12)
+    assert walked.face[0] < len(F1) <= exact.face[0]

@@ -19,11 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import splev, splprep
 
-from .meshquery import MeshQuery
-from .passes import Pass, extend_ends, finalize_many, offset_correct
+from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, MeshQuery
+from .passes import Pass, finalize_many, offset_correct
 from .polyline import PolylineSet, arc_length, gradients, plane_section
 
 OFFSET_TOL_M = 2e-5     # offset candidates: distance to the neighbouring pass within this of d_w
+FIRST_TRUST = 0.1       # a first guess (about d_w^2 / 2R off the mesh) takes a walk's answer within 0.1 d_w
 
 
 @dataclass(frozen=True)
@@ -263,47 +264,25 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     passes of its region there than its ``lim_m`` would run over ground already covered (an offset
     folding round an end, or a shadow offset running back over the forward passes)."""
     from .cellgrid import PointGrid
-    ext_len = d_w + 2 * step_m
-    srcs, nrms, grp, owner, sig = [], [], [], [], []
-    ext = []
-    for ji, (ri, region, sigma, ids, _) in enumerate(jobs):
-        for pid in ids:
-            E, m = extend_ends(passes[pid].points, ext_len, step_m)
-            ext.append((ri, region, sigma, pid, E, m, ji))
-    # the extensions follow the surface (projected) and stop at its boundary
-    allE = np.concatenate([x for e in ext for x in (e[4][:e[5]], e[4][len(e[4]) - e[5]:])])
-    pr = mq.project(allE, max_m=0.5e-3)                      # (farther ones are off: not searched far)
-    off = pr.outside | (pr.residual_m > 0.5e-3)                  # the paper's 0.5 mm rule
-    a = 0
-    for ri, region, sigma, pid, E, m, ji in ext:
-        p = passes[pid]
-        head_p, tail_p = pr.points[a:a + m], pr.points[a + m:a + 2 * m]
-        head_n, tail_n = pr.normals[a:a + m], pr.normals[a + m:a + 2 * m]
-        head_o, tail_o = off[a:a + m], off[a + m:a + 2 * m]
-        a += 2 * m
-        nh = np.flatnonzero(head_o[::-1])[0] if head_o.any() else m         # head: far -> near
-        nt = np.flatnonzero(tail_o)[0] if tail_o.any() else m
-        Ek = np.concatenate([head_p[m - nh:], p.points, tail_p[:nt]])
-        Nk = np.concatenate([head_n[m - nh:], p.normals, tail_n[:nt]])
-        srcs.append(Ek)
-        nrms.append(Nk)
-        grp.append(ri)
-        owner.append((ri, region, pid, ji))
-        sig.append(np.full(len(Ek), sigma))
-    ref = PolylineSet(srcs, groups=grp, cell_m=d_w)          # the neighbouring passes (+ extensions)
-    S = np.concatenate(srcs)
-    Nz = np.concatenate(nrms)
-    G = np.concatenate([np.full(len(s), g) for s, g in zip(srcs, grp)])
-    starts = np.cumsum([0] + [len(s) for s in srcs])
-    Ny = gradients(srcs)
-    Ny /= np.maximum(np.linalg.norm(Ny, axis=1, keepdims=True), 1e-15)
-    Nx = np.concatenate(sig)[:, None] * np.cross(Ny, Nz)     # offset direction n_x = n_y x n_z
-    Nx /= np.maximum(np.linalg.norm(Nx, axis=1, keepdims=True), 1e-15)
-    X0 = S + d_w * Nx                                        # p' = p + d_w n_x (first guess)
+    from .kernels import offset_sources
+    owner = [(ri, region, pid, ji) for ji, (ri, region, sigma, ids, _) in enumerate(jobs) for pid in ids]
+    sig = np.array([jobs[ji][2] for ji, (ri, region, sigma, ids, _) in enumerate(jobs) for _ in ids], np.float64)
+    P_all = np.concatenate([passes[o[2]].points for o in owner])
+    N_all = np.concatenate([passes[o[2]].normals for o in owner])
+    p_starts = np.concatenate(([0], np.cumsum([len(passes[o[2]].points) for o in owner])))
+    # each pass with its extensions (d_w + 2 steps at both ends, following the surface, stopped at
+    # its boundary by the paper's 0.5 mm rule), its tangents n_y and offset directions n_x
+    S, Nz, Ny, Nx, X0, lens = offset_sources(mq.kernel_data, P_all, N_all, p_starts, sig, d_w + 2 * step_m, step_m,
+                                             d_w, 0.5e-3, OUTSIDE_RATIO, OUTSIDE_MIN_M)
+    starts = np.concatenate(([0], np.cumsum(lens)))
+    grp = [o[0] for o in owner]
+    G = np.repeat(np.array(grp, np.int64), lens)
+    ref = PolylineSet.from_concatenated(S, lens, grp, cell_m=d_w)   # the neighbouring passes (+ extensions)
     # the candidates only have to fall in the distance band below; the contact points resampled
     # from them get their own Newton step (``finalize_many``), which takes an error of
     # OFFSET_TOL_M to below 0.1 um (quadratic), so a first guess that good is not corrected here
-    X, N, outside, dist, feet, first = offset_correct(X0, ref, d_w, mq, G, tol_m=OFFSET_TOL_M)
+    X, N, outside, dist, feet, first = offset_correct(X0, ref, d_w, mq, G, tol_m=OFFSET_TOL_M,
+                                                      first_trust_m=FIRST_TRUST * d_w)
     side_ok = np.sum((X - feet.foot) * Nx, axis=1) > 0.5 * d_w
     valid = (~outside) & (np.abs(dist - d_w) < 0.01 * d_w + 1e-5) & side_ok & ~feet.at_end
     rim = np.where(outside[:, None], first, np.nan)          # boundary points of off-mesh guesses
@@ -330,7 +309,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
             runs.append(run)
             meta.append((ri, near_pid, ji))
     out = []
-    plain = PolylineSet([passes[o[2]].points for o in owner], groups=[o[0] for o in owner], cell_m=d_w)
+    plain = PolylineSet.from_concatenated(P_all, np.diff(p_starts), grp, cell_m=d_w)
     for (P, NN), (ri, pid, ji) in zip(finalize_many(runs, step_m, tolerance_m, mq, ref, d_w, [m[0] for m in meta],
                                                     ref_plain=plain), meta):
         if len(P) >= 2:

@@ -250,6 +250,29 @@ def _nearest(kind, G, q0, q1, q2, g, max_d, any_within):
     # rings beyond r_max hold no cell of the grid, rings before r0 none either (q outside its box)
     r_max = max(max(c0, nx - 1 - c0), max(max(c1, ny - 1 - c1), max(c2, nz - 1 - c2)))
     r0 = max(max(max(-c0, c0 - nx + 1), max(-c1, c1 - ny + 1)), max(max(-c2, c2 - nz + 1), 0))
+    best = np.sqrt(best2)                           # (inf while nothing is found)
+    if r0 == 0:
+        # seed: the item of q's own cell whose sphere centre is nearest, tested first, so that the
+        # sphere test below prunes the rest of the cell from the start
+        slot = _lookup(t_key, ((g * nx + c0) * ny + c1) * nz + c2, mask)
+        if slot >= 0:
+            e_min, dmin = -1, np.inf
+            for e in range(t_start[slot], t_start[slot] + t_count[slot]):
+                sx, sy, sz = q0 - Ecen[e, 0], q1 - Ecen[e, 1], q2 - Ecen[e, 2]
+                dc2 = sx * sx + sy * sy + sz * sz
+                if dc2 < dmin:
+                    e_min, dmin = e, dc2
+            if e_min >= 0:
+                if kind == _SEG:
+                    d2, p1 = _on_segment(EC, Eden, e_min, q0, q1, q2)
+                    p2 = 0.0
+                else:
+                    d2, p1, p2, _, _ = _on_triangle(EC, e_min, q0, q1, q2)
+                if d2 < best2:
+                    best2, bs, b1, b2 = d2, items[e_min], p1, p2
+                    best = np.sqrt(best2)
+                    if any_within and d2 <= max_d * max_d:
+                        return best, bs, b1, b2
     found = False
     r = r0
     while r <= r_max and not found:
@@ -281,9 +304,10 @@ def _nearest(kind, G, q0, q1, q2, g, max_d, any_within):
                         continue
                     for e in range(t_start[slot], t_start[slot] + t_count[slot]):
                         # bounding sphere first: most items of a cell are farther than the best
+                        # (|q - c| - radius >= best, squared: no root per item)
                         sx, sy, sz = q0 - Ecen[e, 0], q1 - Ecen[e, 1], q2 - Ecen[e, 2]
-                        dc = np.sqrt(sx * sx + sy * sy + sz * sz) - Ecen[e, 3]
-                        if dc > 0.0 and dc * dc >= best2:
+                        reach = Ecen[e, 3] + best
+                        if sx * sx + sy * sy + sz * sz >= reach * reach:
                             continue
                         s = items[e]
                         if kind == _SEG:
@@ -293,6 +317,7 @@ def _nearest(kind, G, q0, q1, q2, g, max_d, any_within):
                             d2, p1, p2, _, _ = _on_triangle(EC, e, q0, q1, q2)
                         if d2 < best2 or (d2 == best2 and s < bs):
                             best2, bs, b1, b2 = d2, s, p1, p2
+                            best = np.sqrt(best2)
                             if any_within and d2 <= max_d * max_d:
                                 found = True
                                 break

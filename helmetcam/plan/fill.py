@@ -138,9 +138,10 @@ def _even(P: np.ndarray, step_m: float, tolerance_m: float, in_pass_m: float = 2
 def _densify(P: np.ndarray, step_m: float) -> np.ndarray:
     """The polyline P (K, 3) with points every ~step/8 (not projected)."""
     seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
-    m = np.maximum(1, np.ceil(seg / (step_m / 8)).astype(int))
-    t = np.concatenate([np.arange(mi) / mi for mi in m] + [[1.0]])
-    i = np.concatenate([np.full(mi, j) for j, mi in enumerate(m)] + [[len(P) - 2]])
+    m = np.maximum(1, np.ceil(seg / (step_m / 8)).astype(np.int64))
+    i = np.repeat(np.arange(len(m)), m)                       # segment of each new point
+    t = (np.arange(len(i)) - np.repeat(np.cumsum(m) - m, m)) / m[i]
+    i, t = np.r_[i, len(P) - 2], np.r_[t, 1.0]                # and the end point
     return P[i] + t[:, None] * (P[np.minimum(i + 1, len(P) - 1)] - P[i])
 
 

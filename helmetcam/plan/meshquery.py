@@ -38,47 +38,50 @@ OUTSIDE_RATIO, OUTSIDE_MIN_M = 0.3, 2e-5    # ``project``'s test for a query bey
 
 
 @njit
-def project_one(M, px, py, pz, hint, outside_ratio, outside_min_m, max_d):
+def project_one(M, px, py, pz, hint, outside_ratio, outside_min_m, max_d, trust_m):
     """The projection of the point p onto the mesh M (``MeshQuery.kernel_data``): the exact search,
     or, with a ``hint`` face (-1: none) of a point close by, a walk from there when it ends
     inside the mesh within 0.1 median edge lengths of the surface (a point that close to a
-    shell has its foot among the faces the walk looked at).  Returns (q (3,) closest point, n (3,) unit
+    shell has its foot among the faces the walk looked at), or within trust_m where that is
+    larger (a caller that can do with a local minimum farther out: the planner's first guesses,
+    which its Newton steps correct).  Returns scalars (no arrays: this
+    runs tens of thousands of times a plan) (qx, qy, qz closest point, nx, ny, nz unit
     interpolated normal, face, distance, outside); with no face within max_d: (p, 0, -1, inf,
     True), found without searching farther."""
     W, G, FN = M
     good = False
     if hint >= 0:                                        # a walk from the face of a point close by
         f, w1, w2, d2, good = _walk_one(W, px, py, pz, hint, 32)
-        good = good and d2 <= _WALK_TRUST * W[9] * W[9]
+        good = good and d2 <= max(_WALK_TRUST * W[9] * W[9], trust_m * trust_m)
     if not good:
         _, f, w1, w2 = _nearest(_TRI, G, px, py, pz, 0, max_d, False)
         if f < 0:
-            q = np.empty(3)
-            q[0], q[1], q[2] = px, py, pz
-            return q, np.zeros(3), -1, np.inf, True
+            return px, py, pz, 0.0, 0.0, 0.0, -1, np.inf, True
     T = W[0]
     w0 = 1.0 - w1 - w2
-    q = np.empty(3)
-    n = np.empty(3)
-    for k in range(3):
-        q[k] = w0 * T[f, 0, k] + w1 * T[f, 1, k] + w2 * T[f, 2, k]
-        n[k] = w0 * FN[f, 0, k] + w1 * FN[f, 1, k] + w2 * FN[f, 2, k]
-    n /= np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
-    rx, ry, rz = px - q[0], py - q[1], pz - q[2]
+    qx = w0 * T[f, 0, 0] + w1 * T[f, 1, 0] + w2 * T[f, 2, 0]
+    qy = w0 * T[f, 0, 1] + w1 * T[f, 1, 1] + w2 * T[f, 2, 1]
+    qz = w0 * T[f, 0, 2] + w1 * T[f, 1, 2] + w2 * T[f, 2, 2]
+    nx = w0 * FN[f, 0, 0] + w1 * FN[f, 1, 0] + w2 * FN[f, 2, 0]
+    ny = w0 * FN[f, 0, 1] + w1 * FN[f, 1, 1] + w2 * FN[f, 2, 1]
+    nz = w0 * FN[f, 0, 2] + w1 * FN[f, 1, 2] + w2 * FN[f, 2, 2]
+    nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+    nx, ny, nz = nx / nn, ny / nn, nz / nn
+    rx, ry, rz = px - qx, py - qy, pz - qz
     d = np.sqrt(rx * rx + ry * ry + rz * rz)
-    rn = rx * n[0] + ry * n[1] + rz * n[2]
+    rn = rx * nx + ry * ny + rz * nz
     outside = max(d * d - rn * rn, 0.0) > (outside_ratio * d) ** 2 and d > outside_min_m
-    return q, n, f, d, outside
+    return qx, qy, qz, nx, ny, nz, f, d, outside
 
 
 @njit
-def _project_all(M, P, hint, outside_ratio, outside_min_m, max_d):
+def _project_all(M, P, hint, outside_ratio, outside_min_m, max_d, trust_m):
     N = P.shape[0]
     Q, Nq = np.empty((N, 3)), np.empty((N, 3))
     face, dist, outside = np.empty(N, np.int64), np.empty(N), np.empty(N, np.bool_)
     for i in range(N):
-        q, n, f, d, o = project_one(M, P[i, 0], P[i, 1], P[i, 2], hint[i], outside_ratio, outside_min_m, max_d)
-        Q[i], Nq[i], face[i], dist[i], outside[i] = q, n, f, d, o
+        Q[i, 0], Q[i, 1], Q[i, 2], Nq[i, 0], Nq[i, 1], Nq[i, 2], face[i], dist[i], outside[i] = project_one(
+            M, P[i, 0], P[i, 1], P[i, 2], hint[i], outside_ratio, outside_min_m, max_d, trust_m)
     return Q, Nq, face, dist, outside
 
 
@@ -119,10 +122,12 @@ class MeshQuery:
         return self._sample_grids[key]
 
     def project(self, points: np.ndarray, outside_ratio: float = OUTSIDE_RATIO, outside_min_m: float = OUTSIDE_MIN_M,
-                hint_face: np.ndarray | None = None, max_m: float = np.inf) -> Projection:
+                hint_face: np.ndarray | None = None, max_m: float = np.inf, trust_m: float = 0.0) -> Projection:
         """Project (N, 3) points (m) onto the mesh.  hint_face: (N,) int, a face near each point
         (-1: none), where its walk starts.  max_m: a point with no face within it is not searched
-        farther and comes back as itself, with normal 0, face -1, residual inf, outside True."""
+        farther and comes back as itself, with normal 0, face -1, residual inf, outside True.
+        trust_m: a walk's answer (a local minimum of the distance) is taken within this of the
+        surface too, not only within 0.1 median edges (``project_one``)."""
         pts = np.ascontiguousarray(np.asarray(points, np.float64).reshape(-1, 3))
         if not np.isfinite(pts).all():
             raise ValueError("closest-point query failed (non-finite query points)")
@@ -130,4 +135,4 @@ class MeshQuery:
         if len(hint) != len(pts) or (len(hint) and (hint.min() < -1 or hint.max() >= len(self.faces))):
             raise ValueError(f"hint_face: give one face in -1..{len(self.faces) - 1} per point")
         return Projection(*_project_all(self.kernel_data, pts, hint, float(outside_ratio), float(outside_min_m),
-                                        float(max_m)))
+                                        float(max_m), float(trust_m)))

@@ -145,12 +145,24 @@ class PolylineSet:
 
     def __init__(self, polylines: list[np.ndarray], groups: list[int] | None = None,
                  cell_m: float | None = None):
-        from .cellgrid import SegmentGrid
         keep = [i for i, p in enumerate(polylines) if len(p)]
         lens = np.array([len(polylines[i]) for i in keep], np.int64)
-        self.points = np.concatenate([polylines[i] for i in keep]).astype(np.float64) if keep else np.zeros((0, 3))
+        points = np.concatenate([polylines[i] for i in keep]).astype(np.float64) if keep else np.zeros((0, 3))
+        self._setup(points, lens, None if groups is None else [groups[i] for i in keep], cell_m)
+
+    @classmethod
+    def from_concatenated(cls, points: np.ndarray, lens: np.ndarray, groups: list[int] | None = None,
+                          cell_m: float | None = None) -> "PolylineSet":
+        """The set of the polylines points[a_i:a_i + lens[i]] (stacked (sum lens, 3); lens > 0)."""
+        self = cls.__new__(cls)
+        self._setup(np.asarray(points, np.float64), np.asarray(lens, np.int64), groups, cell_m)
+        return self
+
+    def _setup(self, points: np.ndarray, lens: np.ndarray, groups, cell_m):
+        from .cellgrid import SegmentGrid
+        self.points = points
         self.grouped = groups is not None
-        gr = np.array([groups[i] for i in keep] if self.grouped else np.zeros(len(keep)), np.int64)
+        gr = np.array(groups if self.grouped else np.zeros(len(lens)), np.int64)
         if len(gr) and (gr.min() < 0 or gr.max() >= 1 << 20):
             raise ValueError("polyline groups must be integers in [0, 2**20)")
         ends = np.cumsum(lens)
@@ -160,13 +172,13 @@ class PolylineSet:
         self.first[ends - lens] = True
         self.last[ends - 1] = True
         # segment s starts at point s (s and s + 1 in one polyline), or is a one-point polyline
-        self._seg = np.flatnonzero(~self.last | self.first)
-        end = np.where(self.last[self._seg], self._seg, self._seg + 1)
-        A, B = self.points[self._seg], self.points[end]
+        self.segment_start = np.flatnonzero(~self.last | self.first)
+        end = np.where(self.last[self.segment_start], self.segment_start, self.segment_start + 1)
+        A, B = self.points[self.segment_start], self.points[end]
         if cell_m is None:
             L = np.linalg.norm(B - A, axis=1)
             cell_m = 4.0 * float(np.median(L[L > 0])) if np.any(L > 0) else 1e-3
-        self.grid = SegmentGrid(A, B, np.repeat(gr, lens)[self._seg], cell_m)
+        self.grid = SegmentGrid(A, B, np.repeat(gr, lens)[self.segment_start], cell_m)
 
     def query(self, X: np.ndarray, groups: np.ndarray | None = None, max_m: float = np.inf) -> Feet:
         """Closest points on the polylines to X (N, 3), exact.  With groups, (N,) group of each
@@ -186,7 +198,7 @@ class PolylineSet:
         n = len(self.points)
         if not n:
             return np.zeros(len(item), np.int64), np.ones(len(item), bool)
-        seg = np.where(none, 0, self._seg[np.maximum(item, 0)])
+        seg = np.where(none, 0, self.segment_start[np.maximum(item, 0)])
         at_end = none | ((t <= 1e-9) & self.first[seg]) | ((t >= 1 - 1e-9) & self.last[np.minimum(seg + 1, n - 1)])
         return seg, at_end
 

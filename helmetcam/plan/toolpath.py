@@ -136,12 +136,17 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
         if mq is not None and lift_m > 0 and len(plain):
             frac = np.linspace(0, 1, n_check + 2)[1:-1]
             S = (pA[plain, None, :] + frac[None, :, None] * (pB - pA)[plain, None, :]).reshape(-1, 3)
-            pr = mq.project(S)
+            # searched only within half the lift (a point with no face that near is clear); the
+            # moves that come nearer are projected in full for their lifted points
+            pr = mq.project(S, max_m=0.5 * lift_m)
             h = np.sum((S - pr.points) * pr.normals, axis=1)
             clear = ((pr.residual_m >= 0.5 * lift_m) & ((h > 0) | pr.outside)).reshape(len(plain), n_check)
-            lifted = (pr.points + lift_m * pr.normals).reshape(len(plain), n_check, 3)
-            for j in np.flatnonzero(~clear.all(axis=1)):
-                mids[plain[j]] = list(lifted[j])
+            low = np.flatnonzero(~clear.all(axis=1))
+            if len(low):
+                pr = mq.project(S.reshape(len(plain), n_check, 3)[low].reshape(-1, 3))
+                lifted = (pr.points + lift_m * pr.normals).reshape(len(low), n_check, 3)
+                for j, L in zip(low, lifted):
+                    mids[plain[j]] = list(L)
         # orientations at 1/3 and 2/3 of theta (all transitions at once), between them for mids
         Ra = (R0 * Rotation.from_rotvec(rv / 3)).as_matrix()
         Rb = (R0 * Rotation.from_rotvec(2 * rv / 3)).as_matrix()
