@@ -119,13 +119,12 @@ def _good_pieces(P: np.ndarray, good: np.ndarray, step_m: float) -> list[np.ndar
     """The pieces (list of (K, 3), K >= 2) of the projected centre line P between points that are
     not ``good`` and jumps longer than 2.5 steps."""
     jump = np.r_[False, np.linalg.norm(np.diff(P, axis=0), axis=1) > 2.5 * step_m]
-    pieces, start = [], 0
-    for i in range(1, len(P) + 1):
-        if i == len(P) or not good[i] or jump[i]:
-            seg = P[start:i][good[start:i]]
-            if len(seg) >= 2:
-                pieces.append(seg)
-            start = i
+    cuts = np.r_[0, np.flatnonzero(~good[1:] | jump[1:]) + 1, len(P)]      # a piece starts at each cut
+    pieces = []
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        seg = P[a:b][good[a:b]]
+        if len(seg) >= 2:
+            pieces.append(seg)
     return pieces
 
 
@@ -150,10 +149,5 @@ def _on_surface_pieces(P: np.ndarray, mid, step_m: float, tol_m: float = 0.05e-3
     segment's midpoint (``mid``: their projection onto the mesh) within ``tol_m`` of the mesh (not
     beyond its boundary), chords < 1.5 step."""
     ok = (mid.residual_m < tol_m) & ~mid.outside & (np.linalg.norm(np.diff(P, axis=0), axis=1) < 1.5 * step_m)
-    out, a = [], 0
-    for i in range(len(ok) + 1):
-        if i == len(ok) or not ok[i]:
-            if i + 1 - a >= 2:
-                out.append((a, i + 1))
-            a = i + 1
-    return out
+    edge = np.diff(np.r_[0, ok.astype(np.int8), 0])                     # runs of good segments
+    return [(int(a), int(b) + 1) for a, b in zip(np.flatnonzero(edge == 1), np.flatnonzero(edge == -1))]

@@ -44,14 +44,15 @@ def project_one(M, px, py, pz, hint, outside_ratio, outside_min_m, max_d, trust_
     inside the mesh within 0.1 median edge lengths of the surface (a point that close to a
     shell has its foot among the faces the walk looked at), or within trust_m where that is
     larger (a caller that can do with a local minimum farther out: the planner's first guesses,
-    which its Newton steps correct).  Returns scalars (no arrays: this
+    which its Newton steps correct; with trust_m > 0 the walk does not look round concave creases
+    either).  Returns scalars (no arrays: this
     runs tens of thousands of times a plan) (qx, qy, qz closest point, nx, ny, nz unit
     interpolated normal, face, distance, outside); with no face within max_d: (p, 0, -1, inf,
     True), found without searching farther."""
     W, G, FN = M
     good = False
     if hint >= 0:                                        # a walk from the face of a point close by
-        f, w1, w2, d2, good = _walk_one(W, px, py, pz, hint, 32)
+        f, w1, w2, d2, good = _walk_one(W, px, py, pz, hint, 32, trust_m <= 0.0)
         good = good and d2 <= max(_WALK_TRUST * W[9] * W[9], trust_m * trust_m)
     if not good:
         _, f, w1, w2 = _nearest(_TRI, G, px, py, pz, 0, max_d, False)
@@ -127,7 +128,8 @@ class MeshQuery:
         (-1: none), where its walk starts.  max_m: a point with no face within it is not searched
         farther and comes back as itself, with normal 0, face -1, residual inf, outside True.
         trust_m: a walk's answer (a local minimum of the distance) is taken within this of the
-        surface too, not only within 0.1 median edges (``project_one``)."""
+        surface too, not only within 0.1 median edges, and the walk then skips its crease check
+        (``project_one``)."""
         pts = np.ascontiguousarray(np.asarray(points, np.float64).reshape(-1, 3))
         if not np.isfinite(pts).all():
             raise ValueError("closest-point query failed (non-finite query points)")

@@ -11,7 +11,7 @@ and walks:
 * q on an edge: move to the face across it if its closest point is strictly closer;  q on a
   vertex: move to the closest of the faces around the vertex if strictly closer;  q inside the
   face and within twice the query's distance of an edge: the same over the faces around its
-  three corners (a concave crease next to the face can hold a closer point);  otherwise stop (a
+  three corners (a concave crease next to the face can hold a closer point; skipped on request);  otherwise stop (a
   local minimum of the distance over the mesh).
 
 The distance strictly decreases at every move, so the walk never cycles.  It does not vouch for
@@ -56,8 +56,10 @@ def _edge_clearance2(T, f, w1, w2):
 
 
 @njit
-def _walk_one(W, px, py, pz, f, max_steps):
+def _walk_one(W, px, py, pz, f, max_steps, creases):
     """Walk the query p from face f (-1: from its grid face).  W: ``MeshWalk.kernel_data``.
+    creases: look round the corners of a face whose foot lies near an edge (see the module
+    docstring; False for a caller that can do with any local minimum).
     Returns (face, w1, w2, d2, good): the face and the area coordinates (w0 = 1 - w1 - w2) of the
     closest point found, its squared distance, and whether the walk vouches for it (face -1: the
     query lies outside the grid)."""
@@ -86,7 +88,7 @@ def _walk_one(W, px, py, pz, f, max_steps):
             # at a corner: the faces around it; inside: the faces around all three corners when
             # the foot lies within 2 d of an edge (a concave crease next to the face can hold a
             # closer point than the face's own, within 2 d of the foot)
-            if kind == INSIDE and _edge_clearance2(T, f, w1, w2) >= 4.0 * d2:
+            if kind == INSIDE and (not creases or _edge_clearance2(T, f, w1, w2) >= 4.0 * d2):
                 return f, w1, w2, d2, True
             for c in range(3):
                 if kind == AT_VERTEX and c != which:
