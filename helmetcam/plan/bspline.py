@@ -263,8 +263,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     (front index, Pass).  ``older``: a ``_GrowingIndex`` or None: a new point nearer to the
     passes of its region there than its ``lim_m`` would run over ground already covered (an offset
     folding round an end, or a shadow offset running back over the forward passes)."""
-    from .cellgrid import PointGrid
-    from .kernels import offset_sources
+    from .kernels import offset_sources, select_runs
     owner = [(ri, region, pid, ji) for ji, (ri, region, sigma, ids, _) in enumerate(jobs) for pid in ids]
     sig = np.array([jobs[ji][2] for ji, (ri, region, sigma, ids, _) in enumerate(jobs) for _ in ids], np.float64)
     P_all = np.concatenate([passes[o[2]].points for o in owner])
@@ -287,27 +286,15 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     valid = (~outside) & (np.abs(dist - d_w) < 0.01 * d_w + 1e-5) & side_ok & ~feet.at_end
     rim = np.where(outside[:, None], first, np.nan)          # boundary points of off-mesh guesses
     clear_of_older = ~older.near(X, G, older.lim_m) if older is not None else np.ones(len(X), bool)
-    runs, meta = [], []
-    accepted: dict[int, list[np.ndarray]] = {}
-    for (ri, region, pid, ji), a, b in zip(owner, starts[:-1], starts[1:]):
-        Xs, vs = X[a:b], valid[a:b].copy()
-        adv = np.sum(np.diff(Xs, axis=0) * Ny[a:b - 1], axis=1)   # error points: order test
-        vs[1:] &= adv > 0
-        vs &= clear_of_older[a:b]
-        if accepted.get(ri):                                     # overlap with a sibling's offset
-            vs &= ~PointGrid(np.concatenate(accepted[ri]), 0.5 * d_w).within(Xs, 0, 0.5 * d_w)
-        keep = vs & (region.inside(Xs, xc, yc) >= 0)
-        if keep.any():
-            accepted.setdefault(ri, []).append(Xs[keep])
-        # the neighbouring pass: the one most of these points were brought to d_w from
-        near_pid = pid
-        if vs.any():
-            src = np.searchsorted(starts, feet.seg[a:b][vs], side="right") - 1
-            near_pid = owner[int(np.bincount(src).argmax())][2]
-        for run in _clip_runs(Xs, vs, region.inside(Xs, xc, yc), rim[a:b], min_len=step_m,
-                              split_jumps=True):
-            runs.append(run)
-            meta.append((ri, near_pid, ji))
+    # error points (order test), overlaps, the region and the rim: the runs of each source, and the
+    # source most of its candidates were brought to d_w from (its neighbouring pass)
+    src_point = np.where(feet.at_end, -1, feet.seg)
+    R, run_lens, run_src, run_near = select_runs(
+        X, valid, Ny, clear_of_older, starts, np.array(grp, np.int64),
+        np.array([o[1].side for o in owner], np.float64), np.array([o[1].half for o in owner], np.float64),
+        float(xc), float(yc), rim, src_point, float(step_m), 0.5 * d_w)
+    runs = np.split(R, np.cumsum(run_lens)[:-1]) if len(run_lens) else []
+    meta = [(owner[j][0], owner[nb][2], owner[j][3]) for j, nb in zip(run_src, run_near)]
     out = []
     plain = PolylineSet.from_concatenated(P_all, np.diff(p_starts), grp, cell_m=d_w)
     for (P, NN), (ri, pid, ji) in zip(finalize_many(runs, step_m, tolerance_m, mq, ref, d_w, [m[0] for m in meta],

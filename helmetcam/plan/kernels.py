@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cellgrid import _SEG, _nearest
+from .cellgrid import _SEG, _gap, _nearest
 from .jit import njit
 from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, project_one
 
@@ -353,6 +353,82 @@ def offset_sources(M, P_all, N_all, starts, sigma, ext_m, step, d_w, off_m, outs
 
 
 @njit
+def select_runs(X, valid, Ny, clear, starts, region, side, half, xc, yc, rim, src_point, step, lim):
+    """The runs of the offset candidates X (N, 3) of an offset round (``bspline._offset_round``),
+    pass by pass (candidates starts[j]:starts[j + 1] offset from source j, of region region[j]
+    with the shard side side[j] and E2 half half[j]): a candidate is kept where ``valid``, where
+    it advances along the source's tangent Ny (the order test against error points), where it is
+    ``clear`` of the older passes and not within lim of a candidate kept from an earlier source of
+    the same region in this round (overlapping offsets of two pieces); the kept candidates form
+    runs closed at the region boundary and at the rim (``clip_runs``, rim points ``rim``,
+    min length ``step``).  src_point (N,): the index (into the sources' points, -1: none) of the
+    foot of each candidate; a source's neighbouring pass is the source most of its kept
+    candidates have their foot on.  Returns (run points (R, 3), run lengths, source of each run,
+    neighbouring source of each run)."""
+    n = len(starts) - 1
+    N = X.shape[0]
+    ok = valid.copy()
+    g = np.empty(N)
+    kept = np.zeros(N, np.bool_)                       # kept inside the region: what later sources avoid
+    P_out = np.empty((3 * N, 3))                        # (a run adds at most its two end points)
+    lens, owner, near = np.empty(N, np.int64), np.empty(N, np.int64), np.empty(N, np.int64)
+    n_runs = 0
+    total = 0
+    lim2 = lim * lim
+    for j in range(n):
+        a, b = starts[j], starts[j + 1]
+        for i in range(a, b):
+            if i > a:
+                adv = ((X[i, 0] - X[i - 1, 0]) * Ny[i - 1, 0] + (X[i, 1] - X[i - 1, 1]) * Ny[i - 1, 1]
+                       + (X[i, 2] - X[i - 1, 2]) * Ny[i - 1, 2])
+                if not adv > 0:
+                    ok[i] = False
+            if not clear[i]:
+                ok[i] = False
+            gi = side[j] * (X[i, 0] - xc) + 1e-9
+            if half[j] != 0:
+                gi = min(gi, half[j] * (X[i, 1] - yc))
+            g[i] = gi
+        for jj in range(j):                              # earlier sources of the same region
+            if region[jj] != region[j]:
+                continue
+            lo, hi = np.full(3, np.inf), np.full(3, -np.inf)     # the box of its kept candidates
+            for e in range(starts[jj], starts[jj + 1]):
+                if kept[e]:
+                    for k in range(3):
+                        lo[k], hi[k] = min(lo[k], X[e, k]), max(hi[k], X[e, k])
+            for i in range(a, b):
+                if not ok[i] or _gap(X[i, 0], lo[0], hi[0] - lo[0]) + _gap(X[i, 1], lo[1], hi[1] - lo[1]) \
+                        + _gap(X[i, 2], lo[2], hi[2] - lo[2]) > lim2:
+                    continue
+                for e in range(starts[jj], starts[jj + 1]):
+                    if kept[e]:
+                        dx, dy, dz = X[i, 0] - X[e, 0], X[i, 1] - X[e, 1], X[i, 2] - X[e, 2]
+                        if dx * dx + dy * dy + dz * dz <= lim2:
+                            ok[i] = False
+                            break
+        cnt = np.zeros(n, np.int64)
+        any_ok = False
+        for i in range(a, b):
+            if ok[i]:
+                any_ok = True
+                if g[i] >= 0:
+                    kept[i] = True
+                if src_point[i] >= 0:
+                    cnt[np.searchsorted(starts, src_point[i], side="right") - 1] += 1
+        nb = j
+        if any_ok:
+            nb = np.argmax(cnt)
+        R, L = clip_runs(X[a:b], ok[a:b], g[a:b], rim[a:b], True, step, True)
+        for r in range(len(L)):
+            lens[n_runs], owner[n_runs], near[n_runs] = L[r], j, nb
+            n_runs += 1
+        P_out[total:total + R.shape[0]] = R
+        total += R.shape[0]
+    return P_out[:total], lens[:n_runs], owner[:n_runs], near[:n_runs]
+
+
+@njit
 def _project_points(M, X, outside_ratio, outside_min_m):
     """``MeshQuery.project`` of X (N, 3) (exact searches, no hint): (points (N, 3), normals (N, 3))."""
     N = X.shape[0]
@@ -535,4 +611,7 @@ def warm(mq) -> None:
     finalize([P], 1e-3, 1e-5, mq)
     offset_sources(mq.kernel_data, P, P, np.array([0, len(P)], np.int64), np.ones(1), 2e-3, 1e-3, 1e-3, 5e-4,
                    OUTSIDE_RATIO, OUTSIDE_MIN_M)
+    one = np.ones(len(P), np.bool_)
+    select_runs(P, one, P, one, np.array([0, len(P)], np.int64), np.zeros(1, np.int64), np.ones(1), np.ones(1), 0.0,
+                0.0, P, np.zeros(len(P), np.int64), 1e-3, 1e-3)
     clip_runs(P, np.ones(len(P), np.bool_), np.ones(len(P)), P, True, 0.0, True)
