@@ -83,24 +83,29 @@ def test_large_steps_stay_within_the_step_tolerance(hemi, step_mm):
 
 
 def test_growing_index_matches_brute_force():
-    """bspline._GrowingIndex (base tree + tree of the passes added since) answers like a search
-    over all points of the set, per region, as the set grows round by round."""
-    from helmetcam.plan.bspline import _GrowingIndex
+    """growing.GrowingIndex answers like a search over all points of the set, per region, as the
+    set grows round by round (and after a set that is not a superset of the last one)."""
+    from helmetcam.plan.growing import GrowingIndex
     from helmetcam.plan.passes import Pass
     rng = np.random.default_rng(3)
     passes = [Pass(rng.uniform(0, 0.05, (int(rng.integers(2, 40)), 3)), np.zeros((1, 3)), region=int(rng.integers(0, 3)))
               for _ in range(60)]
-    index = _GrowingIndex(4 * MM)
+    index = GrowingIndex(4 * MM)
     X = rng.uniform(0, 0.05, (500, 3))
     reg = rng.integers(0, 3, len(X))
-    for n in (3, 4, 10, 11, 12, 30, 60):
+    for n in (3, 4, 10, 11, 12, 30, 60, 20):
         ids = list(range(n))
         index.update(passes, ids)
         want = np.zeros(len(X), bool)
         for i in ids:
             d = np.linalg.norm(X[:, None, :] - passes[i].points[None], axis=2).min(axis=1)
-            want |= (d < 4 * MM) & (reg == passes[i].region)
+            want |= (d <= 4 * MM) & (reg == passes[i].region)
         assert np.array_equal(index.near(X, reg, 4 * MM), want)
+        d3 = np.zeros(len(X), bool)
+        for i in ids:
+            d3 |= (np.linalg.norm(X[:, None, :] - passes[i].points[None], axis=2).min(axis=1) <= 3 * MM) \
+                & (reg == passes[i].region)
+        assert np.array_equal(index.near(X, reg, 3 * MM), d3)
 
 
 def test_transition_orientations_at_thirds_and_retracts_keep_pass_ends(hemi_plan):

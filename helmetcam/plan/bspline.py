@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import splev, splprep
 
+from .growing import GrowingIndex
 from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, MeshQuery
 from .passes import Pass, finalize_many, offset_correct
 from .polyline import PolylineSet, arc_length, gradients, plane_section
@@ -157,7 +158,7 @@ def _grow(mq, passes: list[Pass], regions: list[Region], ris, current, sigma, xc
     fronts = [(ri, regions[ri], sigma[ri], list(current[ri]), False) for ri in ris if current[ri]]
     k = 0
     k_shadow0 = -1
-    indexes = {False: _GrowingIndex(1.5 * d_w), True: _GrowingIndex(0.75 * d_w)}   # by phase
+    indexes = {False: GrowingIndex(1.5 * d_w), True: GrowingIndex(0.75 * d_w)}   # by phase
     phase_shadow = False
     while len(passes) < max_passes:
         if not fronts:
@@ -190,55 +191,9 @@ def _grow(mq, passes: list[Pass], regions: list[Region], ris, current, sigma, xc
     return passes[n0:]
 
 
-class _GrowingIndex:
-    """Which points lie near the contact points of their own region among a set of passes that
-    only grows from round to round (the passes behind the fronts): a grid (``cellgrid``) of the set
-    at its last rebuild plus a small one of the passes added since, rebuilt when those outgrow a
-    quarter of it (rebuilding the whole set every round costs O(rounds^2)).  Regions are the
-    grid's groups.  lim_m: the distance below which a new point counts as running over these
-    passes."""
-
-    def __init__(self, lim_m: float):
-        self.lim_m = lim_m
-        self._base_ids: set[int] = set()
-        self._base = self._recent = None
-        self._base_n = 0
-
-    def update(self, passes: list[Pass], ids: list[int]) -> "_GrowingIndex":
-        if not self._base_ids.issubset(ids):
-            self._base_ids, self._base, self._base_n = set(), None, 0
-        new = [i for i in ids if i not in self._base_ids]
-        n_new = sum(len(passes[i].points) for i in new)
-        if not any(len(passes[i].points) for i in ids):
-            self._base_ids, self._base, self._base_n, self._recent = set(), None, 0, None
-            return self
-        if self._base is None or n_new > 0.25 * self._base_n:
-            self._base_ids = set(ids)
-            self._base = self._tree(passes, ids)
-            self._base_n = self._base.n
-            new = []
-        self._recent = self._tree(passes, new) if new else None
-        return self
-
-    def _tree(self, passes: list[Pass], ids: list[int]):
-        from .cellgrid import PointGrid
-        P = np.concatenate([passes[i].points for i in ids])
-        return PointGrid(P, self.lim_m, np.repeat([passes[i].region for i in ids], [len(passes[i].points) for i in ids]))
-
-    def near(self, X: np.ndarray, regions: np.ndarray, within_m: float) -> np.ndarray:
-        """(N,) bool: a contact point of the set in the region ``regions`` (N,) of the point X
-        (N, 3) lies within ``within_m`` (the searches stop at that distance)."""
-        if self._base is None:
-            return np.zeros(len(X), bool)
-        hit = self._base.within(X, regions, within_m)
-        if self._recent is not None:
-            hit |= self._recent.within(X, regions, within_m)
-        return hit
-
-
 def _shadow_sources(passes, fronts, older, d_w):
     """Keep, of the shadow fronts, only passes whose backward first guess lands away from every
-    pass of the region (cheap KD test, ``older``: the ``_GrowingIndex``, before the projected
+    pass of the region (cheap test, ``older``: the ``growing.GrowingIndex``, before the projected
     offset; most passes have their neighbour there)."""
     cand = [(fi, pid) for fi, f in enumerate(fronts) for pid in f[3] if len(passes[pid].points) >= 2]
     if older is None or not cand:
@@ -260,7 +215,7 @@ def _shadow_sources(passes, fronts, older, d_w):
 
 def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m, older=None):
     """The passes at d_w beyond the passes of every front (paper III-C-2, 3); returns a list of
-    (front index, Pass).  ``older``: a ``_GrowingIndex`` or None: a new point nearer to the
+    (front index, Pass).  ``older``: a ``growing.GrowingIndex`` or None: a new point nearer to the
     passes of its region there than its ``lim_m`` would run over ground already covered (an offset
     folding round an end, or a shadow offset running back over the forward passes)."""
     from .kernels import offset_sources, select_runs
@@ -285,7 +240,9 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     side_ok = np.sum((X - feet.foot) * Nx, axis=1) > 0.5 * d_w
     valid = (~outside) & (np.abs(dist - d_w) < 0.01 * d_w + 1e-5) & side_ok & ~feet.at_end
     rim = np.where(outside[:, None], first, np.nan)          # boundary points of off-mesh guesses
-    clear_of_older = ~older.near(X, G, older.lim_m) if older is not None else np.ones(len(X), bool)
+    clear_of_older = np.ones(len(X), bool)                   # (only the valid ones matter)
+    if older is not None:
+        clear_of_older[valid] = ~older.near(X[valid], G[valid], older.lim_m)
     # error points (order test), overlaps, the region and the rim: the runs of each source, and the
     # source most of its candidates were brought to d_w from (its neighbouring pass)
     src_point = np.where(feet.at_end, -1, feet.seg)

@@ -29,6 +29,7 @@ from .jit import njit
 _EMPTY = np.int64(-1)
 _SEG, _TRI = 0, 1                   # item kinds
 _SPLIT_N = 20_000                   # queries above this many points run in two threads
+_HUGE_BYTES = 4 << 20               # numpy asks for huge pages for arrays from this size
 
 
 @njit
@@ -390,6 +391,10 @@ class _Grid:
     kind = _SEG
 
     def _set(self, C, table):
+        # large arrays made by the kernels are copied into numpy's memory, which asks the kernel
+        # for huge pages (fewer TLB misses in the scattered reads of a query: about 5 % on a
+        # 290k-face mesh)
+        table = tuple(np.array(a) if isinstance(a, np.ndarray) and a.nbytes >= _HUGE_BYTES else a for a in table)
         self.C, self.h = C, float(table[-1])
         self.kernel_data = (C, *table)
 

@@ -611,6 +611,9 @@ def warm(mq) -> None:
     finalize([P], 1e-3, 1e-5, mq)
     offset_sources(mq.kernel_data, P, P, np.array([0, len(P)], np.int64), np.ones(1), 2e-3, 1e-3, 1e-3, 5e-4,
                    OUTSIDE_RATIO, OUTSIDE_MIN_M)
+    from .growing import GrowingIndex
+    from .passes import Pass
+    GrowingIndex(1e-3).update([Pass(P, P)], [0]).near(P, 0, 1e-3)
     one = np.ones(len(P), np.bool_)
     select_runs(P, one, P, one, np.array([0, len(P)], np.int64), np.zeros(1, np.int64), np.ones(1), np.ones(1), 0.0,
                 0.0, P, np.zeros(len(P), np.int64), 1e-3, 1e-3)
