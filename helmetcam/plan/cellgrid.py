@@ -190,9 +190,15 @@ def _on_triangle(T, f, px, py, pz):
     of its closest point (w0 = 1 - w1 - w2) and where that point lies: (d2, w1, w2, kind, which),
     kind INSIDE, AT_VERTEX (corner ``which``) or ON_EDGE (from corner ``which`` to the next);
     Ericson's region test; a face with coincident corners is treated as its edges."""
-    ax, ay, az = T[f, 0, 0], T[f, 0, 1], T[f, 0, 2]
-    abx, aby, abz = T[f, 1, 0] - ax, T[f, 1, 1] - ay, T[f, 1, 2] - az
-    acx, acy, acz = T[f, 2, 0] - ax, T[f, 2, 1] - ay, T[f, 2, 2] - az
+    return _closest_on_triangle(T[f, 0, 0], T[f, 0, 1], T[f, 0, 2], T[f, 1, 0], T[f, 1, 1], T[f, 1, 2],
+                                T[f, 2, 0], T[f, 2, 1], T[f, 2, 2], px, py, pz)
+
+
+@njit
+def _closest_on_triangle(ax, ay, az, bx, by, bz, cx, cy, cz, px, py, pz):
+    """``_on_triangle`` of the triangle with corners a, b, c (float64 arithmetic)."""
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
     apx, apy, apz = px - ax, py - ay, pz - az
     d1 = abx * apx + aby * apy + abz * apz
     d2 = acx * apx + acy * apy + acz * apz

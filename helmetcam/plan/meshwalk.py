@@ -14,7 +14,10 @@ and walks:
   three corners (a concave crease next to the face can hold a closer point; skipped on request);  otherwise stop (a
   local minimum of the distance over the mesh).
 
-The distance strictly decreases at every move, so the walk never cycles.  It does not vouch for
+The steps read a 64-byte record per face (float32 corners, the faces across its edges, its
+vertices: one cache line, where the float64 corners and the adjacency take three or four); the
+answer is the exact float64 closest point on the face the walk ends on.  The distance strictly
+decreases at every move, so the walk never cycles.  It does not vouch for
 its answer (``good`` False) where it stopped on a boundary (or non-manifold) edge or vertex (the
 query may lie beyond the mesh) or when a move was due at the step cap.  A minimum it vouches for
 is local: ``project_one`` takes it only for queries very close to the surface (where no other
@@ -24,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cellgrid import AT_VERTEX, INSIDE, ON_EDGE, _on_triangle
+from .cellgrid import AT_VERTEX, INSIDE, ON_EDGE, _closest_on_triangle, _on_triangle
 from .jit import njit
 
 
@@ -39,17 +42,33 @@ def _grid_face(grid, lo, h, px, py, pz):
 
 
 @njit
-def _edge_clearance2(T, f, w1, w2):
-    """Squared distance from the point with area coordinates (1 - w1 - w2, w1, w2) on face f to
-    the nearest of its edges (in the face's plane)."""
+def _corners(R, f):
+    """The corners of face f from the walk's face records R (F, 16) float32, as 9 float64."""
+    return (np.float64(R[f, 0]), np.float64(R[f, 1]), np.float64(R[f, 2]), np.float64(R[f, 3]),
+            np.float64(R[f, 4]), np.float64(R[f, 5]), np.float64(R[f, 6]), np.float64(R[f, 7]),
+            np.float64(R[f, 8]))
+
+
+@njit
+def _on_record(R, f, px, py, pz):
+    """``cellgrid._on_triangle`` of face f of the records R (its float32 corners)."""
+    ax, ay, az, bx, by, bz, cx, cy, cz = _corners(R, f)
+    return _closest_on_triangle(ax, ay, az, bx, by, bz, cx, cy, cz, px, py, pz)
+
+
+@njit
+def _edge_clearance2(R, f, w1, w2):
+    """Squared distance from the point with area coordinates (1 - w1 - w2, w1, w2) on face f (of
+    the records R) to the nearest of its edges (in the face's plane)."""
+    c = _corners(R, f)
     w0 = 1.0 - w1 - w2
     best = np.inf
     for k in range(3):
         a, b = k, (k + 1) % 3
-        ex, ey, ez = T[f, b, 0] - T[f, a, 0], T[f, b, 1] - T[f, a, 1], T[f, b, 2] - T[f, a, 2]
-        px = w0 * T[f, 0, 0] + w1 * T[f, 1, 0] + w2 * T[f, 2, 0] - T[f, a, 0]
-        py = w0 * T[f, 0, 1] + w1 * T[f, 1, 1] + w2 * T[f, 2, 1] - T[f, a, 1]
-        pz = w0 * T[f, 0, 2] + w1 * T[f, 1, 2] + w2 * T[f, 2, 2] - T[f, a, 2]
+        ex, ey, ez = c[3 * b] - c[3 * a], c[3 * b + 1] - c[3 * a + 1], c[3 * b + 2] - c[3 * a + 2]
+        px = w0 * c[0] + w1 * c[3] + w2 * c[6] - c[3 * a]
+        py = w0 * c[1] + w1 * c[4] + w2 * c[7] - c[3 * a + 1]
+        pz = w0 * c[2] + w1 * c[5] + w2 * c[8] - c[3 * a + 2]
         cx, cy, cz = ey * pz - ez * py, ez * px - ex * pz, ex * py - ey * px
         best = min(best, (cx * cx + cy * cy + cz * cz) / max(ex * ex + ey * ey + ez * ez, 1e-300))
     return best
@@ -62,53 +81,60 @@ def _walk_one(W, px, py, pz, f, max_steps, creases):
     docstring; False for a caller that can do with any local minimum).
     Returns (face, w1, w2, d2, good): the face and the area coordinates (w0 = 1 - w1 - w2) of the
     closest point found, its squared distance, and whether the walk vouches for it (face -1: the
-    query lies outside the grid)."""
-    T, F, nbr, vf_start, vf_faces, on_boundary, grid, lo, h, _ = W
+    query lies outside the grid).  The walk steps on the float32 face records (one cache line a
+    face); the answer is the exact (float64) closest point on the face it ends on."""
+    T, R, RI, vf_start, vf_faces, on_boundary, grid, lo, h, _ = W
     if f < 0:                                                 # no hint: the grid's face
         f = _grid_face(grid, lo, h, px, py, pz)
         if f < 0:                                             # far from the mesh: not vouched for
             return -1, 0.0, 0.0, np.inf, False
-    d2, w1, w2, kind, which = _on_triangle(T, f, px, py, pz)
+    d2, w1, w2, kind, which = _on_record(R, f, px, py, pz)
     g = -1 if kind == INSIDE or d2 <= h * h else _grid_face(grid, lo, h, px, py, pz)
     if g >= 0:
-        gd2, g1, g2, gk, gw = _on_triangle(T, g, px, py, pz)
+        gd2, g1, g2, gk, gw = _on_record(R, g, px, py, pz)
         if gd2 < d2:
             f, kind, which, w1, w2, d2 = g, gk, gw, g1, g2, gd2
     n_steps = 0
+    good = True
     while True:
         best, bk, bw, b1, b2, bd2 = -1, 0, 0, 0.0, 0.0, d2
         if kind == ON_EDGE:
-            g = nbr[f, which]
+            g = RI[f, 9 + which]
             if g < 0:                                         # boundary or non-manifold edge
-                return f, w1, w2, d2, False
-            gd2, g1, g2, gk, gw = _on_triangle(T, g, px, py, pz)
+                good = False
+                break
+            gd2, g1, g2, gk, gw = _on_record(R, g, px, py, pz)
             if gd2 < bd2:
                 best, bk, bw, b1, b2, bd2 = g, gk, gw, g1, g2, gd2
         else:
             # at a corner: the faces around it; inside: the faces around all three corners when
             # the foot lies within 2 d of an edge (a concave crease next to the face can hold a
             # closer point than the face's own, within 2 d of the foot)
-            if kind == INSIDE and (not creases or _edge_clearance2(T, f, w1, w2) >= 4.0 * d2):
-                return f, w1, w2, d2, True
+            if kind == INSIDE and (not creases or _edge_clearance2(R, f, w1, w2) >= 4.0 * d2):
+                break
             for c in range(3):
                 if kind == AT_VERTEX and c != which:
                     continue
-                v = F[f, c]
+                v = RI[f, 12 + c]
                 for j in range(vf_start[v], vf_start[v + 1]):
                     g = vf_faces[j]
                     if g == f:
                         continue
-                    gd2, g1, g2, gk, gw = _on_triangle(T, g, px, py, pz)
+                    gd2, g1, g2, gk, gw = _on_record(R, g, px, py, pz)
                     if gd2 < bd2:
                         best, bk, bw, b1, b2, bd2 = g, gk, gw, g1, g2, gd2
             if best < 0 and kind == AT_VERTEX:
-                return f, w1, w2, d2, not on_boundary[F[f, which]]
+                good = not on_boundary[RI[f, 12 + which]]
+                break
         if best < 0:                                          # nothing closer next to it
-            return f, w1, w2, d2, True
+            break
         if n_steps >= max_steps:                              # a move is due at the step cap
-            return f, w1, w2, d2, False
+            good = False
+            break
         f, kind, which, w1, w2, d2 = best, bk, bw, b1, b2, bd2
         n_steps += 1
+    d2, w1, w2, _, _ = _on_triangle(T, f, px, py, pz)        # the exact answer on that face
+    return f, w1, w2, d2, good
 
 
 class MeshWalk:
@@ -118,8 +144,8 @@ class MeshWalk:
     Builds (numpy, ~0.15 s for 290k faces) ``neighbour`` (F, 3) int64: the face across edge
     k = (corner k, corner k+1), -1 on a boundary or non-manifold edge; the faces around each vertex
     as CSR (``vertex_face_start`` (V+1,), ``vertex_faces``); ``on_boundary`` (V,) bool, the vertex
-    is on such an edge; the start ``grid``; ``median_edge_m``; ``kernel_data``, the tuple
-    ``_walk_one`` takes."""
+    is on such an edge; the start ``grid``; ``median_edge_m``; ``records`` (F, 16) float32, the
+    walk's face records; ``kernel_data``, the tuple ``_walk_one`` takes."""
 
     def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, corners: np.ndarray | None = None,
                  cell_edges: float = 2.0, median_edge_m: float | None = None):
@@ -149,7 +175,15 @@ class MeshWalk:
             median_edge_m = float(np.median(np.linalg.norm(self.corners[:, 1] - self.corners[:, 0], axis=1))) if nf else 0.0
         self.median_edge_m = float(median_edge_m)
         self._build_grid(cell_edges)
-        self.kernel_data = (self.corners, self.faces, self.neighbour, self.vertex_face_start, self.vertex_faces,
+        # one 64-byte record a face for the walk's steps: float32 corners (9), then as int32 the
+        # faces across its edges (3) and its vertices (3)
+        rec = np.zeros((nf, 16), np.float32)
+        rec[:, :9] = self.corners.reshape(nf, 9)
+        rec_i = rec.view(np.int32)
+        rec_i[:, 9:12] = self.neighbour
+        rec_i[:, 12:15] = F
+        self.records = rec
+        self.kernel_data = (self.corners, rec, rec_i, self.vertex_face_start, self.vertex_faces,
                             self.on_boundary, self.grid, self.grid_origin_m, self.grid_cell_m, self.median_edge_m)
 
     def _build_grid(self, cell_edges: float):
