@@ -94,12 +94,23 @@ def _bspline_dense(C: np.ndarray, step_m: float) -> np.ndarray:
     return np.stack(splev(np.linspace(0, 1, m + 1), tck), axis=1)
 
 
+@dataclass(frozen=True)
+class Grown:
+    """passes: all passes of the bspline planner (seeds first); covered: ``plan_passes``'s cover
+    of all of them (None without one)."""
+
+    passes: list
+    covered: np.ndarray | None
+
+
 def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, shards: int,
-                tolerance_m: float, max_passes: int = 5000, chains: list | None = None) -> list[Pass]:
+                tolerance_m: float, max_passes: int = 5000, chains: list | None = None, cover=None) -> Grown:
     """All passes of the bspline planner: the seeds, then the passes of every region, offset
     round after round (``_grow``).  The regions grow independently, so two groups of them grow
     at once, one in a forked child process (``forkjoin``); the result does not depend on it.
-    Each pass records its region, offset count k and the pass it was offset from."""
+    Each pass records its region, offset count k and the pass it was offset from.  cover: None,
+    or a function of a list of (K_i, 3) polylines returning a bool mask whose OR over several
+    lists is that of their union (``fill.covered``): each group applies it to its own passes."""
     from . import forkjoin
     xc, yc = 0.5 * extent_m[0], 0.5 * extent_m[1]
     passes: list[Pass] = []
@@ -129,20 +140,23 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
         sigma[ri] = float(np.sign(tot) or 1.0) * region.side
     n0 = len(passes)
 
-    def grow(ris):                                           # max_passes: shared by the two halves
-        return _grow(mq, list(passes), regions, ris, current, sigma, xc, yc, step_m, d_w, tolerance_m,
-                     n0 + (max_passes - n0) // 2)
+    def grow(ris, with_seeds):                               # max_passes: shared by the two halves
+        new = _grow(mq, list(passes), regions, ris, current, sigma, xc, yc, step_m, d_w, tolerance_m,
+                    n0 + (max_passes - n0) // 2)
+        mask = None if cover is None else cover([p.points for p in (passes if with_seeds else []) + new])
+        return new, mask
 
     half = len(regions) // 2                                 # 4 regions: the two E2 halves
     if forkjoin.usable():
         from .kernels import warm
         warm(mq)                                             # compiled here, not again in the child
-    new_a, new_b = forkjoin.both(lambda: grow(range(half)), lambda: grow(range(half, len(regions))))
+    (new_a, mask_a), (new_b, mask_b) = forkjoin.both(lambda: grow(range(half), True),
+                                                     lambda: grow(range(half, len(regions)), False))
     shift = len(new_a)                                       # b's passes follow a's
     for p in new_b:
         p.ref = p.ref + shift if p.ref >= n0 else p.ref
         p.neighbours = tuple(i + shift if i >= n0 else i for i in p.neighbours)
-    return passes + new_a + new_b
+    return Grown(passes + new_a + new_b, None if cover is None else mask_a | mask_b)
 
 
 def _grow(mq, passes: list[Pass], regions: list[Region], ris, current, sigma, xc, yc, step_m, d_w,

@@ -22,28 +22,39 @@ from .meshquery import MeshQuery
 from .passes import Pass, finalize_many
 
 
-def uncovered(mq: MeshQuery, passes: list[Pass], d_w: float, margin_m: float,
-              area_m2: float | None = None) -> np.ndarray:
-    """Surface samples (M, 3) farther than d_w / 2 + margin from every pass polyline.
-
-    Samples: the mesh vertices and face centroids, thinned to about one per (d_w / 5)^2 of area
-    (``area_m2``; all of them when None): a strip a fraction of d_w wide still holds samples."""
+def covered(mq: MeshQuery, polylines: list[np.ndarray], d_w: float, margin_m: float = 0.05e-3,
+            area_m2: float | None = None) -> np.ndarray:
+    """Which of the surface samples lie within d_w / 2 + margin of a polyline (each (K_i, 3);
+    those of under 2 points are left out): (M,) bool over the samples ``uncovered`` uses.  The
+    mask of several sets of polylines is the OR of their masks (the planner marks the passes of
+    each half where they are grown)."""
     n = len(mq.samples) if area_m2 is None else int(area_m2 / (0.2 * d_w) ** 2)
     lim = 0.5 * d_w + margin_m
     grid = mq.sample_grid(n, 3.0 * lim)             # the samples in a grid (cached per surface and n)
-    S = mq.thinned_samples(n)
-    polys = [p.points for p in passes if len(p.points) >= 2]
-    if not polys:
-        return S
-    return S[~grid.near(polys, lim)]
+    polys = [p for p in polylines if len(p) >= 2]
+    return grid.near(polys, lim) if polys else np.zeros(grid.n, bool)
+
+
+def uncovered(mq: MeshQuery, passes: list[Pass], d_w: float, margin_m: float,
+              area_m2: float | None = None, covered_mask: np.ndarray | None = None) -> np.ndarray:
+    """Surface samples (M, 3) farther than d_w / 2 + margin from every pass polyline.
+
+    Samples: the mesh vertices and face centroids, thinned to about one per (d_w / 5)^2 of area
+    (``area_m2``; all of them when None): a strip a fraction of d_w wide still holds samples.
+    covered_mask: ``covered`` of the passes, when it is known already."""
+    n = len(mq.samples) if area_m2 is None else int(area_m2 / (0.2 * d_w) ** 2)
+    if covered_mask is None:
+        covered_mask = covered(mq, [p.points for p in passes], d_w, margin_m, area_m2)
+    return mq.thinned_samples(n)[~covered_mask]
 
 
 def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, tolerance_m: float,
                 region: int, margin_m: float = 0.05e-3, min_points: int = 3,
-                area_m2: float | None = None) -> list[Pass]:
+                area_m2: float | None = None, covered_mask: np.ndarray | None = None) -> list[Pass]:
     """Fill passes over the uncovered strips (list of Pass, region ``region``, no reference).
-    area_m2: the mesh area (sets the sample density of ``uncovered``)."""
-    U = uncovered(mq, passes, d_w, margin_m, area_m2)
+    area_m2: the mesh area (sets the sample density of ``uncovered``); covered_mask: ``covered``
+    of the passes with the default margin, when known."""
+    U = uncovered(mq, passes, d_w, margin_m, area_m2, covered_mask)
     if len(U) < min_points:
         return []
     pairs = cKDTree(U).query_pairs(0.5 * d_w, output_type="ndarray")

@@ -9,6 +9,7 @@ the first call for a Surface made elsewhere (``summary["surface_prepared_cached"
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 
@@ -84,12 +85,19 @@ def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
     fills = []
     if opts.planner == "bspline":
         from .bspline import plan_passes
-        passes = plan_passes(mq, pose.extent_m, opts.step_m, opts.line_width_m, opts.shards, opts.step_tolerance_m,
-                             chains=prep.e1_chains)
+        cover = None
+        if opts.fill:                                 # each half marks the samples its passes cover
+            from .fill import covered
+            cover = functools.partial(covered, mq, d_w=opts.line_width_m, area_m2=prep.area_m2)
+            cover([])                                 # (the sample grid, made before the halves fork)
+        grown = plan_passes(mq, pose.extent_m, opts.step_m, opts.line_width_m, opts.shards, opts.step_tolerance_m,
+                            chains=prep.e1_chains, cover=cover)
+        passes = grown.passes
         if opts.fill:
             from .fill import fill_passes
             fills = fill_passes(mq, passes, opts.step_m, opts.line_width_m, opts.step_tolerance_m,
-                                region=max(p.region for p in passes) + 1 if passes else 0, area_m2=prep.area_m2)
+                                region=max(p.region for p in passes) + 1 if passes else 0, area_m2=prep.area_m2,
+                                covered_mask=grown.covered)
             passes += fills
     elif opts.planner == "section":
         from .section import plan_passes
