@@ -172,6 +172,41 @@ def _build(bmin, bmax, grp, h, C, den):
 
 
 @njit
+def _polyline_grid(P, lens, gr, h):
+    """The segments of the polylines P[a_i:a_i + lens[i]] (stacked (N, 3); polyline i of group
+    gr[i]) in a grid of cells h: (first (N,) and last (N,) point flags, the first point of each
+    segment (S,), then ``_build``'s table).  A one-point polyline is a zero-length segment."""
+    n = P.shape[0]
+    first = np.zeros(n, np.bool_)
+    last = np.zeros(n, np.bool_)
+    a = 0
+    for i in range(len(lens)):
+        first[a] = True
+        last[a + lens[i] - 1] = True
+        a += lens[i]
+    S = 0
+    for j in range(n):
+        if not last[j] or first[j]:
+            S += 1
+    start = np.empty(S, np.int64)
+    A, B = np.empty((S, 3)), np.empty((S, 3))
+    grp = np.empty(S, np.int64)
+    s, a = 0, 0
+    for i in range(len(lens)):
+        for j in range(a, a + lens[i]):
+            if not last[j] or first[j]:
+                e = j if last[j] else j + 1
+                start[s] = j
+                A[s] = P[j]
+                B[s] = P[e]
+                grp[s] = gr[i]
+                s += 1
+        a += lens[i]
+    C, den, bmin, bmax = _segments(A, B)
+    return first, last, start, C, _build(bmin, bmax, grp, h, C, den)
+
+
+@njit
 def _on_segment(C, den, s, px, py, pz):
     """Squared distance from p to segment s and its parameter t in [0, 1]."""
     ax, ay, az = px - C[s, 0, 0], py - C[s, 0, 1], pz - C[s, 0, 2]
@@ -436,6 +471,20 @@ class SegmentGrid(_Grid):
         int64, -1 where none; t (N,) in [0, 1] along the segment)."""
         d, foot, s, par = self._query(X, groups, max_m, any_within)
         return d, foot, s, par[:, 0].copy()
+
+
+    @classmethod
+    def of_polylines(cls, points: np.ndarray, lens: np.ndarray, groups: np.ndarray, cell_m: float):
+        """The segments of the polylines points[a_i:a_i + lens[i]] (stacked, lens > 0; polyline i of
+        group groups[i]), built in one compiled call.  Returns (grid, first (N,) and last (N,)
+        point flags, the first point of each segment (S,))."""
+        first, last, start, C, table = _polyline_grid(np.ascontiguousarray(points, np.float64),
+                                                     np.ascontiguousarray(lens, np.int64),
+                                                     np.ascontiguousarray(groups, np.int64), float(cell_m))
+        self = cls.__new__(cls)
+        self._set(C, table)
+        self.n = len(C)
+        return self, first, last, start
 
 
 class PointGrid(SegmentGrid):

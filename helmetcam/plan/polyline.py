@@ -165,20 +165,14 @@ class PolylineSet:
         gr = np.array(groups if self.grouped else np.zeros(len(lens)), np.int64)
         if len(gr) and (gr.min() < 0 or gr.max() >= 1 << 20):
             raise ValueError("polyline groups must be integers in [0, 2**20)")
-        ends = np.cumsum(lens)
-        n = len(self.points)
-        self.first = np.zeros(n, bool)
-        self.last = np.zeros(n, bool)
-        self.first[ends - lens] = True
-        self.last[ends - 1] = True
-        # segment s starts at point s (s and s + 1 in one polyline), or is a one-point polyline
-        self.segment_start = np.flatnonzero(~self.last | self.first)
-        end = np.where(self.last[self.segment_start], self.segment_start, self.segment_start + 1)
-        A, B = self.points[self.segment_start], self.points[end]
         if cell_m is None:
-            L = np.linalg.norm(B - A, axis=1)
+            last = np.zeros(len(points), bool)
+            last[np.cumsum(lens) - 1] = True
+            L = np.linalg.norm(np.diff(points, axis=0)[~last[:-1]], axis=1)
             cell_m = 4.0 * float(np.median(L[L > 0])) if np.any(L > 0) else 1e-3
-        self.grid = SegmentGrid(A, B, np.repeat(gr, lens)[self.segment_start], cell_m)
+        # segment s starts at point segment_start[s] (to the next point of its polyline), or is a
+        # one-point polyline
+        self.grid, self.first, self.last, self.segment_start = SegmentGrid.of_polylines(points, lens, gr, cell_m)
 
     def query(self, X: np.ndarray, groups: np.ndarray | None = None, max_m: float = np.inf) -> Feet:
         """Closest points on the polylines to X (N, 3), exact.  With groups, (N,) group of each
