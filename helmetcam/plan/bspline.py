@@ -106,8 +106,9 @@ class Grown:
 def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, shards: int,
                 tolerance_m: float, max_passes: int = 5000, chains: list | None = None, cover=None) -> Grown:
     """All passes of the bspline planner: the seeds, then the passes of every region, offset
-    round after round (``_grow``).  The regions grow independently, so two groups of them grow
-    at once, one in a forked child process (``forkjoin``); the result does not depend on it.
+    round after round (``_grow``).  The regions grow independently, so two groups of them (the
+    two sides of E1) grow at once, one in a forked child process (``forkjoin``); the result does
+    not depend on it.
     Each pass records its region, offset count k and the pass it was offset from.  cover: None,
     or a function of a list of (K_i, 3) polylines returning a bool mask whose OR over several
     lists is that of their union (``fill.covered``): each group applies it to its own passes."""
@@ -146,12 +147,14 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
         mask = None if cover is None else cover([p.points for p in (passes if with_seeds else []) + new])
         return new, mask
 
-    half = len(regions) // 2                                 # 4 regions: the two E2 halves
+    # the two groups: the regions on the +X side and on the -X side of E1 (a shell's two sides
+    # are much alike; its front and back halves, across E2, are not always: pasgt)
+    ga = [i for i, r in enumerate(regions) if r.side > 0]
+    gb = [i for i, r in enumerate(regions) if r.side < 0]
     if forkjoin.usable():
         from .kernels import warm
         warm(mq)                                             # compiled here, not again in the child
-    (new_a, mask_a), (new_b, mask_b) = forkjoin.both(lambda: grow(range(half), True),
-                                                     lambda: grow(range(half, len(regions)), False))
+    (new_a, mask_a), (new_b, mask_b) = forkjoin.both(lambda: grow(ga, True), lambda: grow(gb, False))
     shift = len(new_a)                                       # b's passes follow a's
     for p in new_b:
         p.ref = p.ref + shift if p.ref >= n0 else p.ref
