@@ -130,3 +130,19 @@ def test_closest_points_on_triangles_match_brute_force():
     np.testing.assert_allclose(np.einsum("nk,nkj->nj", w, V[F[f]]), P, atol=1e-15)
     np.testing.assert_allclose(np.linalg.norm(X - P, axis=1), d, atol=1e-15)
     assert np.all(w >= -1e-12) and np.allclose(w.sum(axis=1), 1.0)
+
+
+def test_polyline_grid_checks_its_lengths_and_matches_the_list_form():
+    rng = np.random.default_rng(8)
+    polys = [rng.uniform(0, 0.01, (n, 3)) for n in (1, 2, 5)]
+    a = PolylineSet(polys, groups=[0, 1, 1], cell_m=2e-3)
+    b = PolylineSet.from_concatenated(np.concatenate(polys), [1, 2, 5], [0, 1, 1], cell_m=2e-3)
+    X = rng.uniform(0, 0.01, (50, 3))
+    g = rng.integers(0, 2, 50)
+    fa, fb = a.query(X, g), b.query(X, g)
+    np.testing.assert_array_equal(fa.distance, fb.distance)
+    np.testing.assert_array_equal(fa.at_end, fb.at_end)
+    np.testing.assert_array_equal(a.segment_start, [0, 1, 3, 4, 5, 6])
+    for lens in ([1, 2, 4], [0, 3, 5], [8, 0]):                       # wrong sum, empty polylines
+        with pytest.raises(ValueError):
+            SegmentGrid.of_polylines(np.concatenate(polys), lens, [0] * len(lens), 2e-3)

@@ -141,7 +141,7 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
         sigma[ri] = float(np.sign(tot) or 1.0) * region.side
     n0 = len(passes)
 
-    def grow(ris, with_seeds):                               # max_passes: shared by the two halves
+    def grow(ris, with_seeds):                               # max_passes: shared by the two groups
         new = _grow(mq, list(passes), regions, ris, current, sigma, xc, yc, step_m, d_w, tolerance_m,
                     n0 + (max_passes - n0) // 2)
         mask = None if cover is None else cover([p.points for p in (passes if with_seeds else []) + new])

@@ -478,9 +478,12 @@ class SegmentGrid(_Grid):
         """The segments of the polylines points[a_i:a_i + lens[i]] (stacked, lens > 0; polyline i of
         group groups[i]), built in one compiled call.  Returns (grid, first (N,) and last (N,)
         point flags, the first point of each segment (S,))."""
-        first, last, start, C, table = _polyline_grid(np.ascontiguousarray(points, np.float64),
-                                                     np.ascontiguousarray(lens, np.int64),
-                                                     np.ascontiguousarray(groups, np.int64), float(cell_m))
+        points = np.ascontiguousarray(np.asarray(points, np.float64).reshape(-1, 3))
+        lens = np.ascontiguousarray(np.asarray(lens, np.int64).reshape(-1))
+        groups = np.ascontiguousarray(np.asarray(groups, np.int64).reshape(-1))
+        if np.any(lens <= 0) or lens.sum() != len(points) or len(groups) != len(lens):
+            raise ValueError("polyline lengths must be > 0 and add up to the points, with one group per polyline")
+        first, last, start, C, table = _polyline_grid(points, lens, groups, float(cell_m))
         self = cls.__new__(cls)
         self._set(C, table)
         self.n = len(C)

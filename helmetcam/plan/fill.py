@@ -27,7 +27,7 @@ def covered(mq: MeshQuery, polylines: list[np.ndarray], d_w: float, margin_m: fl
     """Which of the surface samples lie within d_w / 2 + margin of a polyline (each (K_i, 3);
     those of under 2 points are left out): (M,) bool over the samples ``uncovered`` uses.  The
     mask of several sets of polylines is the OR of their masks (the planner marks the passes of
-    each half where they are grown)."""
+    each process group where they are grown)."""
     n = len(mq.samples) if area_m2 is None else int(area_m2 / (0.2 * d_w) ** 2)
     lim = 0.5 * d_w + margin_m
     grid = mq.sample_grid(n, 3.0 * lim)             # the samples in a grid (cached per surface and n)

@@ -86,10 +86,10 @@ def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
     if opts.planner == "bspline":
         from .bspline import plan_passes
         cover = None
-        if opts.fill:                                 # each half marks the samples its passes cover
+        if opts.fill:                                 # each group marks the samples its passes cover
             from .fill import covered
             cover = functools.partial(covered, mq, d_w=opts.line_width_m, area_m2=prep.area_m2)
-            cover([])                                 # (the sample grid, made before the halves fork)
+            cover([])                                 # (the sample grid, made before the groups fork)
         grown = plan_passes(mq, pose.extent_m, opts.step_m, opts.line_width_m, opts.shards, opts.step_tolerance_m,
                             chains=prep.e1_chains, cover=cover)
         passes = grown.passes

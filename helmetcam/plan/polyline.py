@@ -155,7 +155,8 @@ class PolylineSet:
                           cell_m: float | None = None) -> "PolylineSet":
         """The set of the polylines points[a_i:a_i + lens[i]] (stacked (sum lens, 3); lens > 0)."""
         self = cls.__new__(cls)
-        self._setup(np.asarray(points, np.float64), np.asarray(lens, np.int64), groups, cell_m)
+        self._setup(np.asarray(points, np.float64).reshape(-1, 3), np.asarray(lens, np.int64).reshape(-1), groups,
+                    cell_m)
         return self
 
     def _setup(self, points: np.ndarray, lens: np.ndarray, groups, cell_m):
