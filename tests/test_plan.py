@@ -345,3 +345,22 @@ def test_step_points_equal_chords_per_curve_and_batching_keeps_curves_apart():
         assert np.max(c) - np.min(c) < 1e-6                               # equal chords (eq. 14-18 + chord fix)
         d_end = min(np.linalg.norm(P[0] - D[0]), np.linalg.norm(P[-1] - D[-1]))
         assert d_end < step                                               # inside the curve, margins < one step
+
+
+def test_a_transition_that_would_dip_into_the_part_is_lifted_over_it():
+    """Two passes on a cylinder (radius 10 mm) 19 mm apart round it, lift 1 mm: the straight move
+    between the lifted ends would cut 4.5 mm into the part, so lifted points are inserted and every
+    transition row stays at least half the lift outside the surface."""
+    import trimesh
+    from helmetcam.plan.meshquery import MeshQuery
+    from helmetcam.plan.toolpath import assemble
+    R, lift = 0.01, 1e-3
+    m = trimesh.creation.cylinder(radius=R, height=0.06, sections=360).subdivide()
+    mq = MeshQuery(m.vertices, m.faces, m.vertex_normals)
+    th = np.arcsin(9.5e-3 / (R + lift))
+    A = np.array([[R * np.cos(-th), R * np.sin(-th), z] for z in (-0.01, 0.0)])
+    B = np.array([[R * np.cos(th), R * np.sin(th), z] for z in (0.0, -0.01)])
+    tp = assemble([(A, A * [1, 1, 0] / R), (B, B * [1, 1, 0] / R)], lift, "normal", np.array([0, 0, 1.0]), 0.02, mq)
+    moves = tp.positions_m[tp.kind != CONTACT]
+    assert len(moves) > 2                                             # points between p_A and p_B
+    assert np.hypot(moves[:, 0], moves[:, 1]).min() >= R + 0.5 * lift - 1e-6

@@ -136,9 +136,12 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
         if mq is not None and lift_m > 0 and len(plain):
             frac = np.linspace(0, 1, n_check + 2)[1:-1]
             S = (pA[plain, None, :] + frac[None, :, None] * (pB - pA)[plain, None, :]).reshape(-1, 3)
-            # searched only within half the lift (a point with no face that near is clear); the
-            # moves that come nearer are projected in full for their lifted points
-            pr = mq.project(S, max_m=0.5 * lift_m)
+            # searched only within half the lift, or the spacing of the checked points where that
+            # is more (a move that dips into the part has a point past the crossing at most one
+            # spacing from the surface, found with h < 0; a point with no face that near is clear);
+            # the moves that come nearer are projected in full for their lifted points
+            gap = float(np.max(np.linalg.norm(pB[plain] - pA[plain], axis=1))) / (n_check + 1)
+            pr = mq.project(S, max_m=max(0.5 * lift_m, gap))
             h = np.sum((S - pr.points) * pr.normals, axis=1)
             clear = ((pr.residual_m >= 0.5 * lift_m) & ((h > 0) | pr.outside)).reshape(len(plain), n_check)
             low = np.flatnonzero(~clear.all(axis=1))
