@@ -97,7 +97,107 @@ def test_finalize_many_gives_equal_chords_at_the_line_width_and_trims_what_leave
         np.testing.assert_allclose(P[:, 2], 0.0, atol=1e-15)
         np.testing.assert_allclose(P[:, 1], d_w, atol=1e-8)            # at the line width (one Newton step)
         np.testing.assert_allclose(N, np.tile([0, 0, 1.0], (len(N), 1)), atol=1e-12)
-    assert out[1][0][:, 0].max() <= 0.05 + 1e-12 and out[1][0][:, 0].max() > 0.05 - step
+    assert abs(out[1][0][:, 0].max() - 0.05) < 1e-9                  # resampled to end on the rim
     P, N = finalize_many([c1], step, tol, mq)[0]                        # no reference: projected
     np.testing.assert_allclose(P[:, 2], 0.0, atol=1e-15)
     assert np.ptp(np.linalg.norm(np.diff(P, axis=0), axis=1)) < 2e-6
+
+
+def test_finalize_many_on_random_curves_keeps_even_chords_and_ends_at_the_line_width():
+    """Random dense curves (1 to 400 points, 0 to 90 mm, some past the mesh edge) near a wavy
+    mesh at about d_w from two reference lines (groups 0 and 2; group 1 has none), the plain
+    neighbours shorter than the reference: every pass that comes back has even chords at the step
+    (or its tolerance), lies on the mesh, and its three end points on either side are at d_w from
+    the plain neighbours within end_tol or have their foot at an end of them."""
+    import trimesh
+    from helmetcam.plan.meshquery import MeshQuery
+    from helmetcam.plan.passes import finalize_many
+    from helmetcam.plan.polyline import PolylineSet
+    g = np.linspace(-0.05, 0.05, 51)
+    X, Y = np.meshgrid(g, g, indexing="ij")
+    V = np.column_stack((X.ravel(), Y.ravel(), 0.002 * np.sin(30 * X.ravel()) * np.cos(20 * Y.ravel())))
+    i, j = np.meshgrid(np.arange(50), np.arange(50), indexing="ij")
+    a = (i * 51 + j).ravel()
+    F = np.concatenate([np.column_stack((a, a + 51, a + 52)), np.column_stack((a, a + 52, a + 1))])
+    mq = MeshQuery(V, F, trimesh.Trimesh(V, F, process=False).vertex_normals)
+    d_w, step, tol, end_tol = 5 * MM, 2 * MM, 0.05 * MM, 5e-6
+    lines = [np.column_stack((np.linspace(-0.04, 0.07, 111), np.full(111, y), np.zeros(111))) for y in (0.0, -0.02)]
+    lines = [mq.project(L).points for L in lines]
+    ref = PolylineSet(lines, groups=[0, 2], cell_m=d_w)
+    plain = PolylineSet([L[10:-30] for L in lines], groups=[0, 2], cell_m=d_w)
+    rng = np.random.default_rng(1)
+    n_checked = 0
+    for _ in range(120):
+        curves, groups = [], []
+        for _ in range(int(rng.integers(1, 6))):
+            L = float(rng.choice([0.0, 0.5, 3.0, 12.0, 40.0, 90.0])) * MM
+            m = int(rng.choice([1, 2, 5, max(2, int(L / (step / 8)))]))
+            gi = int(rng.choice([0, 1, 2]))
+            x = rng.uniform(-0.06, 0.05) + np.linspace(0, L, m)
+            y = (0.0 if gi != 2 else -0.02) + d_w * rng.choice([1, -1]) + 1e-4 * np.sin(200 * x)
+            curves.append(mq.project(np.column_stack((x, y, np.zeros(m)))).points)
+            groups.append(gi)
+        for (P, N), gi in zip(finalize_many(curves, step, tol, mq, ref, d_w, groups, ref_plain=plain), groups):
+            if len(P) < 2:
+                continue
+            n_checked += 1
+            c = np.linalg.norm(np.diff(P, axis=0), axis=1)
+            if len(c) >= 5:
+                assert np.ptp(c) < 1e-5
+            assert np.all(np.abs(c - step) <= tol + 1e-9)
+            np.testing.assert_allclose(mq.project(P).residual_m, 0.0, atol=1e-9)
+            ends = np.unique(np.r_[np.arange(min(3, len(P))), np.arange(max(len(P) - 3, 0), len(P))])
+            f = plain.query(P[ends], groups=np.full(len(ends), gi))
+            assert np.all(f.at_end | (np.abs(f.distance - d_w) <= end_tol))
+    assert n_checked > 100
+
+
+def test_finalize_many_trims_an_end_clamped_onto_an_oblique_rim():
+    """A neighbouring pass that runs obliquely towards the mesh edge y = 0.05: the curve at d_w
+    beside it leaves the mesh near its end, where the projection clamps its points onto the rim,
+    nearer than d_w but still at even chords.  The end is trimmed until every end point is at d_w
+    within end_tol again."""
+    from helmetcam.plan.passes import finalize_many
+    from helmetcam.plan.polyline import PolylineSet
+    mq = _plane()
+    d_w, step, tol = 5 * MM, 2 * MM, 0.05 * MM
+    x = np.linspace(-0.04, 0.06, 201)
+    line = np.column_stack((x, 0.038 + 0.1 * (x + 0.04), np.zeros_like(x)))     # y = 0.038 .. 0.048
+    ref = PolylineSet([line], groups=[0], cell_m=d_w)
+    n = np.array([-0.1, 1.0, 0.0]) / np.hypot(0.1, 1.0)                      # its normal in the plane
+    xs = np.linspace(-0.03, 0.04, 900)                                       # d_w beside it: y = 0.05 at x ~ 0.03
+    curve = np.column_stack((xs, 0.038 + 0.1 * (xs + 0.04), np.zeros_like(xs))) + d_w * n
+    P, N = finalize_many([curve], step, tol, mq, ref, d_w, [0], ref_plain=ref)[0]
+    assert len(P) >= 10 and P[:, 1].max() <= 0.05 + 1e-12
+    f = ref.query(P, groups=np.zeros(len(P), np.int64))
+    np.testing.assert_allclose(f.distance, d_w, atol=5e-6)
+    c = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    assert np.ptp(c) < 2e-6
+
+
+def test_offset_sources_extend_each_pass_on_the_mesh_up_to_its_edge():
+    """Two straight passes on the plane z = 0 (|x|, |y| <= 0.05): each comes back with tangent
+    extensions of ext_m at both ends in steps of ``step``, cut where they would leave the mesh; the
+    tangents run along the pass, the offset directions are n_y x n_z times the pass's sign, and
+    the first guesses lie d_w along them."""
+    from helmetcam.plan.meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO
+    from helmetcam.plan.roundkernels import offset_sources
+    mq = _plane()
+    step, ext, d_w = 2 * MM, 9 * MM, 5 * MM
+    A = np.column_stack((np.arange(-0.02, 0.0201, step), np.zeros(21), np.zeros(21)))   # room at both ends
+    B = np.column_stack((np.zeros(21), np.arange(0.01, 0.0501, step), np.zeros(21)))    # ends at the edge
+    P = np.concatenate([A, B])
+    N = np.tile([0, 0, 1.0], (len(P), 1))
+    S, Nz, Ny, Nx, X0, lens = offset_sources(mq.kernel_data, P, N, np.array([0, 21, 42], np.int64),
+                                             np.array([1.0, -1.0]), ext, step, d_w, 0.5e-3, OUTSIDE_RATIO,
+                                             OUTSIDE_MIN_M)
+    m = int(np.ceil(ext / step))                                       # 5 extension points an end
+    assert list(lens) == [21 + 2 * m, 21 + m]                          # B: none beyond y = 0.05
+    Sa, Sb = S[:lens[0]], S[lens[0]:]
+    np.testing.assert_allclose(Sa[:, 0], -0.02 + step * np.arange(-m, 21 + m), atol=1e-12)
+    np.testing.assert_allclose(Sb[:, 1], 0.01 + step * np.arange(-m, 21), atol=1e-12)
+    np.testing.assert_allclose(Ny[:lens[0]], np.tile([1.0, 0, 0], (lens[0], 1)), atol=1e-12)
+    np.testing.assert_allclose(Nx[:lens[0]], np.tile([0, -1.0, 0], (lens[0], 1)), atol=1e-12)   # (1,0,0) x (0,0,1)
+    np.testing.assert_allclose(Nx[lens[0]:], np.tile([-1.0, 0, 0], (lens[1], 1)), atol=1e-12)  # -(0,1,0) x (0,0,1)
+    np.testing.assert_allclose(X0, S + d_w * Nx, atol=1e-15)
+    np.testing.assert_allclose(Nz, np.tile([0, 0, 1.0], (len(S), 1)), atol=1e-12)

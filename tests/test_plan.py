@@ -324,8 +324,12 @@ def test_wide_line_width_next_to_a_hole_stays_exact(holed):
     assert np.max(np.abs(w - opts.line_width_m)) < 0.06 * MM
 
 
-def test_step_points_equal_chords_per_curve_and_batching_keeps_curves_apart():
-    from helmetcam.plan.passes import step_points
+def test_step_many_equal_chords_per_curve_and_batching_keeps_curves_apart():
+    from helmetcam.plan.kernels import step_many
+
+    def step_points(curves, step, tol):
+        starts = np.concatenate(([0], np.cumsum([len(D) for D in curves]))).astype(np.int64)
+        return step_many(np.concatenate(curves), starts, step, tol, 2)
     step, tol = 2e-3, 0.05e-3
     curves = []
     for L, R in ((0.1003, 0.08), (0.0415, 0.03), (0.0049, 0.05), (0.0007, 0.05), (0.2, 0.02)):
@@ -364,3 +368,33 @@ def test_a_transition_that_would_dip_into_the_part_is_lifted_over_it():
     moves = tp.positions_m[tp.kind != CONTACT]
     assert len(moves) > 2                                             # points between p_A and p_B
     assert np.hypot(moves[:, 0], moves[:, 1]).min() >= R + 0.5 * lift - 1e-6
+
+
+def test_coverage_masks_of_pass_groups_or_to_the_mask_of_all_passes():
+    """fill.covered of two groups of polylines ORs to that of all of them (the planner's two
+    process groups each mark their own), and a sample is covered exactly when it lies within
+    d_w / 2 + margin of a segment (brute force)."""
+    from helmetcam.plan.fill import covered
+    from helmetcam.plan.meshquery import MeshQuery
+    g = np.linspace(-0.05, 0.05, 41)
+    X, Y = np.meshgrid(g, g, indexing="ij")
+    V = np.column_stack((X.ravel(), Y.ravel(), np.zeros(X.size)))
+    i, j = np.meshgrid(np.arange(40), np.arange(40), indexing="ij")
+    a = (i * 41 + j).ravel()
+    F = np.concatenate([np.column_stack((a, a + 41, a + 42)), np.column_stack((a, a + 42, a + 1))])
+    mq = MeshQuery(V, F, np.tile([0, 0, 1.0], (len(V), 1)))
+    d_w, area = 5 * MM, 0.01
+    rng = np.random.default_rng(4)
+    polys = [np.cumsum(rng.normal(0, 2e-3, (int(rng.integers(1, 30)), 3)) * [1, 1, 0], axis=0) for _ in range(12)]
+    both = covered(mq, polys, d_w, area_m2=area)
+    np.testing.assert_array_equal(covered(mq, polys[:5], d_w, area_m2=area) | covered(mq, polys[5:], d_w, area_m2=area),
+                                  both)
+    S = mq.thinned_samples(int(area / (0.2 * d_w) ** 2))
+    lim = 0.5 * d_w + 0.05e-3
+    want = np.zeros(len(S), bool)
+    for P in polys:
+        for p, q in zip(P[:-1], P[1:]):
+            t = np.clip((S - p) @ (q - p) / max((q - p) @ (q - p), 1e-30), 0, 1)
+            want |= np.linalg.norm(S - (p + t[:, None] * (q - p)), axis=1) <= lim
+    np.testing.assert_array_equal(both, want)
+    assert 0 < both.sum() < len(S)

@@ -99,7 +99,7 @@ class Grown:
     """passes: all passes of the bspline planner (seeds first); covered: ``plan_passes``'s cover
     of all of them (None without one)."""
 
-    passes: list
+    passes: list[Pass]
     covered: np.ndarray | None
 
 
@@ -235,7 +235,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     (front index, Pass).  ``older``: a ``growing.GrowingIndex`` or None: a new point nearer to the
     passes of its region there than its ``lim_m`` would run over ground already covered (an offset
     folding round an end, or a shadow offset running back over the forward passes)."""
-    from .kernels import offset_sources, select_runs
+    from .roundkernels import offset_sources, select_runs
     owner = [(ri, region, pid, ji) for ji, (ri, region, sigma, ids, _) in enumerate(jobs) for pid in ids]
     sig = np.array([jobs[ji][2] for ji, (ri, region, sigma, ids, _) in enumerate(jobs) for _ in ids], np.float64)
     P_all = np.concatenate([passes[o[2]].points for o in owner])

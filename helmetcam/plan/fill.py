@@ -53,7 +53,7 @@ def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, to
                 area_m2: float | None = None, covered_mask: np.ndarray | None = None) -> list[Pass]:
     """Fill passes over the uncovered strips (list of Pass, region ``region``, no reference).
     area_m2: the mesh area (sets the sample density of ``uncovered``); covered_mask: ``covered``
-    of the passes with the default margin, when known."""
+    of the passes, with the same margin_m and area_m2, when known (the planner's groups mark it)."""
     U = uncovered(mq, passes, d_w, margin_m, area_m2, covered_mask)
     if len(U) < min_points:
         return []

@@ -33,6 +33,14 @@ def _key(cx, cy, cz):
 
 
 @njit
+def _slot(key, mask):
+    """The home slot of a cell key: its three 21-bit coordinates folded together first (the
+    multiplicative hash keeps bits 17 and up of the product, which the x bits at 42 and up do not
+    reach in a table of under 2^25 slots)."""
+    return _hash_slot(key ^ (key >> np.int64(21)) ^ (key >> np.int64(42)), mask)
+
+
+@njit
 def _insert(keys, head, nxt, P, start, end, h):
     """Chain the points P[start:end] into their cells (table keys / head, links nxt); returns the
     number of table slots that became used."""
@@ -40,7 +48,7 @@ def _insert(keys, head, nxt, P, start, end, h):
     used = 0
     for i in range(start, end):
         k = _key(_cell(P[i, 0], h), _cell(P[i, 1], h), _cell(P[i, 2], h))
-        slot = _hash_slot(k, mask)
+        slot = _slot(k, mask)
         while keys[slot] != -1 and keys[slot] != k:
             slot = (slot + 1) & mask
         if keys[slot] == -1:
@@ -68,7 +76,7 @@ def _within(keys, head, nxt, P, grp, h, X, g, lim):
                     if found:
                         break
                     k = _key(cx + dx, cy + dy, cz + dz)
-                    slot = _hash_slot(k, mask)
+                    slot = _slot(k, mask)
                     while keys[slot] != -1 and keys[slot] != k:
                         slot = (slot + 1) & mask
                     if keys[slot] == -1:

@@ -11,17 +11,20 @@ and walks:
 * q on an edge: move to the face across it if its closest point is strictly closer;  q on a
   vertex: move to the closest of the faces around the vertex if strictly closer;  q inside the
   face and within twice the query's distance of an edge: the same over the faces around its
-  three corners (a concave crease next to the face can hold a closer point; skipped on request);  otherwise stop (a
-  local minimum of the distance over the mesh).
+  three corners (a concave crease next to the face can hold a closer point; skipped on request);
+  otherwise stop (a local minimum of the distance over the mesh).
 
 The steps read a 64-byte record per face (float32 corners, the faces across its edges, its
-vertices: one cache line, where the float64 corners and the adjacency take three or four); the
-answer is the exact float64 closest point on the face the walk ends on.  The distance strictly
-decreases at every move, so the walk never cycles.  It does not vouch for
+vertices): one cache line, where the float64 corners and the adjacency take three or four.  The
+corners are stored from the centre of the mesh's box, so float32 keeps 1e-7 of the mesh's size
+in any frame; the answer is the exact float64 closest point on the face the walk ends on.
+
+The distance strictly decreases at every move, so the walk never cycles.  It does not vouch for
 its answer (``good`` False) where it stopped on a boundary (or non-manifold) edge or vertex (the
 query may lie beyond the mesh) or when a move was due at the step cap.  A minimum it vouches for
-is local: ``project_one`` takes it only for queries very close to the surface (where no other
-part of a shell can be closer) and otherwise runs the exact search (``cellgrid.TriangleGrid``).
+is local: ``project_one`` takes it for queries very close to the surface (where no other part of
+a shell can be closer), or within a caller's ``trust_m`` (the planner's first guesses, where any
+local minimum will do), and otherwise runs the exact search (``cellgrid.TriangleGrid``).
 """
 from __future__ import annotations
 
@@ -83,15 +86,16 @@ def _walk_one(W, px, py, pz, f, max_steps, creases):
     closest point found, its squared distance, and whether the walk vouches for it (face -1: the
     query lies outside the grid).  The walk steps on the float32 face records (one cache line a
     face); the answer is the exact (float64) closest point on the face it ends on."""
-    T, R, RI, vf_start, vf_faces, on_boundary, grid, lo, h, _ = W
+    T, R, RI, vf_start, vf_faces, on_boundary, grid, lo, h, _, org = W
     if f < 0:                                                 # no hint: the grid's face
         f = _grid_face(grid, lo, h, px, py, pz)
         if f < 0:                                             # far from the mesh: not vouched for
             return -1, 0.0, 0.0, np.inf, False
-    d2, w1, w2, kind, which = _on_record(R, f, px, py, pz)
+    sx, sy, sz = px - org[0], py - org[1], pz - org[2]        # the query in the records' frame
+    d2, w1, w2, kind, which = _on_record(R, f, sx, sy, sz)
     g = -1 if kind == INSIDE or d2 <= h * h else _grid_face(grid, lo, h, px, py, pz)
     if g >= 0:
-        gd2, g1, g2, gk, gw = _on_record(R, g, px, py, pz)
+        gd2, g1, g2, gk, gw = _on_record(R, g, sx, sy, sz)
         if gd2 < d2:
             f, kind, which, w1, w2, d2 = g, gk, gw, g1, g2, gd2
     n_steps = 0
@@ -103,7 +107,7 @@ def _walk_one(W, px, py, pz, f, max_steps, creases):
             if g < 0:                                         # boundary or non-manifold edge
                 good = False
                 break
-            gd2, g1, g2, gk, gw = _on_record(R, g, px, py, pz)
+            gd2, g1, g2, gk, gw = _on_record(R, g, sx, sy, sz)
             if gd2 < bd2:
                 best, bk, bw, b1, b2, bd2 = g, gk, gw, g1, g2, gd2
         else:
@@ -120,7 +124,7 @@ def _walk_one(W, px, py, pz, f, max_steps, creases):
                     g = vf_faces[j]
                     if g == f:
                         continue
-                    gd2, g1, g2, gk, gw = _on_record(R, g, px, py, pz)
+                    gd2, g1, g2, gk, gw = _on_record(R, g, sx, sy, sz)
                     if gd2 < bd2:
                         best, bk, bw, b1, b2, bd2 = g, gk, gw, g1, g2, gd2
             if best < 0 and kind == AT_VERTEX:
@@ -145,7 +149,8 @@ class MeshWalk:
     k = (corner k, corner k+1), -1 on a boundary or non-manifold edge; the faces around each vertex
     as CSR (``vertex_face_start`` (V+1,), ``vertex_faces``); ``on_boundary`` (V,) bool, the vertex
     is on such an edge; the start ``grid``; ``median_edge_m``; ``records`` (F, 16) float32, the
-    walk's face records; ``kernel_data``, the tuple ``_walk_one`` takes."""
+    walk's face records (corners relative to ``records_origin_m``, the centre of the mesh's box);
+    ``kernel_data``, the tuple ``_walk_one`` takes."""
 
     def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, corners: np.ndarray | None = None,
                  cell_edges: float = 2.0, median_edge_m: float | None = None):
@@ -177,14 +182,19 @@ class MeshWalk:
         self._build_grid(cell_edges)
         # one 64-byte record a face for the walk's steps: float32 corners (9), then as int32 the
         # faces across its edges (3) and its vertices (3)
-        rec = np.zeros((nf, 16), np.float32)
-        rec[:, :9] = self.corners.reshape(nf, 9)
+        used = np.zeros(nv, bool)
+        used[F.ravel()] = True
+        self.records_origin_m = (0.5 * (self.vertices[used].min(axis=0) + self.vertices[used].max(axis=0))
+                                 if used.any() else np.zeros(3))
+        rec = np.zeros((nf, 16), np.float32)                       # corners from the box centre: float32
+        rec[:, :9] = (self.corners - self.records_origin_m[None, None, :]).reshape(nf, 9)   # keeps 1e-7 of the size
         rec_i = rec.view(np.int32)
         rec_i[:, 9:12] = self.neighbour
         rec_i[:, 12:15] = F
         self.records = rec
         self.kernel_data = (self.corners, rec, rec_i, self.vertex_face_start, self.vertex_faces,
-                            self.on_boundary, self.grid, self.grid_origin_m, self.grid_cell_m, self.median_edge_m)
+                            self.on_boundary, self.grid, self.grid_origin_m, self.grid_cell_m, self.median_edge_m,
+                            self.records_origin_m)
 
     def _build_grid(self, cell_edges: float):
         """``grid`` (nx, ny, nz) int32: per cell of size ``grid_cell_m`` (m, ``cell_edges`` median edge

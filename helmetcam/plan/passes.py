@@ -57,33 +57,13 @@ def offset_correct(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, g
     return X, n, outside, dist, Feet(dist, foot, seg, t, at_end), first
 
 
-def step_points(curves: list[np.ndarray], step_m: float, tolerance_m: float, rounds: int = 2):
-    """Contact points with equal chords on several dense curves D_i (M_i, 3) of points on the
-    mesh, all curves in one call.  Returns (points (sum K_i, 3), K_i (n,)).
-
-    Per curve of arc length L: the corrected step d'_s = L / round(L / d_s) (eq. 14, rounding
-    instead of floor: half the error) makes the pass start and end on the curve's ends; when d'_s
-    would differ from d_s by more than ``tolerance_m`` (short passes) d_s is kept and the remainder
-    split evenly at both ends; a curve shorter than d_s / 2 gets one point in its middle.  The
-    carried remainder L_e of eq. (15-18) is implicit in the cumulative arc length.  Then (``rounds``
-    times) the arc increments are scaled by step/chord so each chord (not each arc) equals the
-    step; when a fitted curve's equal chord would leave the tolerance, the fixed step with end
-    margins is used.  The loop over the curves is compiled (``kernels``).
-    """
-    from .kernels import step_many
-    lens = np.array([len(D) for D in curves], np.int64)
-    starts = np.concatenate(([0], np.cumsum(lens)))
-    return step_many(np.ascontiguousarray(np.concatenate(curves), np.float64), starts, float(step_m),
-                     float(tolerance_m), int(rounds))
-
-
 def finalize_many(curves: list[np.ndarray], step_m: float, tolerance_m: float, mq: MeshQuery,
                   ref: PolylineSet | None = None, d_w: float = 0.0, groups: list[int] | None = None,
                   redo_tol_m: float = 2e-6, end_tol_m: float = 5e-6, ref_plain: PolylineSet | None = None):
     """Contact points of several dense curves (M_i, 3) on the mesh at once.  Returns a list of
     (points (K_i, 3), normals (K_i, 3)), one per curve (K_i may be 0).
 
-    * the points at the exact step along each curve (``step_points``), then onto the mesh: with
+    * the points at the exact step along each curve (``kernels.step_many``), then onto the mesh: with
       ``ref`` by one Newton step to distance d_w from it (the dense curve already lies at d_w at
       its vertices, only the chord sagitta is corrected; groups: the group of each curve in
       ``ref``), else projected;
@@ -96,8 +76,8 @@ def finalize_many(curves: list[np.ndarray], step_m: float, tolerance_m: float, m
     * a chord within 3 of an end uneven (against the pass's median chord, or for a pass of under
       6 points against the step and its tolerance) is trimmed (a pass left with under 2 points
       comes back empty).
-    One compiled call (``kernels.finalize_many``)."""
-    from . import kernels
+    One compiled call (``roundkernels.finalize_many``)."""
+    from . import roundkernels
     if not curves:
         return []
     lens = np.array([len(D) for D in curves], np.int64)
@@ -113,9 +93,9 @@ def finalize_many(curves: list[np.ndarray], step_m: float, tolerance_m: float, m
         grid = pgrid = _dummy_grid()
         cg = pg = np.zeros(len(curves), np.int64)
         pseg, pfirst, plast = np.zeros(0, np.int64), np.zeros(0, bool), np.zeros(0, bool)
-    P, N, K = kernels.finalize_many(mq.kernel_data, grid.kernel_data, pgrid.kernel_data, pseg, pfirst, plast, D_all,
-                                    starts, cg, pg, float(step_m), float(tolerance_m), float(d_w), has_ref,
-                                    float(redo_tol_m), float(end_tol_m), OUTSIDE_RATIO, OUTSIDE_MIN_M)
+    P, N, K = roundkernels.finalize_many(mq.kernel_data, grid.kernel_data, pgrid.kernel_data, pseg, pfirst, plast,
+                                         D_all, starts, cg, pg, float(step_m), float(tolerance_m), float(d_w), has_ref,
+                                         float(redo_tol_m), float(end_tol_m), OUTSIDE_RATIO, OUTSIDE_MIN_M)
     ends = np.cumsum(K)
     return [(P[e - k:e], N[e - k:e]) for e, k in zip(ends, K)]
 

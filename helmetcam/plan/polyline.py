@@ -1,6 +1,6 @@
 """Polylines: plane sections of a mesh, arc length, fixed-step resampling and exact
 point-to-polyline distances with feet (for the line width).  The paper's equidistant
-resampling (eq. 14-18) is ``passes.step_points``.
+resampling (eq. 14-18) is ``kernels.step_many``.
 
 All lengths metres; polylines are (N, 3) float64 arrays of points in order.
 """

@@ -1,0 +1,347 @@
+"""The steps of one offset round of the planner (``bspline._offset_round``, paper III-C-2/3),
+each one compiled call (numba) for all the passes of the round:
+
+* ``offset_sources``: each pass with its tangent extensions on the mesh, its tangents n_y, offset
+  directions n_x = n_y x n_z and first guesses p' = p + d_w n_x;
+* ``select_runs``: the candidates that survive the error-point tests, as runs per source, and
+  the neighbouring pass of each;
+* ``finalize_many``: the contact points of the runs at the exact step and at d_w from the
+  neighbouring pass, uneven passes resampled, ends off the line width and uneven end chords
+  trimmed (``passes.finalize_many`` is its Python face).
+
+Lengths in metres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .cellgrid import _SEG, _gap, _nearest
+from .jit import njit
+from .kernels import clip_runs, newton_step, step_many
+from .meshquery import _project_all, project_one
+
+
+@njit
+def offset_sources(M, P_all, N_all, starts, sigma, ext_m, step, d_w, off_m, outside_ratio, outside_min_m):
+    """The source curves of an offset round (``bspline._offset_round``) for the passes
+    P_all[starts[i]:starts[i + 1]] (K_i >= 2 points, normals N_all): each pass with its tangent
+    straight tangent extensions (points every ``step`` over ``ext_m`` at both ends), the
+    extension points projected onto the mesh and kept from the pass outwards up to the first that
+    is off the mesh or farther than ``off_m`` from it (the paper's 0.5 mm rule); then the
+    tangents n_y (``polyline.gradients``), the offset directions n_x = sigma_i (n_y x n_z) and the
+    first guesses p' = p + d_w n_x (III-C-2).  Returns (sources (S, 3), normals n_z (S, 3), n_y
+    (S, 3), n_x (S, 3), first guesses (S, 3), source lengths (n,))."""
+    n = len(starts) - 1
+    m = max(1, np.int64(np.ceil(ext_m / step)))
+    cap = starts[n] + 2 * m * n
+    S, Nz = np.empty((cap, 3)), np.empty((cap, 3))
+    lens = np.zeros(n, np.int64)
+    E, EN = np.empty((m, 3)), np.empty((m, 3))
+    a = 0
+    for i in range(n):
+        P, Np = P_all[starts[i]:starts[i + 1]], N_all[starts[i]:starts[i + 1]]
+        k = P.shape[0]
+        if k < 2:
+            raise ValueError("offset_sources: every pass needs at least 2 points")
+        mm = m
+        t = np.empty((2, 3))
+        for side in range(2):                           # head tangent P[0] - P[1], tail P[-1] - P[-2]
+            e, o = (0, min(1, k - 1)) if side == 0 else (k - 1, k - 2)
+            for c in range(3):
+                t[side, c] = P[e, c] - P[o, c]
+        span = np.sqrt(np.sum((P[k - 1] - P[0]) ** 2))
+        l0, l1 = np.sqrt(np.sum(t[0] ** 2)), np.sqrt(np.sum(t[1] ** 2))
+        if k < 2 or span < 1e-9 or l0 < 1e-9 or l1 < 1e-9:
+            mm = 0
+        b = a
+        for side in range(2):
+            if mm == 0:
+                break
+            ln = l0 if side == 0 else l1
+            e = 0 if side == 0 else k - 1
+            n_keep = 0                                  # from the pass outwards, until one is off
+            for j in range(1, mm + 1):
+                r = step * np.float64(j)
+                x = P[e, 0] + r * (t[side, 0] / ln)
+                y = P[e, 1] + r * (t[side, 1] / ln)
+                z = P[e, 2] + r * (t[side, 2] / ln)
+                qx, qy, qz, nx, ny, nz, f, d, out = project_one(M, x, y, z, -1, outside_ratio, outside_min_m, off_m, 0.0)
+                if out or d > off_m:
+                    break
+                E[n_keep, 0], E[n_keep, 1], E[n_keep, 2] = qx, qy, qz
+                EN[n_keep, 0], EN[n_keep, 1], EN[n_keep, 2] = nx, ny, nz
+                n_keep += 1
+            if side == 0:                               # far to near
+                for j in range(n_keep):
+                    S[b] = E[n_keep - 1 - j]
+                    Nz[b] = EN[n_keep - 1 - j]
+                    b += 1
+                S[b:b + k] = P
+                Nz[b:b + k] = Np
+                b += k
+            else:
+                S[b:b + n_keep] = E[:n_keep]
+                Nz[b:b + n_keep] = EN[:n_keep]
+                b += n_keep
+        if mm == 0:
+            S[b:b + k] = P
+            Nz[b:b + k] = Np
+            b += k
+        lens[i] = b - a
+        a = b
+    S, Nz = S[:a], Nz[:a]
+    Ny, Nx, X0 = np.empty((a, 3)), np.empty((a, 3)), np.empty((a, 3))
+    a = 0
+    for i in range(n):
+        k = lens[i]
+        for j in range(a, a + k):
+            if k == 1:
+                Ny[j] = 0.0
+            elif j == a:
+                Ny[j] = S[j + 1] - S[j]
+            elif j == a + k - 1:
+                Ny[j] = S[j] - S[j - 1]
+            else:
+                Ny[j] = 0.5 * (S[j + 1] - S[j - 1])
+            ln = max(np.sqrt(Ny[j, 0] * Ny[j, 0] + Ny[j, 1] * Ny[j, 1] + Ny[j, 2] * Ny[j, 2]), 1e-15)
+            Ny[j] /= ln
+            Nx[j, 0] = sigma[i] * (Ny[j, 1] * Nz[j, 2] - Ny[j, 2] * Nz[j, 1])
+            Nx[j, 1] = sigma[i] * (Ny[j, 2] * Nz[j, 0] - Ny[j, 0] * Nz[j, 2])
+            Nx[j, 2] = sigma[i] * (Ny[j, 0] * Nz[j, 1] - Ny[j, 1] * Nz[j, 0])
+            ln = max(np.sqrt(Nx[j, 0] * Nx[j, 0] + Nx[j, 1] * Nx[j, 1] + Nx[j, 2] * Nx[j, 2]), 1e-15)
+            Nx[j] /= ln
+            for c in range(3):
+                X0[j, c] = S[j, c] + d_w * Nx[j, c]
+        a += k
+    return S, Nz, Ny, Nx, X0, lens
+
+
+@njit
+def select_runs(X, valid, Ny, clear, starts, region, side, half, xc, yc, rim, src_point, step, lim):
+    """The runs of the offset candidates X (N, 3) of an offset round (``bspline._offset_round``),
+    pass by pass (candidates starts[j]:starts[j + 1] offset from source j, of region region[j]
+    with the shard side side[j] and E2 half half[j]): a candidate is kept where ``valid``, where
+    it advances along the source's tangent Ny (the order test against error points), where it is
+    ``clear`` of the older passes and not within lim of a candidate kept from an earlier source of
+    the same region in this round (overlapping offsets of two pieces); the kept candidates form
+    runs closed at the region boundary and at the rim (``clip_runs``, rim points ``rim``,
+    min length ``step``).  src_point (N,): the index (into the sources' points, -1: none) of the
+    foot of each candidate; a source's neighbouring pass is the source most of its kept
+    candidates have their foot on.  Returns (run points (R, 3), run lengths, source of each run,
+    neighbouring source of each run)."""
+    n = len(starts) - 1
+    N = X.shape[0]
+    ok = valid.copy()
+    g = np.empty(N)
+    kept = np.zeros(N, np.bool_)                       # kept inside the region: what later sources avoid
+    P_out = np.empty((3 * N, 3))                        # (a run adds at most its two end points)
+    lens, owner, near = np.empty(N, np.int64), np.empty(N, np.int64), np.empty(N, np.int64)
+    n_runs = 0
+    total = 0
+    lim2 = lim * lim
+    for j in range(n):
+        a, b = starts[j], starts[j + 1]
+        for i in range(a, b):
+            if i > a:
+                adv = ((X[i, 0] - X[i - 1, 0]) * Ny[i - 1, 0] + (X[i, 1] - X[i - 1, 1]) * Ny[i - 1, 1]
+                       + (X[i, 2] - X[i - 1, 2]) * Ny[i - 1, 2])
+                if not adv > 0:
+                    ok[i] = False
+            if not clear[i]:
+                ok[i] = False
+            gi = side[j] * (X[i, 0] - xc) + 1e-9
+            if half[j] != 0:
+                gi = min(gi, half[j] * (X[i, 1] - yc))
+            g[i] = gi
+        for jj in range(j):                              # earlier sources of the same region
+            if region[jj] != region[j]:
+                continue
+            lo, hi = np.full(3, np.inf), np.full(3, -np.inf)     # the box of its kept candidates
+            for e in range(starts[jj], starts[jj + 1]):
+                if kept[e]:
+                    for k in range(3):
+                        lo[k], hi[k] = min(lo[k], X[e, k]), max(hi[k], X[e, k])
+            for i in range(a, b):
+                if not ok[i] or _gap(X[i, 0], lo[0], hi[0] - lo[0]) + _gap(X[i, 1], lo[1], hi[1] - lo[1]) \
+                        + _gap(X[i, 2], lo[2], hi[2] - lo[2]) > lim2:
+                    continue
+                for e in range(starts[jj], starts[jj + 1]):
+                    if kept[e]:
+                        dx, dy, dz = X[i, 0] - X[e, 0], X[i, 1] - X[e, 1], X[i, 2] - X[e, 2]
+                        if dx * dx + dy * dy + dz * dz <= lim2:
+                            ok[i] = False
+                            break
+        cnt = np.zeros(n, np.int64)
+        any_ok = False
+        for i in range(a, b):
+            if ok[i]:
+                any_ok = True
+                if g[i] >= 0:
+                    kept[i] = True
+                if src_point[i] >= 0:
+                    cnt[np.searchsorted(starts, src_point[i], side="right") - 1] += 1
+        nb = j
+        if any_ok:
+            nb = np.argmax(cnt)
+        R, L = clip_runs(X[a:b], ok[a:b], g[a:b], rim[a:b], True, step, True)
+        for r in range(len(L)):
+            lens[n_runs], owner[n_runs], near[n_runs] = L[r], j, nb
+            n_runs += 1
+        P_out[total:total + R.shape[0]] = R
+        total += R.shape[0]
+    return P_out[:total], lens[:n_runs], owner[:n_runs], near[:n_runs]
+
+
+@njit
+def _chord(P, j):
+    dx, dy, dz = P[j + 1, 0] - P[j, 0], P[j + 1, 1] - P[j, 1], P[j + 1, 2] - P[j, 2]
+    return np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@njit
+def _finalize_once(M, G, D_all, starts, cgroup, step, tol, d_w, has_ref, outside_ratio, outside_min_m):
+    """``passes.finalize_many``'s one pass over the dense curves D_all[starts[i]:starts[i + 1]]:
+    contact points at the exact step (``step_many``), then on the mesh at d_w from the polylines
+    G (one Newton step, group cgroup[i] for curve i) or, without ``has_ref``, projected; a point
+    within 0.1 um of the one before it is dropped.  Returns lists of (K_i, 3) points and normals."""
+    X, counts = step_many(D_all, starts, step, tol, 2)
+    if has_ref:
+        g = np.empty(X.shape[0], np.int64)
+        a = 0
+        for i in range(len(counts)):
+            g[a:a + counts[i]] = cgroup[i]
+            a += counts[i]
+        P, N = newton_step(M, G, X, g, d_w, outside_ratio, outside_min_m)
+    else:
+        P, N, _, _, _ = _project_all(M, X, np.full(X.shape[0], -1, np.int64), outside_ratio, outside_min_m,
+                                     np.inf, 0.0)
+    Ps, Ns = [], []
+    a = 0
+    for i in range(len(counts)):
+        keep = np.ones(counts[i], np.bool_)
+        for j in range(1, counts[i]):
+            keep[j] = _chord(P, a + j - 1) > 1e-7
+        Ps.append(P[a:a + counts[i]][keep])
+        Ns.append(N[a:a + counts[i]][keep])
+        a += counts[i]
+    return Ps, Ns
+
+
+@njit
+def finalize_many(M, G, Gp, p_seg, p_first, p_last, D_all, starts, cgroup, pgroup, step, tol, d_w, has_ref,
+                  redo_tol, end_tol, outside_ratio, outside_min_m):
+    """``passes.finalize_many`` in one call: contact points of the dense curves D_all[starts[i]:
+    starts[i + 1]] (``_finalize_once``), the uneven passes resampled again on their own contact
+    points (twice at most), then (``has_ref``) the end points off the line width trimmed (up to
+    six times, measured against the polylines Gp without extensions: ``PolylineSet`` segment
+    starts p_seg, first / last flags p_first, p_last, group pgroup[i]), then uneven end chords
+    trimmed.  Returns (points (R, 3), normals (R, 3), K_i (n,))."""
+    Ps, Ns = _finalize_once(M, G, D_all, starts, cgroup, step, tol, d_w, has_ref, outside_ratio, outside_min_m)
+    n = len(Ps)
+    for _ in range(2):                                  # uneven chords: resample on the contacts
+        redo = []
+        for i in range(n):
+            k = Ps[i].shape[0]
+            if k < 3:
+                continue
+            c = np.empty(k - 1)
+            tot = 0.0
+            for j in range(k - 1):
+                c[j] = _chord(Ps[i], j)
+                tot += c[j]
+            mean = tot / (k - 1)
+            dev = 0.0
+            for j in range(k - 1):
+                dev = max(dev, abs(c[j] - mean))
+            if dev > redo_tol:
+                redo.append(i)
+        if len(redo) == 0:
+            break
+        m = 0
+        for i in redo:
+            m += Ps[i].shape[0]
+        D2 = np.empty((m, 3))
+        st2 = np.zeros(len(redo) + 1, np.int64)
+        g2 = np.empty(len(redo), np.int64)
+        for r in range(len(redo)):
+            i = redo[r]
+            st2[r + 1] = st2[r] + Ps[i].shape[0]
+            D2[st2[r]:st2[r + 1]] = Ps[i]
+            g2[r] = cgroup[i]
+        A, B = _finalize_once(M, G, D2, st2, g2, step, tol, d_w, has_ref, outside_ratio, outside_min_m)
+        for r in range(len(redo)):
+            Ps[redo[r]], Ns[redo[r]] = A[r], B[r]
+    if has_ref:
+        # points near an end off the line width (an end clamped onto an oblique rim by the
+        # projection, or the end of a piece next to a gap): trim that end, again while the new
+        # end is off too (a piece offset from the extension of a short neighbour)
+        n_pts = len(p_first)
+        for i in range(n):
+            for _ in range(6):
+                P = Ps[i]
+                k = P.shape[0]
+                if k == 0:
+                    break
+                a0, b0, hit = 0, k, False
+                for side in range(2):
+                    for jj in range(min(3, k)):
+                        j = jj if side == 0 else max(k - 3, 0) + jj
+                        d, it, t, _ = _nearest(_SEG, Gp, P[j, 0], P[j, 1], P[j, 2], pgroup[i], np.inf, False)
+                        if it < 0 or n_pts == 0:
+                            continue                    # no polyline: at an end
+                        sg = p_seg[it]
+                        if (t <= 1e-9 and p_first[sg]) or (t >= 1 - 1e-9 and p_last[min(sg + 1, n_pts - 1)]):
+                            continue                    # the foot is a polyline end
+                        if abs(d - d_w) > end_tol:
+                            if j < 3:
+                                a0 = max(a0, j + 1)
+                                hit = True
+                            if j >= k - 3:
+                                b0 = min(b0, j)
+                                hit = True
+                if not hit:
+                    break
+                if b0 - a0 >= 2:
+                    Ps[i], Ns[i] = P[a0:b0], Ns[i][a0:b0]
+                else:
+                    Ps[i], Ns[i] = P[:0], Ns[i][:0]
+    # a chord within 3 of an end uneven (against the median; a pass of under 6 points, against the
+    # step and its tolerance): trim that end (a pass left with under 2 points is dropped)
+    for i in range(n):
+        k = Ps[i].shape[0]
+        nc = k - 1
+        if nc < 1:
+            continue
+        c = np.empty(nc)
+        for j in range(nc):
+            c[j] = _chord(Ps[i], j)
+        med = 0.0
+        if nc >= 5:
+            cs = np.sort(c)
+            h = nc // 2
+            med = cs[h] if nc % 2 else 0.5 * (cs[h - 1] + cs[h])
+        a0, b0 = 0, nc + 1
+        for j in range(nc):
+            off = abs(c[j] - med) > redo_tol if nc >= 5 else abs(c[j] - step) > tol
+            if off and j < 3:
+                a0 = max(a0, j + 1)
+            if off and j >= nc - 3:
+                b0 = min(b0, j + 1)
+        if a0 > 0 or b0 <= nc:
+            if b0 - a0 >= 2:
+                Ps[i], Ns[i] = Ps[i][a0:b0], Ns[i][a0:b0]
+            else:
+                Ps[i], Ns[i] = Ps[i][:0], Ns[i][:0]
+    lens = np.empty(n, np.int64)
+    total = 0
+    for i in range(n):
+        lens[i] = Ps[i].shape[0]
+        total += lens[i]
+    P_out, N_out = np.empty((total, 3)), np.empty((total, 3))
+    a = 0
+    for i in range(n):
+        P_out[a:a + lens[i]] = Ps[i]
+        N_out[a:a + lens[i]] = Ns[i]
+        a += lens[i]
+    return P_out, N_out, lens
