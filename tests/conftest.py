@@ -43,3 +43,39 @@ def small_hemisphere_scan():
 @pytest.fixture
 def rng():
     return np.random.default_rng(1234)
+
+
+def _grid_mesh(V: np.ndarray):
+    """A height-field mesh from a grid of vertices V (nx, ny, 3): (vertices (nx ny, 3), faces, two
+    triangles per grid cell, counter-clockwise seen from +z for an x-then-y grid)."""
+    nx, ny = V.shape[:2]
+    i, j = np.meshgrid(np.arange(nx - 1), np.arange(ny - 1), indexing="ij")
+    a = (i * ny + j).ravel()
+    F = np.concatenate([np.column_stack((a, a + ny, a + ny + 1)), np.column_stack((a, a + ny + 1, a + 1))])
+    return V.reshape(-1, 3), F
+
+
+@pytest.fixture(scope="session")
+def grid_mesh():
+    """``grid_mesh(V)``: vertices and faces of the grid of vertices V (nx, ny, 3)."""
+    return _grid_mesh
+
+
+@pytest.fixture(scope="session")
+def plane_mq():
+    """``plane_mq(half_m=0.05, n=51, height=None)``: a ``MeshQuery`` of the square |x|, |y| <=
+    half_m in an n x n grid of vertices, z = height(x, y) (0 when None; normals then +z, else from
+    the faces)."""
+    def make(half_m: float = 0.05, n: int = 51, height=None):
+        from helmetcam.plan.meshquery import MeshQuery
+        g = np.linspace(-half_m, half_m, n)
+        X, Y = np.meshgrid(g, g, indexing="ij")
+        Z = np.zeros_like(X) if height is None else height(X, Y)
+        V, F = _grid_mesh(np.stack((X, Y, Z), axis=2))
+        if height is None:
+            N = np.tile([0, 0, 1.0], (len(V), 1))
+        else:
+            import trimesh
+            N = trimesh.Trimesh(V, F, process=False).vertex_normals
+        return MeshQuery(V, F, N)
+    return make

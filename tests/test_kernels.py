@@ -33,20 +33,13 @@ def test_clip_runs_merges_near_duplicates_and_keeps_order():
     assert np.all(np.diff(runs[0][:, 0]) > 0)
 
 
-def test_offset_correct_moves_points_onto_the_mesh_at_the_line_width():
+def test_offset_correct_moves_points_onto_the_mesh_at_the_line_width(plane_mq):
     """Points near a plane z = 0, their neighbouring pass the line y = 0: after the Newton steps
     every point lies on the plane at distance d_w from the line, with its foot; a point whose
     group holds no polyline is only projected."""
-    from helmetcam.plan.meshquery import MeshQuery
     from helmetcam.plan.passes import offset_correct
     from helmetcam.plan.polyline import PolylineSet
-    g = np.linspace(-0.05, 0.05, 51)
-    X, Y = np.meshgrid(g, g, indexing="ij")
-    V = np.column_stack((X.ravel(), Y.ravel(), np.zeros(X.size)))
-    i, j = np.meshgrid(np.arange(50), np.arange(50), indexing="ij")
-    a = (i * 51 + j).ravel()
-    F = np.concatenate([np.column_stack((a, a + 51, a + 52)), np.column_stack((a, a + 52, a + 1))])
-    mq = MeshQuery(V, F, np.tile([0, 0, 1.0], (len(V), 1)))
+    mq = plane_mq()
     line = np.column_stack((np.linspace(-0.04, 0.04, 41), np.zeros(41), np.zeros(41)))
     ref = PolylineSet([line], groups=[0], cell_m=5 * MM)
     rng = np.random.default_rng(2)
@@ -63,25 +56,14 @@ def test_offset_correct_moves_points_onto_the_mesh_at_the_line_width():
     np.testing.assert_allclose(first[:, :2], P[:, :2], atol=1e-15)
 
 
-def _plane(half_m=0.05, n=51):
-    from helmetcam.plan.meshquery import MeshQuery
-    g = np.linspace(-half_m, half_m, n)
-    X, Y = np.meshgrid(g, g, indexing="ij")
-    V = np.column_stack((X.ravel(), Y.ravel(), np.zeros(X.size)))
-    i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
-    a = (i * n + j).ravel()
-    F = np.concatenate([np.column_stack((a, a + n, a + n + 1)), np.column_stack((a, a + n + 1, a + 1))])
-    return MeshQuery(V, F, np.tile([0, 0, 1.0], (len(V), 1)))
-
-
-def test_finalize_many_gives_equal_chords_at_the_line_width_and_trims_what_leaves_the_mesh():
+def test_finalize_many_gives_equal_chords_at_the_line_width_and_trims_what_leaves_the_mesh(plane_mq):
     """Dense curves near the plane z = 0 at about d_w from the line y = 0: the contact points lie
     on the plane at d_w from the line with equal chords (the step, or the corrected step of a curve
     that ends on the rim); a curve running past the mesh edge x = 0.05 is cut back so that every
     chord stays even; without a reference the points are only projected."""
     from helmetcam.plan.passes import finalize_many
     from helmetcam.plan.polyline import PolylineSet
-    mq = _plane()
+    mq = plane_mq()
     d_w, step, tol = 5 * MM, 2 * MM, 0.05 * MM
     line = np.column_stack((np.linspace(-0.04, 0.07, 111), np.zeros(111), np.zeros(111)))
     ref = PolylineSet([line], groups=[0], cell_m=d_w)
@@ -103,23 +85,15 @@ def test_finalize_many_gives_equal_chords_at_the_line_width_and_trims_what_leave
     assert np.ptp(np.linalg.norm(np.diff(P, axis=0), axis=1)) < 2e-6
 
 
-def test_finalize_many_on_random_curves_keeps_even_chords_and_ends_at_the_line_width():
+def test_finalize_many_on_random_curves_keeps_even_chords_and_ends_at_the_line_width(plane_mq):
     """Random dense curves (1 to 400 points, 0 to 90 mm, some past the mesh edge) near a wavy
     mesh at about d_w from two reference lines (groups 0 and 2; group 1 has none), the plain
     neighbours shorter than the reference: every pass that comes back has even chords at the step
     (or its tolerance), lies on the mesh, and its three end points on either side are at d_w from
     the plain neighbours within end_tol or have their foot at an end of them."""
-    import trimesh
-    from helmetcam.plan.meshquery import MeshQuery
     from helmetcam.plan.passes import finalize_many
     from helmetcam.plan.polyline import PolylineSet
-    g = np.linspace(-0.05, 0.05, 51)
-    X, Y = np.meshgrid(g, g, indexing="ij")
-    V = np.column_stack((X.ravel(), Y.ravel(), 0.002 * np.sin(30 * X.ravel()) * np.cos(20 * Y.ravel())))
-    i, j = np.meshgrid(np.arange(50), np.arange(50), indexing="ij")
-    a = (i * 51 + j).ravel()
-    F = np.concatenate([np.column_stack((a, a + 51, a + 52)), np.column_stack((a, a + 52, a + 1))])
-    mq = MeshQuery(V, F, trimesh.Trimesh(V, F, process=False).vertex_normals)
+    mq = plane_mq(height=lambda x, y: 0.002 * np.sin(30 * x) * np.cos(20 * y))
     d_w, step, tol, end_tol = 5 * MM, 2 * MM, 0.05 * MM, 5e-6
     lines = [np.column_stack((np.linspace(-0.04, 0.07, 111), np.full(111, y), np.zeros(111))) for y in (0.0, -0.02)]
     lines = [mq.project(L).points for L in lines]
@@ -152,14 +126,14 @@ def test_finalize_many_on_random_curves_keeps_even_chords_and_ends_at_the_line_w
     assert n_checked > 100
 
 
-def test_finalize_many_trims_an_end_clamped_onto_an_oblique_rim():
+def test_finalize_many_trims_an_end_clamped_onto_an_oblique_rim(plane_mq):
     """A neighbouring pass that runs obliquely towards the mesh edge y = 0.05: the curve at d_w
     beside it leaves the mesh near its end, where the projection clamps its points onto the rim,
     nearer than d_w but still at even chords.  The end is trimmed until every end point is at d_w
     within end_tol again."""
     from helmetcam.plan.passes import finalize_many
     from helmetcam.plan.polyline import PolylineSet
-    mq = _plane()
+    mq = plane_mq()
     d_w, step, tol = 5 * MM, 2 * MM, 0.05 * MM
     x = np.linspace(-0.04, 0.06, 201)
     line = np.column_stack((x, 0.038 + 0.1 * (x + 0.04), np.zeros_like(x)))     # y = 0.038 .. 0.048
@@ -175,14 +149,14 @@ def test_finalize_many_trims_an_end_clamped_onto_an_oblique_rim():
     assert np.ptp(c) < 2e-6
 
 
-def test_offset_sources_extend_each_pass_on_the_mesh_up_to_its_edge():
+def test_offset_sources_extend_each_pass_on_the_mesh_up_to_its_edge(plane_mq):
     """Two straight passes on the plane z = 0 (|x|, |y| <= 0.05): each comes back with tangent
     extensions of ext_m at both ends in steps of ``step``, cut where they would leave the mesh; the
     tangents run along the pass, the offset directions are n_y x n_z times the pass's sign, and
     the first guesses lie d_w along them."""
     from helmetcam.plan.meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO
     from helmetcam.plan.roundkernels import offset_sources
-    mq = _plane()
+    mq = plane_mq()
     step, ext, d_w = 2 * MM, 9 * MM, 5 * MM
     A = np.column_stack((np.arange(-0.02, 0.0201, step), np.zeros(21), np.zeros(21)))   # room at both ends
     B = np.column_stack((np.zeros(21), np.arange(0.01, 0.0501, step), np.zeros(21)))    # ends at the edge

@@ -160,16 +160,12 @@ def test_face_with_coincident_corners_is_its_edge():
     assert np.all(np.isfinite(r.normals))
 
 
-def test_walk_next_to_a_concave_crease_finds_the_closer_face():
+def test_walk_next_to_a_concave_crease_finds_the_closer_face(grid_mesh):
     """A V-shaped mesh (two planes meeting at 120 deg along x = 0): queries close to one side's
     surface near the crease, walked from a face of that side, end on the exact closest point."""
     xs, ys = np.linspace(-10e-3, 10e-3, 21), np.linspace(0, 10e-3, 11)
     X, Y = np.meshgrid(xs, ys, indexing="ij")
-    Z = np.abs(X) * np.tan(np.radians(30))
-    V = np.column_stack((X.ravel(), Y.ravel(), Z.ravel()))
-    i, j = np.meshgrid(np.arange(20), np.arange(10), indexing="ij")
-    a = (i * 11 + j).ravel()
-    F = np.concatenate([np.column_stack((a, a + 11, a + 12)), np.column_stack((a, a + 12, a + 1))])
+    V, F = grid_mesh(np.stack((X, Y, np.abs(X) * np.tan(np.radians(30))), axis=2))
     mq = MeshQuery(V, F, np.tile([0, 0, 1.0], (len(V), 1)))
     rng = np.random.default_rng(5)
     Q = np.column_stack((rng.uniform(-3e-3, 3e-3, 2000), rng.uniform(2e-3, 8e-3, 2000), np.zeros(2000)))
@@ -191,18 +187,15 @@ def test_a_bounded_projection_gives_up_beyond_its_radius():
     np.testing.assert_array_equal(near.points[1:], P[1:])
 
 
-def test_trust_takes_the_walks_local_minimum_and_only_within_its_radius():
+def test_trust_takes_the_walks_local_minimum_and_only_within_its_radius(grid_mesh):
     """Two parallel sheets 1 mm apart; a query 0.6 mm above the lower sheet walked from a face of
     it: by default (0.1 edges) the exact search answers (the upper sheet, 0.4 mm away); with
     trust_m = 1 mm the walk's local minimum on the lower sheet is taken; exact answers for points
     within the default radius either way."""
     xs = np.linspace(0, 10e-3, 11)
     X, Y = np.meshgrid(xs, xs, indexing="ij")
-    sheet = np.column_stack((X.ravel(), Y.ravel(), np.zeros(X.size)))
+    sheet, F1 = grid_mesh(np.stack((X, Y, np.zeros_like(X)), axis=2))
     V = np.concatenate([sheet, sheet + [0, 0, 1e-3]])
-    i, j = np.meshgrid(np.arange(10), np.arange(10), indexing="ij")
-    a = (i * 11 + j).ravel()
-    F1 = np.concatenate([np.column_stack((a, a + 11, a + 12)), np.column_stack((a, a + 12, a + 1))])
     mq = MeshQuery(V, np.concatenate([F1, F1 + len(sheet)]), np.tile([0, 0, 1.0], (len(V), 1)))
     Q = np.array([[5.3e-3, 4.6e-3, 0.6e-3], [5.3e-3, 4.6e-3, 0.05e-3]])
     hint = mq.grid.query(Q * [1, 1, 0])[2]                            # faces of the lower sheet

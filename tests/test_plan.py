@@ -370,19 +370,12 @@ def test_a_transition_that_would_dip_into_the_part_is_lifted_over_it():
     assert np.hypot(moves[:, 0], moves[:, 1]).min() >= R + 0.5 * lift - 1e-6
 
 
-def test_coverage_masks_of_pass_groups_or_to_the_mask_of_all_passes():
+def test_coverage_masks_of_pass_groups_or_to_the_mask_of_all_passes(plane_mq):
     """fill.covered of two groups of polylines ORs to that of all of them (the planner's two
     process groups each mark their own), and a sample is covered exactly when it lies within
     d_w / 2 + margin of a segment (brute force)."""
     from helmetcam.plan.fill import covered
-    from helmetcam.plan.meshquery import MeshQuery
-    g = np.linspace(-0.05, 0.05, 41)
-    X, Y = np.meshgrid(g, g, indexing="ij")
-    V = np.column_stack((X.ravel(), Y.ravel(), np.zeros(X.size)))
-    i, j = np.meshgrid(np.arange(40), np.arange(40), indexing="ij")
-    a = (i * 41 + j).ravel()
-    F = np.concatenate([np.column_stack((a, a + 41, a + 42)), np.column_stack((a, a + 42, a + 1))])
-    mq = MeshQuery(V, F, np.tile([0, 0, 1.0], (len(V), 1)))
+    mq = plane_mq(n=41)
     d_w, area = 5 * MM, 0.01
     rng = np.random.default_rng(4)
     polys = [np.cumsum(rng.normal(0, 2e-3, (int(rng.integers(1, 30)), 3)) * [1, 1, 0], axis=0) for _ in range(12)]
