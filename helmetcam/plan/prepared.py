@@ -2,8 +2,8 @@
 
 ``prepare(surface) -> Prepared``: input checks that need the mesh (size, area), pose
 normalisation (paper III-A), the mesh in the work frame, vertex normals with better boundary
-normals, the closest-point index (``meshquery``: a triangle grid and the walk's adjacency; its
-compiled kernels loaded by a first query) and the section of the
+normals, the closest-point index (``meshquery``: a triangle grid and the walk's adjacency), the
+planner's compiled kernels loaded from numba's cache (``kernels.warm``) and the section of the
 mesh with E1 (the seed's source, paper III-C-1).  None of it depends on the step, the line
 width or the planner, so ``helmetcam.plan.make_surface`` calls ``prepare`` and ``plan`` finds
 the result in a cache keyed on the Surface object (``cached``); a Surface made elsewhere is
@@ -84,7 +84,8 @@ def prepare(surface: Surface, store: bool = True) -> Prepared:
     if len(rim):
         Nw = refine_boundary_normals(Vw, F, Nw, rim)
     mq = MeshQuery(Vw, F, Nw)
-    mq.project(Vw[:1])                                            # loads the compiled kernels now
+    from .kernels import warm
+    warm(mq)                                                      # loads (or compiles) the planner's kernels
     xc = 0.5 * pose.extent_m[0]
     chains = plane_section(Vw, F, np.array([xc, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]))
     p = Prepared(pose, mq, size, area, chains, time.perf_counter() - t0)
