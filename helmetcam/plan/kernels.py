@@ -274,29 +274,31 @@ def newton_step(M, G, X, groups, d_w, outside_ratio, outside_min_m):
 
 
 def warm(mq) -> None:
-    """Compile (or load from the disk cache) the kernels of a planner round, on a few points of
-    the mesh ``mq`` (a ``MeshQuery``): done before ``forkjoin`` forks, so that the child does not
-    compile them a second time.  Cheap once loaded (a few microseconds a kernel)."""
+    """Compile (or load from the disk cache) the kernels of a planner round, on the three corners
+    of one face of the mesh ``mq`` (a ``MeshQuery``; points close together, so the little grids
+    built here stay small): done when the surface is prepared and before ``forkjoin`` forks, so
+    that the child does not compile them a second time.  Cheap once loaded (well under 1 ms)."""
     from .cellgrid import PointGrid, SegmentGrid
-    P = np.ascontiguousarray(mq.vertices[mq.faces[:3, 0]], np.float64)
+    P = np.ascontiguousarray(mq.vertices[mq.faces[0]], np.float64)      # one face's corners: a tiny patch
+    h = max(float(np.ptp(P, axis=0).max()), 1e-6)                        # and lengths of its size
     g = np.zeros(len(P), np.int64)
-    grid = SegmentGrid(P[:-1], P[1:], g[:-1], 1e-3)
+    grid = SegmentGrid(P[:-1], P[1:], g[:-1], h)
     grid.query(P, g, np.inf, False)
-    PointGrid(P, 1e-3).near([P], 1e-3)
+    PointGrid(P, h).near([P], h)
     mq.project(P)
-    offset_correct(mq.kernel_data, grid.kernel_data, P, g, 1e-3, 1e-6, 1, OUTSIDE_RATIO, OUTSIDE_MIN_M, 0.0)
+    offset_correct(mq.kernel_data, grid.kernel_data, P, g, h, 1e-3 * h, 1, OUTSIDE_RATIO, OUTSIDE_MIN_M, 0.0)
     from .passes import finalize_many as finalize
     from .polyline import PolylineSet
-    ref = PolylineSet([P], groups=[0], cell_m=1e-3)
-    finalize([P], 1e-3, 1e-5, mq, ref, 1e-3, [0], ref_plain=ref)
-    finalize([P], 1e-3, 1e-5, mq)
+    ref = PolylineSet([P], groups=[0], cell_m=h)
+    finalize([P], h, 1e-2 * h, mq, ref, h, [0], ref_plain=ref)
+    finalize([P], h, 1e-2 * h, mq)
     from .roundkernels import offset_sources, select_runs
-    offset_sources(mq.kernel_data, P, P, np.array([0, len(P)], np.int64), np.ones(1), 2e-3, 1e-3, 1e-3, 5e-4,
+    offset_sources(mq.kernel_data, P, P, np.array([0, len(P)], np.int64), np.ones(1), 2 * h, h, h, 0.5 * h,
                    OUTSIDE_RATIO, OUTSIDE_MIN_M)
     from .growing import GrowingIndex
     from .passes import Pass
-    GrowingIndex(1e-3).update([Pass(P, P)], [0]).near(P, 0, 1e-3)
+    GrowingIndex(h).update([Pass(P, P)], [0]).near(P, 0, h)
     one = np.ones(len(P), np.bool_)
     select_runs(P, one, P, one, np.array([0, len(P)], np.int64), np.zeros(1, np.int64), np.ones(1), np.ones(1), 0.0,
-                0.0, P, np.zeros(len(P), np.int64), 1e-3, 1e-3)
+                0.0, P, np.zeros(len(P), np.int64), h, h)
     clip_runs(P, np.ones(len(P), np.bool_), np.ones(len(P)), P, True, 0.0, True)
