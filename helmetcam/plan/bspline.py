@@ -151,9 +151,7 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
     # are much alike; its front and back halves, across E2, are not always: pasgt)
     ga = [i for i, r in enumerate(regions) if r.side > 0]
     gb = [i for i, r in enumerate(regions) if r.side < 0]
-    if forkjoin.usable():
-        from .kernels import warm
-        warm(mq)                                             # compiled here, not again in the child
+    # (``prepared.prepare`` has loaded the kernels, so the child does not compile them again)
     (new_a, mask_a), (new_b, mask_b) = forkjoin.both(lambda: grow(ga, True), lambda: grow(gb, False))
     shift = len(new_a)                                       # b's passes follow a's
     for p in new_b:
