@@ -30,17 +30,11 @@ FIRST_TRUST = 0.1       # a first guess (about d_w^2 / 2R off the mesh) takes a 
 
 @dataclass(frozen=True)
 class Region:
-    """A shard side: offsets move towards side * X; half (+1/-1/0) keeps y on one side of E2."""
+    """A shard side: offsets move towards side * X; half (+1/-1/0) keeps y on one side of E2
+    (a point is inside where side (x - x_c) >= 0 and half (y - y_c) >= 0: ``roundkernels.select_runs``)."""
 
     side: int
     half: int
-
-    def inside(self, X: np.ndarray, xc: float, yc: float) -> np.ndarray:
-        """(N,) signed margin, >= 0 inside the region (metres)."""
-        g = self.side * (X[:, 0] - xc) + 1e-9
-        if self.half:
-            g = np.minimum(g, self.half * (X[:, 1] - yc))
-        return g
 
 
 def regions_for(shards: int) -> list[Region]:

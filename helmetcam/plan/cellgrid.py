@@ -272,6 +272,17 @@ def _closest_on_triangle(ax, ay, az, bx, by, bz, cx, cy, cz, px, py, pz):
 
 
 @njit
+def _item_d2(kind, EC, Eden, e, q0, q1, q2):
+    """Squared distance from q to grid entry e (a segment or a triangle, by ``kind``) and its
+    parameters (t, 0 for a segment; w1, w2 for a triangle)."""
+    if kind == _SEG:
+        d2, t = _on_segment(EC, Eden, e, q0, q1, q2)
+        return d2, t, 0.0
+    d2, w1, w2, _, _ = _on_triangle(EC, e, q0, q1, q2)
+    return d2, w1, w2
+
+
+@njit
 def _nearest(kind, G, q0, q1, q2, g, max_d, any_within):
     """Nearest item (segment or triangle, by ``kind``) of group g to the point q within max_d
     (inf: no bound); with any_within, the first item found within max_d instead.  G: the grid
@@ -305,11 +316,7 @@ def _nearest(kind, G, q0, q1, q2, g, max_d, any_within):
                 if dc2 < dmin:
                     e_min, dmin = e, dc2
             if e_min >= 0:
-                if kind == _SEG:
-                    d2, p1 = _on_segment(EC, Eden, e_min, q0, q1, q2)
-                    p2 = 0.0
-                else:
-                    d2, p1, p2, _, _ = _on_triangle(EC, e_min, q0, q1, q2)
+                d2, p1, p2 = _item_d2(kind, EC, Eden, e_min, q0, q1, q2)
                 if d2 < best2:
                     best2, bs, b1, b2 = d2, items[e_min], p1, p2
                     best = np.sqrt(best2)
@@ -352,11 +359,7 @@ def _nearest(kind, G, q0, q1, q2, g, max_d, any_within):
                         if sx * sx + sy * sy + sz * sz >= reach * reach:
                             continue
                         s = items[e]
-                        if kind == _SEG:
-                            d2, p1 = _on_segment(EC, Eden, e, q0, q1, q2)
-                            p2 = 0.0
-                        else:
-                            d2, p1, p2, _, _ = _on_triangle(EC, e, q0, q1, q2)
+                        d2, p1, p2 = _item_d2(kind, EC, Eden, e, q0, q1, q2)
                         if d2 < best2 or (d2 == best2 and s < bs):
                             best2, bs, b1, b2 = d2, s, p1, p2
                             best = np.sqrt(best2)
@@ -491,25 +494,15 @@ class SegmentGrid(_Grid):
 
 
 class PointGrid(SegmentGrid):
-    """Points P (N, 3) m, each of a group ``groups`` (N,) int >= 0 (default all 0), in cells of
-    ``cell_m``.  ``within``: is a point of the query's group close to it; ``near`` (one-group
-    grids; cells about three times its distance are fastest): which points are close to a set of
-    polylines (the coverage of a tool path)."""
+    """Points P (N, 3) m in cells of ``cell_m``; ``near``: which of them are close to a set of
+    polylines (the coverage of a tool path; cells about three times the distance are fastest)."""
 
-    def __init__(self, P: np.ndarray, cell_m: float, groups: np.ndarray | None = None):
+    def __init__(self, P: np.ndarray, cell_m: float):
         P = np.ascontiguousarray(P, np.float64)
-        super().__init__(P, P, np.zeros(len(P), np.int64) if groups is None else groups, cell_m)
-        self._one_group = groups is None or not np.any(np.asarray(groups))
-
-    def within(self, X: np.ndarray, groups, lim_m: float) -> np.ndarray:
-        """(N,) bool: a point of the group ``groups`` (N,) (or one int for all) of X (N, 3) lies
-        within lim_m of it (each search stops at the first one found)."""
-        return self.query(X, groups, lim_m, any_within=True)[2] >= 0
+        super().__init__(P, P, np.zeros(len(P), np.int64), cell_m)
 
     def near(self, polylines: list[np.ndarray], lim_m: float) -> np.ndarray:
         """(N,) bool: the point lies within lim_m of a segment of the polylines (each (K_i, 3))."""
-        if not self._one_group:
-            raise ValueError("PointGrid.near needs a grid of one group")
         segs = [(p[:-1], p[1:]) if len(p) > 1 else (p, p) for p in polylines if len(p)]
         if not segs or not self.n:
             return np.zeros(self.n, bool)

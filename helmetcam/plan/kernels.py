@@ -196,6 +196,26 @@ def clip_runs(X, valid, g, rim, has_rim, min_len, split_jumps):
 
 
 @njit
+def foot_at_end(seg_start, first, last, item, t):
+    """Whether the foot at parameter t on segment item of a ``PolylineSet`` (its segment_start,
+    first and last point flags; item -1: none) is an end of its polyline (or there is none)."""
+    n = len(first)
+    if item < 0 or n == 0:
+        return True
+    s = seg_start[item]
+    return (t <= 1e-9 and first[s]) or (t >= 1 - 1e-9 and last[min(s + 1, n - 1)])
+
+
+@njit
+def feet_at_ends(seg_start, first, last, item, t):
+    """``foot_at_end`` of every (item[i], t[i]): (N,) bool."""
+    out = np.empty(len(item), np.bool_)
+    for i in range(len(item)):
+        out[i] = foot_at_end(seg_start, first, last, item[i], t[i])
+    return out
+
+
+@njit
 def _foot(C, s, t):
     """The point at parameter t on segment s of a ``cellgrid`` segment set C."""
     return C[s, 0, 0] + t * C[s, 1, 0], C[s, 0, 1] + t * C[s, 1, 1], C[s, 0, 2] + t * C[s, 1, 2]
@@ -290,6 +310,7 @@ def warm(mq) -> None:
     from .passes import finalize_many as finalize
     from .polyline import PolylineSet
     ref = PolylineSet([P], groups=[0], cell_m=h)
+    ref.query(P, groups=np.zeros(len(P), np.int64))
     finalize([P], h, 1e-2 * h, mq, ref, h, [0], ref_plain=ref)
     finalize([P], h, 1e-2 * h, mq)
     from .roundkernels import offset_sources, select_runs

@@ -189,13 +189,12 @@ class PolylineSet:
     def segment_ends(self, item: np.ndarray, t: np.ndarray):
         """For grid items (N,) (-1: none) and their parameters t (N,): (segment index (N,), the
         index of its first point, 0 where none; at_end (N,), the foot is a polyline end or none)."""
-        none = item < 0
-        n = len(self.points)
-        if not n:
-            return np.zeros(len(item), np.int64), np.ones(len(item), bool)
-        seg = np.where(none, 0, self.segment_start[np.maximum(item, 0)])
-        at_end = none | ((t <= 1e-9) & self.first[seg]) | ((t >= 1 - 1e-9) & self.last[np.minimum(seg + 1, n - 1)])
-        return seg, at_end
+        from .kernels import feet_at_ends
+        item = np.ascontiguousarray(item, np.int64)
+        seg = np.where(item < 0, 0, self.segment_start[np.maximum(item, 0)]) if len(self.points) else \
+            np.zeros(len(item), np.int64)
+        return seg, feet_at_ends(self.segment_start, self.first, self.last, item,
+                                 np.ascontiguousarray(t, np.float64))
 
     def group_index(self, n: int, groups) -> np.ndarray:
         """Group of each of n query points (a group with no polyline finds none)."""

@@ -18,76 +18,65 @@ import numpy as np
 
 from .cellgrid import _SEG, _gap, _nearest
 from .jit import njit
-from .kernels import clip_runs, newton_step, step_many
+from .kernels import clip_runs, foot_at_end, newton_step, step_many
 from .meshquery import _project_all, project_one
+
+
+@njit
+def _extension(M, P, Np, e, o, m, step, off_m, outside_ratio, outside_min_m, S, Nz, b, reverse):
+    """The straight extension of the pass P beyond its end point P[e], along P[e] - P[o], at
+    every ``step`` up to m points, each projected onto the mesh and kept up to the first that is
+    off the mesh or farther than off_m from it (the paper's 0.5 mm rule); written to S, Nz from
+    row b on (``reverse``: the far point first).  Returns the number written."""
+    tx, ty, tz = P[e, 0] - P[o, 0], P[e, 1] - P[o, 1], P[e, 2] - P[o, 2]
+    ln = np.sqrt(tx * tx + ty * ty + tz * tz)
+    n = 0
+    for j in range(1, m + 1):
+        r = step * np.float64(j)
+        qx, qy, qz, nx, ny, nz, _, d, out = project_one(M, P[e, 0] + r * (tx / ln), P[e, 1] + r * (ty / ln),
+                                                        P[e, 2] + r * (tz / ln), -1, outside_ratio, outside_min_m,
+                                                        off_m, 0.0)
+        if out or d > off_m:
+            break
+        S[b + n, 0], S[b + n, 1], S[b + n, 2] = qx, qy, qz
+        Nz[b + n, 0], Nz[b + n, 1], Nz[b + n, 2] = nx, ny, nz
+        n += 1
+    if reverse:
+        S[b:b + n] = S[b:b + n][::-1].copy()
+        Nz[b:b + n] = Nz[b:b + n][::-1].copy()
+    return n
 
 
 @njit
 def offset_sources(M, P_all, N_all, starts, sigma, ext_m, step, d_w, off_m, outside_ratio, outside_min_m):
     """The source curves of an offset round (``bspline._offset_round``) for the passes
-    P_all[starts[i]:starts[i + 1]] (K_i >= 2 points, normals N_all): each pass with its tangent
-    straight tangent extensions (points every ``step`` over ``ext_m`` at both ends), the
-    extension points projected onto the mesh and kept from the pass outwards up to the first that
-    is off the mesh or farther than ``off_m`` from it (the paper's 0.5 mm rule); then the
-    tangents n_y (``polyline.gradients``), the offset directions n_x = sigma_i (n_y x n_z) and the
-    first guesses p' = p + d_w n_x (III-C-2).  Returns (sources (S, 3), normals n_z (S, 3), n_y
-    (S, 3), n_x (S, 3), first guesses (S, 3), source lengths (n,))."""
+    P_all[starts[i]:starts[i + 1]] (K_i >= 2 points, normals N_all): each pass with straight
+    tangent extensions at both ends (``_extension``: every ``step`` over ``ext_m``, on the mesh);
+    then the tangents n_y (as ``polyline.gradients``), the offset directions n_x = sigma_i
+    (n_y x n_z) and the first guesses p' = p + d_w n_x (III-C-2).  Returns (sources (S, 3),
+    normals n_z (S, 3), n_y (S, 3), n_x (S, 3), first guesses (S, 3), source lengths (n,))."""
     n = len(starts) - 1
     m = max(1, np.int64(np.ceil(ext_m / step)))
-    cap = starts[n] + 2 * m * n
-    S, Nz = np.empty((cap, 3)), np.empty((cap, 3))
+    S, Nz = np.empty((starts[n] + 2 * m * n, 3)), np.empty((starts[n] + 2 * m * n, 3))
     lens = np.zeros(n, np.int64)
-    E, EN = np.empty((m, 3)), np.empty((m, 3))
     a = 0
     for i in range(n):
         P, Np = P_all[starts[i]:starts[i + 1]], N_all[starts[i]:starts[i + 1]]
         k = P.shape[0]
         if k < 2:
             raise ValueError("offset_sources: every pass needs at least 2 points")
-        mm = m
-        t = np.empty((2, 3))
-        for side in range(2):                           # head tangent P[0] - P[1], tail P[-1] - P[-2]
-            e, o = (0, min(1, k - 1)) if side == 0 else (k - 1, k - 2)
-            for c in range(3):
-                t[side, c] = P[e, c] - P[o, c]
-        span = np.sqrt(np.sum((P[k - 1] - P[0]) ** 2))
-        l0, l1 = np.sqrt(np.sum(t[0] ** 2)), np.sqrt(np.sum(t[1] ** 2))
-        if k < 2 or span < 1e-9 or l0 < 1e-9 or l1 < 1e-9:
-            mm = 0
+        d0 = P[0] - P[1]
+        d1 = P[k - 1] - P[k - 2]
+        dk = P[k - 1] - P[0]
+        extend = min(np.sum(d0 * d0), np.sum(d1 * d1), np.sum(dk * dk)) >= 1e-18     # no zero-length tangent
         b = a
-        for side in range(2):
-            if mm == 0:
-                break
-            ln = l0 if side == 0 else l1
-            e = 0 if side == 0 else k - 1
-            n_keep = 0                                  # from the pass outwards, until one is off
-            for j in range(1, mm + 1):
-                r = step * np.float64(j)
-                x = P[e, 0] + r * (t[side, 0] / ln)
-                y = P[e, 1] + r * (t[side, 1] / ln)
-                z = P[e, 2] + r * (t[side, 2] / ln)
-                qx, qy, qz, nx, ny, nz, f, d, out = project_one(M, x, y, z, -1, outside_ratio, outside_min_m, off_m, 0.0)
-                if out or d > off_m:
-                    break
-                E[n_keep, 0], E[n_keep, 1], E[n_keep, 2] = qx, qy, qz
-                EN[n_keep, 0], EN[n_keep, 1], EN[n_keep, 2] = nx, ny, nz
-                n_keep += 1
-            if side == 0:                               # far to near
-                for j in range(n_keep):
-                    S[b] = E[n_keep - 1 - j]
-                    Nz[b] = EN[n_keep - 1 - j]
-                    b += 1
-                S[b:b + k] = P
-                Nz[b:b + k] = Np
-                b += k
-            else:
-                S[b:b + n_keep] = E[:n_keep]
-                Nz[b:b + n_keep] = EN[:n_keep]
-                b += n_keep
-        if mm == 0:
-            S[b:b + k] = P
-            Nz[b:b + k] = Np
-            b += k
+        if extend:                                      # the head, far to near
+            b += _extension(M, P, Np, 0, 1, m, step, off_m, outside_ratio, outside_min_m, S, Nz, b, True)
+        S[b:b + k] = P
+        Nz[b:b + k] = Np
+        b += k
+        if extend:
+            b += _extension(M, P, Np, k - 1, k - 2, m, step, off_m, outside_ratio, outside_min_m, S, Nz, b, False)
         lens[i] = b - a
         a = b
     S, Nz = S[:a], Nz[:a]
@@ -276,7 +265,6 @@ def finalize_many(M, G, Gp, p_seg, p_first, p_last, D_all, starts, cgroup, pgrou
         # points near an end off the line width (an end clamped onto an oblique rim by the
         # projection, or the end of a piece next to a gap): trim that end, again while the new
         # end is off too (a piece offset from the extension of a short neighbour)
-        n_pts = len(p_first)
         for i in range(n):
             for _ in range(6):
                 P = Ps[i]
@@ -288,11 +276,8 @@ def finalize_many(M, G, Gp, p_seg, p_first, p_last, D_all, starts, cgroup, pgrou
                     for jj in range(min(3, k)):
                         j = jj if side == 0 else max(k - 3, 0) + jj
                         d, it, t, _ = _nearest(_SEG, Gp, P[j, 0], P[j, 1], P[j, 2], pgroup[i], np.inf, False)
-                        if it < 0 or n_pts == 0:
-                            continue                    # no polyline: at an end
-                        sg = p_seg[it]
-                        if (t <= 1e-9 and p_first[sg]) or (t >= 1 - 1e-9 and p_last[min(sg + 1, n_pts - 1)]):
-                            continue                    # the foot is a polyline end
+                        if foot_at_end(p_seg, p_first, p_last, it, t):
+                            continue                    # the foot is a polyline end (or none)
                         if abs(d - d_w) > end_tol:
                             if j < 3:
                                 a0 = max(a0, j + 1)
