@@ -175,3 +175,14 @@ def test_offset_sources_extend_each_pass_on_the_mesh_up_to_its_edge(plane_mq):
     np.testing.assert_allclose(Nx[lens[0]:], np.tile([-1.0, 0, 0], (lens[1], 1)), atol=1e-12)  # -(0,1,0) x (0,0,1)
     np.testing.assert_allclose(X0, S + d_w * Nx, atol=1e-15)
     np.testing.assert_allclose(Nz, np.tile([0, 0, 1.0], (len(S), 1)), atol=1e-12)
+
+
+def test_per_point_helpers_compile_without_reference_counting():
+    # the walk, the closest point and the grid search run tens of thousands of times a plan; with
+    # numba's reference counting each call paid for every array it unpacks (``jit`` docstring)
+    from helmetcam.plan import cellgrid, jit, kernels, meshquery, meshwalk
+    assert jit._has_nrt_option(), "this numba has no _nrt option: the planner's leaves run 2x slower"
+    for f in (meshwalk._walk_one, meshquery.project_one, cellgrid._nearest, cellgrid._closest_on_triangle,
+              kernels._foot, kernels.foot_at_end):
+        assert f.targetoptions.get("_nrt") is False, f.py_func.__name__
+    assert "_nrt" not in cellgrid._query.targetoptions             # an allocating kernel keeps it

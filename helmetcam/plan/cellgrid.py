@@ -32,13 +32,13 @@ _SPLIT_N = 20_000                   # queries above this many points run in two 
 _HUGE_BYTES = 4 << 20               # numpy asks for huge pages for arrays from this size
 
 
-@njit
+@njit(leaf=True)
 def _hash_slot(key, mask):
     h = (key * np.int64(-7046029254386353131)) >> np.int64(17)      # multiplicative hash
     return h & mask
 
 
-@njit
+@njit(leaf=True)
 def _lookup(t_key, key, mask):
     slot = _hash_slot(key, mask)
     while True:
@@ -50,7 +50,7 @@ def _lookup(t_key, key, mask):
         slot = (slot + 1) & mask
 
 
-@njit
+@njit(leaf=True)
 def _gap(q, a, h):
     """Squared distance from the coordinate q to the interval [a, a + h]."""
     d = a - q if q < a else (q - a - h if q > a + h else 0.0)
@@ -206,7 +206,7 @@ def _polyline_grid(P, lens, gr, h):
     return first, last, start, C, _build(bmin, bmax, grp, h, C, den)
 
 
-@njit
+@njit(leaf=True)
 def _on_segment(C, den, s, px, py, pz):
     """Squared distance from p to segment s and its parameter t in [0, 1]."""
     ax, ay, az = px - C[s, 0, 0], py - C[s, 0, 1], pz - C[s, 0, 2]
@@ -219,7 +219,7 @@ def _on_segment(C, den, s, px, py, pz):
 INSIDE, AT_VERTEX, ON_EDGE = 0, 1, 2     # where on a triangle its closest point lies (``_on_triangle``)
 
 
-@njit
+@njit(leaf=True)
 def _on_triangle(T, f, px, py, pz):
     """Squared distance from p to triangle f (corners T[f], (3, 3)), the area coordinates (w1, w2)
     of its closest point (w0 = 1 - w1 - w2) and where that point lies: (d2, w1, w2, kind, which),
@@ -229,7 +229,7 @@ def _on_triangle(T, f, px, py, pz):
                                 T[f, 2, 0], T[f, 2, 1], T[f, 2, 2], px, py, pz)
 
 
-@njit
+@njit(leaf=True)
 def _closest_on_triangle(ax, ay, az, bx, by, bz, cx, cy, cz, px, py, pz):
     """``_on_triangle`` of the triangle with corners a, b, c (float64 arithmetic)."""
     abx, aby, abz = bx - ax, by - ay, bz - az
@@ -271,7 +271,7 @@ def _closest_on_triangle(ax, ay, az, bx, by, bz, cx, cy, cz, px, py, pz):
     return qx * qx + qy * qy + qz * qz, w1, w2, kind, which
 
 
-@njit
+@njit(leaf=True)
 def _item_d2(kind, EC, Eden, e, q0, q1, q2):
     """Squared distance from q to grid entry e (a segment or a triangle, by ``kind``) and its
     parameters (t, 0 for a segment; w1, w2 for a triangle)."""
@@ -282,7 +282,7 @@ def _item_d2(kind, EC, Eden, e, q0, q1, q2):
     return d2, w1, w2
 
 
-@njit
+@njit(leaf=True)
 def _nearest(kind, G, q0, q1, q2, g, max_d, any_within):
     """Nearest item (segment or triangle, by ``kind``) of group g to the point q within max_d
     (inf: no bound); with any_within, the first item found within max_d instead.  G: the grid

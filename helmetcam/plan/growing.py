@@ -22,17 +22,17 @@ _OFF = np.int64(1 << 20)            # cell coordinates are offset by this and ke
 _MAXC = np.int64((1 << 21) - 1)
 
 
-@njit
+@njit(leaf=True)
 def _cell(x, h):
     return min(max(np.int64(np.floor(x / h)) + _OFF, np.int64(0)), _MAXC)
 
 
-@njit
+@njit(leaf=True)
 def _key(cx, cy, cz):
     return (cx << np.int64(42)) | (cy << np.int64(21)) | cz
 
 
-@njit
+@njit(leaf=True)
 def _slot(key, mask):
     """The home slot of a cell key: its three 21-bit coordinates folded together first (the
     multiplicative hash keeps bits 17 and up of the product, which the x bits at 42 and up do not

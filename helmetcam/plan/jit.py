@@ -6,17 +6,28 @@ writable cache directory (a read-only install and home), ``cache=True`` fails wh
 is defined; the kernel is then compiled without the disk cache, in every process that uses it.
 numba is imported here; only the planner's kernel modules import this one, and they are imported
 inside the planner's functions (``import helmetcam`` does not load numba).
+
+``@njit(leaf=True)`` marks a per-point helper (a closest point on a triangle, a walk step, a grid
+search): it takes arrays, returns scalars and allocates nothing, so it is compiled without numba's
+reference counting (numba's ``_nrt=False``).  With the counting on, every call increfs and decrefs
+each array it unpacks from the kernel-data tuples, through a call into numba's runtime: the walk
+over the mesh spent 60 % of its time there (146 -> 60 ns a walk on one face).  A leaf must not
+return or keep an array (nothing would own it); numba refuses to compile one that allocates.  A
+numba without the option compiles leaves with the counting (slower, the same results).
 """
 
 from __future__ import annotations
 
 
-def njit(fn=None, **options):
+def njit(fn=None, leaf: bool = False, **options):
     """``numba.njit(cache=True, nogil=True, error_model="numpy", **options)``, usable as ``@njit``
     or ``@njit(...)``.  With numpy's error model a division by zero gives inf or nan (as in
-    numpy) instead of raising, and the kernels skip the checks."""
+    numpy) instead of raising, and the kernels skip the checks.  leaf: no reference counting
+    (see the module docstring)."""
     import numba
     options = {"nogil": True, "error_model": "numpy", **options}
+    if leaf and _has_nrt_option():
+        options["_nrt"] = False
 
     def wrap(f):
         try:
@@ -24,3 +35,12 @@ def njit(fn=None, **options):
         except RuntimeError:                                     # "no locator available"
             return numba.njit(cache=False, **options)(f)
     return wrap(fn) if fn is not None else wrap
+
+
+def _has_nrt_option() -> bool:
+    """Whether this numba takes the (private) ``_nrt`` compile option."""
+    try:
+        from numba.core.cpu import CPUTargetOptions
+    except ImportError:
+        return False
+    return hasattr(CPUTargetOptions, "_nrt")

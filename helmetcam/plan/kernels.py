@@ -195,7 +195,7 @@ def clip_runs(X, valid, g, rim, has_rim, min_len, split_jumps):
     return out[:n_out], lens[:n_runs]
 
 
-@njit
+@njit(leaf=True)
 def foot_at_end(seg_start, first, last, item, t):
     """Whether the foot at parameter t on segment item of a ``PolylineSet`` (its segment_start,
     first and last point flags; item -1: none) is an end of its polyline (or there is none)."""
@@ -215,7 +215,7 @@ def feet_at_ends(seg_start, first, last, item, t):
     return out
 
 
-@njit
+@njit(leaf=True)
 def _foot(C, s, t):
     """The point at parameter t on segment s of a ``cellgrid`` segment set C."""
     return C[s, 0, 0] + t * C[s, 1, 0], C[s, 0, 1] + t * C[s, 1, 1], C[s, 0, 2] + t * C[s, 1, 2]

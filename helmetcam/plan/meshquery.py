@@ -37,7 +37,7 @@ _WALK_TRUST = 0.1 ** 2      # a walk's minimum is taken within 0.1 median edge l
 OUTSIDE_RATIO, OUTSIDE_MIN_M = 0.3, 2e-5    # ``project``'s test for a query beyond the boundary
 
 
-@njit
+@njit(leaf=True)
 def project_one(M, px, py, pz, hint, outside_ratio, outside_min_m, max_d, trust_m):
     """The projection of the point p onto the mesh M (``MeshQuery.kernel_data``): the exact search,
     or, with a ``hint`` face (-1: none) of a point close by, a walk from there when it ends

@@ -34,7 +34,7 @@ from .cellgrid import AT_VERTEX, INSIDE, ON_EDGE, _closest_on_triangle, _on_tria
 from .jit import njit
 
 
-@njit
+@njit(leaf=True)
 def _grid_face(grid, lo, h, px, py, pz):
     """A mesh face near p from the grid (cell size h, origin lo): -1 if none."""
     nx, ny, nz = grid.shape
@@ -44,7 +44,7 @@ def _grid_face(grid, lo, h, px, py, pz):
     return grid[int(x), int(y), int(z)]
 
 
-@njit
+@njit(leaf=True)
 def _corners(R, f):
     """The corners of face f from the walk's face records R (F, 16) float32, as 9 float64."""
     return (np.float64(R[f, 0]), np.float64(R[f, 1]), np.float64(R[f, 2]), np.float64(R[f, 3]),
@@ -52,14 +52,14 @@ def _corners(R, f):
             np.float64(R[f, 8]))
 
 
-@njit
+@njit(leaf=True)
 def _on_record(R, f, px, py, pz):
     """``cellgrid._on_triangle`` of face f of the records R (its float32 corners)."""
     ax, ay, az, bx, by, bz, cx, cy, cz = _corners(R, f)
     return _closest_on_triangle(ax, ay, az, bx, by, bz, cx, cy, cz, px, py, pz)
 
 
-@njit
+@njit(leaf=True)
 def _edge_clearance2(R, f, w1, w2):
     """Squared distance from the point with area coordinates (1 - w1 - w2, w1, w2) on face f (of
     the records R) to the nearest of its edges (in the face's plane)."""
@@ -77,7 +77,7 @@ def _edge_clearance2(R, f, w1, w2):
     return best
 
 
-@njit
+@njit(leaf=True)
 def _walk_one(W, px, py, pz, f, max_steps, creases):
     """Walk the query p from face f (-1: from its grid face).  W: ``MeshWalk.kernel_data``.
     creases: look round the corners of a face whose foot lies near an edge (see the module

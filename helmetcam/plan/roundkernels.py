@@ -182,7 +182,7 @@ def select_runs(X, valid, Ny, clear, starts, region, side, half, xc, yc, rim, sr
     return P_out[:total], lens[:n_runs], owner[:n_runs], near[:n_runs]
 
 
-@njit
+@njit(leaf=True)
 def _chord(P, j):
     dx, dy, dz = P[j + 1, 0] - P[j, 0], P[j + 1, 1] - P[j, 1], P[j + 1, 2] - P[j, 2]
     return np.sqrt(dx * dx + dy * dy + dz * dz)
