@@ -53,7 +53,8 @@ def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, to
                 area_m2: float | None = None, covered_mask: np.ndarray | None = None) -> list[Pass]:
     """Fill passes over the uncovered strips (list of Pass, region ``region``, no reference).
     area_m2: the mesh area (sets the sample density of ``uncovered``); covered_mask: ``covered``
-    of the passes, with the same margin_m and area_m2, when known (the planner's groups mark it)."""
+    of the passes, with the same margin_m and area_m2, when known (the planner's groups mark it).
+    Every stage works on all strips at once (flat arrays with a strip or piece index)."""
     U = uncovered(mq, passes, d_w, margin_m, area_m2, covered_mask)
     if len(U) < min_points:
         return []
@@ -63,102 +64,148 @@ def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, to
     n = len(U)
     _, lab = connected_components(coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)),
                                   directed=False)
-    lines = []                                                  # centre lines, not yet on the mesh
-    for c in range(lab.max() + 1):
-        X = U[lab == c]
-        if len(X) < min_points:
-            continue
-        ctr = X.mean(axis=0)
-        _, _, vt = np.linalg.svd(X - ctr, full_matrices=False)
-        # a strip wider than d_w gets one centre line per band of width d_w across it
-        s2 = (X - ctr) @ vt[1] if len(vt) > 1 else np.zeros(len(X))
-        nbands = max(1, int(np.ceil((s2.max() - s2.min()) / d_w - 0.25)))
-        band = np.minimum(((s2 - s2.min()) / max(s2.max() - s2.min(), 1e-12) * nbands).astype(int), nbands - 1)
-        for bi in range(nbands):
-            Xb = X[band == bi]
-            if len(Xb) >= min_points:
-                M = _centre_line(Xb, ctr, vt[0], step_m)
-                if M is not None:
-                    lines.append(M)
-    if not lines:
+    L, line = _centre_lines(U, lab, d_w, step_m, min_points)      # centre lines, not yet on the mesh
+    if not len(L):
         return []
     # on the mesh (one projection for all lines), split where a line leaves the surface or jumps,
     # densified and projected again (one projection for all pieces)
-    dense = []
-    for pr in _project_each(mq, lines):
-        good = ~pr.outside & (pr.residual_m < 0.5e-3)           # the paper's 0.5 mm rule
-        dense += [_densify(seg, step_m) for seg in _good_pieces(pr.points, good, step_m)]
-    runs = [pr.points for pr in _project_each(mq, dense)] if dense else []
+    pr = mq.project(L)
+    good = ~pr.outside & (pr.residual_m < 0.5e-3)               # the paper's 0.5 mm rule
+    Q, piece = _good_pieces(pr.points, line, good, step_m)
+    if not len(Q):
+        return []
+    D, dpiece = _densify(Q, piece, step_m)
+    runs = _split(mq.project(D).points, dpiece)
     final = [(P, N) for P, N in finalize_many(runs, step_m, tolerance_m, mq) if len(P) >= 2]
+    if not final:
+        return []
+    P_all = np.concatenate([P for P, _ in final])
+    N_all = np.concatenate([N for _, N in final])
+    own = np.repeat(np.arange(len(final)), [len(P) for P, _ in final])
     out = []
-    mids = _project_each(mq, [0.5 * (P[1:] + P[:-1]) for P, _ in final]) if final else []
-    for (P, N), mid in zip(final, mids):
-        for a, b in _on_surface_pieces(P, mid, step_m):
-            if b - a >= 2 and _even(P[a:b], step_m, tolerance_m):
-                out.append(Pass(P[a:b], N[a:b], region=region, k=len(out), ref=-1, neighbours=()))
+    for a, b in _on_surface_pieces(P_all, own, mq, step_m, tolerance_m):
+        out.append(Pass(P_all[a:b], N_all[a:b], region=region, k=len(out), ref=-1, neighbours=()))
     return out
 
 
-def _project_each(mq: MeshQuery, polylines: list[np.ndarray]) -> list:
-    """``mq.project`` of several (K_i, 3) polylines in one query: list of Projection."""
-    from .meshquery import Projection
-    pr = mq.project(np.concatenate(polylines))
-    ends = np.cumsum([len(p) for p in polylines])
-    return [Projection(*(f[a:b] for f in (pr.points, pr.normals, pr.face, pr.residual_m, pr.outside)))
-            for a, b in zip(ends - [len(p) for p in polylines], ends)]
+def _split(X: np.ndarray, owner: np.ndarray) -> list[np.ndarray]:
+    """The rows of X (N, ...) by their non-decreasing owner index (N,): list, one per owner run."""
+    cuts = np.flatnonzero(owner[1:] != owner[:-1]) + 1
+    return np.split(X, cuts) if len(X) else []
 
 
-def _centre_line(X: np.ndarray, ctr: np.ndarray, axis: np.ndarray, step_m: float) -> np.ndarray | None:
-    """The centre line of the samples X (M, 3): bin means every step along ``axis``, the end bins
-    moved out to the strip's ends (K, 3), not projected; None for a strip shorter than step / 2."""
-    s = (X - ctr) @ axis
-    lo, hi = s.min(), s.max()
-    if hi - lo < 0.5 * step_m:
-        return None
-    nb = max(2, int(np.ceil((hi - lo) / step_m)))
-    b = np.minimum(((s - lo) / (hi - lo) * nb).astype(int), nb - 1)
-    cnt = np.bincount(b, minlength=nb)
-    ok = cnt > 0
-    M = np.stack([np.bincount(b, weights=X[:, k], minlength=nb) for k in range(3)], axis=1)[ok] / cnt[ok, None]
-    if len(M) >= 2:
-        M[0] += axis * (lo - (M[0] - ctr) @ axis)
-        M[-1] += axis * (hi - (M[-1] - ctr) @ axis)
-    return M
+def _centre_lines(U: np.ndarray, lab: np.ndarray, d_w: float, step_m: float, min_points: int):
+    """The centre lines of the strips of uncovered samples U (M, 3) (connected component lab
+    (M,) of each): per strip of at least ``min_points`` samples, its principal axes (of the
+    covariance); a strip wider than d_w is cut across into bands of width d_w, and each band of at
+    least min_points samples gets one line: bin means every step along the strip's axis, the end
+    bins moved out to the band's ends (a band shorter than step / 2 gets none).  Returns (points
+    (K, 3), not projected; line index (K,), non-decreasing), lines in (strip, band) order."""
+    cnt = np.bincount(lab)
+    keep = cnt[lab] >= min_points
+    X, c = U[keep], lab[keep]
+    if not len(X):
+        return np.zeros((0, 3)), np.zeros(0, np.int64)
+    _, c = np.unique(c, return_inverse=True)                  # strips 0..S-1, in label order
+    nS = c.max() + 1
+    m = np.bincount(c, minlength=nS).astype(np.float64)
+    ctr = np.stack([np.bincount(c, X[:, k], nS) for k in range(3)], axis=1) / m[:, None]
+    R = X - ctr[c]
+    cov = np.empty((nS, 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            cov[:, i, j] = cov[:, j, i] = np.bincount(c, R[:, i] * R[:, j], nS)
+    _, vec = np.linalg.eigh(cov)                              # ascending: the strip's axis is the last
+    axis, across = vec[:, :, 2], vec[:, :, 1]
+    for v in (axis, across):                                  # a fixed sign: the largest component > 0
+        v *= np.sign(v[np.arange(nS), np.argmax(np.abs(v), axis=1)])[:, None]
+    # bands of width d_w across a wide strip
+    s2 = np.sum(R * across[c], axis=1)
+    lo2, hi2 = _by(np.minimum, s2, c, nS), _by(np.maximum, s2, c, nS)
+    nb2 = np.maximum(1, np.ceil((hi2 - lo2) / d_w - 0.25).astype(np.int64))
+    w2 = np.maximum(hi2 - lo2, 1e-12)
+    band = np.minimum(((s2 - lo2[c]) / w2[c] * nb2[c]).astype(np.int64), nb2[c] - 1)
+    g = np.cumsum(nb2)[c] - nb2[c] + band                     # (strip, band) in order
+    ok = np.bincount(g)[g] >= min_points
+    X, R, c, g = X[ok], R[ok], c[ok], g[ok]
+    if not len(X):
+        return np.zeros((0, 3)), np.zeros(0, np.int64)
+    _, g = np.unique(g, return_inverse=True)
+    nG = g.max() + 1
+    gs = np.zeros(nG, np.int64)
+    gs[g] = c                                                 # the strip of each band
+    s = np.sum(R * axis[c], axis=1)
+    lo, hi = _by(np.minimum, s, g, nG), _by(np.maximum, s, g, nG)
+    long = hi - lo >= 0.5 * step_m
+    nb = np.where(long, np.maximum(2, np.ceil((hi - lo) / step_m)), 1).astype(np.int64)
+    span = np.where(long, hi - lo, 1.0)
+    b = np.minimum(((s - lo[g]) / span[g] * nb[g]).astype(np.int64), nb[g] - 1)
+    key = np.cumsum(nb)[g] - nb[g] + b                        # (band, bin) in order
+    nK = int(nb.sum())
+    bc = np.bincount(key, minlength=nK)
+    M = np.stack([np.bincount(key, X[:, k], nK) for k in range(3)], axis=1)
+    bin_line = np.repeat(np.arange(nG), nb)
+    used = (bc > 0) & long[bin_line]
+    M, line = M[used] / bc[used, None], bin_line[used]
+    if not len(M):
+        return np.zeros((0, 3)), np.zeros(0, np.int64)
+    first = np.r_[True, line[1:] != line[:-1]]
+    last = np.r_[line[1:] != line[:-1], True]
+    two = (np.bincount(line, minlength=nG) >= 2)[line]
+    for ends, lim in ((first & two, lo), (last & two, hi)):   # the end bins out to the band's ends
+        li = line[ends]
+        ax, cc = axis[gs[li]], ctr[gs[li]]
+        M[ends] += ax * (lim[li] - np.sum((M[ends] - cc) * ax, axis=1))[:, None]
+    return M, line
 
 
-def _good_pieces(P: np.ndarray, good: np.ndarray, step_m: float) -> list[np.ndarray]:
-    """The pieces (list of (K, 3), K >= 2) of the projected centre line P between points that are
-    not ``good`` and jumps longer than 2.5 steps."""
+def _by(ufunc, v: np.ndarray, owner: np.ndarray, n: int) -> np.ndarray:
+    """``ufunc`` (np.minimum / np.maximum) of v (M,) over each owner index 0..n-1 (each present)."""
+    out = np.full(n, np.inf if ufunc is np.minimum else -np.inf)
+    ufunc.at(out, owner, v)
+    return out
+
+
+def _good_pieces(P: np.ndarray, line: np.ndarray, good: np.ndarray, step_m: float):
+    """The pieces of the projected centre lines P (K, 3) (line index (K,), non-decreasing) between
+    points that are not ``good`` and jumps longer than 2.5 steps: (points (K', 3), piece index
+    (K',), non-decreasing); pieces of under 2 points are dropped."""
+    new_line = np.r_[True, line[1:] != line[:-1]]
     jump = np.r_[False, np.linalg.norm(np.diff(P, axis=0), axis=1) > 2.5 * step_m]
-    cuts = np.r_[0, np.flatnonzero(~good[1:] | jump[1:]) + 1, len(P)]      # a piece starts at each cut
-    pieces = []
-    for a, b in zip(cuts[:-1], cuts[1:]):
-        seg = P[a:b][good[a:b]]
-        if len(seg) >= 2:
-            pieces.append(seg)
-    return pieces
+    piece = np.cumsum(new_line | ~good | jump) - 1           # a piece starts at each cut
+    P, piece = P[good], piece[good]
+    two = np.bincount(piece)[piece] >= 2 if len(piece) else np.zeros(0, bool)
+    return P[two], piece[two]
 
 
-def _even(P: np.ndarray, step_m: float, tolerance_m: float, in_pass_m: float = 2e-6) -> bool:
-    """Chords of P (K, 3) equal to within ``in_pass_m`` and within the step tolerance of the step."""
-    c = np.linalg.norm(np.diff(P, axis=0), axis=1)
-    return bool(np.max(np.abs(c - c.mean())) <= in_pass_m and np.max(np.abs(c - step_m)) <= tolerance_m)
-
-
-def _densify(P: np.ndarray, step_m: float) -> np.ndarray:
-    """The polyline P (K, 3) with points every ~step/8 (not projected)."""
-    seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
+def _densify(P: np.ndarray, piece: np.ndarray, step_m: float):
+    """The polylines P (K, 3) (piece index (K,), non-decreasing; 2 points or more each) with points
+    every ~step/8 (not projected): (points (K', 3), piece index (K',))."""
+    inner = np.flatnonzero(piece[1:] == piece[:-1])          # the segments P[j] -> P[j + 1]
+    seg = np.linalg.norm(P[inner + 1] - P[inner], axis=1)
     m = np.maximum(1, np.ceil(seg / (step_m / 8)).astype(np.int64))
-    i = np.repeat(np.arange(len(m)), m)                       # segment of each new point
-    t = (np.arange(len(i)) - np.repeat(np.cumsum(m) - m, m)) / m[i]
-    i, t = np.r_[i, len(P) - 2], np.r_[t, 1.0]                # and the end point
-    return P[i] + t[:, None] * (P[np.minimum(i + 1, len(P) - 1)] - P[i])
+    last = np.r_[piece[inner[1:]] != piece[inner[:-1]], True]    # a piece's last segment: its end too
+    n = m + last
+    j = np.repeat(inner, n)                                   # the segment of each new point
+    t = (np.arange(len(j)) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(m, n)
+    return P[j] + t[:, None] * (P[j + 1] - P[j]), piece[j]
 
 
-def _on_surface_pieces(P: np.ndarray, mid, step_m: float, tol_m: float = 0.05e-3) -> list:
-    """Index ranges [a, b) of the pieces of P (K, 3) whose segments do not bridge a gap: every
-    segment's midpoint (``mid``: their projection onto the mesh) within ``tol_m`` of the mesh (not
-    beyond its boundary), chords < 1.5 step."""
-    ok = (mid.residual_m < tol_m) & ~mid.outside & (np.linalg.norm(np.diff(P, axis=0), axis=1) < 1.5 * step_m)
+def _on_surface_pieces(P: np.ndarray, own: np.ndarray, mq: MeshQuery, step_m: float, tolerance_m: float,
+                       tol_m: float = 0.05e-3, in_pass_m: float = 2e-6) -> list:
+    """Index ranges [a, b) into the passes P (K, 3) (pass index own (K,), non-decreasing) of the
+    pieces that do not bridge a gap: every segment's midpoint within ``tol_m`` of the mesh (not
+    beyond its boundary), chords < 1.5 step; kept when of 2 points or more with chords equal to
+    within ``in_pass_m`` and within ``tolerance_m`` of the step."""
+    c = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    ok = (own[1:] == own[:-1]) & (c < 1.5 * step_m)
+    j = np.flatnonzero(ok)
+    mid = mq.project(0.5 * (P[j] + P[j + 1]), max_m=2 * tol_m)    # (no need to search farther)
+    ok[j] = (mid.residual_m < tol_m) & ~mid.outside
     edge = np.diff(np.r_[0, ok.astype(np.int8), 0])                     # runs of good segments
-    return [(int(a), int(b) + 1) for a, b in zip(np.flatnonzero(edge == 1), np.flatnonzero(edge == -1))]
+    out = []
+    for a, b in zip(np.flatnonzero(edge == 1), np.flatnonzero(edge == -1)):
+        cc = c[a:b]
+        if np.max(np.abs(cc - cc.mean())) <= in_pass_m and np.max(np.abs(cc - step_m)) <= tolerance_m:
+            out.append((int(a), int(b) + 1))
+    return out

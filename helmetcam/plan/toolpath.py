@@ -160,6 +160,9 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
             for t, rows in zip(ret, _retracts(pA[ret], pB[ret], r0[ret], r1[ret], z_axis, z_safe,
                                               retract_step_m, retract_away_m)):
                 trans[t] = rows
+        two_p = np.stack([pA, pB], axis=1)                        # (T, 2, 3): p_A, p_B of every move
+        two_R = np.stack([Ra, Rb], axis=1)                        # (T, 2, 3, 3)
+        two_n, two_f = -two_R[..., 2], two_R[..., 0]
         for t in np.flatnonzero(~retract):
             m = len(mids[t])
             if m:
@@ -167,22 +170,14 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
                 Rm = (Rotation.from_matrix(np.repeat(r0[t][None], m, 0)) *
                       Rotation.from_rotvec(fr[:, None] * rv[t])).as_matrix()
                 R = np.concatenate([Ra[t][None], Rm, Rb[t][None]])
+                trans[t] = (np.array([pA[t], *mids[t], pB[t]]), -R[:, :, 2], R[:, :, 0])
             else:
-                R = np.stack([Ra[t], Rb[t]])
-            trans[t] = (np.array([pA[t], *mids[t], pB[t]]), -R[:, :, 2], R[:, :, 0])
-    pos, nrm, fed, pid, kind = [], [], [], [], []
-    for i, (P, N) in enumerate(passes):
-        if i > 0:
-            tp, tn, tf = trans[i - 1]
-            pos.append(tp)
-            nrm.append(tn)
-            fed.append(tf)
-            pid.append(np.full(len(tp), i))
-            kind.append(np.full(len(tp), TRANSITION))
-        pos.append(P)
-        nrm.append(N)
-        fed.append(feeds[i])
-        pid.append(np.full(len(P), i))
-        kind.append(np.full(len(P), CONTACT))
-    return ToolPath(np.concatenate(pos), np.concatenate(nrm), np.concatenate(fed),
-                    np.concatenate(pid).astype(np.int32), np.concatenate(kind).astype(np.int8), feed_mps)
+                trans[t] = (two_p[t], two_n[t], two_f[t])
+    # rows in order: pass 0, move 0 -> 1, pass 1, ...; a move has the index of the pass it leads to
+    blocks = [(P, N, F) for (P, N), F in zip(passes, feeds)]
+    order = [blocks[0]] + [b for i in range(1, len(passes)) for b in (trans[i - 1], blocks[i])]
+    lens = np.array([len(b[0]) for b in order])
+    pid = np.repeat(np.arange(len(order)) // 2 + np.arange(len(order)) % 2, lens).astype(np.int32)
+    kind = np.repeat(np.where(np.arange(len(order)) % 2, TRANSITION, CONTACT), lens).astype(np.int8)
+    return ToolPath(np.concatenate([b[0] for b in order]), np.concatenate([b[1] for b in order]),
+                    np.concatenate([b[2] for b in order]), pid, kind, feed_mps)
