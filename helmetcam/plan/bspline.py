@@ -101,11 +101,12 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
                 tolerance_m: float, max_passes: int = 5000, chains: list | None = None, cover=None) -> Grown:
     """All passes of the bspline planner: the seeds, then the passes of every region, offset
     round after round (``_grow``).  The regions grow independently, so two groups of them (the
-    two sides of E1) grow at once, one in a forked child process (``forkjoin``); the result does
+    two sides of E1) grow at once, one in a worker process (``forkjoin.pair``); the result does
     not depend on it.
     Each pass records its region, offset count k and the pass it was offset from.  cover: None,
-    or a function of a list of (K_i, 3) polylines returning a bool mask whose OR over several
-    lists is that of their union (``fill.covered``): each group applies it to its own passes."""
+    or a picklable function of (mq, list of (K_i, 3) polylines) returning a bool mask whose OR over
+    several lists is that of their union (``fill.covered``): each group applies it to its own
+    passes."""
     from . import forkjoin
     xc, yc = 0.5 * extent_m[0], 0.5 * extent_m[1]
     passes: list[Pass] = []
@@ -135,23 +136,28 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
         sigma[ri] = float(np.sign(tot) or 1.0) * region.side
     n0 = len(passes)
 
-    def grow(ris, with_seeds):                               # max_passes: shared by the two groups
-        new = _grow(mq, list(passes), regions, ris, current, sigma, xc, yc, step_m, d_w, tolerance_m,
-                    n0 + (max_passes - n0) // 2)
-        mask = None if cover is None else cover([p.points for p in (passes if with_seeds else []) + new])
-        return new, mask
-
     # the two groups: the regions on the +X side and on the -X side of E1 (a shell's two sides
-    # are much alike; its front and back halves, across E2, are not always: pasgt)
+    # are much alike; its front and back halves, across E2, are not always: pasgt); the second in
+    # the worker process (max_passes: shared by the two groups)
     ga = [i for i, r in enumerate(regions) if r.side > 0]
     gb = [i for i, r in enumerate(regions) if r.side < 0]
-    # (``prepared.prepare`` has loaded the kernels, so the child does not compile them again)
-    (new_a, mask_a), (new_b, mask_b) = forkjoin.both(lambda: grow(ga, True), lambda: grow(gb, False))
+    job = (passes, regions, current, sigma, xc, yc, step_m, d_w, tolerance_m, n0 + (max_passes - n0) // 2, cover)
+    (new_a, mask_a), (new_b, mask_b) = forkjoin.pair(lambda: _group(mq, ga, True, *job), _group, (gb, False, *job), mq)
     shift = len(new_a)                                       # b's passes follow a's
     for p in new_b:
         p.ref = p.ref + shift if p.ref >= n0 else p.ref
         p.neighbours = tuple(i + shift if i >= n0 else i for i in p.neighbours)
     return Grown(passes + new_a + new_b, None if cover is None else mask_a | mask_b)
+
+
+def _group(mq, ris, with_seeds, passes, regions, current, sigma, xc, yc, step_m, d_w, tolerance_m, max_passes,
+           cover):
+    """One process group's work: the passes of the regions ``ris`` (``_grow``) and, with a cover,
+    its mask of their samples (and of the seeds', ``with_seeds``).  Returns (new passes, mask or
+    None).  Module level, so that ``forkjoin.pair`` can send it to its worker."""
+    new = _grow(mq, list(passes), regions, ris, current, sigma, xc, yc, step_m, d_w, tolerance_m, max_passes)
+    mask = None if cover is None else cover(mq, [p.points for p in (passes if with_seeds else []) + new])
+    return new, mask
 
 
 def _grow(mq, passes: list[Pass], regions: list[Region], ris, current, sigma, xc, yc, step_m, d_w,

@@ -1,17 +1,23 @@
-"""Run two independent pieces of planning at once: one in a forked child process, one here.
+"""Run two independent pieces of planning at once: one in a worker process, one here.
 
 The planner's regions (shards) grow their passes independently, round after round, in Python and
-numpy code that holds the GIL, so threads would not overlap them; a forked child does, and it
-starts with everything the parent has (the mesh, its query structures, compiled kernels) at the
-cost of a few milliseconds.  The child sends its result back pickled through a pipe.
+numpy code that holds the GIL, so threads would not overlap them; a forked process does, and it
+starts with everything the parent has (the mesh, its query structures, compiled kernels).
 
-``both(a, b)`` returns (a(), b()).  It runs them one after the other instead where forking is
-not safe or not useful: not Linux (macOS's system libraries are not fork-safe; Windows has no
-fork), one usable core, inside a forked child already, or ``HELMETCAM_PLAN_PROCESSES=1`` in the
-environment.  An exception in the child is raised again here (with the child's traceback text in
-the message when it cannot be pickled); when ``a`` raises here, the child is killed.  The
-child's CPU time is added to ``child_cpu_s()`` (it is reaped later, so the kernel's accounting
-of waited-for children would miss it).
+``pair(a, fn, args, context)`` returns (a(), fn(context, *args)): ``a`` runs here while a worker
+process runs ``fn`` (a module-level function; ``args`` are pickled to it, the result comes back
+pickled through a pipe).  The worker is forked once per ``context`` (the planner's MeshQuery, which
+it then holds in memory: only the small arguments travel) and kept for the next calls with the
+same context, so a plan after the first pays neither the fork (6 ms for a 600 MB process) nor the
+copy-on-write faults of a new child (about 2000 pages on each side).  One worker lives at a time;
+a call with another context replaces it.
+
+It runs both here, one after the other, where forking is not safe or not useful: not Linux
+(macOS's system libraries are not fork-safe; Windows has no fork), one usable core, inside a
+worker already, or ``HELMETCAM_PLAN_PROCESSES=1`` in the environment.  An exception in the worker
+is raised again here (with the worker's traceback text in the message when it cannot be pickled),
+and the worker stays; when ``a`` raises here, the worker is killed (the next call forks a new
+one).  The worker's CPU time is added to ``child_cpu_s()``.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import os
 import pickle
 import signal
 import sys
+import threading
 import time
 import traceback
 
@@ -42,52 +49,128 @@ def usable() -> bool:
     return cores >= 2
 
 
-def both(a, b):
-    """(a(), b()), with b run in a forked child process when ``usable()``."""
-    if not usable():
-        return a(), b()
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:                                      # the child: run b, send, leave at once
-        global _IN_CHILD
-        _IN_CHILD = True
-        code = 0
-        try:
-            os.close(r)
+class _Worker:
+    """A forked process that runs jobs (fn, args) on ``context`` until its job pipe closes."""
+
+    def __init__(self, context):
+        self.context = context
+        r_job, w_job = os.pipe()
+        r_res, w_res = os.pipe()
+        pid = os.fork()
+        if pid == 0:                                  # the worker: serve, then leave at once
+            global _IN_CHILD
+            _IN_CHILD = True
+            code = 0
             try:
-                data = pickle.dumps((True, b(), time.process_time()), protocol=pickle.HIGHEST_PROTOCOL)
-            except BaseException as exc:             # noqa: BLE001 - sent to the parent
-                try:
-                    data = pickle.dumps((False, exc, time.process_time()), protocol=pickle.HIGHEST_PROTOCOL)
-                except Exception:
-                    data = pickle.dumps((False, RuntimeError(traceback.format_exc()), time.process_time()))
-            view = memoryview(len(data).to_bytes(8, "little") + data)
-            while view:
-                view = view[os.write(w, view):]
-        except BaseException:                         # noqa: BLE001 - nothing may escape the child
-            code = 1
-        finally:
-            os._exit(code)
-    os.close(w)
-    try:
-        res_a = a()
-    except BaseException:
-        os.close(r)
-        _kill(pid)
-        raise
-    ok, res_b = _collect(r, pid)
-    if not ok:
-        raise res_b
-    return res_a, res_b
+                os.close(w_job)
+                os.close(r_res)
+                _serve(context, r_job, w_res)
+            except BaseException:                     # noqa: BLE001 - nothing may escape the worker
+                code = 1
+            finally:
+                os._exit(code)
+        os.close(r_job)
+        os.close(w_res)
+        self.pid, self.w, self.r = pid, w_job, r_res
+
+    def stop(self, kill: bool = False) -> None:
+        """Close its pipes (it leaves at the end of a job), killed first with ``kill``; reaped later."""
+        if kill:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        for fd in (self.w, self.r):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        _UNREAPED.append(self.pid)
 
 
-def _kill(pid: int) -> None:
-    """Stop the child and reap it."""
+def _serve(context, r: int, w: int) -> None:
+    """The worker's loop: read a job, run it, send (ok, value or exception, CPU seconds)."""
+    while True:
+        job = _read(r)
+        if job is None:                               # the parent closed the pipe
+            return
+        c0 = time.process_time()
+        try:
+            fn, args = pickle.loads(job)
+            data = pickle.dumps((True, fn(context, *args), time.process_time() - c0),
+                                protocol=pickle.HIGHEST_PROTOCOL)
+        except BaseException as exc:                 # noqa: BLE001 - sent to the parent
+            try:
+                data = pickle.dumps((False, exc, time.process_time() - c0), protocol=pickle.HIGHEST_PROTOCOL)
+            except Exception:
+                data = pickle.dumps((False, RuntimeError(traceback.format_exc()), time.process_time() - c0))
+        _write(w, data)
+
+
+def _write(fd: int, data: bytes) -> None:
+    """One message: its length (8 bytes), then the bytes."""
+    view = memoryview(len(data).to_bytes(8, "little") + data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def _read(fd: int) -> bytes | None:
+    """One message written by ``_write`` (None at end of file before a whole message)."""
+    buf = bytearray()
+    need = 8
+    while len(buf) < need:
+        chunk = os.read(fd, max(need - len(buf), 1 << 16))
+        if not chunk:
+            return None
+        buf += chunk
+        if need == 8 and len(buf) >= 8:
+            need = 8 + int.from_bytes(buf[:8], "little")
+    return bytes(buf[8:])
+
+
+_WORKER: _Worker | None = None
+_LOCK = threading.Lock()
+
+
+def pair(a, fn, args: tuple, context):
+    """(a(), fn(context, *args)), fn run by the worker of ``context`` when ``usable()`` (see the
+    module docstring); fn must be importable by name and args picklable."""
+    global _WORKER, _CHILD_CPU_S
+    if not usable() or not _LOCK.acquire(blocking=False):     # (another thread has the worker)
+        return a(), fn(context, *args)
     try:
-        os.kill(pid, signal.SIGKILL)
-        os.waitpid(pid, 0)
-    except (ProcessLookupError, ChildProcessError):
-        pass
+        _reap_done()
+        job = pickle.dumps((fn, args), protocol=pickle.HIGHEST_PROTOCOL)
+        if _WORKER is not None and _WORKER.context is not context:
+            _WORKER.stop()
+            _WORKER = None
+        if _WORKER is None:
+            _WORKER = _Worker(context)
+        try:
+            _write(_WORKER.w, job)
+        except OSError:                               # it died since the last call: a new one
+            _WORKER.stop(kill=True)
+            _WORKER = _Worker(context)
+            _write(_WORKER.w, job)
+        try:
+            res_a = a()
+        except BaseException:
+            _WORKER.stop(kill=True)
+            _WORKER = None
+            raise
+        msg = _read(_WORKER.r)
+        if msg is None:
+            _WORKER.stop(kill=True)
+            _WORKER = None
+            raise RuntimeError("the planning worker process ended without a result (killed, or out of memory?); "
+                               "run with HELMETCAM_PLAN_PROCESSES=1 to plan in one process")
+        ok, value, cpu_s = pickle.loads(msg)
+        _CHILD_CPU_S += cpu_s
+        if not ok:
+            raise value
+        return res_a, value
+    finally:
+        _LOCK.release()
 
 
 def _reaped(pid: int, block: bool = False) -> bool:
@@ -98,40 +181,21 @@ def _reaped(pid: int, block: bool = False) -> bool:
         return True
 
 
-_UNREAPED: list[int] = []      # children that sent their result and may still be exiting
+_UNREAPED: list[int] = []      # stopped workers that may still be exiting
 
 
-def _collect(r: int, pid: int):
-    """Read the child's pickled (ok, value) from the pipe r (length first).  The child is reaped
-    later: a large process takes milliseconds to exit, and its result is complete already."""
-    global _CHILD_CPU_S
+def _reap_done() -> None:
+    """Reap the stopped workers that have ended."""
     for old in list(_UNREAPED):
         if _reaped(old):
             _UNREAPED.remove(old)
-    buf = bytearray()
-    need = 8
-    try:
-        while len(buf) < need:
-            chunk = os.read(r, max(need - len(buf), 1 << 16))
-            if not chunk:
-                break
-            buf += chunk
-            if need == 8 and len(buf) >= 8:
-                need = 8 + int.from_bytes(buf[:8], "little")
-    finally:
-        os.close(r)
-    if len(buf) < need or need == 8:
-        _reaped(pid, block=True)
-        return False, RuntimeError("the planning child process ended without a result (killed, or out of memory?); "
-                                   "run with HELMETCAM_PLAN_PROCESSES=1 to plan in one process")
-    if not _reaped(pid):
-        _UNREAPED.append(pid)
-    ok, value, cpu_s = pickle.loads(bytes(buf[8:]))
-    _CHILD_CPU_S += cpu_s
-    return ok, value
 
 
 @atexit.register
 def _reap() -> None:
+    global _WORKER
+    if _WORKER is not None:
+        _WORKER.stop()
+        _WORKER = None
     for pid in _UNREAPED:
         _reaped(pid, block=True)
