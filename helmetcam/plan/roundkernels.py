@@ -18,7 +18,7 @@ import numpy as np
 
 from .cellgrid import _SEG, _gap, _nearest
 from .jit import njit
-from .kernels import clip_runs, foot_at_end, newton_step, step_many
+from .kernels import _foot, clip_runs, foot_at_end, newton_step, step_many
 from .meshquery import _project_all, project_one
 
 
@@ -218,6 +218,34 @@ def _finalize_once(M, G, D_all, starts, cgroup, step, tol, d_w, has_ref, outside
 
 
 @njit
+def _ends_at_line_width(M, G, D_all, starts, cgroup, d_w, outside_ratio, outside_min_m):
+    """A copy of the dense curves D_all[starts[i]:starts[i + 1]] with the two end points of each
+    moved to d_w from the polylines G (two Newton steps as in ``kernels.newton_step``, each
+    projection walking from the start face of the mesh grid: the ends of a curve lie far apart).
+    A run ends at a region crossing or a rim point, which is not on the mesh at d_w; its Newton step
+    would move the end after the equal-chord sampling and leave the end chord uneven (then the
+    whole pass is resampled)."""
+    C = G[0]
+    D = D_all.copy()
+    for i in range(len(starts) - 1):
+        if starts[i + 1] - starts[i] < 2:
+            continue
+        for j in (starts[i], starts[i + 1] - 1):
+            x0, x1, x2 = D[j, 0], D[j, 1], D[j, 2]
+            for _ in range(2):
+                d, s, t, _ = _nearest(_SEG, G, x0, x1, x2, cgroup[i], np.inf, False)
+                if s >= 0:
+                    fx, fy, fz = _foot(C, s, t)
+                    ux, uy, uz = x0 - fx, x1 - fy, x2 - fz
+                    k = (d - d_w) / max(np.sqrt(ux * ux + uy * uy + uz * uz), 1e-15)
+                    x0, x1, x2 = x0 - k * ux, x1 - k * uy, x2 - k * uz
+                x0, x1, x2, _, _, _, _, _, _ = project_one(M, x0, x1, x2, -1, outside_ratio, outside_min_m, np.inf,
+                                                           0.0)
+            D[j, 0], D[j, 1], D[j, 2] = x0, x1, x2
+    return D
+
+
+@njit
 def finalize_many(M, G, Gp, p_seg, p_first, p_last, D_all, starts, cgroup, pgroup, step, tol, d_w, has_ref,
                   redo_tol, end_tol, outside_ratio, outside_min_m):
     """``passes.finalize_many`` in one call: contact points of the dense curves D_all[starts[i]:
@@ -226,6 +254,8 @@ def finalize_many(M, G, Gp, p_seg, p_first, p_last, D_all, starts, cgroup, pgrou
     six times, measured against the polylines Gp without extensions: ``PolylineSet`` segment
     starts p_seg, first / last flags p_first, p_last, group pgroup[i]), then uneven end chords
     trimmed.  Returns (points (R, 3), normals (R, 3), K_i (n,))."""
+    if has_ref:
+        D_all = _ends_at_line_width(M, G, D_all, starts, cgroup, d_w, outside_ratio, outside_min_m)
     Ps, Ns = _finalize_once(M, G, D_all, starts, cgroup, step, tol, d_w, has_ref, outside_ratio, outside_min_m)
     n = len(Ps)
     for _ in range(2):                                  # uneven chords: resample on the contacts
