@@ -146,3 +146,27 @@ def test_polyline_grid_checks_its_lengths_and_matches_the_list_form():
     for lens in ([1, 2, 4], [0, 3, 5], [8, 0]):                       # wrong sum, empty polylines
         with pytest.raises(ValueError):
             SegmentGrid.of_polylines(np.concatenate(polys), lens, [0] * len(lens), 2e-3)
+
+
+def test_nearest_among_accepted_segments_matches_brute_force(segs):
+    """``_nearest`` with an accept mask answers as the grid of the accepted segments alone would
+    (the planner's end trims measure to the neighbours without their extensions that way)."""
+    from helmetcam.plan.cellgrid import _SEG, _nearest
+    from helmetcam.plan.jit import njit
+
+    @njit
+    def query(G, X, g, accept):
+        out = np.empty(len(X))
+        for i in range(len(X)):
+            out[i] = _nearest(_SEG, G, X[i, 0], X[i, 1], X[i, 2], g[i], np.inf, False, accept)[0]
+        return out
+    rng, walks, groups = segs
+    A = np.concatenate([w[:-1] if len(w) > 1 else w for w in walks])
+    B = np.concatenate([w[1:] if len(w) > 1 else w for w in walks])
+    G = np.concatenate([np.full(max(len(w) - 1, 1), g) for w, g in zip(walks, groups)])
+    accept = rng.random(len(A)) < 0.4
+    grid = SegmentGrid(A, B, G, 5e-3)
+    X = rng.uniform(-0.01, 0.07, (2000, 3))
+    g = rng.integers(0, 3, len(X))
+    d, _ = _brute(A[accept], B[accept], G[accept], X, g)
+    np.testing.assert_allclose(query(grid.kernel_data, X, g, accept), d, rtol=0, atol=1e-12)

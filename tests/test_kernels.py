@@ -71,7 +71,7 @@ def test_finalize_many_gives_equal_chords_at_the_line_width_and_trims_what_leave
     x2 = np.linspace(0.0011, 0.06, 400)                                 # past the mesh edge at 0.05
     c1 = np.column_stack((x1, d_w + 2e-5 * np.sin(300 * x1), np.full_like(x1, 1e-5)))
     c2 = np.column_stack((x2, np.full_like(x2, d_w), np.zeros_like(x2)))
-    out = finalize_many([c1, c2], step, tol, mq, ref, d_w, [0, 0], ref_plain=ref)
+    out = finalize_many([c1, c2], step, tol, mq, ref, d_w, [0, 0])
     for P, N in out:
         assert len(P) >= 10
         c = np.linalg.norm(np.diff(P, axis=0), axis=1)
@@ -99,6 +99,7 @@ def test_finalize_many_on_random_curves_keeps_even_chords_and_ends_at_the_line_w
     lines = [mq.project(L).points for L in lines]
     ref = PolylineSet(lines, groups=[0, 2], cell_m=d_w)
     plain = PolylineSet([L[10:-30] for L in lines], groups=[0, 2], cell_m=d_w)
+    own = np.tile(np.r_[np.zeros(10), np.ones(111 - 40), np.zeros(30)].astype(bool), 2)   # flags over ref's points
     rng = np.random.default_rng(1)
     n_checked = 0
     for _ in range(120):
@@ -111,7 +112,7 @@ def test_finalize_many_on_random_curves_keeps_even_chords_and_ends_at_the_line_w
             y = (0.0 if gi != 2 else -0.02) + d_w * rng.choice([1, -1]) + 1e-4 * np.sin(200 * x)
             curves.append(mq.project(np.column_stack((x, y, np.zeros(m)))).points)
             groups.append(gi)
-        for (P, N), gi in zip(finalize_many(curves, step, tol, mq, ref, d_w, groups, ref_plain=plain), groups):
+        for (P, N), gi in zip(finalize_many(curves, step, tol, mq, ref, d_w, groups, plain=own), groups):
             if len(P) < 2:
                 continue
             n_checked += 1
@@ -141,7 +142,7 @@ def test_finalize_many_trims_an_end_clamped_onto_an_oblique_rim(plane_mq):
     n = np.array([-0.1, 1.0, 0.0]) / np.hypot(0.1, 1.0)                      # its normal in the plane
     xs = np.linspace(-0.03, 0.04, 900)                                       # d_w beside it: y = 0.05 at x ~ 0.03
     curve = np.column_stack((xs, 0.038 + 0.1 * (xs + 0.04), np.zeros_like(xs))) + d_w * n
-    P, N = finalize_many([curve], step, tol, mq, ref, d_w, [0], ref_plain=ref)[0]
+    P, N = finalize_many([curve], step, tol, mq, ref, d_w, [0])[0]
     assert len(P) >= 10 and P[:, 1].max() <= 0.05 + 1e-12
     f = ref.query(P, groups=np.zeros(len(P), np.int64))
     np.testing.assert_allclose(f.distance, d_w, atol=5e-6)
@@ -162,11 +163,12 @@ def test_offset_sources_extend_each_pass_on_the_mesh_up_to_its_edge(plane_mq):
     B = np.column_stack((np.zeros(21), np.arange(0.01, 0.0501, step), np.zeros(21)))    # ends at the edge
     P = np.concatenate([A, B])
     N = np.tile([0, 0, 1.0], (len(P), 1))
-    S, Nz, Ny, Nx, X0, lens = offset_sources(mq.kernel_data, P, N, np.array([0, 21, 42], np.int64),
+    S, Nz, Ny, Nx, X0, lens, heads = offset_sources(mq.kernel_data, P, N, np.array([0, 21, 42], np.int64),
                                              np.array([1.0, -1.0]), ext, step, d_w, 0.5e-3, OUTSIDE_RATIO,
                                              OUTSIDE_MIN_M)
     m = int(np.ceil(ext / step))                                       # 5 extension points an end
     assert list(lens) == [21 + 2 * m, 21 + m]                          # B: none beyond y = 0.05
+    assert list(heads) == [m, m]
     Sa, Sb = S[:lens[0]], S[lens[0]:]
     np.testing.assert_allclose(Sa[:, 0], -0.02 + step * np.arange(-m, 21 + m), atol=1e-12)
     np.testing.assert_allclose(Sb[:, 1], 0.01 + step * np.arange(-m, 21), atol=1e-12)

@@ -241,7 +241,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     p_starts = np.concatenate(([0], np.cumsum([len(passes[o[2]].points) for o in owner])))
     # each pass with its extensions (d_w + 2 steps at both ends, following the surface, stopped at
     # its boundary by the paper's 0.5 mm rule), its tangents n_y and offset directions n_x
-    S, Nz, Ny, Nx, X0, lens = offset_sources(mq.kernel_data, P_all, N_all, p_starts, sig, d_w + 2 * step_m, step_m,
+    S, Nz, Ny, Nx, X0, lens, heads = offset_sources(mq.kernel_data, P_all, N_all, p_starts, sig, d_w + 2 * step_m, step_m,
                                              d_w, 0.5e-3, OUTSIDE_RATIO, OUTSIDE_MIN_M)
     starts = np.concatenate(([0], np.cumsum(lens)))
     grp = [o[0] for o in owner]
@@ -267,10 +267,14 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
         float(xc), float(yc), rim, src_point, float(step_m), 0.5 * d_w)
     runs = np.split(R, np.cumsum(run_lens)[:-1]) if len(run_lens) else []
     meta = [(owner[j][0], owner[nb][2], owner[j][3]) for j, nb in zip(run_src, run_near)]
+    # the neighbours' own points among the sources (the end trims measure to them, not to the
+    # extensions)
+    own = np.diff(p_starts)
+    plain = np.zeros(len(S), bool)
+    plain[np.repeat(starts[:-1] + heads, own) + np.arange(len(P_all)) - np.repeat(p_starts[:-1], own)] = True
     out = []
-    plain = PolylineSet.from_concatenated(P_all, np.diff(p_starts), grp, cell_m=d_w)
     for (P, NN), (ri, pid, ji) in zip(finalize_many(runs, step_m, tolerance_m, mq, ref, d_w, [m[0] for m in meta],
-                                                    ref_plain=plain), meta):
+                                                    plain=plain), meta):
         if len(P) >= 2:
             out.append((ji, Pass(P, NN, region=ri, ref=pid, neighbours=tuple(jobs[ji][3]))))
     return out

@@ -283,11 +283,12 @@ def _item_d2(kind, EC, Eden, e, q0, q1, q2):
 
 
 @njit(leaf=True)
-def _nearest(kind, G, q0, q1, q2, g, max_d, any_within):
+def _nearest(kind, G, q0, q1, q2, g, max_d, any_within, accept=None):
     """Nearest item (segment or triangle, by ``kind``) of group g to the point q within max_d
     (inf: no bound); with any_within, the first item found within max_d instead.  G: the grid
-    (``_Grid.kernel_data``).  Returns (distance, inf where none; item, -1 where none; p1, p2:
-    t of a segment, or (w1, w2) of a triangle)."""
+    (``_Grid.kernel_data``); accept: None, or (n items,) bool, only those items count.  Returns
+    (distance, inf where none; item, -1 where none; p1, p2: t of a segment, or (w1, w2) of a
+    triangle)."""
     C, lo, dims, t_key, t_start, t_count, items, EC, Eden, Ecen, group_n, h = G
     nx, ny, nz = dims[0], dims[1], dims[2]
     mask = np.int64(len(t_key) - 1)
@@ -311,6 +312,8 @@ def _nearest(kind, G, q0, q1, q2, g, max_d, any_within):
         if slot >= 0:
             e_min, dmin = -1, np.inf
             for e in range(t_start[slot], t_start[slot] + t_count[slot]):
+                if accept is not None and not accept[items[e]]:
+                    continue
                 sx, sy, sz = q0 - Ecen[e, 0], q1 - Ecen[e, 1], q2 - Ecen[e, 2]
                 dc2 = sx * sx + sy * sy + sz * sz
                 if dc2 < dmin:
@@ -359,6 +362,8 @@ def _nearest(kind, G, q0, q1, q2, g, max_d, any_within):
                         if sx * sx + sy * sy + sz * sz >= reach * reach:
                             continue
                         s = items[e]
+                        if accept is not None and not accept[s]:
+                            continue
                         d2, p1, p2 = _item_d2(kind, EC, Eden, e, q0, q1, q2)
                         if d2 < best2 or (d2 == best2 and s < bs):
                             best2, bs, b1, b2 = d2, s, p1, p2

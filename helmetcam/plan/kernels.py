@@ -311,7 +311,7 @@ def warm(mq) -> None:
     from .polyline import PolylineSet
     ref = PolylineSet([P], groups=[0], cell_m=h)
     ref.query(P, groups=np.zeros(len(P), np.int64))
-    finalize([P], h, 1e-2 * h, mq, ref, h, [0], ref_plain=ref)
+    finalize([P], h, 1e-2 * h, mq, ref, h, [0], plain=np.r_[False, np.ones(len(P) - 1, bool)])
     finalize([P], h, 1e-2 * h, mq)
     from .roundkernels import offset_sources, select_runs
     offset_sources(mq.kernel_data, P, P, np.array([0, len(P)], np.int64), np.ones(1), 2 * h, h, h, 0.5 * h,

@@ -59,20 +59,23 @@ def offset_correct(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, g
 
 def finalize_many(curves: list[np.ndarray], step_m: float, tolerance_m: float, mq: MeshQuery,
                   ref: PolylineSet | None = None, d_w: float = 0.0, groups: list[int] | None = None,
-                  redo_tol_m: float = 2e-6, end_tol_m: float = 5e-6, ref_plain: PolylineSet | None = None):
+                  redo_tol_m: float = 2e-6, end_tol_m: float = 5e-6, plain: np.ndarray | None = None):
     """Contact points of several dense curves (M_i, 3) on the mesh at once.  Returns a list of
     (points (K_i, 3), normals (K_i, 3)), one per curve (K_i may be 0).
 
+    * with ``ref``, the two end points of each curve are first brought to d_w from it (a run's end
+      is a region crossing or a rim point, off the line width);
     * the points at the exact step along each curve (``kernels.step_many``), then onto the mesh: with
       ``ref`` by one Newton step to distance d_w from it (the dense curve already lies at d_w at
       its vertices, only the chord sagitta is corrected; groups: the group of each curve in
       ``ref``), else projected;
     * passes whose chords came out uneven (an end point moved onto the mesh boundary) are
       resampled once more on their own contact points (twice at most);
-    * with ``ref``: an end point off the line width by more than ``end_tol_m``, measured to
-      ``ref_plain`` (the neighbours without their extensions; ``ref`` when None), is trimmed, and
-      again while the new end is off too (an end clamped onto an oblique rim, the end of a piece
-      next to a gap, a piece offset from the extension of a short neighbour);
+    * with ``ref``: an end point off the line width by more than ``end_tol_m``, measured to the
+      neighbours without their extensions (``plain``: (n points of ref,) bool, the points that are
+      the neighbours' own; all of them when None), is trimmed, and again while the new end is off
+      too (an end clamped onto an oblique rim, the end of a piece next to a gap, a piece offset
+      from the extension of a short neighbour);
     * a chord within 3 of an end uneven (against the pass's median chord, or for a pass of under
       6 points against the step and its tolerance) is trimmed (a pass left with under 2 points
       comes back empty).
@@ -85,16 +88,25 @@ def finalize_many(curves: list[np.ndarray], step_m: float, tolerance_m: float, m
     starts = np.concatenate(([0], np.cumsum(lens)))
     has_ref = ref is not None
     if has_ref:
-        plain = ref_plain or ref
         cg = ref.group_index(len(curves), groups)
-        pg = plain.group_index(len(curves), groups)
-        grid, pgrid, pseg, pfirst, plast = ref.grid, plain.grid, plain.segment_start, plain.first, plain.last
+        grid, pseg = ref.grid, ref.segment_start
+        if plain is None:
+            plain = np.ones(len(ref.points), bool)
+        plain = np.asarray(plain, bool)
+        if plain.shape != (len(ref.points),):
+            raise ValueError("finalize_many: plain needs one flag per point of ref")
+        nxt = np.where(ref.last[pseg], pseg, pseg + 1)          # a segment's far end (itself: one point)
+        accept = plain[pseg] & plain[nxt]                       # segments of the neighbours' own points
+        before = np.r_[False, plain[:-1]] & ~ref.first
+        after = np.r_[plain[1:], False] & ~ref.last
+        pfirst, plast = plain & ~before, plain & ~after         # the ends of the runs of own points
     else:
-        grid = pgrid = _dummy_grid()
-        cg = pg = np.zeros(len(curves), np.int64)
+        grid = _dummy_grid()
+        cg = np.zeros(len(curves), np.int64)
         pseg, pfirst, plast = np.zeros(0, np.int64), np.zeros(0, bool), np.zeros(0, bool)
-    P, N, K = roundkernels.finalize_many(mq.kernel_data, grid.kernel_data, pgrid.kernel_data, pseg, pfirst, plast,
-                                         D_all, starts, cg, pg, float(step_m), float(tolerance_m), float(d_w), has_ref,
+        accept = np.ones(1, bool)
+    P, N, K = roundkernels.finalize_many(mq.kernel_data, grid.kernel_data, accept, pseg, pfirst, plast,
+                                         D_all, starts, cg, float(step_m), float(tolerance_m), float(d_w), has_ref,
                                          float(redo_tol_m), float(end_tol_m), OUTSIDE_RATIO, OUTSIDE_MIN_M)
     ends = np.cumsum(K)
     return [(P[e - k:e], N[e - k:e]) for e, k in zip(ends, K)]

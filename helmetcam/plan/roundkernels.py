@@ -54,11 +54,13 @@ def offset_sources(M, P_all, N_all, starts, sigma, ext_m, step, d_w, off_m, outs
     tangent extensions at both ends (``_extension``: every ``step`` over ``ext_m``, on the mesh);
     then the tangents n_y (as ``polyline.gradients``), the offset directions n_x = sigma_i
     (n_y x n_z) and the first guesses p' = p + d_w n_x (III-C-2).  Returns (sources (S, 3),
-    normals n_z (S, 3), n_y (S, 3), n_x (S, 3), first guesses (S, 3), source lengths (n,))."""
+    normals n_z (S, 3), n_y (S, 3), n_x (S, 3), first guesses (S, 3), source lengths (n,), head
+    extension lengths (n,): the pass's own points are S[a_i + heads[i]:][:K_i])."""
     n = len(starts) - 1
     m = max(1, np.int64(np.ceil(ext_m / step)))
     S, Nz = np.empty((starts[n] + 2 * m * n, 3)), np.empty((starts[n] + 2 * m * n, 3))
     lens = np.zeros(n, np.int64)
+    heads = np.zeros(n, np.int64)
     a = 0
     for i in range(n):
         P, Np = P_all[starts[i]:starts[i + 1]], N_all[starts[i]:starts[i + 1]]
@@ -72,6 +74,7 @@ def offset_sources(M, P_all, N_all, starts, sigma, ext_m, step, d_w, off_m, outs
         b = a
         if extend:                                      # the head, far to near
             b += _extension(M, P, Np, 0, 1, m, step, off_m, outside_ratio, outside_min_m, S, Nz, b, True)
+        heads[i] = b - a
         S[b:b + k] = P
         Nz[b:b + k] = Np
         b += k
@@ -103,7 +106,7 @@ def offset_sources(M, P_all, N_all, starts, sigma, ext_m, step, d_w, off_m, outs
             for c in range(3):
                 X0[j, c] = S[j, c] + d_w * Nx[j, c]
         a += k
-    return S, Nz, Ny, Nx, X0, lens
+    return S, Nz, Ny, Nx, X0, lens, heads
 
 
 @njit
@@ -246,14 +249,15 @@ def _ends_at_line_width(M, G, D_all, starts, cgroup, d_w, outside_ratio, outside
 
 
 @njit
-def finalize_many(M, G, Gp, p_seg, p_first, p_last, D_all, starts, cgroup, pgroup, step, tol, d_w, has_ref,
+def finalize_many(M, G, accept, p_seg, p_first, p_last, D_all, starts, cgroup, step, tol, d_w, has_ref,
                   redo_tol, end_tol, outside_ratio, outside_min_m):
-    """``passes.finalize_many`` in one call: contact points of the dense curves D_all[starts[i]:
-    starts[i + 1]] (``_finalize_once``), the uneven passes resampled again on their own contact
-    points (twice at most), then (``has_ref``) the end points off the line width trimmed (up to
-    six times, measured against the polylines Gp without extensions: ``PolylineSet`` segment
-    starts p_seg, first / last flags p_first, p_last, group pgroup[i]), then uneven end chords
-    trimmed.  Returns (points (R, 3), normals (R, 3), K_i (n,))."""
+    """``passes.finalize_many`` in one call: the end points of the dense curves D_all[starts[i]:
+    starts[i + 1]] brought to d_w (``has_ref``), their contact points (``_finalize_once``), the
+    uneven passes resampled again on their own contact points (twice at most), then (``has_ref``)
+    the end points off the line width trimmed (up to six times, measured against the segments of
+    G that ``accept`` (the neighbours without their extensions), whose ends are the points flagged
+    p_first / p_last; p_seg: the ``PolylineSet`` segment starts), then uneven end chords trimmed.
+    Returns (points (R, 3), normals (R, 3), K_i (n,))."""
     if has_ref:
         D_all = _ends_at_line_width(M, G, D_all, starts, cgroup, d_w, outside_ratio, outside_min_m)
     Ps, Ns = _finalize_once(M, G, D_all, starts, cgroup, step, tol, d_w, has_ref, outside_ratio, outside_min_m)
@@ -305,7 +309,8 @@ def finalize_many(M, G, Gp, p_seg, p_first, p_last, D_all, starts, cgroup, pgrou
                 for side in range(2):
                     for jj in range(min(3, k)):
                         j = jj if side == 0 else max(k - 3, 0) + jj
-                        d, it, t, _ = _nearest(_SEG, Gp, P[j, 0], P[j, 1], P[j, 2], pgroup[i], np.inf, False)
+                        d, it, t, _ = _nearest(_SEG, G, P[j, 0], P[j, 1], P[j, 2], cgroup[i], np.inf, False,
+                                               accept)
                         if foot_at_end(p_seg, p_first, p_last, it, t):
                             continue                    # the foot is a polyline end (or none)
                         if abs(d - d_w) > end_tol:
