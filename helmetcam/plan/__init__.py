@@ -11,12 +11,13 @@ from __future__ import annotations
 
 def make_surface(cloud, mesh, opts, progress=None):
     """See ``helmetcam.plan.mesh.make_surface``.  Also prepares the surface-only part of planning
-    (``helmetcam.plan.prepared``: pose, work-frame mesh, normals, closest-point index), cached
-    for ``plan`` on the returned Surface object."""
+    (``helmetcam.plan.prepared``: pose, work-frame mesh, normals, closest-point index, the fill's
+    sample grid for opts' line width, the planner's worker process), cached for ``plan`` on the
+    returned Surface object."""
     from .mesh import make_surface as _make_surface
     from .prepared import prepare
     surface = _make_surface(cloud, mesh, opts, progress)
-    prepare(surface)
+    prepare(surface, line_width_m=opts.line_width_m)
     return surface
 
 

@@ -132,6 +132,27 @@ _WORKER: _Worker | None = None
 _LOCK = threading.Lock()
 
 
+def _ensure(context) -> None:
+    """The worker of ``context`` in ``_WORKER``, forked now if there is none (``_LOCK`` held)."""
+    global _WORKER
+    _reap_done()
+    if _WORKER is not None and _WORKER.context is not context:
+        _WORKER.stop()
+        _WORKER = None
+    if _WORKER is None:
+        _WORKER = _Worker(context)
+
+
+def start(context) -> None:
+    """Fork the worker of ``context`` now (when ``usable()``), so that the first ``pair`` call with
+    it finds the worker ready (``prepared.prepare`` does this for the surface it caches)."""
+    if usable() and _LOCK.acquire(blocking=False):
+        try:
+            _ensure(context)
+        finally:
+            _LOCK.release()
+
+
 def pair(a, fn, args: tuple, context):
     """(a(), fn(context, *args)), fn run by the worker of ``context`` when ``usable()`` (see the
     module docstring); fn must be importable by name and args picklable."""
@@ -139,13 +160,8 @@ def pair(a, fn, args: tuple, context):
     if not usable() or not _LOCK.acquire(blocking=False):     # (another thread has the worker)
         return a(), fn(context, *args)
     try:
-        _reap_done()
         job = pickle.dumps((fn, args), protocol=pickle.HIGHEST_PROTOCOL)
-        if _WORKER is not None and _WORKER.context is not context:
-            _WORKER.stop()
-            _WORKER = None
-        if _WORKER is None:
-            _WORKER = _Worker(context)
+        _ensure(context)
         try:
             _write(_WORKER.w, job)
         except OSError:                               # it died since the last call: a new one

@@ -87,9 +87,8 @@ def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
         from .bspline import plan_passes
         cover = None
         if opts.fill:                                 # each group marks the samples its passes cover
-            from .fill import covered
+            from .fill import covered                 # (the sample grid: made by prepare, or by each group)
             cover = functools.partial(covered, d_w=opts.line_width_m, area_m2=prep.area_m2)
-            cover(mq, [])                             # (the sample grid, made before the worker forks)
         grown = plan_passes(mq, pose.extent_m, opts.step_m, opts.line_width_m, opts.shards, opts.step_tolerance_m,
                             chains=prep.e1_chains, cover=cover)
         passes = grown.passes

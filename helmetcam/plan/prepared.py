@@ -7,7 +7,10 @@ planner's compiled kernels loaded from numba's cache (``kernels.warm``) and the 
 mesh with E1 (the seed's source, paper III-C-1).  None of it depends on the step, the line
 width or the planner, so ``helmetcam.plan.make_surface`` calls ``prepare`` and ``plan`` finds
 the result in a cache keyed on the Surface object (``cached``); a Surface made elsewhere is
-prepared on its first ``plan`` call (and that time is then reported as ``prepare_s``).
+prepared on its first ``plan`` call (and that time is then reported as ``prepare_s``).  For the
+surface it caches, ``prepare`` also builds the fill's sample grid for the line width it is given
+(``fill.covered``; other line widths get theirs on their first plan) and then forks the planner's
+worker process (``forkjoin.start``), which holds all of it in memory for the plans to come.
 
 Boundary normals: a boundary vertex's face-average normal belongs to a point inside the surface,
 and an extrapolated one is off where the boundary is jagged (a cut-out crossing the mesh grid).
@@ -55,9 +58,10 @@ def cached(surface: Surface) -> Prepared | None:
     return None
 
 
-def prepare(surface: Surface, store: bool = True) -> Prepared:
+def prepare(surface: Surface, store: bool = True, line_width_m: float | None = None) -> Prepared:
     """Prepare (and by default cache) the surface-only part of planning.  Raises InputError for an
-    empty or degenerate surface."""
+    empty or degenerate surface.  With ``store``: the sample grid for ``line_width_m`` (when
+    given) and the worker process (see the module docstring)."""
     from .meshquery import MeshQuery
     from .polyline import plane_section
     from .pose import apply, normalise_pose, rotate
@@ -96,6 +100,11 @@ def prepare(surface: Surface, store: bool = True) -> Prepared:
         except TypeError:
             return p
         _CACHE[key] = (ref, p)
+        if line_width_m is not None and np.isfinite(line_width_m) and 0 < line_width_m <= size:
+            from .fill import covered
+            covered(mq, [], line_width_m, area_m2=area)
+        from . import forkjoin
+        forkjoin.start(mq)
     return p
 
 
