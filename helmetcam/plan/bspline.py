@@ -143,6 +143,7 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
     gb = [i for i, r in enumerate(regions) if r.side < 0]
     job = (passes, regions, current, sigma, xc, yc, step_m, d_w, tolerance_m, n0 + (max_passes - n0) // 2, cover)
     (new_a, mask_a), (new_b, mask_b) = forkjoin.pair(lambda: _group(mq, ga, True, *job), _group, (gb, False, *job), mq)
+    new_a, new_b = _unpacked(new_a), _unpacked(new_b)
     shift = len(new_a)                                       # b's passes follow a's
     for p in new_b:
         p.ref = p.ref + shift if p.ref >= n0 else p.ref
@@ -153,11 +154,30 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
 def _group(mq, ris, with_seeds, passes, regions, current, sigma, xc, yc, step_m, d_w, tolerance_m, max_passes,
            cover):
     """One process group's work: the passes of the regions ``ris`` (``_grow``) and, with a cover,
-    its mask of their samples (and of the seeds', ``with_seeds``).  Returns (new passes, mask or
-    None).  Module level, so that ``forkjoin.pair`` can send it to its worker."""
+    its mask of their samples (and of the seeds', ``with_seeds``).  Returns (new passes
+    ``_packed``, mask or None).  Module level, so that ``forkjoin.pair`` can send it to its worker."""
     new = _grow(mq, list(passes), regions, ris, current, sigma, xc, yc, step_m, d_w, tolerance_m, max_passes)
     mask = None if cover is None else cover(mq, [p.points for p in (passes if with_seeds else []) + new])
-    return new, mask
+    return _packed(new), mask
+
+
+def _packed(passes: list[Pass]) -> tuple:
+    """The passes as a few flat arrays (they pickle 3x faster than the Pass objects): stacked
+    points and normals (sum K_i, 3), K_i, (region, k, ref) per pass, the neighbour tuples."""
+    if not passes:
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros((0, 3), np.int64), []
+    return (np.concatenate([p.points for p in passes]), np.concatenate([p.normals for p in passes]),
+            np.array([len(p.points) for p in passes], np.int64), np.array([(p.region, p.k, p.ref) for p in passes],
+                                                                           np.int64).reshape(-1, 3),
+            [p.neighbours for p in passes])
+
+
+def _unpacked(packed: tuple) -> list[Pass]:
+    """``_packed``'s passes again."""
+    P, N, lens, meta, nbrs = packed
+    ends = np.cumsum(lens)
+    return [Pass(P[e - k:e], N[e - k:e], region=int(m[0]), k=int(m[1]), ref=int(m[2]), neighbours=tuple(nb))
+            for e, k, m, nb in zip(ends, lens, meta, nbrs)]
 
 
 def _grow(mq, passes: list[Pass], regions: list[Region], ris, current, sigma, xc, yc, step_m, d_w,
