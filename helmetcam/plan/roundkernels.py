@@ -27,15 +27,19 @@ def _extension(M, P, Np, e, o, m, step, off_m, outside_ratio, outside_min_m, S, 
     """The straight extension of the pass P beyond its end point P[e], along P[e] - P[o], at
     every ``step`` up to m points, each projected onto the mesh and kept up to the first that is
     off the mesh or farther than off_m from it (the paper's 0.5 mm rule); written to S, Nz from
-    row b on (``reverse``: the far point first).  Returns the number written."""
+    row b on (``reverse``: the far point first).  Each projection after the first walks from the
+    face of the one before and takes its answer within off_m (``meshquery.project_one``: a point
+    off the line's own side of a shell has no closer face elsewhere).  Returns the number
+    written."""
     tx, ty, tz = P[e, 0] - P[o, 0], P[e, 1] - P[o, 1], P[e, 2] - P[o, 2]
     ln = np.sqrt(tx * tx + ty * ty + tz * tz)
     n = 0
+    f = -1
     for j in range(1, m + 1):
         r = step * np.float64(j)
-        qx, qy, qz, nx, ny, nz, _, d, out = project_one(M, P[e, 0] + r * (tx / ln), P[e, 1] + r * (ty / ln),
-                                                        P[e, 2] + r * (tz / ln), -1, outside_ratio, outside_min_m,
-                                                        off_m, 0.0)
+        qx, qy, qz, nx, ny, nz, f, d, out = project_one(M, P[e, 0] + r * (tx / ln), P[e, 1] + r * (ty / ln),
+                                                        P[e, 2] + r * (tz / ln), f, outside_ratio, outside_min_m,
+                                                        off_m, off_m)
         if out or d > off_m:
             break
         S[b + n, 0], S[b + n, 1], S[b + n, 2] = qx, qy, qz
