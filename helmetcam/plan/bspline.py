@@ -22,7 +22,7 @@ from scipy.interpolate import splev, splprep
 from .growing import GrowingIndex
 from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, MeshQuery
 from .passes import Pass, finalize_many, offset_correct
-from .polyline import PolylineSet, arc_length, gradients, plane_section
+from .polyline import PolylineSet, arc_length, gradients, plane_section, split_rows
 
 OFFSET_TOL_M = 2e-5     # offset candidates: distance to the neighbouring pass within this of d_w
 FIRST_TRUST = 0.1       # a first guess (about d_w^2 / 2R off the mesh) takes a walk's answer within 0.1 d_w
@@ -57,7 +57,7 @@ def _clip_runs(X: np.ndarray, valid: np.ndarray, g: np.ndarray, rim: np.ndarray 
     P, lens = clip_runs(X, np.ascontiguousarray(valid, np.bool_), np.ascontiguousarray(g, np.float64),
                         np.ascontiguousarray(rim, np.float64) if has_rim else X, has_rim, float(min_len),
                         bool(split_jumps))
-    return np.split(P, np.cumsum(lens)[:-1]) if len(lens) else []
+    return split_rows(P, lens)
 
 
 def seed_curves(chains: list[np.ndarray], yc: float, region: Region, step_m: float) -> list[np.ndarray]:
@@ -285,7 +285,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
         X, valid, Ny, clear_of_older, starts, np.array(grp, np.int64),
         np.array([o[1].side for o in owner], np.float64), np.array([o[1].half for o in owner], np.float64),
         float(xc), float(yc), rim, src_point, float(step_m), 0.5 * d_w)
-    runs = np.split(R, np.cumsum(run_lens)[:-1]) if len(run_lens) else []
+    runs = split_rows(R, run_lens)
     meta = [(owner[j][0], owner[nb][2], owner[j][3]) for j, nb in zip(run_src, run_near)]
     # the neighbours' own points among the sources (the end trims measure to them, not to the
     # extensions)

@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 
 from .meshquery import MeshQuery
 from .passes import Pass, finalize_many
+from .polyline import split_rows
 
 
 def covered(mq: MeshQuery, polylines: list[np.ndarray], d_w: float, margin_m: float = 0.05e-3,
@@ -91,7 +92,7 @@ def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, to
 def _split(X: np.ndarray, owner: np.ndarray) -> list[np.ndarray]:
     """The rows of X (N, ...) by their non-decreasing owner index (N,): list, one per owner run."""
     cuts = np.flatnonzero(owner[1:] != owner[:-1]) + 1
-    return np.split(X, cuts) if len(X) else []
+    return split_rows(X, np.diff(np.r_[0, cuts, len(X)])) if len(X) else []
 
 
 def _centre_lines(U: np.ndarray, lab: np.ndarray, d_w: float, step_m: float, min_points: int):

@@ -97,6 +97,16 @@ def arc_length(P: np.ndarray) -> np.ndarray:
     return np.concatenate(([0.0], np.cumsum(np.sqrt(np.einsum("ij,ij->i", d, d)))))
 
 
+def split_rows(X: np.ndarray, lens) -> list[np.ndarray]:
+    """The rows of X (sum lens, ...) cut into consecutive pieces of ``lens`` rows: a list of views
+    (``np.split`` without its per-piece overhead: 5 us a piece there, a few hundred pieces a plan)."""
+    out, a = [], 0
+    for n in np.asarray(lens, np.int64).tolist():
+        out.append(X[a:a + n])
+        a += n
+    return out
+
+
 def gradients(polylines: list[np.ndarray]) -> np.ndarray:
     """Tangents of several polylines at once, stacked (sum K_i, 3): ``np.gradient`` of each
     (central differences, one-sided at the ends; zero for a one-point polyline; empty
