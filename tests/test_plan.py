@@ -84,7 +84,7 @@ def test_large_steps_stay_within_the_step_tolerance(hemi, step_mm):
 
 def test_growing_index_matches_brute_force():
     """growing.GrowingIndex answers like a search over all points of the set, per region, as the
-    set grows round by round (and after a set that is not a superset of the last one)."""
+    set grows round by round (and after a smaller set than the last one)."""
     from helmetcam.plan.growing import GrowingIndex
     from helmetcam.plan.passes import Pass
     rng = np.random.default_rng(3)
@@ -95,7 +95,7 @@ def test_growing_index_matches_brute_force():
     reg = rng.integers(0, 3, len(X))
     for n in (3, 4, 10, 11, 12, 30, 60, 20):
         ids = list(range(n))
-        index.update(passes, ids)
+        index.grow_to(passes, n)
         want = np.zeros(len(X), bool)
         for i in ids:
             d = np.linalg.norm(X[:, None, :] - passes[i].points[None], axis=2).min(axis=1)

@@ -194,6 +194,7 @@ def _grow(mq, passes: list[Pass], regions: list[Region], ris, current, sigma, xc
     k = 0
     k_shadow0 = -1
     indexes = {False: GrowingIndex(1.5 * d_w), True: GrowingIndex(0.75 * d_w)}   # by phase
+    n_after = [n0]                                            # len(passes) after each round (0: the seeds)
     phase_shadow = False
     while len(passes) < max_passes:
         if not fronts:
@@ -210,8 +211,8 @@ def _grow(mq, passes: list[Pass], regions: list[Region], ris, current, sigma, xc
         # the passes a new point must keep away from, in its own region (one front per region):
         # shadow phase, all passes; forward, passes two or more rounds back
         shadow = fronts[0][4]
-        ids_old = [i for i, p in enumerate(passes) if shadow or p.k <= k - 2]
-        older = indexes[shadow].update(passes, ids_old) if ids_old else None
+        n_old = len(passes) if shadow else (n_after[k - 2] if k >= 2 else 0)   # (passes[:n] have p.k <= k - 2)
+        older = indexes[shadow].grow_to(passes, n_old) if n_old else None
         if shadow and k == k_shadow0 + 1:
             fronts = _shadow_sources(passes, fronts, older, d_w)
             if not fronts:
@@ -223,6 +224,7 @@ def _grow(mq, passes: list[Pass], regions: list[Region], ris, current, sigma, xc
             passes.append(p)
             nxt.setdefault(ji, []).append(len(passes) - 1)
         fronts = [(f[0], f[1], f[2], nxt[ji], f[4]) for ji, f in enumerate(fronts) if ji in nxt]
+        n_after.append(len(passes))
     return passes[n0:]
 
 

@@ -95,8 +95,8 @@ def _within(keys, head, nxt, P, grp, h, X, g, lim):
 
 class GrowingIndex:
     """Which points lie near the contact points of their own region among a set of passes that
-    only grows from round to round (``update`` with the ids of the set; a set that is not a
-    superset of the last one starts the index afresh).  lim_m: the distance below which a new
+    only grows from round to round: the first n passes of the planner's list (``grow_to``; a
+    smaller n than the last starts the index afresh).  lim_m: the distance below which a new
     point counts as running over these passes (the grid's cell; queries at most this far)."""
 
     def __init__(self, lim_m: float):
@@ -104,7 +104,7 @@ class GrowingIndex:
         self._reset()
 
     def _reset(self):
-        self._ids: set[int] = set()
+        self._count = 0                                           # passes[:_count] are in
         self._P = np.empty((1024, 3))
         self._grp = np.empty(1024, np.int64)
         self._nxt = np.empty(1024, np.int64)
@@ -113,13 +113,14 @@ class GrowingIndex:
         self._head = np.empty(1024, np.int64)
         self._used = 0
 
-    def update(self, passes: list, ids: list[int]) -> "GrowingIndex":
-        """Add the passes among ``ids`` (indices into ``passes``, each with ``points`` (K, 3) and
-        ``region``) that are not in the set yet."""
-        if not self._ids.issubset(ids):
+    def grow_to(self, passes: list, n: int) -> "GrowingIndex":
+        """Make the set passes[:n] (each with ``points`` (K, 3) and ``region``): the passes from the
+        last call's n on are added (the planner appends its passes round by round, so the older
+        passes are always a leading part of its list)."""
+        if n < self._count:
             self._reset()
-        new = [i for i in ids if i not in self._ids and len(passes[i].points)]
-        self._ids.update(ids)
+        new = [i for i in range(self._count, n) if len(passes[i].points)]
+        self._count = max(self._count, n)
         if not new:
             return self
         m = sum(len(passes[i].points) for i in new)

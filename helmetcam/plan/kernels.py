@@ -318,7 +318,7 @@ def warm(mq) -> None:
                    OUTSIDE_RATIO, OUTSIDE_MIN_M)
     from .growing import GrowingIndex
     from .passes import Pass
-    GrowingIndex(h).update([Pass(P, P)], [0]).near(P, 0, h)
+    GrowingIndex(h).grow_to([Pass(P, P)], 1).near(P, 0, h)
     one = np.ones(len(P), np.bool_)
     select_runs(P, one, P, one, np.array([0, len(P)], np.int64), np.zeros(1, np.int64), np.ones(1), np.ones(1), 0.0,
                 0.0, P, np.zeros(len(P), np.int64), h, h)
