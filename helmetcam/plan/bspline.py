@@ -274,7 +274,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     # OFFSET_TOL_M to below 0.1 um (quadratic), so a first guess that good is not corrected here
     X, N, outside, dist, feet, first = offset_correct(X0, ref, d_w, mq, G, tol_m=OFFSET_TOL_M,
                                                       first_trust_m=FIRST_TRUST * d_w)
-    side_ok = np.sum((X - feet.foot) * Nx, axis=1) > 0.5 * d_w
+    side_ok = np.einsum("ij,ij->i", X - feet.foot, Nx) > 0.5 * d_w       # (einsum: faster than sum(axis=1))
     valid = (~outside) & (np.abs(dist - d_w) < 0.01 * d_w + 1e-5) & side_ok & ~feet.at_end
     rim = np.where(outside[:, None], first, np.nan)          # boundary points of off-mesh guesses
     clear_of_older = np.ones(len(X), bool)                   # (only the valid ones matter)
