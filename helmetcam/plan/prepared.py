@@ -3,7 +3,8 @@
 ``prepare(surface) -> Prepared``: input checks that need the mesh (size, area), pose
 normalisation (paper III-A), the mesh in the work frame, vertex normals with better boundary
 normals, the closest-point index (``meshquery``: a triangle grid and the walk's adjacency), the
-planner's compiled kernels loaded from numba's cache (``kernels.warm``) and the section of the
+planner's compiled kernels loaded from numba's cache (``kernels.warm``) and its modules imported
+(so the first plan's time is the planning, not scipy's imports), and the section of the
 mesh with E1 (the seed's source, paper III-C-1).  None of it depends on the step, the line
 width or the planner, so ``helmetcam.plan.make_surface`` calls ``prepare`` and ``plan`` finds
 the result in a cache keyed on the Surface object (``cached``); a Surface made elsewhere is
@@ -23,6 +24,7 @@ deg, stahlhelm 1.43 -> 0.10 deg, m1 0.17 -> 0.24 deg (k = 20: 0.16 / 0.14 / 0.45
 
 from __future__ import annotations
 
+import importlib
 import time
 import weakref
 from dataclasses import dataclass
@@ -48,6 +50,7 @@ class Prepared:
 
 
 _CACHE: dict[int, tuple] = {}
+_PLAN_MODULES = (".bspline", ".fill", ".metrics", ".planner", ".toolpath")
 
 
 def cached(surface: Surface) -> Prepared | None:
@@ -90,6 +93,8 @@ def prepare(surface: Surface, store: bool = True, line_width_m: float | None = N
     mq = MeshQuery(Vw, F, Nw)
     from .kernels import warm
     warm(mq)                                                      # loads (or compiles) the planner's kernels
+    for name in _PLAN_MODULES:                                    # and imports what plan() uses (scipy's
+        importlib.import_module(name, __package__)                # interpolate alone takes 0.2 s the first time)
     xc = 0.5 * pose.extent_m[0]
     chains = plane_section(Vw, F, np.array([xc, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]))
     p = Prepared(pose, mq, size, area, chains, time.perf_counter() - t0)
