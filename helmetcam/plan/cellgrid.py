@@ -407,11 +407,13 @@ def _query(kind, X, qg, G, max_d, any_within):
 def _items_near(G, A, B, lim):
     """Which items of the point grid G (zero-length segments, group 0) lie within lim of any of
     the segments A[s] -> B[s] (S, 3): (n items,) bool.  Each segment visits the cells of its
-    bounding box grown by lim."""
+    bounding box grown by lim, skipping cells whose points are all hit already (a point lies in
+    one cell; the segments of neighbouring passes cover most cells after two or three passes)."""
     C, lo, dims, t_key, t_start, t_count, items, EC, Eden, Ecen, group_n, h = G
     ny, nz = dims[1], dims[2]
     mask = np.int64(len(t_key) - 1)
     hit = np.zeros(C.shape[0], np.bool_)
+    left = t_count.copy()                               # points of each cell not hit yet
     S, den, bmin, bmax = _segments(A, B)
     lim2 = lim * lim
     for s in range(A.shape[0]):
@@ -424,12 +426,13 @@ def _items_near(G, A, B, lim):
             for iy in range(c_lo[1], c_hi[1] + 1):
                 for iz in range(c_lo[2], c_hi[2] + 1):
                     slot = _lookup(t_key, (ix * ny + iy) * nz + iz, mask)
-                    if slot < 0:
+                    if slot < 0 or left[slot] == 0:
                         continue
                     for e in range(t_start[slot], t_start[slot] + t_count[slot]):
                         i = items[e]
                         if not hit[i] and _on_segment(S, den, s, EC[e, 0, 0], EC[e, 0, 1], EC[e, 0, 2])[0] <= lim2:
                             hit[i] = True
+                            left[slot] -= 1
     return hit
 
 
