@@ -78,6 +78,8 @@ def run_plan(cloud, mesh, args, progress: Progress):
         surface = make_surface(cloud, mesh, opts, progress)
     with stage("plan", progress):
         result = plan(surface, opts, progress)
+    from .plan import forkjoin
+    forkjoin.stop()                       # (the planner's worker process is not needed after this plan)
     return surface, result
 
 

@@ -72,3 +72,21 @@ def test_densify_keeps_each_piece_its_ends_and_spaces_points_under_an_eighth_ste
             assert np.linalg.norm(Dk - p, axis=1).min() < 1e-12
         seg_d = [np.linalg.norm(np.cross(Dk - a, b - a), axis=1) / np.linalg.norm(b - a) for a, b in zip(Pk[:-1], Pk[1:])]
         assert np.min(seg_d, axis=0).max() < 1e-12
+
+
+def test_on_surface_pieces_keep_passes_apart_and_cut_where_a_chord_leaves_the_mesh(plane_mq):
+    """Passes on the plane |x|, |y| <= 50 mm, stacked: the pieces never join two passes (even when
+    the first's end and the next's start lie a step apart), a chord whose midpoint lies beyond the
+    mesh edge cuts its pass, and only pieces with even chords at the step come back."""
+    from helmetcam.plan.fill import _on_surface_pieces
+    mq = plane_mq()
+    step = 2 * MM
+    x = np.arange(10) * step
+    a = np.stack([x - 0.03, np.zeros(10), np.zeros(10)], axis=1)            # x -30 .. -12 mm
+    b = a + [10 * step, 0, 0]                                               # goes on where a ends
+    c = np.stack([np.full(6, 0.049), 0.049 - np.arange(6) * step, np.zeros(6)], axis=1)
+    c[:3, 0] = 0.051 + 0.0005                                              # its first chords beyond x = 50 mm
+    P = np.concatenate([a, b, c])
+    own = np.repeat([0, 1, 2], [10, 10, 6])
+    # c: two chords with midpoints beyond the edge, a 3.2 mm chord back onto the mesh, two on it
+    assert _on_surface_pieces(P, own, mq, step, 0.05 * MM) == [(0, 10), (10, 20), (23, 26)]

@@ -4,6 +4,7 @@ does not depend on it."""
 from __future__ import annotations
 
 import os
+import pickle
 
 import numpy as np
 import pytest
@@ -71,16 +72,19 @@ def test_one_process_when_asked(monkeypatch):
 
 @needs_fork
 @pytest.mark.parametrize("shards", [2, 4])
-def test_plan_is_the_same_with_and_without_the_child(monkeypatch, shards):
+def test_plan_is_the_same_with_and_without_the_worker(monkeypatch, shards):
     V, F = true_surface("pasgt").mesh(80, 240)
     surf = make_surface(None, (V, F), PlanOptions(), None)
-    opts = PlanOptions(shards=shards, line_width_m=6e-3)
-    forked = plan(surf, opts)
+    # the same worker plans with two sets of options in turn (its state must not carry over)
+    all_opts = [PlanOptions(shards=shards, line_width_m=6e-3), PlanOptions(shards=shards, line_width_m=9e-3)]
+    forked = [plan(surf, opts) for opts in all_opts + all_opts[:1]]
+    assert forked[0].summary["planning_cpu_s"] > 0
     monkeypatch.setenv("HELMETCAM_PLAN_PROCESSES", "1")
-    serial = plan(surf, opts)
-    for name in ("positions_m", "normals", "feeds", "pass_index", "kind"):
-        assert np.array_equal(getattr(forked.toolpath, name), getattr(serial.toolpath, name)), name
-    assert forked.reference_pass == serial.reference_pass
+    for f, opts in zip(forked, all_opts + all_opts[:1]):
+        serial = plan(surf, opts)
+        for name in ("positions_m", "normals", "feeds", "pass_index", "kind"):
+            assert np.array_equal(getattr(f.toolpath, name), getattr(serial.toolpath, name)), name
+        assert f.reference_pass == serial.reference_pass
 
 
 @needs_fork
@@ -128,6 +132,81 @@ def test_a_worker_killed_during_a_job_is_an_error_here():
 
 
 @needs_fork
-def test_an_unpicklable_result_is_an_error_here():
-    with pytest.raises(Exception):
-        forkjoin.pair(lambda: 1, _unpicklable, (), object())
+def test_an_unpicklable_result_is_an_error_here_and_the_worker_stays():
+    ctx = object()
+    _, (pid, _, _) = forkjoin.pair(lambda: 1, _pid_and, (0,), ctx)
+    with pytest.raises((AttributeError, TypeError, pickle.PicklingError), match="pickle") as err:
+        forkjoin.pair(lambda: 1, _unpicklable, (), ctx)
+    assert any("planning worker" in note for note in getattr(err.value, "__notes__", []))
+    _, (pid2, _, x) = forkjoin.pair(lambda: 1, _pid_and, (7,), ctx)
+    assert pid2 == pid and x == 7
+
+
+@needs_fork
+def test_an_interrupt_while_waiting_leaves_no_answer_behind(monkeypatch):
+    """An exception here after the job went out (Ctrl-C while waiting for the worker) stops the
+    worker: the next call must get its own answer, not the old one."""
+    ctx = object()
+    real_read = forkjoin._read
+    calls = []
+
+    def interrupted(fd):
+        if not calls:
+            calls.append(fd)
+            raise KeyboardInterrupt
+        return real_read(fd)
+    monkeypatch.setattr(forkjoin, "_read", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        forkjoin.pair(lambda: 1, _pid_and, ("old",), ctx)
+    assert forkjoin.pair(lambda: 1, _pid_and, ("new",), ctx)[1][2] == "new"
+    assert forkjoin.pair(lambda: 1, _pid_and, ("newer",), ctx)[1][2] == "newer"
+
+
+@needs_fork
+def test_a_process_forked_from_here_gets_its_own_worker():
+    ctx = object()
+    _, (pid, _, _) = forkjoin.pair(lambda: 1, _pid_and, (0,), ctx)
+    r, w = os.pipe()
+    child = os.fork()
+    if child == 0:                                           # (report through the pipe, then leave)
+        code = 1
+        try:
+            _, (wpid, _, x) = forkjoin.pair(lambda: 1, _pid_and, ("child",), ctx)
+            os.write(w, f"{wpid} {x}".encode())
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(w)
+    _, (pid_here, _, x_here) = forkjoin.pair(lambda: 1, _pid_and, ("parent",), ctx)
+    answer = os.read(r, 100).decode().split()
+    os.close(r)
+    assert os.waitpid(child, 0)[1] == 0
+    assert pid_here == pid and x_here == "parent"
+    assert int(answer[0]) not in (pid, child) and answer[1] == "child"
+
+
+@needs_fork
+def test_a_failed_fork_plans_in_one_process_and_leaves_no_descriptor_open(monkeypatch):
+    forkjoin.stop()
+
+    def no_fork():
+        raise BlockingIOError("fork: resource temporarily unavailable")
+    monkeypatch.setattr(os, "fork", no_fork)
+    before = len(os.listdir("/proc/self/fd"))
+    forkjoin.start(object())                                 # quietly nothing
+    a, b = forkjoin.pair(lambda: 1, _pid_and, (3,), object())
+    assert a == 1 and b == (os.getpid(), b[1], 3)
+    assert len(os.listdir("/proc/self/fd")) == before
+
+
+def test_packed_passes_come_back_the_same():
+    from helmetcam.plan.bspline import _packed, _unpacked
+    from helmetcam.plan.passes import Pass
+    rng = np.random.default_rng(2)
+    passes = [Pass(rng.random((k, 3)), rng.random((k, 3)), region=k % 3, k=k, ref=k - 5, neighbours=(k, k + 1))
+              for k in (2, 7, 1, 30)]
+    back = _unpacked(_packed(passes))
+    assert len(back) == len(passes) and _unpacked(_packed([])) == []
+    for p, q in zip(passes, back):
+        assert np.array_equal(p.points, q.points) and np.array_equal(p.normals, q.normals)
+        assert (p.region, p.k, p.ref, p.neighbours) == (q.region, q.k, q.ref, q.neighbours)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from helmetcam.plan.bspline import _clip_runs
 
@@ -169,6 +170,9 @@ def test_offset_sources_extend_each_pass_on_the_mesh_up_to_its_edge(plane_mq):
     m = int(np.ceil(ext / step))                                       # 5 extension points an end
     assert list(lens) == [21 + 2 * m, 21 + m]                          # B: none beyond y = 0.05
     assert list(heads) == [m, m]
+    from helmetcam.plan.bspline import own_points
+    own = own_points(np.r_[0, np.cumsum(lens)], heads, np.array([0, 21, 42]))
+    np.testing.assert_array_equal(S[own], P)                           # the passes' own points, in order
     Sa, Sb = S[:lens[0]], S[lens[0]:]
     np.testing.assert_allclose(Sa[:, 0], -0.02 + step * np.arange(-m, 21 + m), atol=1e-12)
     np.testing.assert_allclose(Sb[:, 1], 0.01 + step * np.arange(-m, 21), atol=1e-12)
@@ -183,8 +187,20 @@ def test_per_point_helpers_compile_without_reference_counting():
     # the walk, the closest point and the grid search run tens of thousands of times a plan; with
     # numba's reference counting each call paid for every array it unpacks (``jit`` docstring)
     from helmetcam.plan import cellgrid, jit, kernels, meshquery, meshwalk
-    assert jit._has_nrt_option(), "this numba has no _nrt option: the planner's leaves run 2x slower"
+    if not jit._has_nrt_option():
+        pytest.skip("this numba has no _nrt option: the leaves keep the counting (slower, the same results)")
     for f in (meshwalk._walk_one, meshquery.project_one, cellgrid._nearest, cellgrid._closest_on_triangle,
               kernels._foot, kernels.foot_at_end):
         assert f.targetoptions.get("_nrt") is False, f.py_func.__name__
     assert "_nrt" not in cellgrid._query.targetoptions             # an allocating kernel keeps it
+
+
+def test_leaves_compile_with_the_counting_where_numba_lacks_the_option(monkeypatch):
+    from helmetcam.plan import jit
+    monkeypatch.setattr(jit, "_has_nrt_option", lambda: False)
+
+    @jit.njit(leaf=True)
+    def dot3(a, b):
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    assert dot3(np.array([1.0, 2, 3]), np.array([4.0, 5, 6])) == 32.0
+    assert "_nrt" not in dot3.targetoptions

@@ -17,7 +17,7 @@ def make_surface(cloud, mesh, opts, progress=None):
     from .mesh import make_surface as _make_surface
     from .prepared import prepare
     surface = _make_surface(cloud, mesh, opts, progress)
-    prepare(surface, line_width_m=opts.line_width_m)
+    prepare(surface, opts=opts)
     return surface
 
 

@@ -250,6 +250,16 @@ def _shadow_sources(passes, fronts, older, d_w):
     return [(f[0], f[1], f[2], keep[fi], f[4]) for fi, f in enumerate(fronts) if fi in keep]
 
 
+def own_points(starts: np.ndarray, heads: np.ndarray, p_starts: np.ndarray) -> np.ndarray:
+    """Which of the source points (``roundkernels.offset_sources``: source i is rows starts[i]:
+    starts[i + 1], heads[i] of them its head extension) are the pass's own points (pass i: rows
+    p_starts[i]:p_starts[i + 1] of the stacked passes): (starts[-1],) bool."""
+    own = np.diff(p_starts)
+    plain = np.zeros(int(starts[-1]), bool)
+    plain[np.repeat(starts[:-1] + heads, own) + np.arange(int(p_starts[-1])) - np.repeat(p_starts[:-1], own)] = True
+    return plain
+
+
 def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m, older=None):
     """The passes at d_w beyond the passes of every front (paper III-C-2, 3); returns a list of
     (front index, Pass).  ``older``: a ``growing.GrowingIndex`` or None: a new point nearer to the
@@ -289,11 +299,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
         float(xc), float(yc), rim, src_point, float(step_m), 0.5 * d_w)
     runs = split_rows(R, run_lens)
     meta = [(owner[j][0], owner[nb][2], owner[j][3]) for j, nb in zip(run_src, run_near)]
-    # the neighbours' own points among the sources (the end trims measure to them, not to the
-    # extensions)
-    own = np.diff(p_starts)
-    plain = np.zeros(len(S), bool)
-    plain[np.repeat(starts[:-1] + heads, own) + np.arange(len(P_all)) - np.repeat(p_starts[:-1], own)] = True
+    plain = own_points(starts, heads, p_starts)   # (the end trims measure to them, not to the extensions)
     out = []
     for (P, NN), (ri, pid, ji) in zip(finalize_many(runs, step_m, tolerance_m, mq, ref, d_w, [m[0] for m in meta],
                                                     plain=plain), meta):

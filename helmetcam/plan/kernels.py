@@ -268,6 +268,19 @@ def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, ou
     return X, Nn, outside, dist, foot, seg, tt, first
 
 
+@njit(leaf=True)
+def newton_move(G, x0, x1, x2, g, d_w):
+    """The point x moved by one Newton step on its distance d to the polylines G (group g) along
+    the distance's spatial gradient u: x - (d - d_w) u (unchanged where the group has none)."""
+    d, s, t, _ = _nearest(_SEG, G, x0, x1, x2, g, np.inf, False)
+    if s < 0:
+        return x0, x1, x2
+    fx, fy, fz = _foot(G[0], s, t)
+    ux, uy, uz = x0 - fx, x1 - fy, x2 - fz
+    k = (d - d_w) / max(np.sqrt(ux * ux + uy * uy + uz * uz), 1e-15)
+    return x0 - k * ux, x1 - k * uy, x2 - k * uz
+
+
 @njit
 def newton_step(M, G, X, groups, d_w, outside_ratio, outside_min_m):
     """For every point X[i] (N, 3) already near the mesh M: one Newton step on the distance to the
@@ -276,18 +289,10 @@ def newton_step(M, G, X, groups, d_w, outside_ratio, outside_min_m):
     neighbour at d_w on a surface of radius R, u.n ~ d_w / 2R, and the step's relative error
     (u.n)^2 is below 1 % for d_w / R < 0.2.  Returns (points (N, 3), normals (N, 3))."""
     N = X.shape[0]
-    C = G[0]
     P, Nn = np.empty((N, 3)), np.empty((N, 3))
     f = -1
     for i in range(N):
-        x0, x1, x2 = X[i, 0], X[i, 1], X[i, 2]
-        d, s, t, _ = _nearest(_SEG, G, x0, x1, x2, groups[i], np.inf, False)
-        if s >= 0:
-            fx, fy, fz = _foot(C, s, t)
-            ux, uy, uz = x0 - fx, x1 - fy, x2 - fz
-            un = max(np.sqrt(ux * ux + uy * uy + uz * uz), 1e-15)
-            k = (d - d_w) / un
-            x0, x1, x2 = x0 - k * ux, x1 - k * uy, x2 - k * uz
+        x0, x1, x2 = newton_move(G, X[i, 0], X[i, 1], X[i, 2], groups[i], d_w)
         P[i, 0], P[i, 1], P[i, 2], Nn[i, 0], Nn[i, 1], Nn[i, 2], f, _, _ = project_one(
             M, x0, x1, x2, f, outside_ratio, outside_min_m, np.inf, 0.0)    # walks from the previous point's face
     return P, Nn
@@ -296,8 +301,8 @@ def newton_step(M, G, X, groups, d_w, outside_ratio, outside_min_m):
 def warm(mq) -> None:
     """Compile (or load from the disk cache) the kernels of a planner round, on the three corners
     of one face of the mesh ``mq`` (a ``MeshQuery``; points close together, so the little grids
-    built here stay small): done when the surface is prepared and before ``forkjoin`` forks, so
-    that the child does not compile them a second time.  Cheap once loaded (well under 1 ms)."""
+    built here stay small): done when the surface is prepared and before ``forkjoin`` forks its
+    worker, so that the worker does not compile them a second time.  Cheap once loaded (well under 1 ms)."""
     from .cellgrid import PointGrid, SegmentGrid
     P = np.ascontiguousarray(mq.vertices[mq.faces[0]], np.float64)      # one face's corners: a tiny patch
     h = max(float(np.ptp(P, axis=0).max()), 1e-6)                        # and lengths of its size
@@ -311,7 +316,7 @@ def warm(mq) -> None:
     from .polyline import PolylineSet
     ref = PolylineSet([P], groups=[0], cell_m=h)
     ref.query(P, groups=np.zeros(len(P), np.int64))
-    finalize([P], h, 1e-2 * h, mq, ref, h, [0], plain=np.r_[False, np.ones(len(P) - 1, bool)])
+    finalize([P], h, 1e-2 * h, mq, ref, h, [0], plain=np.r_[False, np.ones(len(P) - 1, bool)])   # (its end trims)
     finalize([P], h, 1e-2 * h, mq)
     from .roundkernels import offset_sources, select_runs
     offset_sources(mq.kernel_data, P, P, np.array([0, len(P)], np.int64), np.ones(1), 2 * h, h, h, 0.5 * h,

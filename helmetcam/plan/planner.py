@@ -114,7 +114,7 @@ def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
     tp_work = assemble(oriented, opts.lift_m, opts.lift_along, np.array([0, 0, 1.0]), opts.feed_mps, mq)
     toolpath = tp_work.transformed(pose.T_scan_work, "scan")
     planning_time = time.perf_counter() - t0
-    planning_cpu = _cpu_s() - c0                       # CPU (with a forked child's): less load-dependent
+    planning_cpu = _cpu_s() - c0                       # CPU (with the worker's): less load-dependent
     pos_of = {old: new for new, old in enumerate(order)}
     refs = tuple(tuple(sorted(pos_of[j] for j in (passes[i].neighbours or (passes[i].ref,)) if j in pos_of))
                  for i in order)
@@ -138,7 +138,7 @@ def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
 
 
 def _cpu_s() -> float:
-    """CPU seconds of this process and of the planner's forked children (``forkjoin``)."""
+    """CPU seconds of this process and of the planner's worker process (``forkjoin``)."""
     from . import forkjoin
     return time.process_time() + forkjoin.child_cpu_s()
 

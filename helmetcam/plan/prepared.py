@@ -9,9 +9,10 @@ mesh with E1 (the seed's source, paper III-C-1).  None of it depends on the step
 width or the planner, so ``helmetcam.plan.make_surface`` calls ``prepare`` and ``plan`` finds
 the result in a cache keyed on the Surface object (``cached``); a Surface made elsewhere is
 prepared on its first ``plan`` call (and that time is then reported as ``prepare_s``).  For the
-surface it caches, ``prepare`` also builds the fill's sample grid for the line width it is given
-(``fill.covered``; other line widths get theirs on their first plan) and then forks the planner's
-worker process (``forkjoin.start``), which holds all of it in memory for the plans to come.
+surface it caches with the bspline planner's options, ``prepare`` also builds the fill's sample
+grid for their line width (``fill.covered``; other line widths get theirs on their first plan)
+and then forks the planner's worker process (``forkjoin.start``), which holds all of it in memory
+for the plans to come; the worker ends when the Surface is freed (or another surface's starts).
 
 Boundary normals: a boundary vertex's face-average normal belongs to a point inside the surface,
 and an extrapolated one is off where the boundary is jagged (a cut-out crossing the mesh grid).
@@ -61,10 +62,11 @@ def cached(surface: Surface) -> Prepared | None:
     return None
 
 
-def prepare(surface: Surface, store: bool = True, line_width_m: float | None = None) -> Prepared:
+def prepare(surface: Surface, store: bool = True, opts=None) -> Prepared:
     """Prepare (and by default cache) the surface-only part of planning.  Raises InputError for an
-    empty or degenerate surface.  With ``store``: the sample grid for ``line_width_m`` (when
-    given) and the worker process (see the module docstring)."""
+    empty or degenerate surface.  With ``store`` and ``opts`` (the ``PlanOptions`` the surface was
+    made with) of the bspline planner: the sample grid for its line width (with fill) and the
+    worker process (see the module docstring)."""
     from .meshquery import MeshQuery
     from .polyline import plane_section
     from .pose import apply, normalise_pose, rotate
@@ -101,16 +103,25 @@ def prepare(surface: Surface, store: bool = True, line_width_m: float | None = N
     if store:
         key = id(surface)
         try:
-            ref = weakref.ref(surface, lambda _r, k=key: _CACHE.pop(k, None))
+            ref = weakref.ref(surface, lambda _r, k=key, m=id(mq): _gone(k, m))
         except TypeError:
             return p
         _CACHE[key] = (ref, p)
-        if line_width_m is not None and np.isfinite(line_width_m) and 0 < line_width_m <= size:
-            from .fill import covered
-            covered(mq, [], line_width_m, area_m2=area)
-        from . import forkjoin
-        forkjoin.start(mq)
+        if opts is not None and opts.planner == "bspline":      # (the other planners need neither)
+            lw = opts.line_width_m
+            if opts.fill and np.isfinite(lw) and 0 < lw <= size:
+                from .fill import covered
+                covered(mq, [], lw, area_m2=area)
+            from . import forkjoin
+            forkjoin.start(mq)
     return p
+
+
+def _gone(key: int, mq_id: int) -> None:
+    """A cached Surface was freed: drop its Prepared and end the worker holding its mesh."""
+    _CACHE.pop(key, None)
+    from . import forkjoin
+    forkjoin.stop_for(mq_id)
 
 
 def _boundary_edges(F: np.ndarray, n: int) -> np.ndarray:

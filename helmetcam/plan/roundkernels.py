@@ -18,7 +18,7 @@ import numpy as np
 
 from .cellgrid import _SEG, _gap, _nearest
 from .jit import njit
-from .kernels import _foot, clip_runs, foot_at_end, newton_step, step_many
+from .kernels import clip_runs, foot_at_end, newton_move, newton_step, step_many
 from .meshquery import _project_all, project_one
 
 
@@ -228,11 +228,10 @@ def _finalize_once(M, G, D_all, starts, cgroup, step, tol, d_w, has_ref, outside
 def _ends_at_line_width(M, G, D_all, starts, cgroup, d_w, outside_ratio, outside_min_m):
     """A copy of the dense curves D_all[starts[i]:starts[i + 1]] with the two end points of each
     moved to d_w from the polylines G (two Newton steps as in ``kernels.newton_step``, each
-    projection walking from the start face of the mesh grid: the ends of a curve lie far apart).
-    A run ends at a region crossing or a rim point, which is not on the mesh at d_w; its Newton step
-    would move the end after the equal-chord sampling and leave the end chord uneven (then the
-    whole pass is resampled)."""
-    C = G[0]
+    projected by the exact search: the ends of a curve lie far apart, no face of one is a start for
+    the other).  A run ends at a region crossing or a rim point, which is not on the mesh at d_w;
+    its Newton step would move the end after the equal-chord sampling and leave the end chord
+    uneven (then the whole pass is resampled)."""
     D = D_all.copy()
     for i in range(len(starts) - 1):
         if starts[i + 1] - starts[i] < 2:
@@ -240,12 +239,7 @@ def _ends_at_line_width(M, G, D_all, starts, cgroup, d_w, outside_ratio, outside
         for j in (starts[i], starts[i + 1] - 1):
             x0, x1, x2 = D[j, 0], D[j, 1], D[j, 2]
             for _ in range(2):
-                d, s, t, _ = _nearest(_SEG, G, x0, x1, x2, cgroup[i], np.inf, False)
-                if s >= 0:
-                    fx, fy, fz = _foot(C, s, t)
-                    ux, uy, uz = x0 - fx, x1 - fy, x2 - fz
-                    k = (d - d_w) / max(np.sqrt(ux * ux + uy * uy + uz * uz), 1e-15)
-                    x0, x1, x2 = x0 - k * ux, x1 - k * uy, x2 - k * uz
+                x0, x1, x2 = newton_move(G, x0, x1, x2, cgroup[i], d_w)
                 x0, x1, x2, _, _, _, _, _, _ = project_one(M, x0, x1, x2, -1, outside_ratio, outside_min_m, np.inf,
                                                            0.0)
             D[j, 0], D[j, 1], D[j, 2] = x0, x1, x2
