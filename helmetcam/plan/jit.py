@@ -12,7 +12,8 @@ search): it takes arrays, returns scalars and allocates nothing, so it is compil
 reference counting (numba's ``_nrt=False``).  With the counting on, every call increfs and decrefs
 each array it unpacks from the kernel-data tuples, through a call into numba's runtime: the walk
 over the mesh spent 60 % of its time there (146 -> 60 ns a walk on one face).  A leaf must not
-return or keep an array (nothing would own it); numba refuses to compile one that allocates.  A
+return or keep an array (nothing would own it): numba refuses to compile one that allocates, but
+not one that returns an argument array, so that rule is the author's (no leaf here does).  A
 numba without the option compiles leaves with the counting (slower, the same results).
 """
 
