@@ -210,3 +210,20 @@ def test_packed_passes_come_back_the_same():
     for p, q in zip(passes, back):
         assert np.array_equal(p.points, q.points) and np.array_equal(p.normals, q.normals)
         assert (p.region, p.k, p.ref, p.neighbours) == (q.region, q.k, q.ref, q.neighbours)
+
+
+@needs_fork
+def test_make_surface_starts_the_worker_and_freeing_the_surface_ends_it():
+    import gc
+    V, F = true_surface("hemisphere").mesh(40, 120)
+    surf = make_surface(None, (V, F), PlanOptions(), None)
+    worker = forkjoin._WORKER
+    assert worker is not None and forkjoin.usable()
+    plan(surf, PlanOptions())
+    assert forkjoin._WORKER is worker                        # the first plan used it
+    del surf
+    gc.collect()
+    assert forkjoin._WORKER is None
+    section = make_surface(None, (V, F), PlanOptions(planner="section"), None)
+    assert forkjoin._WORKER is None                          # (a planner that needs none)
+    del section

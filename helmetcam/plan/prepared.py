@@ -26,6 +26,7 @@ deg, stahlhelm 1.43 -> 0.10 deg, m1 0.17 -> 0.24 deg (k = 20: 0.16 / 0.14 / 0.45
 from __future__ import annotations
 
 import importlib
+import sys
 import time
 import weakref
 from dataclasses import dataclass
@@ -118,10 +119,12 @@ def prepare(surface: Surface, store: bool = True, opts=None) -> Prepared:
 
 
 def _gone(key: int, mq_id: int) -> None:
-    """A cached Surface was freed: drop its Prepared and end the worker holding its mesh."""
+    """A cached Surface was freed: drop its Prepared and end the worker holding its mesh (at
+    interpreter exit, ``forkjoin``'s own exit handler has ended it already)."""
     _CACHE.pop(key, None)
-    from . import forkjoin
-    forkjoin.stop_for(mq_id)
+    if not sys.is_finalizing():
+        from . import forkjoin
+        forkjoin.stop_for(mq_id)
 
 
 def _boundary_edges(F: np.ndarray, n: int) -> np.ndarray:
