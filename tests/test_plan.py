@@ -391,3 +391,18 @@ def test_coverage_masks_of_pass_groups_or_to_the_mask_of_all_passes(plane_mq):
             want |= np.linalg.norm(S - (p + t[:, None] * (q - p)), axis=1) <= lim
     np.testing.assert_array_equal(both, want)
     assert 0 < both.sum() < len(S)
+
+
+def test_plan_pauses_the_garbage_collector_and_restores_its_state(monkeypatch):
+    import gc
+    from helmetcam.plan import planner
+    seen = []
+    monkeypatch.setattr(planner, "_plan", lambda s, o, p: seen.append(gc.isenabled()) or "planned")
+    for enabled in (True, False):
+        (gc.enable if enabled else gc.disable)()
+        try:
+            assert planner.plan(None, PlanOptions()) == "planned"
+            assert gc.isenabled() is enabled
+        finally:
+            gc.enable()
+    assert seen == [False, False]

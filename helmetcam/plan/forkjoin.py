@@ -27,6 +27,7 @@ stops it).  Its CPU time is added to ``child_cpu_s()``.
 from __future__ import annotations
 
 import atexit
+import gc
 import os
 import pickle
 import signal
@@ -111,6 +112,7 @@ def _serve(context, r: int, w: int) -> None:
         if job is None:                               # the parent closed the pipe
             return
         c0 = time.process_time()
+        gc.disable()                                  # (as ``planner.plan`` does for its part)
         try:
             fn, args = pickle.loads(job)
             data = pickle.dumps((True, fn(context, *args), time.process_time() - c0),
@@ -123,6 +125,7 @@ def _serve(context, r: int, w: int) -> None:
             except Exception:
                 data = pickle.dumps((False, RuntimeError(text), time.process_time() - c0))
         _write(w, data)
+        gc.enable()
 
 
 def _write(fd: int, data: bytes) -> None:

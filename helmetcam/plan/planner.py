@@ -10,6 +10,7 @@ the first call for a Surface made elsewhere (``summary["surface_prepared_cached"
 from __future__ import annotations
 
 import functools
+import gc
 import time
 from dataclasses import dataclass
 
@@ -67,7 +68,19 @@ def check_inputs(surface: Surface, opts: PlanOptions, prepared=None) -> float:
 
 
 def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
-    """Plan grinding passes on the surface (scan frame, metres).  See the module docstring."""
+    """Plan grinding passes on the surface (scan frame, metres).  See the module docstring.
+    Python's cyclic garbage collector is paused meanwhile: a plan makes some 10^5 short-lived
+    objects and no cycles, and a collection in the middle of it costs 1-3 ms."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return _plan(surface, opts, progress)
+    finally:
+        if enabled:
+            gc.enable()
+
+
+def _plan(surface: Surface, opts: PlanOptions, progress) -> PlanResult:
     from .prepared import cached, prepare
     from .toolpath import assemble, orient
     from . import metrics
