@@ -97,8 +97,12 @@ def finalize_many(curves: list[np.ndarray], step_m: float, tolerance_m: float, m
             raise ValueError("finalize_many: plain needs one flag per point of ref")
         nxt = np.where(ref.last[pseg], pseg, pseg + 1)          # a segment's far end (itself: one point)
         accept = plain[pseg] & plain[nxt]                       # segments of the neighbours' own points
-        before = np.r_[False, plain[:-1]] & ~ref.first
-        after = np.r_[plain[1:], False] & ~ref.last
+        before = np.zeros_like(plain)                            # the point before is own, same polyline
+        before[1:] = plain[:-1]
+        before &= ~ref.first
+        after = np.zeros_like(plain)                             # the point after is own, same polyline
+        after[:-1] = plain[1:]
+        after &= ~ref.last
         pfirst, plast = plain & ~before, plain & ~after         # the ends of the runs of own points
     else:
         grid = _dummy_grid()
