@@ -166,10 +166,9 @@ def _packed(passes: list[Pass]) -> tuple:
     points and normals (sum K_i, 3), K_i, (region, k, ref) per pass, the neighbour tuples."""
     if not passes:
         return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros((0, 3), np.int64), []
+    meta = np.array([(p.region, p.k, p.ref) for p in passes], np.int64).reshape(-1, 3)
     return (np.concatenate([p.points for p in passes]), np.concatenate([p.normals for p in passes]),
-            np.array([len(p.points) for p in passes], np.int64), np.array([(p.region, p.k, p.ref) for p in passes],
-                                                                           np.int64).reshape(-1, 3),
-            [p.neighbours for p in passes])
+            np.array([len(p.points) for p in passes], np.int64), meta, [p.neighbours for p in passes])
 
 
 def _unpacked(packed: tuple) -> list[Pass]:
@@ -273,8 +272,8 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     p_starts = np.concatenate(([0], np.cumsum([len(passes[o[2]].points) for o in owner])))
     # each pass with its extensions (d_w + 2 steps at both ends, following the surface, stopped at
     # its boundary by the paper's 0.5 mm rule), its tangents n_y and offset directions n_x
-    S, Nz, Ny, Nx, X0, lens, heads = offset_sources(mq.kernel_data, P_all, N_all, p_starts, sig, d_w + 2 * step_m, step_m,
-                                             d_w, 0.5e-3, OUTSIDE_RATIO, OUTSIDE_MIN_M)
+    S, Nz, Ny, Nx, X0, lens, heads = offset_sources(mq.kernel_data, P_all, N_all, p_starts, sig, d_w + 2 * step_m,
+                                                    step_m, d_w, 0.5e-3, OUTSIDE_RATIO, OUTSIDE_MIN_M)
     starts = np.concatenate(([0], np.cumsum(lens)))
     grp = [o[0] for o in owner]
     G = np.repeat(np.array(grp, np.int64), lens)
