@@ -45,13 +45,14 @@ def test_good_pieces_cut_at_bad_points_jumps_and_line_ends():
     line = np.r_[np.zeros(8, int), np.ones(2, int)]                                 # a second line: points 8, 9
     good = np.ones(10, bool)
     good[2] = False
-    Q, piece = _good_pieces(P, line, good, step)
+    Q, piece, face = _good_pieces(P, line, good, step, np.arange(10) * 10)
     groups = [Q[piece == k] for k in np.unique(piece)]
+    np.testing.assert_array_equal(face, [0, 10, 30, 40, 50, 60, 70, 80, 90])       # each kept point's own
     # pieces: [0, 1], [3, 4, 5], [6, 7], [8, 9] (point 2 bad, the jump, the line end)
     np.testing.assert_array_equal([len(g) for g in groups], [2, 3, 2, 2])
     np.testing.assert_array_equal(groups[1], P[3:6])
     good[7] = False                                                                  # [6] alone: dropped
-    Q, piece = _good_pieces(P, line, good, step)
+    Q, piece, _ = _good_pieces(P, line, good, step, np.zeros(10, int))
     assert [int(np.sum(piece == k)) for k in np.unique(piece)] == [2, 3, 2]
 
 
@@ -61,8 +62,12 @@ def test_densify_keeps_each_piece_its_ends_and_spaces_points_under_an_eighth_ste
     pieces = [np.cumsum(rng.normal(0, 1.5 * MM, (int(rng.integers(2, 7)), 3)), axis=0) for _ in range(5)]
     P = np.concatenate(pieces)
     piece = np.repeat(np.arange(5), [len(p) for p in pieces])
-    D, dp = _densify(P, piece, step)
-    assert np.all(np.diff(dp) >= 0)
+    D, dp, j = _densify(P, piece, step)
+    assert np.all(np.diff(dp) >= 0) and np.array_equal(piece[j], dp)
+    # each new point lies on the segment from the point it follows to the next one
+    t = np.einsum("ij,ij->i", D - P[j], P[j + 1] - P[j]) / np.einsum("ij,ij->i", P[j + 1] - P[j], P[j + 1] - P[j])
+    assert np.all((t >= -1e-12) & (t <= 1 + 1e-12))
+    np.testing.assert_allclose(P[j] + t[:, None] * (P[j + 1] - P[j]), D, atol=1e-15)
     for k, Pk in enumerate(pieces):
         Dk = D[dp == k]
         np.testing.assert_allclose(Dk[[0, -1]], Pk[[0, -1]], atol=1e-15)

@@ -72,11 +72,11 @@ def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, to
     # densified and projected again (one projection for all pieces)
     pr = mq.project(L)
     good = ~pr.outside & (pr.residual_m < 0.5e-3)               # the paper's 0.5 mm rule
-    Q, piece = _good_pieces(pr.points, line, good, step_m)
+    Q, piece, Qface = _good_pieces(pr.points, line, good, step_m, pr.face)
     if not len(Q):
         return []
-    D, dpiece = _densify(Q, piece, step_m)
-    runs = _split(mq.project(D).points, dpiece)
+    D, dpiece, j = _densify(Q, piece, step_m)
+    runs = _split(mq.project(D, hint_face=Qface[j]).points, dpiece)   # (walks from the projected point's face)
     final = [(P, N) for P, N in finalize_many(runs, step_m, tolerance_m, mq) if len(P) >= 2]
     if not final:
         return []
@@ -167,21 +167,22 @@ def _by(ufunc, v: np.ndarray, owner: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-def _good_pieces(P: np.ndarray, line: np.ndarray, good: np.ndarray, step_m: float):
+def _good_pieces(P: np.ndarray, line: np.ndarray, good: np.ndarray, step_m: float, face: np.ndarray):
     """The pieces of the projected centre lines P (K, 3) (line index (K,), non-decreasing) between
     points that are not ``good`` and jumps longer than 2.5 steps: (points (K', 3), piece index
-    (K',), non-decreasing); pieces of under 2 points are dropped."""
+    (K',), non-decreasing, their ``face`` (K,) entries); pieces of under 2 points are dropped."""
     new_line = np.r_[True, line[1:] != line[:-1]]
     jump = np.r_[False, np.linalg.norm(np.diff(P, axis=0), axis=1) > 2.5 * step_m]
     piece = np.cumsum(new_line | ~good | jump) - 1           # a piece starts at each cut
-    P, piece = P[good], piece[good]
+    P, piece, face = P[good], piece[good], face[good]
     two = np.bincount(piece)[piece] >= 2 if len(piece) else np.zeros(0, bool)
-    return P[two], piece[two]
+    return P[two], piece[two], face[two]
 
 
 def _densify(P: np.ndarray, piece: np.ndarray, step_m: float):
     """The polylines P (K, 3) (piece index (K,), non-decreasing; 2 points or more each) with points
-    every ~step/8 (not projected): (points (K', 3), piece index (K',))."""
+    every ~step/8 (not projected): (points (K', 3), piece index (K',), the point of P each new one
+    follows (K',))."""
     inner = np.flatnonzero(piece[1:] == piece[:-1])          # the segments P[j] -> P[j + 1]
     seg = np.linalg.norm(P[inner + 1] - P[inner], axis=1)
     m = np.maximum(1, np.ceil(seg / (step_m / 8)).astype(np.int64))
@@ -189,7 +190,7 @@ def _densify(P: np.ndarray, piece: np.ndarray, step_m: float):
     n = m + last
     j = np.repeat(inner, n)                                   # the segment of each new point
     t = (np.arange(len(j)) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(m, n)
-    return P[j] + t[:, None] * (P[j + 1] - P[j]), piece[j]
+    return P[j] + t[:, None] * (P[j + 1] - P[j]), piece[j], j
 
 
 def _on_surface_pieces(P: np.ndarray, own: np.ndarray, mq: MeshQuery, step_m: float, tolerance_m: float,
@@ -204,9 +205,16 @@ def _on_surface_pieces(P: np.ndarray, own: np.ndarray, mq: MeshQuery, step_m: fl
     mid = mq.project(0.5 * (P[j] + P[j + 1]), max_m=2 * tol_m)    # (no need to search farther)
     ok[j] = (mid.residual_m < tol_m) & ~mid.outside
     edge = np.diff(np.r_[0, ok.astype(np.int8), 0])                     # runs of good segments
-    out = []
-    for a, b in zip(np.flatnonzero(edge == 1), np.flatnonzero(edge == -1)):
-        cc = c[a:b]
-        if np.max(np.abs(cc - cc.mean())) <= in_pass_m and np.max(np.abs(cc - step_m)) <= tolerance_m:
-            out.append((int(a), int(b) + 1))
-    return out
+    a, b = np.flatnonzero(edge == 1), np.flatnonzero(edge == -1)         # run r: segments a[r]:b[r]
+    if not len(a):
+        return []
+    n = b - a
+    cs = np.r_[0.0, np.cumsum(c)]
+    mean = (cs[b] - cs[a]) / n
+    run = np.repeat(np.arange(len(a)), n)
+    seg = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n) + np.repeat(a, n)
+    first = np.cumsum(n) - n
+    dev = np.maximum.reduceat(np.abs(c[seg] - mean[run]), first)          # per run, all at once
+    off = np.maximum.reduceat(np.abs(c[seg] - step_m), first)
+    even = (dev <= in_pass_m) & (off <= tolerance_m)
+    return [(int(x), int(y) + 1) for x, y in zip(a[even], b[even])]
