@@ -552,4 +552,5 @@ def _pool():
     return ThreadPoolExecutor(1, thread_name_prefix="helmetcam-cellgrid")
 
 
-os.register_at_fork(after_in_child=_pool.cache_clear)
+if hasattr(os, "register_at_fork"):                  # (Unix only)
+    os.register_at_fork(after_in_child=_pool.cache_clear)

@@ -267,7 +267,8 @@ def _forget_in_child() -> None:
     _WORKER, _LOCK, _UNREAPED = None, threading.Lock(), []
 
 
-os.register_at_fork(after_in_child=_forget_in_child)
+if hasattr(os, "register_at_fork"):                  # (Unix only; elsewhere nothing forks)
+    os.register_at_fork(after_in_child=_forget_in_child)
 
 
 @atexit.register
