@@ -22,7 +22,7 @@ from scipy.interpolate import splev, splprep
 from .growing import GrowingIndex
 from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, MeshQuery
 from .passes import Pass, finalize_many, offset_correct
-from .polyline import PolylineSet, arc_length, gradients, plane_section, split_rows
+from .polyline import PolylineSet, arc_length, gradients, plane_section, ranks, split_rows
 
 OFFSET_TOL_M = 2e-5     # offset candidates: distance to the neighbouring pass within this of d_w
 FIRST_TRUST = 0.1       # a first guess (about d_w^2 / 2R off the mesh) takes a walk's answer within 0.1 d_w
@@ -255,7 +255,7 @@ def own_points(starts: np.ndarray, heads: np.ndarray, p_starts: np.ndarray) -> n
     p_starts[i]:p_starts[i + 1] of the stacked passes): (starts[-1],) bool."""
     own = np.diff(p_starts)
     plain = np.zeros(int(starts[-1]), bool)
-    plain[np.repeat(starts[:-1] + heads, own) + np.arange(int(p_starts[-1])) - np.repeat(p_starts[:-1], own)] = True
+    plain[np.repeat(starts[:-1] + heads, own) + ranks(own)] = True
     return plain
 
 

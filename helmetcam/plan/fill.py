@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 
 from .meshquery import MeshQuery
 from .passes import Pass, finalize_many
-from .polyline import split_rows
+from .polyline import ranks, split_rows
 
 
 def covered(mq: MeshQuery, polylines: list[np.ndarray], d_w: float, margin_m: float = 0.05e-3,
@@ -189,7 +189,7 @@ def _densify(P: np.ndarray, piece: np.ndarray, step_m: float):
     last = np.r_[piece[inner[1:]] != piece[inner[:-1]], True]    # a piece's last segment: its end too
     n = m + last
     j = np.repeat(inner, n)                                   # the segment of each new point
-    t = (np.arange(len(j)) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(m, n)
+    t = ranks(n) / np.repeat(m, n)
     return P[j] + t[:, None] * (P[j + 1] - P[j]), piece[j], j
 
 
@@ -212,7 +212,7 @@ def _on_surface_pieces(P: np.ndarray, own: np.ndarray, mq: MeshQuery, step_m: fl
     cs = np.r_[0.0, np.cumsum(c)]
     mean = (cs[b] - cs[a]) / n
     run = np.repeat(np.arange(len(a)), n)
-    seg = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n) + np.repeat(a, n)
+    seg = ranks(n) + np.repeat(a, n)
     first = np.cumsum(n) - n
     dev = np.maximum.reduceat(np.abs(c[seg] - mean[run]), first)          # per run, all at once
     off = np.maximum.reduceat(np.abs(c[seg] - step_m), first)

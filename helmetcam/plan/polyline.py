@@ -107,6 +107,13 @@ def split_rows(X: np.ndarray, lens) -> list[np.ndarray]:
     return out
 
 
+def ranks(lens) -> np.ndarray:
+    """For pieces of ``lens`` (n,) consecutive rows: each row's index inside its piece, (sum lens,)
+    int64 (0, 1, .., lens[0] - 1, 0, 1, ..)."""
+    lens = np.asarray(lens, np.int64)
+    return np.arange(int(lens.sum())) - np.repeat(np.cumsum(lens) - lens, lens)
+
+
 def gradients(polylines: list[np.ndarray]) -> np.ndarray:
     """Tangents of several polylines at once, stacked (sum K_i, 3): ``np.gradient`` of each
     (central differences, one-sided at the ends; zero for a one-point polyline; empty

@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from ..types import CONTACT, TRANSITION, ToolPath
 from .meshquery import MeshQuery
-from .polyline import gradients, split_rows
+from .polyline import gradients, ranks, split_rows
 
 RETRACT_SPAN_M = 0.02   # transitions whose lifted ends lie farther apart than this become retracts
 
@@ -89,7 +89,7 @@ def _retracts(pA, pB, r0: np.ndarray, r1: np.ndarray, z_axis, z_safe_m, step_m, 
     n = np.maximum(2, np.ceil(np.linalg.norm(across, axis=1) / step_m).astype(np.int64))
     m = n + 5                                                  # pA, far_a, up_a, n - 1 steps, up_b, far_b, pB
     own = np.repeat(np.arange(len(n)), m)
-    j = np.arange(len(own)) - np.repeat(np.cumsum(m) - m, m)
+    j = ranks(m)
     nj = n[own]
     pos = up_a[own] + ((j - 2) / nj)[:, None] * across[own]    # rows 3 .. n + 1: the crossing
     for row, P in ((0, pA), (1, far_a), (2, up_a)):
