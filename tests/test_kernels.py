@@ -170,7 +170,7 @@ def test_offset_sources_extend_each_pass_on_the_mesh_up_to_its_edge(plane_mq):
     m = int(np.ceil(ext / step))                                       # 5 extension points an end
     assert list(lens) == [21 + 2 * m, 21 + m]                          # B: none beyond y = 0.05
     assert list(heads) == [m, m]
-    from helmetcam.plan.bspline import own_points
+    from helmetcam.plan.roundkernels import own_points
     own = own_points(np.r_[0, np.cumsum(lens)], heads, np.array([0, 21, 42]))
     np.testing.assert_array_equal(S[own], P)                           # the passes' own points, in order
     Sa, Sb = S[:lens[0]], S[lens[0]:]

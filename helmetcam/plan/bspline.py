@@ -21,7 +21,7 @@ from scipy.interpolate import splev, splprep
 
 from .growing import GrowingIndex
 from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, MeshQuery
-from .passes import Pass, finalize_many, offset_correct
+from .passes import Pass, finalize_flat, finalize_many
 from .polyline import PolylineSet, arc_length, gradients, plane_section, ranks, split_rows
 
 OFFSET_TOL_M = 2e-5     # offset candidates: distance to the neighbouring pass within this of d_w
@@ -249,22 +249,12 @@ def _shadow_sources(passes, fronts, older, d_w):
     return [(f[0], f[1], f[2], keep[fi], f[4]) for fi, f in enumerate(fronts) if fi in keep]
 
 
-def own_points(starts: np.ndarray, heads: np.ndarray, p_starts: np.ndarray) -> np.ndarray:
-    """Which of the source points (``roundkernels.offset_sources``: source i is rows starts[i]:
-    starts[i + 1], heads[i] of them its head extension) are the pass's own points (pass i: rows
-    p_starts[i]:p_starts[i + 1] of the stacked passes): (starts[-1],) bool."""
-    own = np.diff(p_starts)
-    plain = np.zeros(int(starts[-1]), bool)
-    plain[np.repeat(starts[:-1] + heads, own) + ranks(own)] = True
-    return plain
-
-
 def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m, older=None):
     """The passes at d_w beyond the passes of every front (paper III-C-2, 3); returns a list of
     (front index, Pass).  ``older``: a ``growing.GrowingIndex`` or None: a new point nearer to the
     passes of its region there than its ``lim_m`` would run over ground already covered (an offset
     folding round an end, or a shadow offset running back over the forward passes)."""
-    from .roundkernels import offset_sources, select_runs
+    from .roundkernels import offset_candidates, offset_sources, own_points, select_runs
     owner = [(ri, region, pid, ji) for ji, (ri, region, sigma, ids, _) in enumerate(jobs) for pid in ids]
     sig = np.array([jobs[ji][2] for ji, (ri, region, sigma, ids, _) in enumerate(jobs) for _ in ids], np.float64)
     P_all = np.concatenate([passes[o[2]].points for o in owner])
@@ -275,33 +265,32 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     S, Nz, Ny, Nx, X0, lens, heads = offset_sources(mq.kernel_data, P_all, N_all, p_starts, sig, d_w + 2 * step_m,
                                                     step_m, d_w, 0.5e-3, OUTSIDE_RATIO, OUTSIDE_MIN_M)
     starts = np.concatenate(([0], np.cumsum(lens)))
-    grp = [o[0] for o in owner]
-    G = np.repeat(np.array(grp, np.int64), lens)
+    grp = np.array([o[0] for o in owner], np.int64)            # the region of each source
+    G = np.repeat(grp, lens)
     ref = PolylineSet.from_concatenated(S, lens, grp, cell_m=d_w)   # the neighbouring passes (+ extensions)
-    # the candidates only have to fall in the distance band below; the contact points resampled
-    # from them get their own Newton step (``finalize_many``), which takes an error of
-    # OFFSET_TOL_M to below 0.1 um (quadratic), so a first guess that good is not corrected here
-    X, N, outside, dist, feet, first = offset_correct(X0, ref, d_w, mq, G, tol_m=OFFSET_TOL_M,
-                                                      first_trust_m=FIRST_TRUST * d_w)
-    side_ok = np.einsum("ij,ij->i", X - feet.foot, Nx) > 0.5 * d_w       # (einsum: faster than sum(axis=1))
-    valid = (~outside) & (np.abs(dist - d_w) < 0.01 * d_w + 1e-5) & side_ok & ~feet.at_end
-    rim = np.where(outside[:, None], first, np.nan)          # boundary points of off-mesh guesses
-    clear_of_older = np.ones(len(X), bool)                   # (only the valid ones matter)
-    if older is not None:
-        clear_of_older[valid] = ~older.near(X[valid], G[valid], older.lim_m)
+    # the candidates and their validity (on the mesh, at d_w, on the offset side, foot inside its
+    # polyline), the boundary points of off-mesh guesses, the foot's point on the source.  They
+    # only have to fall in the distance band; the contact points resampled from them get their own
+    # Newton step (``finalize_flat``), which takes an error of OFFSET_TOL_M to below 0.1 um
+    # (quadratic), so a first guess that good is not corrected here
+    X, valid, rim, src_point = offset_candidates(mq.kernel_data, ref.grid.kernel_data, ref.segment_start, ref.first,
+                                                 ref.last, X0, G, Nx, d_w, OFFSET_TOL_M, 3, OUTSIDE_RATIO,
+                                                 OUTSIDE_MIN_M, FIRST_TRUST * d_w)
+    clear_of_older = ~older.near(X, G, older.lim_m, ask=valid) if older is not None else np.ones(len(X), bool)
+    # (only the valid ones are looked at, and only they matter)
     # error points (order test), overlaps, the region and the rim: the runs of each source, and the
     # source most of its candidates were brought to d_w from (its neighbouring pass)
-    src_point = np.where(feet.at_end, -1, feet.seg)
     R, run_lens, run_src, run_near = select_runs(
-        X, valid, Ny, clear_of_older, starts, np.array(grp, np.int64),
+        X, valid, Ny, clear_of_older, starts, grp,
         np.array([o[1].side for o in owner], np.float64), np.array([o[1].half for o in owner], np.float64),
         float(xc), float(yc), rim, src_point, float(step_m), 0.5 * d_w)
-    runs = split_rows(R, run_lens)
-    meta = [(owner[j][0], owner[nb][2], owner[j][3]) for j, nb in zip(run_src, run_near)]
     plain = own_points(starts, heads, p_starts)   # (the end trims measure to them, not to the extensions)
+    P, NN, K = finalize_flat(R, run_lens, step_m, tolerance_m, mq, ref, d_w, grp[run_src], plain=plain)
     out = []
-    for (P, NN), (ri, pid, ji) in zip(finalize_many(runs, step_m, tolerance_m, mq, ref, d_w, [m[0] for m in meta],
-                                                    plain=plain), meta):
-        if len(P) >= 2:
-            out.append((ji, Pass(P, NN, region=ri, ref=pid, neighbours=tuple(jobs[ji][3]))))
+    e = 0
+    for k, j, nb in zip(K.tolist(), run_src.tolist(), run_near.tolist()):
+        e += k
+        if k >= 2:
+            ri, ji = owner[j][0], owner[j][3]
+            out.append((ji, Pass(P[e - k:e], NN[e - k:e], region=ri, ref=owner[nb][2], neighbours=tuple(jobs[ji][3]))))
     return out

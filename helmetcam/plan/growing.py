@@ -61,20 +61,35 @@ def _insert(keys, head, nxt, P, start, end, h):
 
 
 @njit
-def _within(keys, head, nxt, P, grp, h, X, g, lim):
-    """(N,) bool: a point of group g[q] lies within lim (<= h) of X[q] (N, 3)."""
+def _within(keys, head, nxt, P, grp, h, X, g, lim, ask):
+    """(N,) bool: a point of group g[q] lies within lim (<= h) of X[q] (N, 3); asked only where
+    ``ask`` (N,) (False elsewhere).  Of the 27 cells round the query's, those whose box lies
+    farther than lim are skipped."""
     mask = np.int64(len(keys) - 1)
     lim2 = lim * lim
     out = np.zeros(X.shape[0], np.bool_)
+    gap = np.empty((3, 3))                              # (axis, dx + 1): squared gap to that cell's box
     for q in range(X.shape[0]):
+        if not ask[q]:
+            continue
         x, y, z = X[q, 0], X[q, 1], X[q, 2]
         cx, cy, cz = _cell(x, h), _cell(y, h), _cell(z, h)
+        for k, (v, c) in enumerate(((x, cx), (y, cy), (z, cz))):
+            lo = (np.float64(c - _OFF)) * h                 # the query cell's lower face
+            gap[k, 0] = (v - lo) ** 2
+            gap[k, 1] = 0.0
+            gap[k, 2] = (lo + h - v) ** 2
         found = False
         for dx in range(-1, 2):
             for dy in range(-1, 2):
+                gxy = gap[0, dx + 1] + gap[1, dy + 1]
+                if gxy > lim2:
+                    continue
                 for dz in range(-1, 2):
                     if found:
                         break
+                    if gxy + gap[2, dz + 1] > lim2:
+                        continue
                     k = _key(cx + dx, cy + dy, cz + dz)
                     slot = _slot(k, mask)
                     while keys[slot] != -1 and keys[slot] != k:
@@ -144,13 +159,15 @@ class GrowingIndex:
             self._used += _insert(self._keys, self._head, self._nxt, self._P, a, self._n, self.lim_m)
         return self
 
-    def near(self, X: np.ndarray, regions, within_m: float) -> np.ndarray:
+    def near(self, X: np.ndarray, regions, within_m: float, ask: np.ndarray | None = None) -> np.ndarray:
         """(N,) bool: a contact point of the set in the region ``regions`` (N,) (or one int for
-        all) of the point X (N, 3) lies within ``within_m`` (at most ``lim_m``)."""
+        all) of the point X (N, 3) lies within ``within_m`` (at most ``lim_m``).  ask: (N,) bool,
+        the points to look at (the others come back False); all when None."""
         X = np.ascontiguousarray(np.asarray(X, np.float64).reshape(-1, 3))
         if within_m > self.lim_m * (1 + 1e-12):
             raise ValueError(f"GrowingIndex.near: within_m {within_m} exceeds the index's {self.lim_m}")
         if not self._n or not len(X):
             return np.zeros(len(X), bool)
         g = np.ascontiguousarray(np.broadcast_to(np.asarray(regions, np.int64), (len(X),)))
-        return _within(self._keys, self._head, self._nxt, self._P, self._grp, self.lim_m, X, g, float(within_m))
+        ask = np.ones(len(X), np.bool_) if ask is None else np.ascontiguousarray(ask, np.bool_).reshape(len(X))
+        return _within(self._keys, self._head, self._nxt, self._P, self._grp, self.lim_m, X, g, float(within_m), ask)

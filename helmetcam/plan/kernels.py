@@ -316,11 +316,15 @@ def warm(mq) -> None:
     from .polyline import PolylineSet
     ref = PolylineSet([P], groups=[0], cell_m=h)
     ref.query(P, groups=np.zeros(len(P), np.int64))
+    from .roundkernels import offset_candidates
+    offset_candidates(mq.kernel_data, ref.grid.kernel_data, ref.segment_start, ref.first, ref.last, P, g, P, h,
+                      1e-3 * h, 1, OUTSIDE_RATIO, OUTSIDE_MIN_M, 0.0)
     finalize([P], h, 1e-2 * h, mq, ref, h, [0], plain=np.r_[False, np.ones(len(P) - 1, bool)])   # (its end trims)
     finalize([P], h, 1e-2 * h, mq)
-    from .roundkernels import offset_sources, select_runs
+    from .roundkernels import offset_sources, own_points, select_runs
     offset_sources(mq.kernel_data, P, P, np.array([0, len(P)], np.int64), np.ones(1), 2 * h, h, h, 0.5 * h,
                    OUTSIDE_RATIO, OUTSIDE_MIN_M)
+    own_points(np.array([0, len(P)], np.int64), np.zeros(1, np.int64), np.array([0, len(P)], np.int64))
     from .growing import GrowingIndex
     from .passes import Pass
     GrowingIndex(h).grow_to([Pass(P, P)], 1).near(P, 0, h)

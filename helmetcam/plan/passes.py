@@ -80,40 +80,44 @@ def finalize_many(curves: list[np.ndarray], step_m: float, tolerance_m: float, m
       6 points against the step and its tolerance) is trimmed (a pass left with under 2 points
       comes back empty).
     One compiled call (``roundkernels.finalize_many``)."""
-    from . import roundkernels
     if not curves:
         return []
     lens = np.array([len(D) for D in curves], np.int64)
-    D_all = np.ascontiguousarray(np.concatenate(curves), np.float64)
+    P, N, K = finalize_flat(np.concatenate(curves), lens, step_m, tolerance_m, mq, ref, d_w, groups,
+                            redo_tol_m, end_tol_m, plain)
+    ends = np.cumsum(K)
+    return [(P[e - k:e], N[e - k:e]) for e, k in zip(ends, K)]
+
+
+def finalize_flat(D_all: np.ndarray, lens: np.ndarray, step_m: float, tolerance_m: float, mq: MeshQuery,
+                  ref: PolylineSet | None = None, d_w: float = 0.0, groups=None, redo_tol_m: float = 2e-6,
+                  end_tol_m: float = 5e-6, plain: np.ndarray | None = None):
+    """``finalize_many`` of the dense curves stacked in D_all (sum lens, 3), curve i its next
+    lens[i] rows (groups: (n curves,) or a list, with ``ref``).  Returns the contact points
+    stacked: (points (R, 3), normals (R, 3), K (n,) int64 points per curve)."""
+    from . import roundkernels
+    lens = np.asarray(lens, np.int64)
+    D_all = np.ascontiguousarray(D_all, np.float64)
     starts = np.concatenate(([0], np.cumsum(lens)))
     has_ref = ref is not None
     if has_ref:
-        cg = ref.group_index(len(curves), groups)
+        cg = ref.group_index(len(lens), groups)
         grid, pseg = ref.grid, ref.segment_start
         if plain is None:
             plain = np.ones(len(ref.points), bool)
         plain = np.asarray(plain, bool)
         if plain.shape != (len(ref.points),):
             raise ValueError("finalize_many: plain needs one flag per point of ref")
-        nxt = np.where(ref.last[pseg], pseg, pseg + 1)          # a segment's far end (itself: one point)
-        accept = plain[pseg] & plain[nxt]                       # segments of the neighbours' own points
-        before = np.zeros_like(plain)                            # the point before is own, same polyline
-        before[1:] = plain[:-1]
-        before &= ~ref.first
-        after = np.zeros_like(plain)                             # the point after is own, same polyline
-        after[:-1] = plain[1:]
-        after &= ~ref.last
-        pfirst, plast = plain & ~before, plain & ~after         # the ends of the runs of own points
+        # the segments of the neighbours' own points, and the ends of the runs of own points
+        accept, pfirst, plast = roundkernels.own_segments(plain, ref.first, ref.last, pseg)
     else:
         grid = _dummy_grid()
-        cg = np.zeros(len(curves), np.int64)
+        cg = np.zeros(len(lens), np.int64)
         pseg, pfirst, plast = np.zeros(0, np.int64), np.zeros(0, bool), np.zeros(0, bool)
         accept = np.ones(1, bool)
-    P, N, K = roundkernels.finalize_many(mq.kernel_data, grid.kernel_data, accept, pseg, pfirst, plast,
-                                         D_all, starts, cg, float(step_m), float(tolerance_m), float(d_w), has_ref,
-                                         float(redo_tol_m), float(end_tol_m), OUTSIDE_RATIO, OUTSIDE_MIN_M)
-    ends = np.cumsum(K)
-    return [(P[e - k:e], N[e - k:e]) for e, k in zip(ends, K)]
+    return roundkernels.finalize_many(mq.kernel_data, grid.kernel_data, accept, pseg, pfirst, plast,
+                                      D_all, starts, cg, float(step_m), float(tolerance_m), float(d_w), has_ref,
+                                      float(redo_tol_m), float(end_tol_m), OUTSIDE_RATIO, OUTSIDE_MIN_M)
 
 
 @functools.lru_cache(maxsize=1)

@@ -18,7 +18,7 @@ import numpy as np
 
 from .cellgrid import _SEG, _gap, _nearest
 from .jit import njit
-from .kernels import clip_runs, foot_at_end, newton_move, newton_step, step_many
+from .kernels import clip_runs, foot_at_end, newton_move, newton_step, offset_correct, step_many
 from .meshquery import _project_all, project_one
 
 
@@ -114,6 +114,34 @@ def offset_sources(M, P_all, N_all, starts, sigma, ext_m, step, d_w, off_m, outs
 
 
 @njit
+def offset_candidates(M, G, seg_start, first, last, X0, groups, Nx, d_w, tol, max_iterations, outside_ratio,
+                      outside_min_m, first_trust_m):
+    """The offset candidates of a round from their first guesses X0 (N, 3): ``kernels.offset_correct``
+    against the neighbouring passes (G: the grid of a ``PolylineSet``, with its segment_start,
+    first and last; groups (N,)), then which of them are valid: on the mesh, at d_w within 1 % (and
+    10 um), on the side of the offset direction Nx (N, 3) (more than d_w / 2 along it from the
+    foot) and with a foot inside its polyline (not at an end).  Returns (points (N, 3), valid (N,),
+    rim (N, 3): the first projection of a guess off the mesh, NaN elsewhere; src_point (N,): the
+    first point of the segment of the foot, -1 at an end)."""
+    X, _, outside, dist, foot, item, t, firstp = offset_correct(M, G, X0, groups, d_w, tol, max_iterations,
+                                                                 outside_ratio, outside_min_m, first_trust_m)
+    N = X.shape[0]
+    valid = np.empty(N, np.bool_)
+    rim = np.full((N, 3), np.nan)
+    src = np.empty(N, np.int64)
+    band = 0.01 * d_w + 1e-5
+    for i in range(N):
+        at_end = foot_at_end(seg_start, first, last, item[i], t[i])
+        src[i] = -1 if at_end else seg_start[item[i]]
+        side = ((X[i, 0] - foot[i, 0]) * Nx[i, 0] + (X[i, 1] - foot[i, 1]) * Nx[i, 1]
+                + (X[i, 2] - foot[i, 2]) * Nx[i, 2])
+        valid[i] = (not outside[i]) and abs(dist[i] - d_w) < band and side > 0.5 * d_w and not at_end
+        if outside[i]:
+            rim[i, 0], rim[i, 1], rim[i, 2] = firstp[i, 0], firstp[i, 1], firstp[i, 2]
+    return X, valid, rim, src
+
+
+@njit
 def select_runs(X, valid, Ny, clear, starts, region, side, half, xc, yc, rim, src_point, step, lim):
     """The runs of the offset candidates X (N, 3) of an offset round (``bspline._offset_round``),
     pass by pass (candidates starts[j]:starts[j + 1] offset from source j, of region region[j]
@@ -187,6 +215,42 @@ def select_runs(X, valid, Ny, clear, starts, region, side, half, xc, yc, rim, sr
         P_out[total:total + R.shape[0]] = R
         total += R.shape[0]
     return P_out[:total], lens[:n_runs], owner[:n_runs], near[:n_runs]
+
+
+@njit
+def own_segments(plain, first, last, seg_start):
+    """For the points of a ``PolylineSet`` (first / last (n,) polyline end flags, segment s from
+    point seg_start[s]) of which ``plain`` (n,) are a pass's own (not its extensions): (accept
+    (S,), the segment joins two own points (a one-point polyline: its point is own); run_first,
+    run_last (n,): the own point starts / ends a run of own points of its polyline)."""
+    n = plain.shape[0]
+    S = seg_start.shape[0]
+    accept = np.empty(S, np.bool_)
+    for s in range(S):
+        a = seg_start[s]
+        b = a if last[a] else a + 1                     # a segment's far end (itself: one point)
+        accept[s] = plain[a] and plain[b]
+    run_first = np.empty(n, np.bool_)
+    run_last = np.empty(n, np.bool_)
+    for i in range(n):
+        before = i > 0 and plain[i - 1] and not first[i]        # the point before is own, same polyline
+        after = i < n - 1 and plain[i + 1] and not last[i]      # the point after is own, same polyline
+        run_first[i] = plain[i] and not before
+        run_last[i] = plain[i] and not after
+    return accept, run_first, run_last
+
+
+@njit
+def own_points(starts, heads, p_starts):
+    """Which of the source points (``offset_sources``: source i is rows starts[i]:starts[i + 1],
+    heads[i] of them its head extension) are the pass's own points (pass i: rows
+    p_starts[i]:p_starts[i + 1] of the stacked passes): (starts[-1],) bool."""
+    plain = np.zeros(starts[-1], np.bool_)
+    for i in range(starts.shape[0] - 1):
+        a = starts[i] + heads[i]
+        for j in range(p_starts[i + 1] - p_starts[i]):
+            plain[a + j] = True
+    return plain
 
 
 @njit(leaf=True)
