@@ -90,10 +90,12 @@ def test_growing_index_matches_brute_force():
     rng = np.random.default_rng(3)
     passes = [Pass(rng.uniform(0, 0.05, (int(rng.integers(2, 40)), 3)), np.zeros((1, 3)), region=int(rng.integers(0, 3)))
               for _ in range(60)]
-    index = GrowingIndex(4 * MM)
     X = rng.uniform(0, 0.05, (500, 3))
     reg = rng.integers(0, 3, len(X))
-    for n in (3, 4, 10, 11, 12, 30, 60, 20):
+    # the box of the first points, and a given box over a corner only (the points beyond it go
+    # into its border cells)
+    grown, cornered = GrowingIndex(4 * MM), GrowingIndex(4 * MM, (np.zeros(3), np.full(3, 0.01)))
+    for index, n in [(grown, n) for n in (3, 4, 10, 11, 12, 30, 60, 20)] + [(cornered, n) for n in (10, 60)]:
         ids = list(range(n))
         index.grow_to(passes, n)
         want = np.zeros(len(X), bool)

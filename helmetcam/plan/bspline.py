@@ -192,7 +192,7 @@ def _grow(mq, passes: list[Pass], regions: list[Region], ris, current, sigma, xc
     fronts = [(ri, regions[ri], sigma[ri], list(current[ri]), False) for ri in ris if current[ri]]
     k = 0
     k_shadow0 = -1
-    indexes = {False: GrowingIndex(1.5 * d_w), True: GrowingIndex(0.75 * d_w)}   # by phase
+    indexes = {False: GrowingIndex(1.5 * d_w, mq.box_m), True: GrowingIndex(0.75 * d_w, mq.box_m)}   # by phase
     n_after = [n0]                                            # len(passes) after each round (0: the seeds)
     phase_shadow = False
     while len(passes) < max_passes:

@@ -87,7 +87,8 @@ def _project_all(M, P, hint, outside_ratio, outside_min_m, max_d, trust_m):
 
 
 class MeshQuery:
-    """Closest-point queries on a mesh.  vertices (V, 3) metres, faces (F, 3), normals (V, 3)."""
+    """Closest-point queries on a mesh.  vertices (V, 3) metres, faces (F, 3), normals (V, 3).
+    ``box_m``: (lo (3,), hi (3,)) the box of the vertices in faces."""
 
     def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, vertex_normals: np.ndarray):
         self.vertices = np.asarray(vertices_m, np.float64)
@@ -98,6 +99,7 @@ class MeshQuery:
         used[self.faces.ravel()] = True
         # surface samples (vertices in a face, then face centroids), for coverage checks
         self.samples = np.concatenate([self.vertices[used], self.vertices[self.faces].mean(axis=1)])
+        self.box_m = (self.vertices[used].min(axis=0), self.vertices[used].max(axis=0)) if used.any() else (np.zeros(3), np.zeros(3))
         self._thinned: dict[int, np.ndarray] = {}
         self._sample_grids: dict[tuple, object] = {}
         if not len(self.faces):
