@@ -29,6 +29,7 @@ from .jit import njit
 _EMPTY = np.int64(-1)
 _SEG, _TRI = 0, 1                   # item kinds
 _SPLIT_N = 20_000                   # queries above this many points run in two threads
+_POINT_CELLS = 1 << 22               # at most this many cells in a PointGrid (32 MB of starts)
 _HUGE_BYTES = 4 << 20               # numpy asks for huge pages for arrays from this size
 
 
@@ -404,35 +405,37 @@ def _query(kind, X, qg, G, max_d, any_within):
 
 
 @njit
-def _items_near(G, A, B, lim):
-    """Which items of the point grid G (zero-length segments, group 0) lie within lim of any of
-    the segments A[s] -> B[s] (S, 3): (n items,) bool.  Each segment visits the cells of its
-    bounding box grown by lim, skipping cells whose points are all hit already (a point lies in
-    one cell; the segments of neighbouring passes cover most cells after two or three passes)."""
-    C, lo, dims, t_key, t_start, t_count, items, EC, Eden, Ecen, group_n, h = G
-    ny, nz = dims[1], dims[2]
-    mask = np.int64(len(t_key) - 1)
-    hit = np.zeros(C.shape[0], np.bool_)
-    left = t_count.copy()                               # points of each cell not hit yet
+def _points_near(Q, start, lo, h, dims, A, B, lim):
+    """Which of the points Q (N, 3), sorted by cell (cell c holds rows start[c]:start[c + 1] of a
+    dense grid of dims cells of h from lo), lie within lim of any of the segments A[s] -> B[s]
+    (S, 3): (N,) bool, in Q's order.  Each segment visits the cells of its bounding box grown by
+    lim, skipping cells whose points are all hit already (the segments of neighbouring passes
+    cover most cells after two or three passes)."""
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    hit = np.zeros(Q.shape[0], np.bool_)
+    left = np.empty(nx * ny * nz, np.int32)             # points of each cell not hit yet
+    for c in range(left.shape[0]):
+        left[c] = start[c + 1] - start[c]
     S, den, bmin, bmax = _segments(A, B)
     lim2 = lim * lim
     for s in range(A.shape[0]):
-        c_lo = np.empty(3, np.int64)
-        c_hi = np.empty(3, np.int64)
-        for k in range(3):
-            c_lo[k] = max(np.int64(np.floor((bmin[s, k] - lim - lo[k]) / h)), 0)
-            c_hi[k] = min(np.int64(np.floor((bmax[s, k] + lim - lo[k]) / h)), dims[k] - 1)
-        for ix in range(c_lo[0], c_hi[0] + 1):
-            for iy in range(c_lo[1], c_hi[1] + 1):
-                for iz in range(c_lo[2], c_hi[2] + 1):
-                    slot = _lookup(t_key, (ix * ny + iy) * nz + iz, mask)
-                    if slot < 0 or left[slot] == 0:
+        x0 = max(np.int64(np.floor((bmin[s, 0] - lim - lo[0]) / h)), 0)
+        x1 = min(np.int64(np.floor((bmax[s, 0] + lim - lo[0]) / h)), nx - 1)
+        y0 = max(np.int64(np.floor((bmin[s, 1] - lim - lo[1]) / h)), 0)
+        y1 = min(np.int64(np.floor((bmax[s, 1] + lim - lo[1]) / h)), ny - 1)
+        z0 = max(np.int64(np.floor((bmin[s, 2] - lim - lo[2]) / h)), 0)
+        z1 = min(np.int64(np.floor((bmax[s, 2] + lim - lo[2]) / h)), nz - 1)
+        for ix in range(x0, x1 + 1):
+            for iy in range(y0, y1 + 1):
+                base = (ix * ny + iy) * nz
+                for iz in range(z0, z1 + 1):
+                    c = base + iz
+                    if left[c] == 0:
                         continue
-                    for e in range(t_start[slot], t_start[slot] + t_count[slot]):
-                        i = items[e]
-                        if not hit[i] and _on_segment(S, den, s, EC[e, 0, 0], EC[e, 0, 1], EC[e, 0, 2])[0] <= lim2:
-                            hit[i] = True
-                            left[slot] -= 1
+                    for e in range(start[c], start[c + 1]):
+                        if not hit[e] and _on_segment(S, den, s, Q[e, 0], Q[e, 1], Q[e, 2])[0] <= lim2:
+                            hit[e] = True
+                            left[c] -= 1
     return hit
 
 
@@ -501,13 +504,29 @@ class SegmentGrid(_Grid):
         return self, first, last, start
 
 
-class PointGrid(SegmentGrid):
-    """Points P (N, 3) m in cells of ``cell_m``; ``near``: which of them are close to a set of
-    polylines (the coverage of a tool path; cells about three times the distance are fastest)."""
+class PointGrid:
+    """Points P (N, 3) m in a dense grid of cells of ``cell_m`` over their box (grown where that
+    would take more than ``_POINT_CELLS`` cells), sorted by cell; ``near``: which of them are
+    close to a set of polylines (the coverage of a tool path; cells of 1.5 to 3 times the distance
+    are fastest)."""
 
     def __init__(self, P: np.ndarray, cell_m: float):
-        P = np.ascontiguousarray(P, np.float64)
-        super().__init__(P, P, np.zeros(len(P), np.int64), cell_m)
+        P = np.ascontiguousarray(np.asarray(P, np.float64).reshape(-1, 3))
+        self.n = len(P)
+        lo = P.min(axis=0) if self.n else np.zeros(3)
+        ext = (P.max(axis=0) - lo) if self.n else np.zeros(3)
+        h = float(cell_m)
+        while True:
+            dims = (np.floor(ext / h) + 1).astype(np.int64)
+            if int(np.prod(dims)) <= _POINT_CELLS:
+                break
+            h *= 1.25
+        cell = np.minimum(np.floor((P - lo) / h).astype(np.int64), dims - 1) if self.n else np.zeros((0, 3), np.int64)
+        flat = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+        self._order = np.argsort(flat, kind="stable")          # the points by cell
+        self._Q = np.ascontiguousarray(P[self._order])
+        self._start = np.concatenate(([0], np.cumsum(np.bincount(flat, minlength=int(np.prod(dims)))))).astype(np.int64)
+        self._lo, self._h, self._dims = lo, h, dims
 
     def near(self, polylines: list[np.ndarray], lim_m: float) -> np.ndarray:
         """(N,) bool: the point lies within lim_m of a segment of the polylines (each (K_i, 3))."""
@@ -516,12 +535,16 @@ class PointGrid(SegmentGrid):
             return np.zeros(self.n, bool)
         A = np.ascontiguousarray(np.concatenate([a for a, _ in segs]), np.float64)
         B = np.ascontiguousarray(np.concatenate([b for _, b in segs]), np.float64)
+        args = (self._Q, self._start, self._lo, self._h, self._dims)
         if len(A) < _SPLIT_N // 4:
-            return _items_near(self.kernel_data, A, B, float(lim_m))
-        m = len(A) // 2                         # two halves of the segments at once
-        first = _pool().submit(_items_near, self.kernel_data, A[:m], B[:m], float(lim_m))
-        hit = _items_near(self.kernel_data, A[m:], B[m:], float(lim_m))
-        return hit | first.result()
+            hit = _points_near(*args, A, B, float(lim_m))
+        else:
+            m = len(A) // 2                         # two halves of the segments at once
+            first = _pool().submit(_points_near, *args, A[:m], B[:m], float(lim_m))
+            hit = _points_near(*args, A[m:], B[m:], float(lim_m)) | first.result()
+        out = np.zeros(self.n, bool)
+        out[self._order] = hit
+        return out
 
 
 class TriangleGrid(_Grid):

@@ -31,7 +31,7 @@ def covered(mq: MeshQuery, polylines: list[np.ndarray], d_w: float, margin_m: fl
     each process group where they are grown)."""
     n = len(mq.samples) if area_m2 is None else int(area_m2 / (0.2 * d_w) ** 2)
     lim = 0.5 * d_w + margin_m
-    grid = mq.sample_grid(n, 3.0 * lim)             # the samples in a grid (cached per surface and n)
+    grid = mq.sample_grid(n, 1.5 * lim)             # the samples in a grid (cached per surface and n)
     polys = [p for p in polylines if len(p) >= 2]
     return grid.near(polys, lim) if polys else np.zeros(grid.n, bool)
 

@@ -64,7 +64,7 @@ def coverage(passes: list[np.ndarray], samples_m: np.ndarray, d_w: float, margin
         return 0.0
     from .cellgrid import PointGrid
     lim = 0.5 * d_w + margin_m
-    return float(np.mean(PointGrid(samples_m, 3.0 * lim).near(polys, lim)))
+    return float(np.mean(PointGrid(samples_m, 1.5 * lim).near(polys, lim)))
 
 
 def toolpath_passes(tp: ToolPath) -> list[np.ndarray]:
