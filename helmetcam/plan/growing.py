@@ -19,7 +19,7 @@ import numpy as np
 
 from .jit import njit
 
-MAX_CELLS = 1 << 21                 # 8 MB of chain heads at most
+MAX_CELLS = 1 << 19                 # 2 MB of chain heads at most (a new index fills them all)
 
 
 @njit(leaf=True)
@@ -87,7 +87,7 @@ class GrowingIndex:
         self._count = 0                                           # passes[:_count] are in
         self._P = np.empty((1024, 3))
         self._grp = np.empty(1024, np.int64)
-        self._nxt = np.empty(1024, np.int64)
+        self._nxt = np.empty(1024, np.int32)
         self._n = 0
         self._head = None                                         # the grid: made with the first points
 
@@ -101,7 +101,7 @@ class GrowingIndex:
                 break
             h *= 1.25
         self._lo, self._h, self._dims = lo, float(h), dims
-        self._head = np.full(int(np.prod(dims)), -1, np.int64)
+        self._head = np.full(int(np.prod(dims)), -1, np.int32)
 
     def grow_to(self, passes: list, n: int) -> "GrowingIndex":
         """Make the set passes[:n] (each with ``points`` (K, 3) and ``region``): the passes from the
