@@ -267,7 +267,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     starts = np.concatenate(([0], np.cumsum(lens)))
     grp = np.array([o[0] for o in owner], np.int64)            # the region of each source
     G = np.repeat(grp, lens)
-    ref = PolylineSet.from_concatenated(S, lens, grp, cell_m=d_w)   # the neighbouring passes (+ extensions)
+    ref = PolylineSet.from_concatenated(S, lens, grp, cell_m=1.5 * d_w)   # the neighbouring passes (+ extensions)
     # the candidates and their validity (on the mesh, at d_w, on the offset side, foot inside its
     # polyline), the boundary points of off-mesh guesses, the foot's point on the source.  They
     # only have to fall in the distance band; the contact points resampled from them get their own
