@@ -95,3 +95,17 @@ def test_on_surface_pieces_keep_passes_apart_and_cut_where_a_chord_leaves_the_me
     own = np.repeat([0, 1, 2], [10, 10, 6])
     # c: two chords with midpoints beyond the edge, a 3.2 mm chord back onto the mesh, two on it
     assert _on_surface_pieces(P, own, mq, step, 0.05 * MM) == [(0, 10), (10, 20), (23, 26)]
+
+
+def test_components_label_like_scipy():
+    """fill.components (union-find) gives scipy's connected_components labels, numbered alike."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from helmetcam.plan.fill import components
+    rng = np.random.default_rng(5)
+    for n, e in ((1, 0), (10, 0), (50, 30), (400, 350), (400, 1200)):
+        pairs = rng.integers(0, n, (e, 2)).astype(np.int64)
+        _, want = connected_components(coo_matrix((np.ones(e), (pairs[:, 0], pairs[:, 1])), shape=(n, n)),
+                                       directed=False)
+        assert np.array_equal(components(n, pairs), want)

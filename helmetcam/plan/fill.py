@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .jit import njit
 from .meshquery import MeshQuery
 from .passes import Pass, finalize_many
 from .polyline import ranks, split_rows
@@ -60,11 +61,7 @@ def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, to
     if len(U) < min_points:
         return []
     pairs = cKDTree(U).query_pairs(0.5 * d_w, output_type="ndarray")
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    n = len(U)
-    _, lab = connected_components(coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)),
-                                  directed=False)
+    lab = components(len(U), np.ascontiguousarray(pairs, np.int64).reshape(-1, 2))
     L, line = _centre_lines(U, lab, d_w, step_m, min_points)      # centre lines, not yet on the mesh
     if not len(L):
         return []
@@ -87,6 +84,36 @@ def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, to
     for a, b in _on_surface_pieces(P_all, own, mq, step_m, tolerance_m):
         out.append(Pass(P_all[a:b], N_all[a:b], region=region, k=len(out), ref=-1, neighbours=()))
     return out
+
+
+@njit
+def components(n, pairs):
+    """The connected components of the graph of n nodes and the edges pairs (E, 2): (n,) int64
+    label of each node, numbered in the order of their first node (scipy's connected_components
+    numbering), by union-find with path halving."""
+    parent = np.arange(n)
+    for k in range(pairs.shape[0]):
+        a, b = pairs[k, 0], pairs[k, 1]
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        while parent[b] != b:
+            parent[b] = parent[parent[b]]
+            b = parent[b]
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    lab = np.empty(n, np.int64)
+    label_of = np.full(n, -1, np.int64)
+    c = 0
+    for i in range(n):
+        r = i
+        while parent[r] != r:
+            r = parent[r]
+        if label_of[r] < 0:
+            label_of[r] = c
+            c += 1
+        lab[i] = label_of[r]
+    return lab
 
 
 def _split(X: np.ndarray, owner: np.ndarray) -> list[np.ndarray]:
