@@ -321,6 +321,9 @@ def warm(mq) -> None:
                       1e-3 * h, 1, OUTSIDE_RATIO, OUTSIDE_MIN_M, 0.0)
     finalize([P], h, 1e-2 * h, mq, ref, h, [0], plain=np.r_[False, np.ones(len(P) - 1, bool)])   # (its end trims)
     finalize([P], h, 1e-2 * h, mq)
+    from .toolpath import feeds_along, orient
+    feeds_along([(P, P)])
+    orient([(P, P), (P[::-1], P)], "serpentine", P[0])
     from .fill import components
     components(3, np.array([[0, 2]], np.int64))
     from .roundkernels import offset_sources, own_points, select_runs

@@ -19,42 +19,79 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..types import CONTACT, TRANSITION, ToolPath
+from .jit import njit
 from .meshquery import MeshQuery
-from .polyline import gradients, ranks, split_rows
+from .polyline import ranks, split_rows
 
 RETRACT_SPAN_M = 0.02   # transitions whose lifted ends lie farther apart than this become retracts
 
 
 def feeds_along(passes: list[tuple[np.ndarray, np.ndarray]]) -> list[np.ndarray]:
-    """Unit feed directions of every pass (P (K, 3), N (K, 3)): (K, 3) pass tangents
-    (``polyline.gradients``; +X for a one-point pass), orthogonal to the normals N."""
-    t = gradients([p for p, _ in passes])
-    N = np.concatenate([n for _, n in passes])
-    ends = np.cumsum([len(p) for p, _ in passes])
-    single = [e - 1 for e, (p, _) in zip(ends, passes) if len(p) == 1]
-    t[single] = [1.0, 0.0, 0.0]
-    t = t - np.einsum("ij,ij->i", t, N)[:, None] * N               # (einsum: 4x faster than sum(axis=1))
-    t /= np.maximum(np.sqrt(np.einsum("ij,ij->i", t, t)), 1e-15)[:, None]
-    return split_rows(t, [len(p) for p, _ in passes])
+    """Unit feed directions of every pass (P (K, 3), N (K, 3)): (K, 3) pass tangents (central
+    differences, one-sided at the ends, as ``polyline.gradients``; +X for a one-point pass),
+    orthogonal to the normals N.  One compiled loop over the stacked passes."""
+    lens = [len(p) for p, _ in passes]
+    P = np.ascontiguousarray(np.concatenate([p for p, _ in passes]), np.float64)
+    N = np.ascontiguousarray(np.concatenate([n for _, n in passes]), np.float64)
+    return split_rows(_feeds(P, N, np.cumsum(np.r_[0, lens])), lens)
+
+
+@njit
+def _feeds(P, N, starts):
+    """``feeds_along`` of the passes stacked in P, N (sum K_i, 3), pass i rows starts[i]:starts[i + 1]."""
+    t = np.empty_like(P)
+    for i in range(starts.shape[0] - 1):
+        a, b = starts[i], starts[i + 1]
+        for j in range(a, b):
+            if b - a == 1:
+                tx, ty, tz = 1.0, 0.0, 0.0
+            elif j == a:
+                tx, ty, tz = P[j + 1, 0] - P[j, 0], P[j + 1, 1] - P[j, 1], P[j + 1, 2] - P[j, 2]
+            elif j == b - 1:
+                tx, ty, tz = P[j, 0] - P[j - 1, 0], P[j, 1] - P[j - 1, 1], P[j, 2] - P[j - 1, 2]
+            else:
+                tx = 0.5 * (P[j + 1, 0] - P[j - 1, 0])
+                ty = 0.5 * (P[j + 1, 1] - P[j - 1, 1])
+                tz = 0.5 * (P[j + 1, 2] - P[j - 1, 2])
+            d = tx * N[j, 0] + ty * N[j, 1] + tz * N[j, 2]
+            tx, ty, tz = tx - d * N[j, 0], ty - d * N[j, 1], tz - d * N[j, 2]
+            n = max(np.sqrt(tx * tx + ty * ty + tz * tz), 1e-15)
+            t[j, 0], t[j, 1], t[j, 2] = tx / n, ty / n, tz / n
+    return t
 
 
 def orient(passes: list[tuple[np.ndarray, np.ndarray]], order: str, y_axis: np.ndarray):
     """Reverse passes as the order asks; returns (list of (P, N), list of reversed flags)."""
-    out, flips = [], []
-    prev_end = None
-    for P, N in passes:
-        if order == "oneway":
-            flip = np.dot(P[-1] - P[0], y_axis) < 0
-        elif prev_end is None:
-            flip = np.dot(P[-1] - P[0], y_axis) < 0
+    if not passes:
+        return [], []
+    S = np.array([P[0] for P, _ in passes], np.float64)
+    E = np.array([P[-1] for P, _ in passes], np.float64)
+    flips = _flips(S, E, np.asarray(y_axis, np.float64), order == "oneway")
+    out = [(P[::-1], N[::-1]) if f else (P, N) for (P, N), f in zip(passes, flips)]
+    return out, [bool(f) for f in flips]
+
+
+@njit
+def _flips(S, E, y, oneway):
+    """Which passes (first points S, last points E (n, 3)) to reverse: "oneway", the ones running
+    against y; else the first one running against y, and each next one whose end lies nearer to
+    the previous pass's (oriented) end than its start ("serpentine")."""
+    n = S.shape[0]
+    flips = np.zeros(n, np.bool_)
+    px, py, pz = 0.0, 0.0, 0.0
+    for i in range(n):
+        if oneway or i == 0:
+            f = ((E[i, 0] - S[i, 0]) * y[0] + (E[i, 1] - S[i, 1]) * y[1] + (E[i, 2] - S[i, 2]) * y[2]) < 0
         else:
-            flip = np.linalg.norm(P[-1] - prev_end) < np.linalg.norm(P[0] - prev_end)
-        if flip:
-            P, N = P[::-1], N[::-1]
-        out.append((P, N))
-        flips.append(bool(flip))
-        prev_end = P[-1]
-    return out, flips
+            de = (E[i, 0] - px) ** 2 + (E[i, 1] - py) ** 2 + (E[i, 2] - pz) ** 2
+            ds = (S[i, 0] - px) ** 2 + (S[i, 1] - py) ** 2 + (S[i, 2] - pz) ** 2
+            f = de < ds
+        flips[i] = f
+        if f:
+            px, py, pz = S[i, 0], S[i, 1], S[i, 2]
+        else:
+            px, py, pz = E[i, 0], E[i, 1], E[i, 2]
+    return flips
 
 
 def _frames(n: np.ndarray, f: np.ndarray) -> Rotation:
