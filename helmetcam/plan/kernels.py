@@ -323,6 +323,9 @@ def warm(mq) -> None:
     finalize([P], h, 1e-2 * h, mq)
     from .toolpath import feeds_along, orient
     feeds_along([(P, P)])
+    from .toolpath import _relative_rotvecs, _turned
+    I3 = np.tile(np.eye(3), (2, 1, 1))
+    _turned(I3, _relative_rotvecs(I3, I3), np.ones(2))
     orient([(P, P), (P[::-1], P)], "serpentine", P[0])
     from .fill import components
     components(3, np.array([[0, 2]], np.int64))

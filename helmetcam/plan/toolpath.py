@@ -16,7 +16,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..types import CONTACT, TRANSITION, ToolPath
 from .jit import njit
@@ -94,12 +93,86 @@ def _flips(S, E, y, oneway):
     return flips
 
 
-def _frames(n: np.ndarray, f: np.ndarray) -> Rotation:
-    """Tool frames (T rotations) from normals (T, 3) and feeds (T, 3): z = -n, x = feed."""
+def _frames(n: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Tool frames (T, 3, 3) (columns x, y, z) from normals (T, 3) and feeds (T, 3): z = -n,
+    x = the feed made orthogonal to z, y = z x x."""
     z = -n
     x = f - np.sum(f * z, axis=1, keepdims=True) * z
     x /= np.linalg.norm(x, axis=1, keepdims=True)
-    return Rotation.from_matrix(np.stack([x, np.cross(z, x), z], axis=2))
+    return np.ascontiguousarray(np.stack([x, np.cross(z, x), z], axis=2))
+
+
+@njit(leaf=True)
+def _quat(m, t):
+    """Unit quaternion (x, y, z, w), w >= 0, of the rotation matrix m[t] (Shepperd's method)."""
+    m00, m11, m22 = m[t, 0, 0], m[t, 1, 1], m[t, 2, 2]
+    tr = m00 + m11 + m22
+    if tr >= m00 and tr >= m11 and tr >= m22:
+        w = np.sqrt(1.0 + tr) * 0.5
+        x, y, z = (m[t, 2, 1] - m[t, 1, 2]) / (4 * w), (m[t, 0, 2] - m[t, 2, 0]) / (4 * w), (m[t, 1, 0] - m[t, 0, 1]) / (4 * w)
+    elif m00 >= m11 and m00 >= m22:
+        x = np.sqrt(1.0 + 2 * m00 - tr) * 0.5
+        w, y, z = (m[t, 2, 1] - m[t, 1, 2]) / (4 * x), (m[t, 0, 1] + m[t, 1, 0]) / (4 * x), (m[t, 0, 2] + m[t, 2, 0]) / (4 * x)
+    elif m11 >= m22:
+        y = np.sqrt(1.0 + 2 * m11 - tr) * 0.5
+        w, x, z = (m[t, 0, 2] - m[t, 2, 0]) / (4 * y), (m[t, 0, 1] + m[t, 1, 0]) / (4 * y), (m[t, 1, 2] + m[t, 2, 1]) / (4 * y)
+    else:
+        z = np.sqrt(1.0 + 2 * m22 - tr) * 0.5
+        w, x, y = (m[t, 1, 0] - m[t, 0, 1]) / (4 * z), (m[t, 0, 2] + m[t, 2, 0]) / (4 * z), (m[t, 1, 2] + m[t, 2, 1]) / (4 * z)
+    if w < 0:
+        x, y, z, w = -x, -y, -z, -w
+    n = np.sqrt(x * x + y * y + z * z + w * w)
+    return x / n, y / n, z / n, w / n
+
+
+@njit
+def _relative_rotvecs(r0, r1):
+    """Rotation vectors (T, 3) of r0[t]^T r1[t] (T, 3, 3 each): theta of the move from one tool
+    frame to the next, in the first frame (as scipy's ``(R0.inv() * R1).as_rotvec()``)."""
+    T = r0.shape[0]
+    rel = np.empty((T, 3, 3))
+    for t in range(T):
+        for i in range(3):
+            for j in range(3):
+                rel[t, i, j] = r0[t, 0, i] * r1[t, 0, j] + r0[t, 1, i] * r1[t, 1, j] + r0[t, 2, i] * r1[t, 2, j]
+    out = np.empty((T, 3))
+    for t in range(T):
+        x, y, z, w = _quat(rel, t)
+        vn = np.sqrt(x * x + y * y + z * z)
+        angle = 2.0 * np.arctan2(vn, w)
+        if angle <= 1e-3:                               # (series of angle / sin(angle / 2))
+            scale = 2.0 + angle * angle / 12.0 + 7.0 * angle ** 4 / 2880.0
+        else:
+            scale = angle / np.sin(angle / 2.0)
+        out[t, 0], out[t, 1], out[t, 2] = scale * x, scale * y, scale * z
+    return out
+
+
+@njit
+def _turned(r0, rv, s):
+    """The frames r0[t] (T, 3, 3) turned by s[t] (T,) times their rotation vector rv[t] (T, 3),
+    about axes in the frame (as scipy's ``R0 * Rotation.from_rotvec(s * rv)``): (T, 3, 3)."""
+    T = r0.shape[0]
+    out = np.empty((T, 3, 3))
+    for t in range(T):
+        vx, vy, vz = s[t] * rv[t, 0], s[t] * rv[t, 1], s[t] * rv[t, 2]
+        th = np.sqrt(vx * vx + vy * vy + vz * vz)
+        if th < 1e-8:                                   # (first terms of sin(th) / th, (1 - cos) / th^2)
+            a, b = 1.0 - th * th / 6.0, 0.5 - th * th / 24.0
+        else:
+            a, b = np.sin(th) / th, (1.0 - np.cos(th)) / (th * th)
+        # Rodrigues: E = I + a K + b K^2, K the cross-product matrix of v
+        E = np.empty((3, 3))
+        E[0, 0] = 1.0 - b * (vy * vy + vz * vz)
+        E[1, 1] = 1.0 - b * (vx * vx + vz * vz)
+        E[2, 2] = 1.0 - b * (vx * vx + vy * vy)
+        E[0, 1], E[1, 0] = -a * vz + b * vx * vy, a * vz + b * vx * vy
+        E[0, 2], E[2, 0] = a * vy + b * vx * vz, -a * vy + b * vx * vz
+        E[1, 2], E[2, 1] = -a * vx + b * vy * vz, a * vx + b * vy * vz
+        for i in range(3):
+            for j in range(3):
+                out[t, i, j] = r0[t, i, 0] * E[0, j] + r0[t, i, 1] * E[1, j] + r0[t, i, 2] * E[2, j]
+    return out
 
 
 def _retracts(pA, pB, r0: np.ndarray, r1: np.ndarray, z_axis, z_safe_m, step_m, away_m) -> list:
@@ -164,9 +237,8 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
         lb = Ns if lift_along == "normal" else np.tile(z_axis, (T, 1))
         pA, pB = Pe + lift_m * la, Ps + lift_m * lb
         retract = np.linalg.norm(pB - pA, axis=1) > retract_span_m
-        R0, R1 = _frames(Ne, Fe), _frames(Ns, Fs)
-        r0, r1 = R0.as_matrix(), R1.as_matrix()
-        rv = (R0.inv() * R1).as_rotvec()                         # theta(alpha, beta, gamma)
+        r0, r1 = _frames(Ne, Fe), _frames(Ns, Fs)
+        rv = _relative_rotvecs(r0, r1)                           # theta(alpha, beta, gamma)
         # clearance of the straight moves pA -> pB (retracts leave along their own axis instead)
         plain = np.flatnonzero(~retract)
         mids = [[] for _ in range(T)]
@@ -188,8 +260,8 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
                 for j, L in zip(low, lifted):
                     mids[plain[j]] = list(L)
         # orientations at 1/3 and 2/3 of theta (all transitions at once), between them for mids
-        Ra = (R0 * Rotation.from_rotvec(rv / 3)).as_matrix()
-        Rb = (R0 * Rotation.from_rotvec(2 * rv / 3)).as_matrix()
+        Ra = _turned(r0, rv, np.full(T, 1 / 3))
+        Rb = _turned(r0, rv, np.full(T, 2 / 3))
         z_safe = (float(np.max(np.concatenate([P for P, _ in passes]) @ z_axis)) + lift_m + retract_away_m
                   + retract_clearance_m)
         ret = np.flatnonzero(retract)
@@ -204,8 +276,7 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
             m = len(mids[t])
             if m:
                 fr = 1 / 3 + np.arange(1, m + 1) / (m + 1) / 3
-                Rm = (Rotation.from_matrix(np.repeat(r0[t][None], m, 0)) *
-                      Rotation.from_rotvec(fr[:, None] * rv[t])).as_matrix()
+                Rm = _turned(np.repeat(r0[t][None], m, 0), np.repeat(rv[t][None], m, 0), fr)
                 R = np.concatenate([Ra[t][None], Rm, Rb[t][None]])
                 trans[t] = (np.array([pA[t], *mids[t], pB[t]]), -R[:, :, 2], R[:, :, 0])
             else:
