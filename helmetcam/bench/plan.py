@@ -5,7 +5,8 @@ Inputs: the exact hemisphere and three helmets (``helmetcam.shapes``), meshed wi
 Measured against the exact TrueSurface: steps, line widths (distance of each contact point to the
 contact polyline of its neighbouring pass), coverage (surface samples within d_w/2 + 0.1 mm of a
 pass), contact distance, tool-axis angle, transition lift and orientation, hole bridging, planning
-time (inside ``plan``, after one warm-up call; the fastest of ``TIME_REPEATS`` plans) against the geodesic baseline in the same run.
+time (inside ``plan``, after one warm-up call; the fastest of ``TIME_REPEATS`` plans, the median
+printed beside it) against the geodesic baseline in the same run.
 Also: a sweep of line widths 1-15 mm and steps 1-6 mm (table and plots), the real scan
 ``dac_scan.ply`` (largest piece of the mesh), and the synthetic-scan-then-repair route.
 """
@@ -23,7 +24,7 @@ MM = 1e-3
 SHAPES = ("hemisphere", "m1", "pasgt", "stahlhelm")
 PAPER = {"section": (5.404, 1.202, 0.183), "geodesic": (0.164, 1.556, 1.229), "bspline": (0.121, 0.087, 0.141)}
 MESH_RES = (220, 660)
-TIME_REPEATS = 5         # bspline plans per shape for its planning time (the fastest counts)
+TIME_REPEATS = 10        # bspline plans per shape for its planning time (the fastest counts)
 
 
 def _surface(name: str):
