@@ -22,7 +22,7 @@ from scipy.interpolate import splev, splprep
 from .growing import GrowingIndex
 from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, MeshQuery
 from .passes import Pass, finalize_flat, finalize_many
-from .polyline import PolylineSet, arc_length, gradients, plane_section, ranks, split_rows
+from .polyline import PolylineSet, arc_length, gradients, plane_section, split_rows
 
 OFFSET_TOL_M = 2e-5     # offset candidates: distance to the neighbouring pass within this of d_w
 FIRST_TRUST = 0.1       # a first guess (about d_w^2 / 2R off the mesh) takes a walk's answer within 0.1 d_w
