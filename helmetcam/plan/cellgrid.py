@@ -518,7 +518,7 @@ class PointGrid:
         h = float(cell_m)
         while True:
             dims = (np.floor(ext / h) + 1).astype(np.int64)
-            if int(np.prod(dims)) <= _POINT_CELLS:
+            if float(np.prod(dims.astype(np.float64))) <= _POINT_CELLS:    # (as floats: no wrap-round)
                 break
             h *= 1.25
         cell = np.minimum(np.floor((P - lo) / h).astype(np.int64), dims - 1) if self.n else np.zeros((0, 3), np.int64)

@@ -74,9 +74,9 @@ class GrowingIndex:
     """Which points lie near the contact points of their own region among a set of passes that
     only grows from round to round: the first n passes of the planner's list (``grow_to``; a
     smaller n than the last starts the index afresh).  lim_m: the distance below which a new
-    point counts as running over these passes (the grid's cell; queries at most this far).
-    box_m: (lo (3,), hi (3,)) where the points lie (the mesh's box), or None: the box of the
-    first points added, grown by 2 lim_m."""
+    point counts as running over these passes (queries at most this far; the grid's cells are
+    at least that large).  box_m: (lo (3,), hi (3,)) where the points lie (the mesh's box), or
+    None: the box of the first points added; either grown by 2 lim_m on every side."""
 
     def __init__(self, lim_m: float, box_m: tuple | None = None):
         self.lim_m = float(lim_m)
@@ -97,7 +97,7 @@ class GrowingIndex:
         h = self.lim_m
         while True:
             dims = (np.floor((hi - lo) / h) + 1).astype(np.int64)
-            if int(np.prod(dims)) <= MAX_CELLS:
+            if float(np.prod(dims.astype(np.float64))) <= MAX_CELLS:       # (as floats: no wrap-round)
                 break
             h *= 1.25
         self._lo, self._h, self._dims = lo, float(h), dims

@@ -99,11 +99,11 @@ class MeshQuery:
         used[self.faces.ravel()] = True
         # surface samples (vertices in a face, then face centroids), for coverage checks
         self.samples = np.concatenate([self.vertices[used], self.vertices[self.faces].mean(axis=1)])
-        self.box_m = (self.vertices[used].min(axis=0), self.vertices[used].max(axis=0)) if used.any() else (np.zeros(3), np.zeros(3))
         self._thinned: dict[int, np.ndarray] = {}
         self._sample_grids: dict[tuple, object] = {}
         if not len(self.faces):
             raise ValueError("a MeshQuery needs at least one face")
+        self.box_m = (self.vertices[used].min(axis=0), self.vertices[used].max(axis=0))
         edge = float(np.median(np.linalg.norm(self.vertices[self.faces[:, 1]] - self.vertices[self.faces[:, 0]], axis=1)))
         self.grid = TriangleGrid(self.vertices, self.faces, 2.0 * edge if edge > 0 else None)
         self.walk = MeshWalk(self.vertices, self.faces, self.grid.C, median_edge_m=edge)

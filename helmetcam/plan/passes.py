@@ -44,7 +44,8 @@ def offset_correct(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, g
 
     Returns (points (N, 3) on the mesh, normals (N, 3), outside (N,) bool, distance (N,) m,
     feet (``polyline.Feet``), first projection (N, 3)).  Each point's steps run in one compiled
-    loop (``kernels.offset_correct``).
+    loop (``kernels.offset_correct``).  (The planner's rounds call that loop inside
+    ``roundkernels.offset_candidates``; this is its Python face, for a set of points.)
     """
     from . import kernels
     from .polyline import Feet

@@ -2,12 +2,16 @@
 each one compiled call (numba) for all the passes of the round:
 
 * ``offset_sources``: each pass with its tangent extensions on the mesh, its tangents n_y, offset
-  directions n_x = n_y x n_z and first guesses p' = p + d_w n_x;
+  directions n_x = n_y x n_z and first guesses p' = p + d_w n_x (``own_points``: which of its
+  rows are the pass's own points, not its extensions);
+* ``offset_candidates``: the guesses on the mesh at d_w from the neighbouring passes
+  (``kernels.offset_correct``), and which of them are valid;
 * ``select_runs``: the candidates that survive the error-point tests, as runs per source, and
   the neighbouring pass of each;
 * ``finalize_many``: the contact points of the runs at the exact step and at d_w from the
   neighbouring pass, uneven passes resampled, ends off the line width and uneven end chords
-  trimmed (``passes.finalize_many`` is its Python face).
+  trimmed (``passes.finalize_flat`` is its Python face; ``own_segments``: the segments and run
+  ends of the neighbours' own points that the end trims measure to).
 
 Lengths in metres.
 """
