@@ -5,8 +5,9 @@ Inputs: the exact hemisphere and three helmets (``helmetcam.shapes``), meshed wi
 Measured against the exact TrueSurface: steps, line widths (distance of each contact point to the
 contact polyline of its neighbouring pass), coverage (surface samples within d_w/2 + 0.1 mm of a
 pass), contact distance, tool-axis angle, transition lift and orientation, hole bridging, planning
-time (inside ``plan``, after one warm-up call; the fastest of ``TIME_REPEATS`` plans, the median
-printed beside it) against the geodesic baseline in the same run.
+time (inside ``plan``, after one warm-up call; the fastest of ``TIME_REPEATS`` plans, half of them
+before the baselines and half after, the median printed beside it) against the geodesic baseline in
+the same run.
 Also: a sweep of line widths 1-15 mm and steps 1-6 mm (table and plots), the real scan
 ``dac_scan.ply`` (largest piece of the mesh), and the synthetic-scan-then-repair route.
 """
@@ -121,16 +122,17 @@ def run(args, progress) -> dict:
             if not warmed:                                   # start-up (library and compiled-kernel loads) not timed
                 plan(surf, base)
                 warmed = True
+            # the planning time: the fastest of TIME_REPEATS plans (a shared machine's load only
+            # ever adds to a run's time), the median beside it; half of them before the baselines
+            # and half after (some 10 s apart: the load of a shared host comes in spells)
+            runs = _timed(surf, base, TIME_REPEATS // 2)
             res = {}
             for planner in ("section", "geodesic", "bspline"):
                 opts = PlanOptions(planner=planner)
                 r = plan(surf, opts)
                 res[planner] = evaluate(ts, r, opts, samples)
-            # the planning time: the fastest of TIME_REPEATS plans (a shared machine's load only
-            # ever adds to a run's time), the median beside it
-            runs = [(res["bspline"]["time_s"], res["bspline"]["cpu_s"])]
-            runs += [(s["planning_time_s"], s["planning_cpu_s"])
-                     for s in (plan(surf, base).summary for _ in range(TIME_REPEATS - 1))]
+            runs.append((res["bspline"]["time_s"], res["bspline"]["cpu_s"]))
+            runs += _timed(surf, base, TIME_REPEATS - len(runs))
             res["bspline"]["time_s"], res["bspline"]["cpu_s"] = min(runs)
             res["bspline"]["time_median_s"] = float(np.median([t for t, _ in runs]))
             for dw in (10.0, 15.0):
@@ -195,6 +197,12 @@ def run(args, progress) -> dict:
               f"(p99 {sr['contact_dist_p99_mm']:.4f}), line width max dev {sr['lw_max_dev_mm']:.4f} mm, "
               f"axis max {sr['axis_angle_max_deg']:.3f} deg, coverage {sr['coverage']:.4f}")
     return finish("plan", out_dir, checks, results, quiet=getattr(args, "json", False))
+
+
+def _timed(surf, opts, k: int) -> list[tuple[float, float]]:
+    """(wall, CPU) seconds inside ``plan`` of k plans of the surface."""
+    from ..plan import plan
+    return [(s["planning_time_s"], s["planning_cpu_s"]) for s in (plan(surf, opts).summary for _ in range(k))]
 
 
 def _print_paper_table(name: str, res: dict) -> None:
