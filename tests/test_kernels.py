@@ -38,7 +38,8 @@ def test_offset_correct_moves_points_onto_the_mesh_at_the_line_width(plane_mq):
     """Points near a plane z = 0, their neighbouring pass the line y = 0: after the Newton steps
     every point lies on the plane at distance d_w from the line, with its foot; a point whose
     group holds no polyline is only projected."""
-    from helmetcam.plan.passes import offset_correct
+    from helmetcam.plan.kernels import offset_correct
+    from helmetcam.plan.meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO
     from helmetcam.plan.polyline import PolylineSet
     mq = plane_mq()
     line = np.column_stack((np.linspace(-0.04, 0.04, 41), np.zeros(41), np.zeros(41)))
@@ -47,11 +48,14 @@ def test_offset_correct_moves_points_onto_the_mesh_at_the_line_width(plane_mq):
     P = np.column_stack((rng.uniform(-0.03, 0.03, 300), rng.uniform(3 * MM, 7 * MM, 300), rng.uniform(-1, 1, 300) * MM))
     groups = np.zeros(300, np.int64)
     groups[-5:] = 1                                                     # no polyline in group 1
-    Xc, N, outside, dist, feet, first = offset_correct(P, ref, 5 * MM, mq, groups, tol_m=1e-9)
+    Xc, N, outside, dist, foot, item, t, first = offset_correct(
+        mq.kernel_data, ref.grid.kernel_data, np.ascontiguousarray(P), groups, 5 * MM, 1e-9, 3, OUTSIDE_RATIO,
+        OUTSIDE_MIN_M, 0.0)
     np.testing.assert_allclose(Xc[:, 2], 0.0, atol=1e-15)
     np.testing.assert_allclose(np.abs(Xc[:-5, 1]), 5 * MM, atol=1e-9)
     np.testing.assert_allclose(dist[:-5], 5 * MM, atol=1e-9)
-    np.testing.assert_allclose(feet.foot[:-5, 1:], 0.0, atol=1e-15)
+    np.testing.assert_allclose(foot[:-5, 1:], 0.0, atol=1e-15)
+    assert np.all(item[:-5] >= 0) and np.all(item[-5:] == -1)
     np.testing.assert_allclose(Xc[-5:, :2], P[-5:, :2], atol=1e-15)       # projected only
     assert np.all(np.isinf(dist[-5:])) and not outside.any()
     np.testing.assert_allclose(first[:, :2], P[:, :2], atol=1e-15)

@@ -223,13 +223,16 @@ def _foot(C, s, t):
 
 @njit
 def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, outside_min_m, first_trust_m):
-    """``passes.offset_correct`` for every point X0[i] (N, 3): project onto the mesh M
-    (``MeshQuery.kernel_data``), then Newton steps on the distance to the polylines G (a
-    ``cellgrid.SegmentGrid``'s kernel data, group groups[i]) until it is within tol of d_w, each
-    step projected (walk from the current face).  The first projection walks from the previous
+    """Move every point X0[i] (N, 3) over the mesh M (``MeshQuery.kernel_data``) until its
+    distance to the polylines G (a ``cellgrid.SegmentGrid``'s kernel data, group groups[i]) is
+    within tol of d_w: projected onto the mesh, then Newton steps on the exact Euclidean distance
+    along its surface gradient (at most max_iterations; a good first guess takes none), each step
+    projected (a walk from the current face).  The first projection walks from the previous
     point's face (the points come in pass order; not from a point farther than d_w) and takes the
-    walk's answer within first_trust_m of the surface (``meshquery.project_one``).  Returns (points (N, 3), normals (N, 3), outside
-    (N,), distance (N,), foot (N, 3), segment item (N,), t (N,), first projection (N, 3))."""
+    walk's answer within first_trust_m of the surface (``meshquery.project_one``; a local minimum
+    farther out is as good a start for the Newton steps).  Returns (points (N, 3), normals (N, 3),
+    outside (N,), distance (N,), inf where the group has no polyline; foot (N, 3), segment item
+    (N,), -1 where none; t (N,), first projection (N, 3))."""
     N = X0.shape[0]
     C = G[0]
     X, Nn, first, foot = np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 3))

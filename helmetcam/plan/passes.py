@@ -32,32 +32,6 @@ class Pass:
     neighbours: tuple = ()      # all passes of the front it was offset from (split passes)
 
 
-def offset_correct(X: np.ndarray, ref: PolylineSet, d_w: float, mq: MeshQuery, groups=None,
-                   max_iterations: int = 3, tol_m: float = 1e-6, first_trust_m: float = 0.0):
-    """Move points X (N, 3) over the mesh until their distance to ``ref`` is within ``tol_m`` of
-    d_w: Newton steps on the exact Euclidean distance along its surface gradient, each projected
-    back onto the mesh.  Only the points still off by more than ``tol_m`` take a step (a good
-    first guess takes none), at most ``max_iterations``.  The points come in pass order: the first
-    projection of each walks from the face of the one before, and the walk's answer is taken
-    within ``first_trust_m`` of the surface (``meshquery.project_one``; a local minimum farther out
-    is as good a start for the Newton steps).
-
-    Returns (points (N, 3) on the mesh, normals (N, 3), outside (N,) bool, distance (N,) m,
-    feet (``polyline.Feet``), first projection (N, 3)).  Each point's steps run in one compiled
-    loop (``kernels.offset_correct``).  (The planner's rounds call that loop inside
-    ``roundkernels.offset_candidates``; this is its Python face, for a set of points.)
-    """
-    from . import kernels
-    from .polyline import Feet
-    X0 = np.ascontiguousarray(X, np.float64)
-    g = ref.group_index(len(X0), groups)
-    X, n, outside, dist, foot, item, t, first = kernels.offset_correct(
-        mq.kernel_data, ref.grid.kernel_data, X0, g, float(d_w), float(tol_m), int(max_iterations),
-        OUTSIDE_RATIO, OUTSIDE_MIN_M, float(first_trust_m))
-    seg, at_end = ref.segment_ends(item, t)
-    return X, n, outside, dist, Feet(dist, foot, seg, t, at_end), first
-
-
 def finalize_many(curves: list[np.ndarray], step_m: float, tolerance_m: float, mq: MeshQuery,
                   ref: PolylineSet | None = None, d_w: float = 0.0, groups: list[int] | None = None,
                   redo_tol_m: float = 2e-6, end_tol_m: float = 5e-6, plain: np.ndarray | None = None):
