@@ -50,7 +50,7 @@ def test_offset_correct_moves_points_onto_the_mesh_at_the_line_width(plane_mq):
     groups[-5:] = 1                                                     # no polyline in group 1
     Xc, N, outside, dist, foot, item, t, first = offset_correct(
         mq.kernel_data, ref.grid.kernel_data, np.ascontiguousarray(P), groups, 5 * MM, 1e-9, 3, OUTSIDE_RATIO,
-        OUTSIDE_MIN_M, 0.0)
+        OUTSIDE_MIN_M, 0.0, np.full((len(P), 2), -1, np.int64))
     np.testing.assert_allclose(Xc[:, 2], 0.0, atol=1e-15)
     np.testing.assert_allclose(np.abs(Xc[:-5, 1]), 5 * MM, atol=1e-9)
     np.testing.assert_allclose(dist[:-5], 5 * MM, atol=1e-9)

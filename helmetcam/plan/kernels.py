@@ -221,8 +221,27 @@ def _foot(C, s, t):
     return C[s, 0, 0] + t * C[s, 1, 0], C[s, 0, 1] + t * C[s, 1, 1], C[s, 0, 2] + t * C[s, 1, 2]
 
 
+@njit(leaf=True)
+def _seed_bound(C, seeds, i, qx, qy, qz):
+    """An upper bound (m) on the distance from q to the segments of a grid (C (S, 2, 3): start,
+    direction): its distance to the segments seeds[i] (-1: none), a little more; inf with none.
+    With it as the search bound the nearest segment comes out the same, found sooner."""
+    best2 = np.inf
+    for k in range(seeds.shape[1]):
+        s = seeds[i, k]
+        if s < 0:
+            continue
+        ax, ay, az = qx - C[s, 0, 0], qy - C[s, 0, 1], qz - C[s, 0, 2]
+        dx, dy, dz = C[s, 1, 0], C[s, 1, 1], C[s, 1, 2]
+        t = min(max((ax * dx + ay * dy + az * dz) / max(dx * dx + dy * dy + dz * dz, 1e-30), 0.0), 1.0)
+        rx, ry, rz = ax - t * dx, ay - t * dy, az - t * dz
+        best2 = min(best2, rx * rx + ry * ry + rz * rz)
+    return np.sqrt(best2) * (1.0 + 1e-9) + 1e-12
+
+
 @njit
-def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, outside_min_m, first_trust_m):
+def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, outside_min_m, first_trust_m,
+                   seeds):
     """Move every point X0[i] (N, 3) over the mesh M (``MeshQuery.kernel_data``) until its
     distance to the polylines G (a ``cellgrid.SegmentGrid``'s kernel data, group groups[i]) is
     within tol of d_w: projected onto the mesh, then Newton steps on the exact Euclidean distance
@@ -230,9 +249,11 @@ def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, ou
     projected (a walk from the current face).  The first projection walks from the previous
     point's face (the points come in pass order; not from a point farther than d_w) and takes the
     walk's answer within first_trust_m of the surface (``meshquery.project_one``; a local minimum
-    farther out is as good a start for the Newton steps).  Returns (points (N, 3), normals (N, 3),
-    outside (N,), distance (N,), inf where the group has no polyline; foot (N, 3), segment item
-    (N,), -1 where none; t (N,), first projection (N, 3))."""
+    farther out is as good a start for the Newton steps).  seeds: (N, k) int64, segments of G in
+    each point's group near it (-1: none; its source's, for an offset candidate), which bound the
+    nearest-segment searches (``_seed_bound``).  Returns (points (N, 3), normals (N, 3), outside
+    (N,), distance (N,), inf where the group has no polyline; foot (N, 3), segment item (N,), -1
+    where none; t (N,), first projection (N, 3))."""
     N = X0.shape[0]
     C = G[0]
     X, Nn, first, foot = np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 3))
@@ -247,7 +268,7 @@ def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, ou
         qx, qy, qz, nx, ny, nz, f, _, out = project_one(M, X0[i, 0], X0[i, 1], X0[i, 2], f, outside_ratio,
                                                         outside_min_m, np.inf, first_trust_m)
         first[i, 0], first[i, 1], first[i, 2] = qx, qy, qz
-        d, s, t, _ = _nearest(_SEG, G, qx, qy, qz, groups[i], np.inf, False)
+        d, s, t, _ = _nearest(_SEG, G, qx, qy, qz, groups[i], _seed_bound(C, seeds, i, qx, qy, qz), False)
         it = 0
         while not out and s >= 0 and abs(d - d_w) >= tol and it < max_iterations:
             fx, fy, fz = _foot(C, s, t)
@@ -260,7 +281,7 @@ def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, ou
             qx, qy, qz, nx, ny, nz, f, _, o2 = project_one(M, qx - k * gx, qy - k * gy, qz - k * gz, f,
                                                            outside_ratio, outside_min_m, np.inf, 0.0)
             out = out or o2
-            d, s, t, _ = _nearest(_SEG, G, qx, qy, qz, groups[i], np.inf, False)
+            d, s, t, _ = _nearest(_SEG, G, qx, qy, qz, groups[i], _seed_bound(C, seeds, i, qx, qy, qz), False)
             it += 1
         X[i, 0], X[i, 1], X[i, 2], Nn[i, 0], Nn[i, 1], Nn[i, 2] = qx, qy, qz, nx, ny, nz
         outside[i], dist[i], seg[i], tt[i] = out, d, s, t
@@ -314,7 +335,8 @@ def warm(mq) -> None:
     grid.query(P, g, np.inf, False)
     PointGrid(P, h).near([P], h)
     mq.project(P)
-    offset_correct(mq.kernel_data, grid.kernel_data, P, g, h, 1e-3 * h, 1, OUTSIDE_RATIO, OUTSIDE_MIN_M, 0.0)
+    offset_correct(mq.kernel_data, grid.kernel_data, P, g, h, 1e-3 * h, 1, OUTSIDE_RATIO, OUTSIDE_MIN_M, 0.0,
+                   np.full((len(P), 2), -1, np.int64))
     from .passes import finalize_many as finalize
     from .polyline import PolylineSet
     ref = PolylineSet([P], groups=[0], cell_m=h)

@@ -127,9 +127,19 @@ def offset_candidates(M, G, seg_start, first, last, X0, groups, Nx, d_w, tol, ma
     foot) and with a foot inside its polyline (not at an end).  Returns (points (N, 3), valid (N,),
     rim (N, 3): the first projection of a guess off the mesh, NaN elsewhere; src_point (N,): the
     first point of the segment of the foot, -1 at an end)."""
+    N = X0.shape[0]
+    # the candidates come from the points of the polylines of G (row i from point i): the two
+    # segments at point i bound each one's nearest-segment search
+    seg_at = np.full(N, -1, np.int64)
+    for s in range(seg_start.shape[0]):
+        seg_at[seg_start[s]] = s
+    seeds = np.full((N, 2), -1, np.int64)
+    for i in range(N):
+        seeds[i, 0] = seg_at[i]
+        if i > 0 and not first[i]:
+            seeds[i, 1] = seg_at[i - 1]
     X, _, outside, dist, foot, item, t, firstp = offset_correct(M, G, X0, groups, d_w, tol, max_iterations,
-                                                                 outside_ratio, outside_min_m, first_trust_m)
-    N = X.shape[0]
+                                                                 outside_ratio, outside_min_m, first_trust_m, seeds)
     valid = np.empty(N, np.bool_)
     rim = np.full((N, 3), np.nan)
     src = np.empty(N, np.int64)
