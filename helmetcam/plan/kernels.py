@@ -296,13 +296,21 @@ def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, ou
 def newton_move(G, x0, x1, x2, g, d_w):
     """The point x moved by one Newton step on its distance d to the polylines G (group g) along
     the distance's spatial gradient u: x - (d - d_w) u (unchanged where the group has none)."""
-    d, s, t, _ = _nearest(_SEG, G, x0, x1, x2, g, np.inf, False)
+    x0, x1, x2, _ = _newton_move(G, x0, x1, x2, g, d_w, np.inf)
+    return x0, x1, x2
+
+
+@njit(leaf=True)
+def _newton_move(G, x0, x1, x2, g, d_w, bound):
+    """``newton_move`` with the nearest-segment search bounded by ``bound`` (m; at least the
+    distance, as ``_seed_bound`` gives); also returns the nearest segment (-1: none)."""
+    d, s, t, _ = _nearest(_SEG, G, x0, x1, x2, g, bound, False)
     if s < 0:
-        return x0, x1, x2
+        return x0, x1, x2, s
     fx, fy, fz = _foot(G[0], s, t)
     ux, uy, uz = x0 - fx, x1 - fy, x2 - fz
     k = (d - d_w) / max(np.sqrt(ux * ux + uy * uy + uz * uz), 1e-15)
-    return x0 - k * ux, x1 - k * uy, x2 - k * uz
+    return x0 - k * ux, x1 - k * uy, x2 - k * uz, s
 
 
 @njit
@@ -311,12 +319,19 @@ def newton_step(M, G, X, groups, d_w, outside_ratio, outside_min_m):
     polylines G (group groups[i]) along its spatial gradient u, then the projection onto the mesh
     (a walk from the previous point's face).  The projection removes the step's normal part: for a
     neighbour at d_w on a surface of radius R, u.n ~ d_w / 2R, and the step's relative error
-    (u.n)^2 is below 1 % for d_w / R < 0.2.  Returns (points (N, 3), normals (N, 3))."""
+    (u.n)^2 is below 1 % for d_w / R < 0.2.  The points come in pass order: the segment nearest to
+    the one before (same group) bounds each one's search (``_seed_bound``).  Returns (points
+    (N, 3), normals (N, 3))."""
     N = X.shape[0]
     P, Nn = np.empty((N, 3)), np.empty((N, 3))
+    C = G[0]
+    seed = np.full((1, 1), -1, np.int64)
     f = -1
     for i in range(N):
-        x0, x1, x2 = newton_move(G, X[i, 0], X[i, 1], X[i, 2], groups[i], d_w)
+        if i == 0 or groups[i] != groups[i - 1]:
+            seed[0, 0] = -1
+        x0, x1, x2, seed[0, 0] = _newton_move(G, X[i, 0], X[i, 1], X[i, 2], groups[i], d_w,
+                                              _seed_bound(C, seed, 0, X[i, 0], X[i, 1], X[i, 2]))
         P[i, 0], P[i, 1], P[i, 2], Nn[i, 0], Nn[i, 1], Nn[i, 2], f, _, _ = project_one(
             M, x0, x1, x2, f, outside_ratio, outside_min_m, np.inf, 0.0)    # walks from the previous point's face
     return P, Nn
