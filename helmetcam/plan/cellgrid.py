@@ -504,6 +504,17 @@ class SegmentGrid(_Grid):
         return self, first, last, start
 
 
+def dense_cells(extent_m: np.ndarray, cell_m: float, max_cells: int) -> tuple[float, np.ndarray]:
+    """Cells of a dense grid over a box of ``extent_m`` (3,): (cell size, at least cell_m, grown by
+    1.25 until the grid has at most max_cells cells; dims (3,) int64 cells per axis)."""
+    h = float(cell_m)
+    while True:
+        dims = (np.floor(np.asarray(extent_m, np.float64) / h) + 1).astype(np.int64)
+        if float(np.prod(dims.astype(np.float64))) <= max_cells:        # (as floats: no wrap-round)
+            return h, dims
+        h *= 1.25
+
+
 class PointGrid:
     """Points P (N, 3) m in a dense grid of cells of ``cell_m`` over their box (grown where that
     would take more than ``_POINT_CELLS`` cells), sorted by cell; ``near``: which of them are
@@ -515,12 +526,7 @@ class PointGrid:
         self.n = len(P)
         lo = P.min(axis=0) if self.n else np.zeros(3)
         ext = (P.max(axis=0) - lo) if self.n else np.zeros(3)
-        h = float(cell_m)
-        while True:
-            dims = (np.floor(ext / h) + 1).astype(np.int64)
-            if float(np.prod(dims.astype(np.float64))) <= _POINT_CELLS:    # (as floats: no wrap-round)
-                break
-            h *= 1.25
+        h, dims = dense_cells(ext, float(cell_m), _POINT_CELLS)
         cell = np.minimum(np.floor((P - lo) / h).astype(np.int64), dims - 1) if self.n else np.zeros((0, 3), np.int64)
         flat = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
         self._order = np.argsort(flat, kind="stable")          # the points by cell

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .cellgrid import dense_cells
 from .jit import njit
 
 MAX_CELLS = 1 << 19                 # 2 MB of chain heads at most (a new index fills them all)
@@ -94,12 +95,7 @@ class GrowingIndex:
     def _grid(self, P: np.ndarray) -> None:
         lo, hi = self._box if self._box is not None else (P.min(axis=0), P.max(axis=0))
         lo, hi = lo - 2 * self.lim_m, hi + 2 * self.lim_m
-        h = self.lim_m
-        while True:
-            dims = (np.floor((hi - lo) / h) + 1).astype(np.int64)
-            if float(np.prod(dims.astype(np.float64))) <= MAX_CELLS:       # (as floats: no wrap-round)
-                break
-            h *= 1.25
+        h, dims = dense_cells(hi - lo, self.lim_m, MAX_CELLS)
         self._lo, self._h, self._dims = lo, float(h), dims
         self._head = np.full(int(np.prod(dims)), -1, np.int32)
 

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .jit import njit
+
 
 def plane_section(vertices: np.ndarray, faces: np.ndarray, origin: np.ndarray, normal: np.ndarray,
                   ) -> list[np.ndarray]:
@@ -121,17 +123,24 @@ def gradients(polylines: list[np.ndarray]) -> np.ndarray:
     polylines = [p for p in polylines if len(p)]
     if not polylines:
         return np.zeros((0, 3))
-    P = np.concatenate(polylines)
-    lens = np.array([len(p) for p in polylines])
-    ends = np.cumsum(lens)
-    starts = ends - lens
+    P = np.ascontiguousarray(np.concatenate(polylines), np.float64)
+    return tangents(P, np.cumsum(np.r_[0, [len(p) for p in polylines]]))
+
+
+@njit
+def tangents(P, starts):
+    """``gradients`` of the polylines stacked in P (sum K_i, 3), polyline i rows
+    starts[i]:starts[i + 1]: (sum K_i, 3), one compiled loop."""
     t = np.zeros_like(P)
-    t[1:-1] = 0.5 * (P[2:] - P[:-2])
-    multi = lens > 1
-    a, b = starts[multi], ends[multi] - 1
-    t[a] = P[a + 1] - P[a]
-    t[b] = P[b] - P[b - 1]
-    t[starts[~multi]] = 0.0
+    for i in range(starts.shape[0] - 1):
+        a, b = starts[i], starts[i + 1]
+        if b - a < 2:
+            continue
+        for k in range(3):
+            t[a, k] = P[a + 1, k] - P[a, k]
+            t[b - 1, k] = P[b - 1, k] - P[b - 2, k]
+            for j in range(a + 1, b - 1):
+                t[j, k] = 0.5 * (P[j + 1, k] - P[j - 1, k])
     return t
 
 

@@ -20,7 +20,7 @@ import numpy as np
 from ..types import CONTACT, TRANSITION, ToolPath
 from .jit import njit
 from .meshquery import MeshQuery
-from .polyline import ranks, split_rows
+from .polyline import ranks, split_rows, tangents
 
 RETRACT_SPAN_M = 0.02   # transitions whose lifted ends lie farther apart than this become retracts
 
@@ -38,20 +38,11 @@ def feeds_along(passes: list[tuple[np.ndarray, np.ndarray]]) -> list[np.ndarray]
 @njit
 def _feeds(P, N, starts):
     """``feeds_along`` of the passes stacked in P, N (sum K_i, 3), pass i rows starts[i]:starts[i + 1]."""
-    t = np.empty_like(P)
+    t = tangents(P, starts)
     for i in range(starts.shape[0] - 1):
         a, b = starts[i], starts[i + 1]
         for j in range(a, b):
-            if b - a == 1:
-                tx, ty, tz = 1.0, 0.0, 0.0
-            elif j == a:
-                tx, ty, tz = P[j + 1, 0] - P[j, 0], P[j + 1, 1] - P[j, 1], P[j + 1, 2] - P[j, 2]
-            elif j == b - 1:
-                tx, ty, tz = P[j, 0] - P[j - 1, 0], P[j, 1] - P[j - 1, 1], P[j, 2] - P[j - 1, 2]
-            else:
-                tx = 0.5 * (P[j + 1, 0] - P[j - 1, 0])
-                ty = 0.5 * (P[j + 1, 1] - P[j - 1, 1])
-                tz = 0.5 * (P[j + 1, 2] - P[j - 1, 2])
+            tx, ty, tz = (1.0, 0.0, 0.0) if b - a == 1 else (t[j, 0], t[j, 1], t[j, 2])
             d = tx * N[j, 0] + ty * N[j, 1] + tz * N[j, 2]
             tx, ty, tz = tx - d * N[j, 0], ty - d * N[j, 1], tz - d * N[j, 2]
             n = max(np.sqrt(tx * tx + ty * ty + tz * tz), 1e-15)
