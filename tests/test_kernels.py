@@ -187,6 +187,42 @@ def test_offset_sources_extend_each_pass_on_the_mesh_up_to_its_edge(plane_mq):
     np.testing.assert_allclose(Nz, np.tile([0, 0, 1.0], (len(S), 1)), atol=1e-12)
 
 
+def test_offset_candidates_work_out_only_the_rows_asked_for(plane_mq):
+    """Candidates from a straight pass on the plane z = 0 with every third row asked for: those
+    rows come out as with all rows asked for (on the mesh at d_w from the pass, valid), the others
+    keep their first guess and are not valid, with no rim point and no foot."""
+    from helmetcam.plan.meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO
+    from helmetcam.plan.polyline import PolylineSet
+    from helmetcam.plan.roundkernels import near_rows, offset_candidates
+    mq = plane_mq()
+    d_w = 5 * MM
+    S = np.column_stack((np.arange(-0.02, 0.0201, 2 * MM), np.zeros(21), np.zeros(21)))
+    ref = PolylineSet.from_concatenated(S, np.array([21]), [0], cell_m=1.5 * d_w)
+    Nx = np.tile([0, 1.0, 0], (21, 1))
+    X0 = S + d_w * Nx + np.array([0, 0, 0.2 * MM])                        # off the mesh a little
+    g = np.zeros(21, np.int64)
+
+    def run(compute):
+        return offset_candidates(mq.kernel_data, ref.grid.kernel_data, ref.segment_start, ref.first, ref.last,
+                                 X0, g, Nx, d_w, 1e-7, 3, OUTSIDE_RATIO, OUTSIDE_MIN_M, 0.1 * d_w, compute)
+    X_all, valid_all, _, src_all = run(np.ones(21, np.bool_))
+    ask = np.arange(21) % 3 == 0
+    X, valid, rim, src = run(ask)
+    np.testing.assert_allclose(X_all[:, 1], d_w, atol=1e-7)
+    np.testing.assert_allclose(X_all[:, 2], 0.0, atol=1e-15)
+    assert valid_all[1:-1].all()                                          # (the two ends have their foot at an end)
+    np.testing.assert_allclose(X[ask], X_all[ask], atol=1e-12)
+    np.testing.assert_array_equal(valid[ask], valid_all[ask])
+    np.testing.assert_array_equal(src[ask], src_all[ask])
+    np.testing.assert_array_equal(X[~ask], X0[~ask])
+    assert not valid[~ask].any() and np.all(src[~ask] == -1) and np.isnan(rim).all()
+    # near_rows: the rows within the margin of a flagged row, inside each block only
+    m = np.zeros(10, np.bool_)
+    m[[0, 7]] = True
+    np.testing.assert_array_equal(near_rows(m, np.array([0, 5, 10], np.int64), 2),
+                                  [1, 1, 1, 0, 0, 1, 1, 1, 1, 1])
+
+
 def test_per_point_helpers_compile_without_reference_counting():
     # the walk, the closest point and the grid search run tens of thousands of times a plan; with
     # numba's reference counting each call paid for every array it unpacks (``jit`` docstring)

@@ -317,6 +317,30 @@ def test_fill_passes_cover_what_the_offsets_leave_and_keep_the_step(holed, rng):
     assert cov[True] > cov[False]
 
 
+def test_shadow_rounds_work_out_only_candidates_on_new_ground_and_lose_nothing(holed, monkeypatch):
+    """Behind the hole the shadow rounds offset passes backwards; they work out only the
+    candidates near a first guess on ground no pass covers.  The tool path is the same as with
+    every candidate of those rounds worked out, and the rounds skip some of them."""
+    from helmetcam.plan import roundkernels
+    ts, surf, _ = holed
+    monkeypatch.setenv("HELMETCAM_PLAN_PROCESSES", "1")          # (the spies below see both groups)
+    opts = PlanOptions(line_width_m=8 * MM)
+    asked = []
+    real = roundkernels.offset_candidates
+
+    def spy(*args):
+        asked.append(np.asarray(args[-1]).copy())
+        return real(*args)
+    monkeypatch.setattr(roundkernels, "offset_candidates", spy)
+    lean = plan(surf, opts)
+    skipped = [a for a in asked if not a.all()]
+    assert skipped and sum(int((~a).sum()) for a in skipped) > 20
+    monkeypatch.setattr(roundkernels, "near_rows", lambda mask, starts, margin: np.ones(len(mask), np.bool_))
+    full = plan(surf, opts)
+    assert lean.summary["passes"] == full.summary["passes"]
+    np.testing.assert_allclose(lean.toolpath.positions_m, full.toolpath.positions_m, atol=1e-9)
+
+
 def test_wide_line_width_next_to_a_hole_stays_exact(holed):
     ts, surf, _ = holed
     opts = PlanOptions(line_width_m=15 * MM)

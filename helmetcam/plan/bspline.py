@@ -26,6 +26,7 @@ from .polyline import PolylineSet, arc_length, gradients, plane_section, split_r
 
 OFFSET_TOL_M = 2e-5     # offset candidates: distance to the neighbouring pass within this of d_w
 FIRST_TRUST = 0.1       # a first guess (about d_w^2 / 2R off the mesh) takes a walk's answer within 0.1 d_w
+SHADOW_MARGIN = 2       # shadow rounds: candidates worked out this many points round a guess on new ground
 
 
 @dataclass(frozen=True)
@@ -216,7 +217,7 @@ def _grow(mq, passes: list[Pass], regions: list[Region], ris, current, sigma, xc
             fronts = _shadow_sources(passes, fronts, older, d_w)
             if not fronts:
                 break
-        new = _offset_round(mq, passes, fronts, xc, yc, step_m, d_w, tolerance_m, older)
+        new = _offset_round(mq, passes, fronts, xc, yc, step_m, d_w, tolerance_m, older, shadow)
         nxt: dict[int, list[int]] = {}
         for ji, p in new:
             p.k = k
@@ -249,12 +250,16 @@ def _shadow_sources(passes, fronts, older, d_w):
     return [(f[0], f[1], f[2], keep[fi], f[4]) for fi, f in enumerate(fronts) if fi in keep]
 
 
-def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m, older=None):
+def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m, older=None, shadow=False):
     """The passes at d_w beyond the passes of every front (paper III-C-2, 3); returns a list of
     (front index, Pass).  ``older``: a ``growing.GrowingIndex`` or None: a new point nearer to the
     passes of its region there than its ``lim_m`` would run over ground already covered (an offset
-    folding round an end, or a shadow offset running back over the forward passes)."""
-    from .roundkernels import offset_candidates, offset_sources, own_points, select_runs
+    folding round an end, or a shadow offset running back over the forward passes).  ``shadow``
+    (with ``older``): only the candidates within SHADOW_MARGIN points of a first guess farther
+    than d_w / 2 from every pass of its region are worked out (as ``_shadow_sources`` picks the
+    passes: a shadow offset mostly lands on covered ground, and a guess that close to a pass
+    stays nearer than ``lim_m`` once on the mesh at d_w)."""
+    from .roundkernels import near_rows, offset_candidates, offset_sources, own_points, select_runs
     owner = [(ri, region, pid, ji) for ji, (ri, region, sigma, ids, _) in enumerate(jobs) for pid in ids]
     sig = np.array([jobs[ji][2] for ji, (ri, region, sigma, ids, _) in enumerate(jobs) for _ in ids], np.float64)
     P_all = np.concatenate([passes[o[2]].points for o in owner])
@@ -273,9 +278,14 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     # only have to fall in the distance band; the contact points resampled from them get their own
     # Newton step (``finalize_flat``), which takes an error of OFFSET_TOL_M to below 0.1 um
     # (quadratic), so a first guess that good is not corrected here
+    compute = np.ones(len(X0), bool)
+    if shadow and older is not None:
+        compute = near_rows(~older.near(X0, G, 0.5 * d_w), starts, SHADOW_MARGIN)
+        if not compute.any():
+            return []
     X, valid, rim, src_point = offset_candidates(mq.kernel_data, ref.grid.kernel_data, ref.segment_start, ref.first,
                                                  ref.last, X0, G, Nx, d_w, OFFSET_TOL_M, 3, OUTSIDE_RATIO,
-                                                 OUTSIDE_MIN_M, FIRST_TRUST * d_w)
+                                                 OUTSIDE_MIN_M, FIRST_TRUST * d_w, compute)
     clear_of_older = ~older.near(X, G, older.lim_m, ask=valid) if older is not None else np.ones(len(X), bool)
     # (only the valid ones are looked at, and only they matter)
     # error points (order test), overlaps, the region and the rim: the runs of each source, and the

@@ -246,7 +246,7 @@ def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, ou
     distance to the polylines G (a ``cellgrid.SegmentGrid``'s kernel data, group groups[i]) is
     within tol of d_w: projected onto the mesh, then Newton steps on the exact Euclidean distance
     along its surface gradient (at most max_iterations; a good first guess takes none), each step
-    projected (a walk from the current face).  The first projection walks from the previous
+    projected (a walk from the current face, without the look round concave creases).  The first projection walks from the previous
     point's face (the points come in pass order; not from a point farther than d_w) and takes the
     walk's answer within first_trust_m of the surface (``meshquery.project_one``; a local minimum
     farther out is as good a start for the Newton steps).  seeds: (N, k) int64, segments of G in
@@ -266,7 +266,7 @@ def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, ou
                       + (X0[i, 2] - X0[i - 1, 2]) ** 2) > d_w * d_w:
             f = -1                                      # the previous point is not close by (another pass)
         qx, qy, qz, nx, ny, nz, f, _, out = project_one(M, X0[i, 0], X0[i, 1], X0[i, 2], f, outside_ratio,
-                                                        outside_min_m, np.inf, first_trust_m)
+                                                        outside_min_m, np.inf, first_trust_m, first_trust_m <= 0.0)
         first[i, 0], first[i, 1], first[i, 2] = qx, qy, qz
         d, s, t, _ = _nearest(_SEG, G, qx, qy, qz, groups[i], _seed_bound(C, seeds, i, qx, qy, qz), False)
         it = 0
@@ -279,7 +279,7 @@ def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, ou
             gx, gy, gz = ux - un * nx, uy - un * ny, uz - un * nz
             k = (d - d_w) / max(gx * gx + gy * gy + gz * gz, 0.04)
             qx, qy, qz, nx, ny, nz, f, _, o2 = project_one(M, qx - k * gx, qy - k * gy, qz - k * gz, f,
-                                                           outside_ratio, outside_min_m, np.inf, 0.0)
+                                                           outside_ratio, outside_min_m, np.inf, 0.0, False)
             out = out or o2
             d, s, t, _ = _nearest(_SEG, G, qx, qy, qz, groups[i], _seed_bound(C, seeds, i, qx, qy, qz), False)
             it += 1
@@ -317,7 +317,8 @@ def _newton_move(G, x0, x1, x2, g, d_w, bound):
 def newton_step(M, G, X, groups, d_w, outside_ratio, outside_min_m):
     """For every point X[i] (N, 3) already near the mesh M: one Newton step on the distance to the
     polylines G (group groups[i]) along its spatial gradient u, then the projection onto the mesh
-    (a walk from the previous point's face).  The projection removes the step's normal part: for a
+    (a walk from the previous point's face, without the look round concave creases: the point is
+    within micrometres of the mesh).  The projection removes the step's normal part: for a
     neighbour at d_w on a surface of radius R, u.n ~ d_w / 2R, and the step's relative error
     (u.n)^2 is below 1 % for d_w / R < 0.2.  The points come in pass order: the segment nearest to
     the one before (same group) bounds each one's search (``_seed_bound``).  Returns (points
@@ -333,7 +334,7 @@ def newton_step(M, G, X, groups, d_w, outside_ratio, outside_min_m):
         x0, x1, x2, seed[0, 0] = _newton_move(G, X[i, 0], X[i, 1], X[i, 2], groups[i], d_w,
                                               _seed_bound(C, seed, 0, X[i, 0], X[i, 1], X[i, 2]))
         P[i, 0], P[i, 1], P[i, 2], Nn[i, 0], Nn[i, 1], Nn[i, 2], f, _, _ = project_one(
-            M, x0, x1, x2, f, outside_ratio, outside_min_m, np.inf, 0.0)    # walks from the previous point's face
+            M, x0, x1, x2, f, outside_ratio, outside_min_m, np.inf, 0.0, False)   # from the previous point's face
     return P, Nn
 
 
@@ -358,7 +359,7 @@ def warm(mq) -> None:
     ref.query(P, groups=np.zeros(len(P), np.int64))
     from .roundkernels import offset_candidates
     offset_candidates(mq.kernel_data, ref.grid.kernel_data, ref.segment_start, ref.first, ref.last, P, g, P, h,
-                      1e-3 * h, 1, OUTSIDE_RATIO, OUTSIDE_MIN_M, 0.0)
+                      1e-3 * h, 1, OUTSIDE_RATIO, OUTSIDE_MIN_M, 0.0, np.ones(len(P), np.bool_))
     finalize([P], h, 1e-2 * h, mq, ref, h, [0], plain=np.r_[False, np.ones(len(P) - 1, bool)])   # (its end trims)
     finalize([P], h, 1e-2 * h, mq)
     from .toolpath import feeds_along, orient
@@ -369,7 +370,8 @@ def warm(mq) -> None:
     orient([(P, P), (P[::-1], P)], "serpentine", P[0])
     from .fill import components
     components(3, np.array([[0, 2]], np.int64))
-    from .roundkernels import offset_sources, own_points, select_runs
+    from .roundkernels import near_rows, offset_sources, own_points, select_runs
+    near_rows(np.ones(len(P), np.bool_), np.array([0, len(P)], np.int64), 1)
     offset_sources(mq.kernel_data, P, P, np.array([0, len(P)], np.int64), np.ones(1), 2 * h, h, h, 0.5 * h,
                    OUTSIDE_RATIO, OUTSIDE_MIN_M)
     own_points(np.array([0, len(P)], np.int64), np.zeros(1, np.int64), np.array([0, len(P)], np.int64))

@@ -38,21 +38,23 @@ OUTSIDE_RATIO, OUTSIDE_MIN_M = 0.3, 2e-5    # ``project``'s test for a query bey
 
 
 @njit(leaf=True)
-def project_one(M, px, py, pz, hint, outside_ratio, outside_min_m, max_d, trust_m):
+def project_one(M, px, py, pz, hint, outside_ratio, outside_min_m, max_d, trust_m, creases):
     """The projection of the point p onto the mesh M (``MeshQuery.kernel_data``): the exact search,
     or, with a ``hint`` face (-1: none) of a point close by, a walk from there when it ends
     inside the mesh within 0.1 median edge lengths of the surface (a point that close to a
     shell has its foot among the faces the walk looked at), or within trust_m where that is
     larger (a caller that can do with a local minimum farther out: the planner's first guesses,
-    which its Newton steps correct; with trust_m > 0 the walk does not look round concave creases
-    either).  Returns scalars (no arrays: this
+    which its Newton steps correct).  creases: the walk looks round concave creases next to its
+    face (``meshwalk``); a caller whose queries lie within micrometres of the mesh does without
+    (a foot on a crease's other face would lie as close, within a fraction of a micrometre).
+    Returns scalars (no arrays: this
     runs tens of thousands of times a plan) (qx, qy, qz closest point, nx, ny, nz unit
     interpolated normal, face, distance, outside); with no face within max_d: (p, 0, -1, inf,
     True), found without searching farther."""
     W, G, FN = M
     good = False
     if hint >= 0:                                        # a walk from the face of a point close by
-        f, w1, w2, d2, good = _walk_one(W, px, py, pz, hint, 32, trust_m <= 0.0)
+        f, w1, w2, d2, good = _walk_one(W, px, py, pz, hint, 32, creases)
         good = good and d2 <= max(_WALK_TRUST * W[9] * W[9], trust_m * trust_m)
     if not good:
         _, f, w1, w2 = _nearest(_TRI, G, px, py, pz, 0, max_d, False)
@@ -82,7 +84,7 @@ def _project_all(M, P, hint, outside_ratio, outside_min_m, max_d, trust_m):
     face, dist, outside = np.empty(N, np.int64), np.empty(N), np.empty(N, np.bool_)
     for i in range(N):
         Q[i, 0], Q[i, 1], Q[i, 2], Nq[i, 0], Nq[i, 1], Nq[i, 2], face[i], dist[i], outside[i] = project_one(
-            M, P[i, 0], P[i, 1], P[i, 2], hint[i], outside_ratio, outside_min_m, max_d, trust_m)
+            M, P[i, 0], P[i, 1], P[i, 2], hint[i], outside_ratio, outside_min_m, max_d, trust_m, trust_m <= 0.0)
     return Q, Nq, face, dist, outside
 
 

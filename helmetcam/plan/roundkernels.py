@@ -43,7 +43,7 @@ def _extension(M, P, Np, e, o, m, step, off_m, outside_ratio, outside_min_m, S, 
         r = step * np.float64(j)
         qx, qy, qz, nx, ny, nz, f, d, out = project_one(M, P[e, 0] + r * (tx / ln), P[e, 1] + r * (ty / ln),
                                                         P[e, 2] + r * (tz / ln), f, outside_ratio, outside_min_m,
-                                                        off_m, off_m)
+                                                        off_m, off_m, False)
         if out or d > off_m:
             break
         S[b + n, 0], S[b + n, 1], S[b + n, 2] = qx, qy, qz
@@ -119,40 +119,62 @@ def offset_sources(M, P_all, N_all, starts, sigma, ext_m, step, d_w, off_m, outs
 
 @njit
 def offset_candidates(M, G, seg_start, first, last, X0, groups, Nx, d_w, tol, max_iterations, outside_ratio,
-                      outside_min_m, first_trust_m):
+                      outside_min_m, first_trust_m, compute):
     """The offset candidates of a round from their first guesses X0 (N, 3): ``kernels.offset_correct``
     against the neighbouring passes (G: the grid of a ``PolylineSet``, with its segment_start,
     first and last; groups (N,)), then which of them are valid: on the mesh, at d_w within 1 % (and
     10 um), on the side of the offset direction Nx (N, 3) (more than d_w / 2 along it from the
-    foot) and with a foot inside its polyline (not at an end).  Returns (points (N, 3), valid (N,),
+    foot) and with a foot inside its polyline (not at an end).  compute (N,) bool: the rows to
+    work out; the others keep their guess and are not valid.  Returns (points (N, 3), valid (N,),
     rim (N, 3): the first projection of a guess off the mesh, NaN elsewhere; src_point (N,): the
-    first point of the segment of the foot, -1 at an end)."""
+    first point of the segment of the foot, -1 at an end or where not computed)."""
     N = X0.shape[0]
+    rows = np.flatnonzero(compute)
+    n = rows.shape[0]
     # the candidates come from the points of the polylines of G (row i from point i): the two
     # segments at point i bound each one's nearest-segment search
     seg_at = np.full(N, -1, np.int64)
     for s in range(seg_start.shape[0]):
         seg_at[seg_start[s]] = s
-    seeds = np.full((N, 2), -1, np.int64)
-    for i in range(N):
-        seeds[i, 0] = seg_at[i]
+    seeds = np.full((n, 2), -1, np.int64)
+    for k in range(n):
+        i = rows[k]
+        seeds[k, 0] = seg_at[i]
         if i > 0 and not first[i]:
-            seeds[i, 1] = seg_at[i - 1]
-    X, _, outside, dist, foot, item, t, firstp = offset_correct(M, G, X0, groups, d_w, tol, max_iterations,
-                                                                 outside_ratio, outside_min_m, first_trust_m, seeds)
-    valid = np.empty(N, np.bool_)
+            seeds[k, 1] = seg_at[i - 1]
+    Xc, _, outside, dist, foot, item, t, firstp = offset_correct(M, G, X0[rows], groups[rows], d_w, tol,
+                                                                  max_iterations, outside_ratio, outside_min_m,
+                                                                  first_trust_m, seeds)
+    X = X0.copy()
+    valid = np.zeros(N, np.bool_)
     rim = np.full((N, 3), np.nan)
-    src = np.empty(N, np.int64)
+    src = np.full(N, -1, np.int64)
     band = 0.01 * d_w + 1e-5
-    for i in range(N):
-        at_end = foot_at_end(seg_start, first, last, item[i], t[i])
-        src[i] = -1 if at_end else seg_start[item[i]]
-        side = ((X[i, 0] - foot[i, 0]) * Nx[i, 0] + (X[i, 1] - foot[i, 1]) * Nx[i, 1]
-                + (X[i, 2] - foot[i, 2]) * Nx[i, 2])
-        valid[i] = (not outside[i]) and abs(dist[i] - d_w) < band and side > 0.5 * d_w and not at_end
-        if outside[i]:
-            rim[i, 0], rim[i, 1], rim[i, 2] = firstp[i, 0], firstp[i, 1], firstp[i, 2]
+    for k in range(n):
+        i = rows[k]
+        X[i] = Xc[k]
+        at_end = foot_at_end(seg_start, first, last, item[k], t[k])
+        src[i] = -1 if at_end else seg_start[item[k]]
+        side = ((Xc[k, 0] - foot[k, 0]) * Nx[i, 0] + (Xc[k, 1] - foot[k, 1]) * Nx[i, 1]
+                + (Xc[k, 2] - foot[k, 2]) * Nx[i, 2])
+        valid[i] = (not outside[k]) and abs(dist[k] - d_w) < band and side > 0.5 * d_w and not at_end
+        if outside[k]:
+            rim[i, 0], rim[i, 1], rim[i, 2] = firstp[k, 0], firstp[k, 1], firstp[k, 2]
     return X, valid, rim, src
+
+
+@njit
+def near_rows(mask, starts, margin):
+    """The rows within ``margin`` rows of a True in mask (N,) bool, inside each block
+    starts[j]:starts[j + 1] (N,) bool."""
+    out = np.zeros(mask.shape[0], np.bool_)
+    for j in range(starts.shape[0] - 1):
+        a, b = starts[j], starts[j + 1]
+        for i in range(a, b):
+            if mask[i]:
+                for k in range(max(a, i - margin), min(b, i + margin + 1)):
+                    out[k] = True
+    return out
 
 
 @njit
@@ -319,7 +341,7 @@ def _ends_at_line_width(M, G, D_all, starts, cgroup, d_w, outside_ratio, outside
             for _ in range(2):
                 x0, x1, x2 = newton_move(G, x0, x1, x2, cgroup[i], d_w)
                 x0, x1, x2, _, _, _, _, _, _ = project_one(M, x0, x1, x2, -1, outside_ratio, outside_min_m, np.inf,
-                                                           0.0)
+                                                           0.0, True)
             D[j, 0], D[j, 1], D[j, 2] = x0, x1, x2
     return D
 
