@@ -96,6 +96,19 @@ def test_large_results_come_through_the_pipe_and_the_worker_cpu_is_counted():
 
 
 @needs_fork
+def test_the_pipes_have_room_for_a_whole_answer():
+    """The worker's pipes are widened to ``PIPE_BYTES`` (where Linux lets this process), so an
+    answer of a plan's size goes through in one write, not in 64 kB pieces."""
+    fcntl = pytest.importorskip("fcntl")
+    get = getattr(fcntl, "F_GETPIPE_SZ", 1032)
+    with open("/proc/sys/fs/pipe-max-size") as f:
+        cap = int(f.read())
+    forkjoin.pair(lambda: 0, _pid_and, (1,), object())
+    for fd in (forkjoin._WORKER.r, forkjoin._WORKER.w):
+        assert fcntl.fcntl(fd, get) >= min(forkjoin.PIPE_BYTES, cap)
+
+
+@needs_fork
 def test_the_worker_is_stopped_when_this_side_fails_and_replaced_next_time():
     import time
 

@@ -22,7 +22,7 @@ from scipy.interpolate import splev, splprep
 from .growing import GrowingIndex
 from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, MeshQuery
 from .passes import Pass, finalize_flat, finalize_many
-from .polyline import PolylineSet, arc_length, gradients, plane_section, split_rows
+from .polyline import PolylineSet, arc_length, plane_section, split_rows
 
 OFFSET_TOL_M = 2e-5     # offset candidates: distance to the neighbouring pass within this of d_w
 FIRST_TRUST = 0.1       # a first guess (about d_w^2 / 2R off the mesh) takes a walk's answer within 0.1 d_w
@@ -235,12 +235,12 @@ def _shadow_sources(passes, fronts, older, d_w):
     cand = [(fi, pid) for fi, f in enumerate(fronts) for pid in f[3] if len(passes[pid].points) >= 2]
     if older is None or not cand:
         return []
+    from .roundkernels import offset_guesses
     P = np.concatenate([passes[pid].points for _, pid in cand])
     N = np.concatenate([passes[pid].normals for _, pid in cand])
     lens = np.array([len(passes[pid].points) for _, pid in cand])
-    sg = np.repeat([fronts[fi][2] for fi, _ in cand], lens)
-    nx = sg[:, None] * np.cross(gradients([passes[pid].points for _, pid in cand]), N)
-    guess = P + d_w * nx / np.maximum(np.linalg.norm(nx, axis=1, keepdims=True), 1e-15)
+    guess = offset_guesses(P, N, np.concatenate(([0], np.cumsum(lens))),
+                           np.array([fronts[fi][2] for fi, _ in cand], np.float64), float(d_w))
     away = ~older.near(guess, np.repeat([fronts[fi][0] for fi, _ in cand], lens), 0.5 * d_w)   # one query
     ends = np.cumsum(lens)
     keep: dict[int, list[int]] = {}

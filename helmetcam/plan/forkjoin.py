@@ -38,6 +38,7 @@ import traceback
 
 _IN_CHILD = False
 _CHILD_CPU_S = 0.0
+PIPE_BYTES = 1 << 20        # pipe capacity asked for (Linux's default cap for an unprivileged process)
 
 
 def child_cpu_s() -> float:
@@ -66,6 +67,8 @@ class _Worker:
         except OSError:
             _close(r_job, w_job)
             raise
+        for fd in (r_job, r_res):
+            _widen(fd)
         try:
             pid = os.fork()
         except OSError:
@@ -95,6 +98,16 @@ class _Worker:
                 pass
         _close(self.w, self.r)
         _UNREAPED.append(self.pid)
+
+
+def _widen(fd: int) -> None:
+    """Give the pipe of fd room for a whole answer (``PIPE_BYTES``, Linux; else as it is): the
+    writer then puts it in at once and the reader wakes once, not once per 64 kB."""
+    try:
+        import fcntl
+        fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), PIPE_BYTES)
+    except (OSError, ImportError, ValueError):
+        pass
 
 
 def _close(*fds: int) -> None:

@@ -372,6 +372,8 @@ def warm(mq) -> None:
     components(3, np.array([[0, 2]], np.int64))
     from .roundkernels import near_rows, offset_sources, own_points, select_runs
     near_rows(np.ones(len(P), np.bool_), np.array([0, len(P)], np.int64), 1)
+    from .roundkernels import offset_guesses
+    offset_guesses(P, P, np.array([0, len(P)], np.int64), np.ones(1), h)
     offset_sources(mq.kernel_data, P, P, np.array([0, len(P)], np.int64), np.ones(1), 2 * h, h, h, 0.5 * h,
                    OUTSIDE_RATIO, OUTSIDE_MIN_M)
     own_points(np.array([0, len(P)], np.int64), np.zeros(1, np.int64), np.array([0, len(P)], np.int64))

@@ -24,6 +24,7 @@ from .cellgrid import _SEG, _gap, _nearest
 from .jit import njit
 from .kernels import clip_runs, foot_at_end, newton_move, newton_step, offset_correct, step_many
 from .meshquery import _project_all, project_one
+from .polyline import tangents
 
 
 @njit
@@ -161,6 +162,23 @@ def offset_candidates(M, G, seg_start, first, last, X0, groups, Nx, d_w, tol, ma
         if outside[k]:
             rim[i, 0], rim[i, 1], rim[i, 2] = firstp[k, 0], firstp[k, 1], firstp[k, 2]
     return X, valid, rim, src
+
+
+@njit
+def offset_guesses(P, N, starts, sigma, d_w):
+    """First guesses of offsets d_w from the passes stacked in P, N (sum K_i, 3), pass i rows
+    starts[i]:starts[i + 1]: P + d_w n_x, n_x = sigma[i] (n_y x n_z) made unit, n_y the pass's
+    tangent (``polyline.tangents``), n_z the normal N.  Returns (sum K_i, 3)."""
+    t = tangents(P, starts)
+    X = np.empty_like(P)
+    for i in range(starts.shape[0] - 1):
+        for j in range(starts[i], starts[i + 1]):
+            cx = sigma[i] * (t[j, 1] * N[j, 2] - t[j, 2] * N[j, 1])
+            cy = sigma[i] * (t[j, 2] * N[j, 0] - t[j, 0] * N[j, 2])
+            cz = sigma[i] * (t[j, 0] * N[j, 1] - t[j, 1] * N[j, 0])
+            ln = max(np.sqrt(cx * cx + cy * cy + cz * cz), 1e-15)
+            X[j, 0], X[j, 1], X[j, 2] = P[j, 0] + d_w * cx / ln, P[j, 1] + d_w * cy / ln, P[j, 2] + d_w * cz / ln
+    return X
 
 
 @njit
