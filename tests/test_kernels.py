@@ -240,6 +240,24 @@ def test_offset_guesses_lie_d_w_across_each_pass_on_its_side():
         np.testing.assert_allclose(Xi, P + d_w * want, atol=1e-15)
 
 
+def test_kernels_use_fast_math_that_keeps_inf_and_nan():
+    """Every planner kernel gets the fast-math flags but not the two that would let the compiler
+    assume no inf or NaN (the kernels mark "none" with them and test for them); a NaN rim point
+    still counts as none (clip_runs adds no rim point for it)."""
+    from helmetcam.plan import cellgrid, kernels, meshwalk, roundkernels
+    from helmetcam.plan.jit import FASTMATH
+    assert {"nnan", "ninf", "fast"}.isdisjoint(FASTMATH)
+    for fn in (kernels.offset_correct, roundkernels.offset_candidates, roundkernels.finalize_many,
+               meshwalk._walk_one, cellgrid._nearest):
+        flags = fn.targetoptions["fastmath"]
+        assert set(FASTMATH) <= set(getattr(flags, "flags", flags)) and "nnan" not in str(flags)
+    X = np.column_stack((np.arange(5) * MM, np.zeros(5), np.zeros(5)))
+    valid = np.array([True, True, True, False, False])
+    rim = np.full((5, 3), np.nan)
+    P, lens, *_ = kernels.clip_runs(X, valid, np.ones(5), rim, True, 0.0, True)
+    np.testing.assert_array_equal(P, X[:3])                 # no point added from a NaN rim
+
+
 def test_per_point_helpers_compile_without_reference_counting():
     # the walk, the closest point and the grid search run tens of thousands of times a plan; with
     # numba's reference counting each call paid for every array it unpacks (``jit`` docstring)
