@@ -223,20 +223,25 @@ def test_offset_candidates_work_out_only_the_rows_asked_for(plane_mq):
                                   [1, 1, 1, 0, 0, 1, 1, 1, 1, 1])
 
 
-def test_offset_guesses_lie_d_w_across_each_pass_on_its_side():
-    """First guesses of random passes: d_w from their point, at right angles to the normal and
-    to the pass's tangent (np.gradient), on the side sigma (n_y x n_z) points to."""
-    from helmetcam.plan.roundkernels import offset_guesses
+def test_offset_directions_lie_across_each_pass_on_its_side():
+    """Random passes: unit tangents along np.gradient, unit offset directions at right angles to
+    the normal and the tangent on the side sigma (n_y x n_z) points to, first guesses d_w along
+    them."""
+    from helmetcam.plan.roundkernels import offset_directions
     rng = np.random.default_rng(5)
     polys = [np.cumsum(rng.normal(size=(k, 3)) * MM, axis=0) for k in (2, 7, 30)]
     N = [rng.normal(size=(len(p), 3)) for p in polys]
     N = [n / np.linalg.norm(n, axis=1, keepdims=True) for n in N]
     sigma = np.array([1.0, -1.0, 1.0])
     d_w = 5 * MM
-    X = offset_guesses(np.concatenate(polys), np.concatenate(N), np.array([0, 2, 9, 39], np.int64), sigma, d_w)
-    for P, n, sg, Xi in zip(polys, N, sigma, np.split(X, [2, 9])):
-        want = sg * np.cross(np.gradient(P, axis=0), n)
+    Ny, Nx, X = offset_directions(np.concatenate(polys), np.concatenate(N), np.array([0, 2, 9, 39], np.int64),
+                                  sigma, d_w)
+    for P, n, sg, ty, tx, Xi in zip(polys, N, sigma, *(np.split(A, [2, 9]) for A in (Ny, Nx, X))):
+        t = np.gradient(P, axis=0)
+        np.testing.assert_allclose(ty, t / np.linalg.norm(t, axis=1, keepdims=True), atol=1e-15)
+        want = sg * np.cross(t, n)
         want /= np.linalg.norm(want, axis=1, keepdims=True)
+        np.testing.assert_allclose(tx, want, atol=1e-15)
         np.testing.assert_allclose(Xi, P + d_w * want, atol=1e-15)
 
 

@@ -235,12 +235,12 @@ def _shadow_sources(passes, fronts, older, d_w):
     cand = [(fi, pid) for fi, f in enumerate(fronts) for pid in f[3] if len(passes[pid].points) >= 2]
     if older is None or not cand:
         return []
-    from .roundkernels import offset_guesses
+    from .roundkernels import offset_directions
     P = np.concatenate([passes[pid].points for _, pid in cand])
     N = np.concatenate([passes[pid].normals for _, pid in cand])
     lens = np.array([len(passes[pid].points) for _, pid in cand])
-    guess = offset_guesses(P, N, np.concatenate(([0], np.cumsum(lens))),
-                           np.array([fronts[fi][2] for fi, _ in cand], np.float64), float(d_w))
+    _, _, guess = offset_directions(P, N, np.concatenate(([0], np.cumsum(lens))),
+                                    np.array([fronts[fi][2] for fi, _ in cand], np.float64), float(d_w))
     away = ~older.near(guess, np.repeat([fronts[fi][0] for fi, _ in cand], lens), 0.5 * d_w)   # one query
     ends = np.cumsum(lens)
     keep: dict[int, list[int]] = {}

@@ -246,10 +246,11 @@ def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, ou
     distance to the polylines G (a ``cellgrid.SegmentGrid``'s kernel data, group groups[i]) is
     within tol of d_w: projected onto the mesh, then Newton steps on the exact Euclidean distance
     along its surface gradient (at most max_iterations; a good first guess takes none), each step
-    projected (a walk from the current face, without the look round concave creases).  The first projection walks from the previous
-    point's face (the points come in pass order; not from a point farther than d_w) and takes the
-    walk's answer within first_trust_m of the surface (``meshquery.project_one``; a local minimum
-    farther out is as good a start for the Newton steps).  seeds: (N, k) int64, segments of G in
+    projected (a walk from the current face, without the look round concave creases).  The first
+    projection walks from the previous point's face (the points come in pass order; not from a
+    point farther than d_w) and takes the walk's answer within first_trust_m of the surface
+    (``meshquery.project_one``; a local minimum farther out is as good a start for the Newton
+    steps).  seeds: (N, k) int64, segments of G in
     each point's group near it (-1: none; its source's, for an offset candidate), which bound the
     nearest-segment searches (``_seed_bound``).  Returns (points (N, 3), normals (N, 3), outside
     (N,), distance (N,), inf where the group has no polyline; foot (N, 3), segment item (N,), -1
@@ -372,8 +373,6 @@ def warm(mq) -> None:
     components(3, np.array([[0, 2]], np.int64))
     from .roundkernels import near_rows, offset_sources, own_points, select_runs
     near_rows(np.ones(len(P), np.bool_), np.array([0, len(P)], np.int64), 1)
-    from .roundkernels import offset_guesses
-    offset_guesses(P, P, np.array([0, len(P)], np.int64), np.ones(1), h)
     offset_sources(mq.kernel_data, P, P, np.array([0, len(P)], np.int64), np.ones(1), 2 * h, h, h, 0.5 * h,
                    OUTSIDE_RATIO, OUTSIDE_MIN_M)
     own_points(np.array([0, len(P)], np.int64), np.zeros(1, np.int64), np.array([0, len(P)], np.int64))

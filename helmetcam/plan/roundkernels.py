@@ -92,19 +92,20 @@ def offset_sources(M, P_all, N_all, starts, sigma, ext_m, step, d_w, off_m, outs
         lens[i] = b - a
         a = b
     S, Nz = S[:a], Nz[:a]
-    Ny, Nx, X0 = np.empty((a, 3)), np.empty((a, 3)), np.empty((a, 3))
-    a = 0
-    for i in range(n):
-        k = lens[i]
-        for j in range(a, a + k):
-            if k == 1:
-                Ny[j] = 0.0
-            elif j == a:
-                Ny[j] = S[j + 1] - S[j]
-            elif j == a + k - 1:
-                Ny[j] = S[j] - S[j - 1]
-            else:
-                Ny[j] = 0.5 * (S[j + 1] - S[j - 1])
+    Ny, Nx, X0 = offset_directions(S, Nz, np.concatenate((np.zeros(1, np.int64), np.cumsum(lens))), sigma, d_w)
+    return S, Nz, Ny, Nx, X0, lens, heads
+
+
+@njit
+def offset_directions(S, Nz, starts, sigma, d_w):
+    """For the polylines stacked in S (sum K_i, 3) with normals n_z Nz, polyline i rows
+    starts[i]:starts[i + 1]: the unit tangents n_y (``polyline.tangents``, zero for a one-point
+    polyline), the unit offset directions n_x = sigma[i] (n_y x n_z) and the first guesses
+    S + d_w n_x (III-C-2).  Returns (n_y, n_x, guesses), each (sum K_i, 3)."""
+    Ny = tangents(S, starts)
+    Nx, X0 = np.empty_like(S), np.empty_like(S)
+    for i in range(starts.shape[0] - 1):
+        for j in range(starts[i], starts[i + 1]):
             ln = max(np.sqrt(Ny[j, 0] * Ny[j, 0] + Ny[j, 1] * Ny[j, 1] + Ny[j, 2] * Ny[j, 2]), 1e-15)
             Ny[j] /= ln
             Nx[j, 0] = sigma[i] * (Ny[j, 1] * Nz[j, 2] - Ny[j, 2] * Nz[j, 1])
@@ -114,8 +115,7 @@ def offset_sources(M, P_all, N_all, starts, sigma, ext_m, step, d_w, off_m, outs
             Nx[j] /= ln
             for c in range(3):
                 X0[j, c] = S[j, c] + d_w * Nx[j, c]
-        a += k
-    return S, Nz, Ny, Nx, X0, lens, heads
+    return Ny, Nx, X0
 
 
 @njit
@@ -165,26 +165,9 @@ def offset_candidates(M, G, seg_start, first, last, X0, groups, Nx, d_w, tol, ma
 
 
 @njit
-def offset_guesses(P, N, starts, sigma, d_w):
-    """First guesses of offsets d_w from the passes stacked in P, N (sum K_i, 3), pass i rows
-    starts[i]:starts[i + 1]: P + d_w n_x, n_x = sigma[i] (n_y x n_z) made unit, n_y the pass's
-    tangent (``polyline.tangents``), n_z the normal N.  Returns (sum K_i, 3)."""
-    t = tangents(P, starts)
-    X = np.empty_like(P)
-    for i in range(starts.shape[0] - 1):
-        for j in range(starts[i], starts[i + 1]):
-            cx = sigma[i] * (t[j, 1] * N[j, 2] - t[j, 2] * N[j, 1])
-            cy = sigma[i] * (t[j, 2] * N[j, 0] - t[j, 0] * N[j, 2])
-            cz = sigma[i] * (t[j, 0] * N[j, 1] - t[j, 1] * N[j, 0])
-            ln = max(np.sqrt(cx * cx + cy * cy + cz * cz), 1e-15)
-            X[j, 0], X[j, 1], X[j, 2] = P[j, 0] + d_w * cx / ln, P[j, 1] + d_w * cy / ln, P[j, 2] + d_w * cz / ln
-    return X
-
-
-@njit
 def near_rows(mask, starts, margin):
-    """The rows within ``margin`` rows of a True in mask (N,) bool, inside each block
-    starts[j]:starts[j + 1] (N,) bool."""
+    """(N,) bool: the rows within ``margin`` rows of a True in mask (N,) bool, counted inside
+    each block starts[j]:starts[j + 1] only."""
     out = np.zeros(mask.shape[0], np.bool_)
     for j in range(starts.shape[0] - 1):
         a, b = starts[j], starts[j + 1]
