@@ -405,17 +405,15 @@ def _query(kind, X, qg, G, max_d, any_within):
 
 
 @njit
-def _points_near(Q, start, lo, h, dims, A, B, lim):
+def _points_near(Q, start, count, lo, h, dims, A, B, lim):
     """Which of the points Q (N, 3), sorted by cell (cell c holds rows start[c]:start[c + 1] of a
-    dense grid of dims cells of h from lo), lie within lim of any of the segments A[s] -> B[s]
-    (S, 3): (N,) bool, in Q's order.  Each segment visits the cells of its bounding box grown by
-    lim, skipping cells whose points are all hit already (the segments of neighbouring passes
-    cover most cells after two or three passes)."""
+    dense grid of dims cells of h from lo; count (cells,) int32 their numbers), lie within lim of
+    any of the segments A[s] -> B[s] (S, 3): (N,) bool, in Q's order.  Each segment visits the
+    cells of its bounding box grown by lim, skipping cells whose points are all hit already (the
+    segments of neighbouring passes cover most cells after two or three passes)."""
     nx, ny, nz = dims[0], dims[1], dims[2]
     hit = np.zeros(Q.shape[0], np.bool_)
-    left = np.empty(nx * ny * nz, np.int32)             # points of each cell not hit yet
-    for c in range(left.shape[0]):
-        left[c] = start[c + 1] - start[c]
+    left = count.copy()                                 # points of each cell not hit yet
     S, den, bmin, bmax = _segments(A, B)
     lim2 = lim * lim
     for s in range(A.shape[0]):
@@ -531,7 +529,8 @@ class PointGrid:
         flat = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
         self._order = np.argsort(flat, kind="stable")          # the points by cell
         self._Q = np.ascontiguousarray(P[self._order])
-        self._start = np.concatenate(([0], np.cumsum(np.bincount(flat, minlength=int(np.prod(dims)))))).astype(np.int64)
+        self._count = np.bincount(flat, minlength=int(np.prod(dims))).astype(np.int32)
+        self._start = np.concatenate(([0], np.cumsum(self._count, dtype=np.int64)))
         self._lo, self._h, self._dims = lo, h, dims
 
     def near(self, polylines: list[np.ndarray], lim_m: float) -> np.ndarray:
@@ -541,7 +540,7 @@ class PointGrid:
             return np.zeros(self.n, bool)
         A = np.ascontiguousarray(np.concatenate([a for a, _ in segs]), np.float64)
         B = np.ascontiguousarray(np.concatenate([b for _, b in segs]), np.float64)
-        args = (self._Q, self._start, self._lo, self._h, self._dims)
+        args = (self._Q, self._start, self._count, self._lo, self._h, self._dims)
         if len(A) < _SPLIT_N // 4:
             hit = _points_near(*args, A, B, float(lim_m))
         else:
