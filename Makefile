@@ -15,7 +15,7 @@ DEMO   := out/demo
 .PHONY: demo test setup system-deps browser-deps bench clean samples
 
 demo: setup
-	$(BIN)/helmetcam run $(SAMPLE) -o $(DEMO) --robot abb_irb2400 --post all --html $(DEMO)/preview.html
+	$(BIN)/helmetcam run $(SAMPLE) -o $(DEMO) --robot all --post all --html $(DEMO)/preview.html
 
 test: setup browser-deps
 	$(BIN)/python -m pytest -q tests

@@ -89,29 +89,76 @@ def load_cell_early(args):
     return cell_from_args(args)
 
 
-def run_robot(toolpath, cell, progress: Progress):
+def load_cells_early(args) -> list:
+    """One cell per robot of ``--robot`` (name, comma list, 'all'), checked before any long work."""
+    from .robot.options import cells_from_args
+    return cells_from_args(args)
+
+
+def run_robot(toolpath, cell, progress: Progress, name: str = "robot"):
     from .robot import solve
-    with stage("robot", progress):
+    with stage(name, progress):
         return solve(toolpath, cell, progress)
 
 
-def resolve_posts(spec: str, robot_name: str | None) -> list[str]:
-    """Post-processor names from ``--post`` (name, comma list, 'all', 'auto')."""
-    from postprocessors.registry import available
+BUILTIN_POSTS = ("kuka_krl", "abb_rapid", "ur_script")
+
+
+def pair_posts(spec: str, cells: list, every_robot: bool = True) -> list[list[str]]:
+    """The post-processors of each cell's robot from ``--post`` (name, comma list, 'all', 'auto').
+
+    'auto': each robot's own brand (robot.toml ``default_post``); 'all': the built-in brands that
+    write for each robot's controller; names: each post goes to the one robot of its controller
+    family.  A post for no robot (another controller), a post matching several robots, or a robot
+    left without a post: InputError naming it (before any long work).
+    """
+    from postprocessors.registry import available, load_class
     names = sorted(available())
-    if spec == "all":
-        builtin = [n for n in ("kuka_krl", "abb_rapid", "ur_script") if n in names]
-        return builtin or names
+    robots = [c.robot for c in cells]
     if spec == "auto":
-        if robot_name is None:
-            raise InputError("--post auto needs the robot; give --post NAME (one of: " + ", ".join(names) + ")")
-        from .robot.models import load_robot
-        return [load_robot(robot_name).default_post]
-    wanted = [s.strip() for s in spec.split(",") if s.strip()]
-    unknown = [w for w in wanted if w not in names]
-    if unknown:
-        raise InputError(f"unknown post-processor {unknown[0]!r}; available: {', '.join(names)}")
-    return wanted
+        out = [[r.default_post] for r in robots]
+        for r in robots:
+            if r.default_post not in names:
+                raise InputError(f"robot {r.name}: its default post-processor {r.default_post!r} is not installed; "
+                                 f"give --post NAME (one of: {', '.join(names)})")
+    elif spec == "all":
+        builtin = [n for n in BUILTIN_POSTS if n in names] or names
+        out = [[n for n in builtin if load_class(n).writes_for(r.controller)] for r in robots]
+    else:
+        wanted = [s.strip() for s in spec.split(",") if s.strip()]
+        unknown = [w for w in wanted if w not in names]
+        if unknown or not wanted:
+            raise InputError(f"unknown post-processor {(unknown or [spec])[0]!r}; available: {', '.join(names)}")
+        out = [[] for _ in robots]
+        for w in wanted:
+            cls = load_class(w)
+            fits = [k for k, r in enumerate(robots) if cls.writes_for(r.controller)]
+            if not fits:
+                have = ", ".join(f"{r.name} ({r.controller})" for r in robots)
+                raise InputError(f"post-processor {w} writes {cls.controller} programs, not for robot {have}; "
+                                 f"use --post auto, or --robot with a robot of that family")
+            if len(fits) > 1:
+                raise InputError(f"post-processor {w} would write for robots "
+                                 f"{', '.join(robots[k].name for k in fits)}; give one of them with --robot")
+            out[fits[0]].append(w)
+    for r, posts in zip(robots, out):
+        if not posts and (every_robot or not any(out)):
+            raise InputError(f"robot {r.name} ({r.controller}) gets no post-processor from --post {spec}; "
+                             "add its brand to --post or leave the robot out of --robot")
+    flat = [n for posts in out for n in posts]
+    if len(set(flat)) != len(flat):
+        raise InputError(f"--post {spec}: a post-processor would write for several robots; give one robot per brand")
+    return out
+
+
+def check_posts_for_robot(names: list[str], controller: str, robot: str) -> None:
+    """InputError (exit 2) when one of the posts writes for another controller family than the robot's."""
+    from postprocessors.registry import load_class
+    for n in names:
+        cls = load_class(n)
+        if not cls.writes_for(controller):
+            raise InputError(f"post-processor {n} writes {cls.controller} programs but robot {robot} has a "
+                             f"{controller} controller; use --post auto, or a robot of that family (--robot)")
 
 
 def render_posts(names: list[str], job, progress: Progress) -> dict:
@@ -196,39 +243,64 @@ def plan_command(args, progress: Progress) -> dict:
     return report
 
 
-ROBOT_KEYS = ("feasibility", "timing", "cell", "programs")       # report.json keys of the robot stage
-ROBOT_FILES = ("programs", "trajectory.csv", "report_joints.png")  # its files in OUT
+ROBOT_KEYS = ("feasibility", "timing", "cell", "programs", "robots")      # report.json keys of the robot stage
+ROBOT_FILES = ("programs", "trajectory.csv", "report_joints.png", "robots")  # its files in OUT
 
 
 def run_command(args, progress: Progress) -> dict:
+    """scan -> repair -> plan -> robot (each robot of --robot on its own) -> programs -> OUT.
+
+    With one robot OUT is as in the output contract.  With several (``--robot all`` or a comma
+    list), each robot's stage runs on the same repair and plan; the first robot's results are also
+    the top-level ones (OUT/trajectory.csv, report.json ``cell``, ``timing``, ``feasibility``), each
+    robot's are in OUT/robots/<robot>/trajectory.csv and report.json ``robots.<robot>``, and each
+    post-processor's programs (for the robot of its brand) in OUT/programs/<post>/.
+    """
     from postprocessors.base import PostJob
     t0 = time.perf_counter()
-    cell = load_cell_early(args)            # bad robot/cell/post names fail before the long work
-    names = resolve_posts(args.post, cell.robot.name)
+    cells = load_cells_early(args)          # bad robot/cell/post names fail before the long work
+    post_sets = pair_posts(args.post, cells)
+    for cell, names in zip(cells, post_sets):
+        check_posts_for_robot(names, cell.robot.controller, cell.robot.name)
     loaded = load_input(args, progress)
     rep = run_repair(loaded, args, progress)
     surface, planned = run_plan(rep.cloud, None, args, progress)
     report = {"version": __version__, "input": input_summary(args.scan, loaded), "units": "mm",
               "repair": rep.summary, "plan": planned.summary}
-    try:
-        robot = run_robot(planned.toolpath, cell, progress)
-    except StageError as exc:
-        if not isinstance(exc.error, InfeasibleError):
+    several = len(cells) > 1
+    results, programs = [], {}
+    for cell, names in zip(cells, post_sets):
+        try:
+            robot = run_robot(planned.toolpath, cell, progress, f"robot.{cell.robot.name}" if several else "robot")
+        except StageError as exc:
+            if not isinstance(exc.error, InfeasibleError):
+                raise
+            _write_infeasible(args, report, rep, surface, planned, cell, exc.error, progress, t0)
             raise
-        _write_infeasible(args, report, rep, surface, planned, cell, exc.error, progress, t0)
-        raise
-    job = PostJob.from_stages(planned.toolpath, robot.trajectory, robot.summary.get("cell", {}))
-    programs = render_posts(names, job, progress)
-    report.update({"feasibility": robot.summary.get("feasibility", {}), "timing": robot.summary.get("timing", {}),
-                   "cell": robot.summary.get("cell", {})})
-    with staged_output(args.output, replace_dirs=tuple(f"programs/{n}" for n in names),
-                       remove=_stale_pages(args)) as tmp:
+        job = PostJob.from_stages(planned.toolpath, robot.trajectory, robot.summary.get("cell", {}))
+        programs.update(render_posts(names, job, progress))
+        results.append((cell, names, robot))
+    first = results[0][2]
+    report.update({"feasibility": first.summary.get("feasibility", {}), "timing": first.summary.get("timing", {}),
+                   "cell": first.summary.get("cell", {})})
+    if several:
+        report["robots"] = {c.robot.name: {"feasibility": r.summary.get("feasibility", {}),
+                                           "timing": r.summary.get("timing", {}), "cell": r.summary.get("cell", {}),
+                                           "posts": names, "trajectory": f"robots/{c.robot.name}/trajectory.csv"}
+                            for c, names, r in results}
+    all_names = [n for names in post_sets for n in names]
+    with staged_output(args.output, replace_dirs=tuple(f"programs/{n}" for n in all_names),
+                       remove=_stale_pages(args) + (() if several else ("robots",))) as tmp:
         _write_repair_and_plan(tmp, rep, surface, planned)
-        atomic_write_text(tmp / "trajectory.csv", trajectory_csv_text(robot.trajectory))
+        atomic_write_text(tmp / "trajectory.csv", trajectory_csv_text(first.trajectory))
+        if several:
+            for c, _, r in results:
+                atomic_write_text(tmp / "robots" / c.robot.name / "trajectory.csv", trajectory_csv_text(r.trajectory))
         report["programs"] = write_programs(tmp, programs)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
         atomic_write_text(tmp / "report.json", json_text(report))
-    progress.say(f"wrote {args.output}/ (programs: {', '.join(names)})")
+    progress.say(f"wrote {args.output}/ (programs: " + "; ".join(
+        f"{c.robot.name}: {', '.join(names)}" for c, names, _ in results) + ")")
     _write_pages(args, progress)
     return report
 
@@ -284,20 +356,45 @@ def _write_infeasible(args, report: dict, rep, surface, planned, cell, exc: Infe
 
 
 def post_command(args, progress: Progress) -> dict:
+    """Re-render programs from a finished run; each post-processor for the run's robot of its brand."""
     from postprocessors.base import job_from_output
     out = Path(args.output)
     if not out.is_dir():
         raise InputError(f"{out}: no such folder; give the output folder of `helmetcam run`")
     report = read_report(out)
-    job = job_from_output(out)
-    names = resolve_posts(args.post, report.get("cell", {}).get("robot"))
-    programs = render_posts(names, job, progress)
+    robots = _run_robots(out, report)
+    post_sets = pair_posts(args.post, [_RobotCell(m) for m in robots], every_robot=False)
+    for m, names in zip(robots, post_sets):
+        check_posts_for_robot(names, m.controller, m.name)
+    programs = {}
+    for m, names in zip(robots, post_sets):
+        if not names:
+            continue
+        job = job_from_output(out, robot=m.name if "robots" in report else None)
+        programs.update(render_posts(names, job, progress))
+    names = list(programs)
     with staged_output(out, replace_dirs=tuple(f"programs/{n}" for n in names)) as tmp:
         listing = write_programs(tmp, programs)
         report.setdefault("programs", {}).update(listing)
         atomic_write_text(tmp / "report.json", json_text(report))
     progress.say(f"wrote {', '.join(f'{out}/programs/{n}/' for n in names)}")
     return {"programs": listing}
+
+
+class _RobotCell:
+    """A robot model standing in for a cell (``pair_posts`` only reads ``.robot``)."""
+
+    def __init__(self, model):
+        self.robot = model
+
+
+def _run_robots(out: Path, report: dict) -> list:
+    """The robot models a finished run in ``out`` planned for (report.json ``robots``, else ``cell``)."""
+    from .robot.models import load_robot
+    names = list(report.get("robots") or {}) or [(report.get("cell") or {}).get("robot")]
+    if not names or not names[0]:
+        raise InputError(f"{out}/report.json: no 'cell' with the robot; run `helmetcam run` for this folder")
+    return [load_robot(n) for n in names]
 
 
 def preview_command(args, progress: Progress) -> dict:

@@ -53,7 +53,8 @@ class AbbRapidPost(PostProcessor):
     n_joints = 6
     controller_keywords = ("ABB",)
     name_reserve = 4               # "_run" of the routine in a part module
-    max_points_per_file = 3000     # robtargets per module
+    max_points_per_file = 2400     # robtargets per module (robot.toml [program] overrides)
+    max_lines_per_file = 5000      # RoboDK's ABB post cuts at 5,000 lines
     blend_quantum = 0.01
 
     def orientations(self, R):
@@ -61,7 +62,7 @@ class AbbRapidPost(PostProcessor):
 
     def prepare(self, job):
         prep = super().prepare(job)
-        prep.extra["conf"] = confdata(prep.q, job.config)
+        prep.extra["conf"] = confdata(prep.q, prep.config)
         return prep
 
     # ------------------------------------------------------------------ hooks
@@ -115,14 +116,19 @@ class AbbRapidPost(PostProcessor):
 
     def joint_move(self, part, prep, i):
         q = ",".join(fmt(a, 5) for a in prep.q[i])
-        part.decls.append(f"LOCAL CONST jointtarget jStart := [[{q}],{EAX}];")
-        return [f"MoveAbsJ jStart\\NoEOffs, v100, fine, {TOOL}\\WObj:={WOBJ};"]
+        if i == 0:
+            name, vel = "jStart", "v100"
+        else:   # a reconfiguration: exact stops (blending is 0 at and before joint moves)
+            name, vel = (f"j{prep.row[i]}" if prep.row[i] >= 0 else f"jv{i}"), part.state["vel"]
+        part.decls.append(f"LOCAL CONST jointtarget {name} := [[{q}],{EAX}];")
+        return [f"MoveAbsJ {name}\\NoEOffs, {vel}, fine, {TOOL}\\WObj:={WOBJ};"]
 
     def linear_move(self, part, prep, i):
         cf = prep.extra["conf"][i]
-        part.decls.append(f"LOCAL CONST robtarget p{i} := {pose_text(prep.pos[i], prep.ori[i])[:-1]},"
+        name = f"p{prep.row[i]}" if prep.row[i] >= 0 else f"pv{i}"
+        part.decls.append(f"LOCAL CONST robtarget {name} := {pose_text(prep.pos[i], prep.ori[i])[:-1]},"
                           f"[{cf[0]},{cf[1]},{cf[2]},{cf[3]}],{EAX}];")
-        return [f"MoveL p{i}, {part.state['vel']}, {part.state['zone']}, {TOOL}\\WObj:={WOBJ};"]
+        return [f"MoveL {name}, {part.state['vel']}, {part.state['zone']}, {TOOL}\\WObj:={WOBJ};"]
 
     def comment(self, text):
         return [f"! {text}"]

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import re
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +66,8 @@ class PostJob:
     feed_mps:      the grinding feed (for comments).
     program_name:  base name of the programs (sanitised by each brand).
     blend_m:       largest blend radius wanted between path points, m.
+    program_limits: the robot file's ``[program]`` table (``max_targets_per_file``,
+                   ``max_lines_per_file``); empty: the post-processor's defaults.
     """
 
     T_base_tcp: np.ndarray
@@ -85,6 +87,7 @@ class PostJob:
     feed_mps: float = 0.02
     program_name: str = "helmet"
     blend_m: float = 0.5 * MM
+    program_limits: dict = field(default_factory=dict)
 
     def __post_init__(self):
         T = np.array(self.T_base_tcp, np.float64)
@@ -162,6 +165,7 @@ class PostJob:
                   feed_mps=float(cell.get("feed_mps", toolpath.feed_mps)))
         if "blend_mm" in cell:
             kw["blend_m"] = float(cell["blend_mm"]) * MM
+        kw["program_limits"] = _program_limits_of(robot)
         kw.update(overrides)
         return cls(**kw)
 
@@ -198,6 +202,16 @@ def _with_chosen_tool_angle(robot: str, q_rad: np.ndarray, T_flange_tcp: np.ndar
     return out
 
 
+def _program_limits_of(robot: str) -> dict:
+    """The ``[program]`` table of the robot's robot.toml (program size limits), {} without a model."""
+    try:
+        from helmetcam.robot.models import load_robot
+        table = load_robot(robot).meta.get("program", {})
+    except Exception:  # noqa: BLE001 - no model: the post-processor's defaults
+        return {}
+    return dict(table) if isinstance(table, dict) else {}
+
+
 def _controller_of(robot: str) -> str:
     try:
         from helmetcam.robot.models import load_robot
@@ -226,8 +240,11 @@ def _config_from_model(robot: str, q_rad: np.ndarray) -> np.ndarray | None:
     return None
 
 
-def job_from_output(out_dir, **overrides) -> PostJob:
+def job_from_output(out_dir, robot: str | None = None, **overrides) -> PostJob:
     """Rebuild the ``PostJob`` of a finished run from OUT/toolpath.csv, OUT/trajectory.csv, OUT/report.json.
+
+    robot: for a run with several robots, the one whose job it is (OUT/robots/<robot>/trajectory.csv
+    and report.json ``robots.<robot>.cell``); None: the top-level trajectory and cell.
 
     The speed arriving at each point is the column ``tcp_speed_mps`` of trajectory.csv when present,
     else the segment length over its duration; the configuration bits are the column ``config`` when
@@ -240,18 +257,26 @@ def job_from_output(out_dir, **overrides) -> PostJob:
 
     out = Path(out_dir)
     report = read_report(out)
-    cell = {k: v for k, v in dict(report.get("cell") or {}).items() if v is not None}
+    traj_path = out / "trajectory.csv"
+    cell_src = report.get("cell") or {}
+    if robot is not None:
+        entry = (report.get("robots") or {}).get(robot)
+        if entry is None:
+            raise InputError(f"{out}/report.json: no results for robot {robot!r}; run `helmetcam run --robot {robot}`")
+        cell_src = entry.get("cell") or {}
+        traj_path = out / entry.get("trajectory", f"robots/{robot}/trajectory.csv")
+    cell = {k: v for k, v in dict(cell_src).items() if v is not None}
     if not cell.get("robot"):
         raise InputError(f"{out}/report.json: no 'cell' with the robot; run `helmetcam run` for this folder")
     if "T_base_scan" not in cell:
         raise InputError(f"{out}/report.json: the cell has no T_base_scan (placement); run `helmetcam run` again")
     feed = float(cell.get("feed_mps", 0.02) or 0.02)
     tp = read_toolpath_csv(out / "toolpath.csv", feed_mps=feed)
-    tr = read_trajectory_csv(out / "trajectory.csv")
+    tr = read_trajectory_csv(traj_path)
     if len(tp) != len(tr.t_s) or not (np.array_equal(tp.pass_index, tr.pass_index)
                                       and np.array_equal(tp.kind, tr.kind)):
         raise InputError(f"{out}: toolpath.csv and trajectory.csv do not match row by row; run the job again")
-    with (out / "trajectory.csv").open(newline="") as fh:
+    with traj_path.open(newline="") as fh:
         rows = list(csv.DictReader(fh))
     n = len(tp)
     if rows and "tcp_speed_mps" in rows[0]:
@@ -378,6 +403,12 @@ class Prepared:
     q:      (N, J) joint values in the controller's angle unit.
     speed:  (N,) speed arriving at each point, controller speed unit.
     blend:  (N,) blend radius at each point, controller length unit (0 = exact stop).
+
+    The rows are the motions of the program (``postprocessors.motions.plan_motions``): the path
+    points in order, without zero-length moves, with the lift / joint-move targets of the
+    reconfigurations inserted.  ``row`` (N,) is the path row of each motion (-1: an inserted one),
+    ``joint`` (N,) bool a joint move, ``kind``, ``pass_index``, ``config`` (N,) as in the job;
+    ``motions`` is the ``MotionPlan`` itself.
     """
 
     job: PostJob
@@ -389,6 +420,15 @@ class Prepared:
     blend: np.ndarray
     T_target: np.ndarray
     extra: dict = field(default_factory=dict)
+    motions: object = None
+    row: np.ndarray = None
+    joint: np.ndarray = None
+    kind: np.ndarray = None
+    pass_index: np.ndarray = None
+    config: np.ndarray = None
+
+    def __len__(self) -> int:
+        return len(self.pos)
 
 
 def blend_radii_m(p_m: np.ndarray, blend_m: float) -> np.ndarray:
@@ -405,6 +445,11 @@ def blend_radii_m(p_m: np.ndarray, blend_m: float) -> np.ndarray:
     return r
 
 
+REASON_TEXT = {"lift": "configuration change: lift along the tool axis, joint move to the new posture, lower",
+               "chain": "large joint motion: joint moves through the transition's points",
+               "jump": "configuration change: joint move"}
+
+
 class PostProcessor:
     """Base class of all post-processors.  Subclasses set the attributes and implement the hooks."""
 
@@ -417,19 +462,25 @@ class PostProcessor:
     blend_quantum: float = 0.01        # blend radii are floored to this (controller length unit)
     max_identifier: int = 32
     name_reserve: int = 0              # characters a brand appends to part names (e.g. a routine suffix)
-    max_points_per_file: int | None = None   # None: no limit
+    max_points_per_file: int | None = None   # motion targets per file (None: no limit); robot.toml
+                                             # [program] max_targets_per_file overrides it
+    max_lines_per_file: int | None = None    # lines per file (None: no limit); robot.toml
+                                             # [program] max_lines_per_file overrides it
+    standalone_parts: bool = False     # parts are programs run one after another (no calls)
     can_split: bool = True
     min_speed_mps: float = 0.001
     n_joints: int | None = None        # joints the controller format takes (None: any)
     controller_keywords: tuple = ()    # words naming this brand in a robot's controller string
 
-    def __init__(self, max_points_per_file: int | None = None):
-        """``max_points_per_file`` overrides the brand's point limit per file (e.g. a smaller
-        controller memory); the registry creates post-processors with the defaults."""
-        if max_points_per_file is not None:
-            if int(max_points_per_file) < 1:
-                raise InputError(f"{self.name}: max_points_per_file must be >= 1, got {max_points_per_file}")
-            self.max_points_per_file = int(max_points_per_file)
+    def __init__(self, max_points_per_file: int | None = None, max_lines_per_file: int | None = None):
+        """``max_points_per_file`` / ``max_lines_per_file`` override the brand's limits per file (e.g. a
+        smaller controller memory); the registry creates post-processors with the defaults.  A limit
+        given here (or set on the instance) wins over the robot file's; the class default does not."""
+        for key, v in (("max_points_per_file", max_points_per_file), ("max_lines_per_file", max_lines_per_file)):
+            if v is not None:
+                if int(v) < 1:
+                    raise InputError(f"{self.name}: {key} must be >= 1, got {v}")
+                setattr(self, key, int(v))
 
     # ------------------------------------------------------------------ shared work
     def identifier(self, name: str, suffix: str = "") -> str:
@@ -437,9 +488,11 @@ class PostProcessor:
         base = sanitize_identifier(name, self.max_identifier - self.name_reserve - len(suffix))
         return base + suffix
 
-    def target_poses(self, job: PostJob) -> np.ndarray:
-        """(N, 4, 4) the poses targets are written in (default: the work-object/scan frame), m."""
-        return job.T_scan_tcp
+    def target_poses(self, job: PostJob, T_base_tcp: np.ndarray | None = None) -> np.ndarray:
+        """(N, 4, 4) the poses ``T_base_tcp`` (default: the job's) in the frame targets are written in
+        (default: the work-object/scan frame), m."""
+        T = job.T_base_tcp if T_base_tcp is None else T_base_tcp
+        return np.linalg.inv(job.T_base_scan) @ T
 
     def orientations(self, R: np.ndarray) -> np.ndarray:
         """(N, 3, 3) -> (N, k) the brand's orientation numbers."""
@@ -455,12 +508,30 @@ class PostProcessor:
         return np.asarray(v_mps) / self.speed_unit_mps
 
     def prepare(self, job: PostJob) -> Prepared:
-        T = self.target_poses(job)
-        speed_mps = np.maximum(job.tcp_speed_mps, self.min_speed_mps)
-        blend = self.to_length(blend_radii_m(job.T_base_tcp[:, :3, 3], job.blend_m))
-        blend = np.floor(blend / self.blend_quantum + 1e-9) * self.blend_quantum
+        from .motions import plan_motions
+        mp = plan_motions(job)
+        T = self.target_poses(job, mp.T_base_tcp)
+        speed_mps = np.maximum(mp.tcp_speed_mps, self.min_speed_mps)
+        r = blend_radii_m(mp.T_base_tcp[:, :3, 3], job.blend_m)
+        r[mp.joint] = 0.0                                   # exact stops at joint moves ...
+        r[np.flatnonzero(mp.joint[1:])] = 0.0               # ... and before them
+        blend = np.floor(self.to_length(r) / self.blend_quantum + 1e-9) * self.blend_quantum
         return Prepared(job, self.to_length(T[:, :3, 3]), T[:, :3, :3], self.orientations(T[:, :3, :3]),
-                        self.to_angle(job.q_rad), self.to_speed(speed_mps), blend, T)
+                        self.to_angle(mp.q_rad), self.to_speed(speed_mps), blend, T, motions=mp, row=mp.row,
+                        joint=mp.joint, kind=mp.kind, pass_index=mp.pass_index, config=mp.config)
+
+    def limits_for(self, job: PostJob) -> tuple[int | None, int | None]:
+        """(targets, lines) per file: the robot file's ``[program]`` values, else the brand's."""
+        out = []
+        for attr, key in (("max_points_per_file", "max_targets_per_file"), ("max_lines_per_file", "max_lines_per_file")):
+            v = getattr(self, attr)
+            if attr not in vars(self) and key in job.program_limits:
+                v = job.program_limits[key]
+                if isinstance(v, bool) or not isinstance(v, int) or v < 2:
+                    raise InputError(f"robot {job.robot}: robot.toml [program] {key} = {v!r} must be an integer >= 2; "
+                                     "fix the robot file")
+            out.append(v)
+        return out[0], out[1]
 
     def check(self, job: PostJob) -> None:
         """Raise InputError for a job this controller cannot take."""
@@ -468,68 +539,128 @@ class PostProcessor:
             raise InputError("the job has no points; plan a tool path first")
         if not (np.isfinite(job.T_base_tcp).all() and np.isfinite(job.q_rad).all()):
             raise InputError("the job has NaN poses or joint values; run the robot stage again")
+        problem = self.foreign_robot_problem(job)
+        if problem:
+            raise InputError(problem)
         if self.n_joints is not None and job.n_joints != self.n_joints:
             raise InputError(f"{self.name}: {self.controller} programs take {self.n_joints} joints but robot "
                              f"{job.robot!r} has {job.n_joints}; use a post-processor for that robot")
-        lim = self.max_points_per_file
+        lim = self.limits_for(job)[0]
         if lim is not None and not self.can_split and len(job) > lim:
             raise InputError(f"{self.name}: the path has {len(job)} points but {self.controller} takes at most "
                              f"{lim} per program and this post-processor cannot split; thin the path "
                              "(larger --step) or use another post-processor")
 
-    def foreign_robot_note(self, job: PostJob) -> str:
-        """A warning comment when the job was solved for a robot of another brand ('' otherwise)."""
-        ctrl = (job.controller or "").lower()
-        if not ctrl or not self.controller_keywords or any(k.lower() in ctrl for k in self.controller_keywords):
-            return ""
-        return (f"NOTE: joint values and configurations come from robot {job.robot} ({job.controller}); "
-                f"for a {self.controller} robot re-run with a matching --robot before use")
+    @classmethod
+    def writes_for(cls, controller: str) -> bool:
+        """True when this post-processor writes programs for a robot whose controller is ``controller``
+        (a brand without ``controller_keywords`` is generic and writes for any robot)."""
+        ctrl = (controller or "").lower()
+        return not ctrl or not cls.controller_keywords or any(k.lower() in ctrl for k in cls.controller_keywords)
 
-    def part_ranges(self, n: int) -> list[tuple[int, int]]:
-        """Point ranges of the parts called by main: points 1..n-1 (point 0 is main's joint move)."""
-        lim = self.max_points_per_file
+    def foreign_robot_problem(self, job: PostJob) -> str:
+        """Why this post-processor must not write ``job`` (a robot of another controller family), or ''."""
+        if self.writes_for(job.controller):
+            return ""
+        return (f"post-processor {self.name} writes {self.controller} programs but robot {job.robot} has a "
+                f"{job.controller} controller; use --post auto, or a robot of that family (--robot)")
+
+    def part_ranges(self, prep: Prepared, lim: int | None = None) -> list[tuple[int, int]]:
+        """Motion ranges of the parts called by main: motions 1..M-1 (motion 0 is main's joint move),
+        at most ``lim`` (default: the job's target limit) each, cut where a pass ends when one ends
+        in the second half of the range."""
+        n = len(prep)
+        if lim is None:
+            lim = self.limits_for(prep.job)[0]
         if lim is None or n - 1 <= lim or not self.can_split:
             return []
-        return [(a, min(a + lim, n)) for a in range(1, n, lim)]
+        starts = np.flatnonzero(np.r_[False, prep.pass_index[1:] != prep.pass_index[:-1]])
+        out, a = [], 1
+        while a < n:
+            b = min(a + lim, n)
+            if b < n:
+                cut = starts[(starts > a + lim // 2) & (starts <= b)]
+                if len(cut):
+                    b = int(cut[-1])
+            out.append((a, b))
+            a = b
+        return out
 
     def render(self, job: PostJob) -> ProgramFiles:
-        """Render the programs of ``job``; returns the file texts, writes nothing."""
+        """Render the programs of ``job``; returns the file texts, writes nothing.
+
+        Parts hold at most the target limit; when a file comes out longer than the line limit, the
+        target limit is lowered in proportion and the job rendered again.
+        """
         self.check(job)
         prep = self.prepare(job)
-        n = len(job)
-        ranges = self.part_ranges(n)
+        lim, max_lines = self.limits_for(job)
+        for _ in range(12):
+            pf, most = self._render(prep, lim)
+            longest = max(t.count("\n") for t in pf.files.values())
+            if max_lines is None or longest <= max_lines:
+                return pf
+            new = int((max_lines - 40) * most / longest)      # lines grow with the targets of a file
+            if not self.can_split or (lim is not None and new >= lim) or new < 2:
+                new = (lim or len(prep)) // 2
+            if not self.can_split or new < 2:
+                break
+            lim = new
+        raise InputError(f"{self.name}: a program file has {longest} lines but robot {job.robot} takes at most "
+                         f"{max_lines} per file; raise [program] max_lines_per_file in its robot.toml")
+
+    def _render(self, prep: Prepared, lim: int | None) -> tuple[ProgramFiles, int]:
+        """The files with parts of at most ``lim`` motions, and the most motions a file holds."""
+        job = prep.job
+        n = len(prep)
+        ranges = self.part_ranges(prep, lim)
         main_name = self.identifier(job.program_name)
         main = Part(main_name, 0, 0, n if not ranges else 1)
         width = max(2, len(str(len(ranges))))
         parts = [Part(self.identifier(job.program_name, f"_P{k + 1:0{width}d}"), k + 1, a, b)
                  for k, (a, b) in enumerate(ranges)]
+        if ranges:   # every part ends with an exact stop
+            blend = np.array(prep.blend)
+            blend[np.array([b - 1 for _, b in ranges])] = 0.0
+            prep = replace(prep, blend=blend)
+        if ranges and self.standalone_parts:   # the first part is the main program itself
+            main.stop = ranges[0][1]
+            parts = parts[1:]
         main.body += self.program_start(main, prep)
-        note = self.foreign_robot_note(job)
-        if note:
-            main.body += self.comment(note)
         main.body += self.tool(main, prep)
         main.body += self.frame(main, prep)
-        main.body += self.comment(f"start: joint move to point 0 of {n}")
+        main.body += self.comment(f"start: joint move to point 0 of {len(job)}")
         main.body += self.joint_move(main, prep, 0)
         self._walk(main, prep, 1, main.stop)
         for part in parts:
-            main.body += self.call(main, part)
-            part.body += self.comment(f"points {part.start}..{part.stop - 1}")
+            if self.standalone_parts:
+                part.body += self.program_start(part, prep)
+                part.body += self.tool(part, prep)
+                part.body += self.frame(part, prep)
+            else:
+                main.body += self.call(main, part)
+            part.body += self.comment(f"motions {part.start}..{part.stop - 1}")
             self._walk(part, prep, part.start, part.stop)
+            if self.standalone_parts:
+                part.body += self.program_end(part, prep)
         main.body += self.program_end(main, prep)
         files: dict[str, str] = {}
         for part in [main] + parts:
             files.update(self.files(part, prep, is_main=part.index == 0))
-        return ProgramFiles(files, self.name, self.main_file(main))
+        sizes = [main.stop - main.start] + [p.stop - p.start for p in parts]
+        return ProgramFiles(files, self.name, self.main_file(main)), max(sizes)
 
     def _walk(self, part: Part, prep: Prepared, start: int, stop: int) -> None:
-        job = prep.job
         for i in range(start, stop):
-            if i == start or job.pass_index[i] != job.pass_index[i - 1] or job.kind[i] != job.kind[i - 1]:
-                part.body += self.comment(f"pass {job.pass_index[i]} {KIND_NAMES[job.kind[i]]} from point {i}")
+            if i == start or prep.pass_index[i] != prep.pass_index[i - 1] or prep.kind[i] != prep.kind[i - 1]:
+                at = f"point {prep.row[i]}" if prep.row[i] >= 0 else f"motion {i}"
+                part.body += self.comment(f"pass {prep.pass_index[i]} {KIND_NAMES[prep.kind[i]]} from {at}")
+            why = prep.motions.reason[i]
+            if why in ("lift", "jump") or (why == "chain" and prep.motions.reason[i - 1] != "chain"):
+                part.body += self.comment(REASON_TEXT[why])
             part.body += self.speed(part, prep, i)
             part.body += self.blending(part, prep, i)
-            part.body += self.linear_move(part, prep, i)
+            part.body += self.joint_move(part, prep, i) if prep.joint[i] else self.linear_move(part, prep, i)
 
     # ------------------------------------------------------------------ hooks (lists of lines)
     def program_start(self, main: Part, prep: Prepared) -> list:

@@ -64,7 +64,8 @@ class KukaKrlPost(PostProcessor):
     max_identifier = 24
     n_joints = 6
     controller_keywords = ("KUKA",)
-    max_points_per_file = 2000    # E6POS declarations per .dat (kept small: the pendant loads big .dat files slowly)
+    max_points_per_file = 1200    # E6POS declarations per .dat (robot.toml [program] overrides)
+    max_lines_per_file = 1400     # RoboDK's KRC4 post cuts at 1,400 lines
     ptp_velocity_pct = 20.0
 
     def orientations(self, R):
@@ -72,7 +73,7 @@ class KukaKrlPost(PostProcessor):
 
     def prepare(self, job):
         prep = super().prepare(job)
-        S, T = status_turn(prep.q, job.config)
+        S, T = status_turn(prep.q, prep.config)
         prep.extra["status"] = (S, T)
         return prep
 
@@ -107,6 +108,10 @@ class KukaKrlPost(PostProcessor):
 
     def joint_move(self, part, prep, i):
         axes = ",".join(f"A{j + 1} {fmt(a, 5)}" for j, a in enumerate(prep.q[i]))
+        if i > 0:   # a reconfiguration: PTP with all axis values, exact stop
+            name = f"XJ{prep.row[i]}" if prep.row[i] >= 0 else f"XJV{i}"
+            part.decls.append(f"DECL E6AXIS {name}={{{axes},{EXT_ZERO}}}")
+            return [f"PTP {name}"]
         part.decls.append(f"DECL E6AXIS XSTART={{{axes},{EXT_ZERO}}}")
         return [f"BAS (#VEL_PTP,{self.ptp_velocity_pct:g} )", f"BAS (#ACC_PTP,{self.ptp_velocity_pct:g} )",
                 "PTP XSTART"]
@@ -114,10 +119,11 @@ class KukaKrlPost(PostProcessor):
     def linear_move(self, part, prep, i):
         S, T = prep.extra["status"]
         p, abc = prep.pos[i], prep.ori[i]
+        name = f"XP{prep.row[i]}" if prep.row[i] >= 0 else f"XV{i}"
         part.decls.append(
-            f"DECL E6POS XP{i}={{X {fmt(p[0], 4)},Y {fmt(p[1], 4)},Z {fmt(p[2], 4)},A {fmt(abc[0], 5)},"
+            f"DECL E6POS {name}={{X {fmt(p[0], 4)},Y {fmt(p[1], 4)},Z {fmt(p[2], 4)},A {fmt(abc[0], 5)},"
             f"B {fmt(abc[1], 5)},C {fmt(abc[2], 5)},S {S[i]},T {T[i]},{EXT_ZERO}}}")
-        return [f"LIN XP{i} C_DIS" if prep.blend[i] > 0 else f"LIN XP{i}"]
+        return [f"LIN {name} C_DIS" if prep.blend[i] > 0 else f"LIN {name}"]
 
     def comment(self, text):
         return [f";{text}"]

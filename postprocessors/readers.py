@@ -265,8 +265,18 @@ def _ur_list(text: str) -> np.ndarray:
 
 
 def read_urscript(files: dict, main: str, T_controller_model: np.ndarray) -> ParsedProgram:
-    """Read a URScript written by ``UrScriptPost``; poses are returned in the robot model's base frame."""
-    txt = files[main]
+    """Read the URScript(s) written by ``UrScriptPost``: ``main``, then the other scripts of a split
+    program in name order (run one after another); poses in the robot model's base frame."""
+    order = [main] + sorted(f for f in files if f != main and f.endswith(".script"))
+    parsed = [_read_one_urscript(files[f], T_controller_model) for f in order]
+    first = parsed[0]
+    for p in parsed[1:]:
+        first.motions.extend(p.motions)
+        first.identifiers.extend(p.identifiers)
+    return first
+
+
+def _read_one_urscript(txt: str, T_controller_model: np.ndarray) -> ParsedProgram:
     m = re.search(r"^def\s+(\w+)\(\):\s*$", txt, re.M)
     if not m or not re.search(rf"^end\s*$\n^{m.group(1)}\(\)\s*$", txt, re.M):
         raise ReadError("URScript: no 'def name(): ... end' followed by the call 'name()'")
@@ -292,7 +302,7 @@ def read_urscript(files: dict, main: str, T_controller_model: np.ndarray) -> Par
             T = T_model_ctrl @ _T(rot_from_rotvec(v[3:])[0], v[:3])
             motions.append(Motion("linear", T_base_tcp=T, speed_mps=_ur_kw(ln, "v"),
                                   blend_m=_ur_kw(ln, "r") or 0.0, name=ln.split("(")[0]))
-        elif ln.startswith("stopj("):
+        elif ln.startswith(("stopj(", "if point_dist(", "popup(")) or ln in ("halt", "end"):
             continue
         else:
             raise ReadError(f"URScript: cannot read {ln!r}")

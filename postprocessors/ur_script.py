@@ -38,7 +38,12 @@ class UrScriptPost(PostProcessor):
     max_identifier = 63
     n_joints = 6
     controller_keywords = ("UR ", "Universal Robots")
-    max_points_per_file = None     # one script; the controller compiles it whole
+    # URScript has no calls between script files: a long path becomes several scripts that are run one
+    # after another (each checks that the robot stands where the previous one ended).  Defaults well
+    # below the ~2,500 targets users report trouble with; robots/<name>/robot.toml [program] overrides.
+    max_points_per_file = 2000
+    max_lines_per_file = 2500
+    standalone_parts = True
     tool_acc_mps2 = 1.2
     joint_speed_rps = 0.5
     joint_acc_rps2 = 1.0
@@ -61,8 +66,8 @@ class UrScriptPost(PostProcessor):
         self._T_ctrl = self.model_to_controller(job)
         return super().prepare(job)
 
-    def target_poses(self, job):
-        return self._T_ctrl @ job.T_base_tcp
+    def target_poses(self, job, T_base_tcp=None):
+        return self._T_ctrl @ (job.T_base_tcp if T_base_tcp is None else T_base_tcp)
 
     def orientations(self, R):
         return rotvec(R)
@@ -85,15 +90,24 @@ class UrScriptPost(PostProcessor):
 
     def frame(self, main, prep):
         T = prep.job.T_base_scan
-        return [f"# scan frame origin in the robot base: {np.round(T[:3, 3], 6).tolist()} m "
-                "(targets are base-frame poses)"]
+        lines = [f"# scan frame origin in the robot base: {np.round(T[:3, 3], 6).tolist()} m "
+                 "(targets are base-frame poses)"]
+        if main.start > 0:   # a later part: the robot must stand where the one before ended
+            k = main.start - 1
+            lines += [f"# part {main.index} of a split program: run it right after the part before",
+                      f"if point_dist(get_actual_tcp_pose(), {pose_text(prep.pos[k], prep.ori[k])}) > 0.001:",
+                      f"  popup(\"{main.name}: the robot is not where the part before ended\", \"helmetcam\", "
+                      "False, True, True)",
+                      "  halt",
+                      "end"]
+        return lines
 
     def joint_move(self, part, prep, i):
         q = ",".join(fmt(a, 7) for a in prep.q[i])
         return [f"movej([{q}], a={self.joint_acc_rps2:g}, v={self.joint_speed_rps:g})"]
 
     def linear_move(self, part, prep, i):
-        cmd = "movep" if prep.job.kind[i] == 0 else "movel"
+        cmd = "movep" if prep.kind[i] == 0 else "movel"
         return [f"{cmd}({pose_text(prep.pos[i], prep.ori[i])}, a={self.tool_acc_mps2:g}, "
                 f"v={fmt(prep.speed[i], 5)}, r={fmt(prep.blend[i], 5)})"]
 
@@ -101,7 +115,7 @@ class UrScriptPost(PostProcessor):
         return [f"# {text}"]
 
     def files(self, part, prep, is_main):
-        body = "\n".join("  " + ln for ln in part.body)
+        body = "\n".join("  " + ln for ln in "\n".join(part.body).split("\n"))
         return {f"{part.name}.script": f"def {part.name}():\n{body}\nend\n{part.name}()\n"}
 
     def main_file(self, main):

@@ -17,7 +17,7 @@ def finished_run(tmp_path_factory, repo_dir):
     # the bundled demo helmet (helmetcam synth m1 --seed 7), as `make demo` runs it
     scan = repo_dir / "samples" / "demo_helmet.ply"
     out = tmp_path_factory.mktemp("run") / "OUT"
-    code = main(["run", str(scan), "-o", str(out), "--robot", "abb_irb2400", "--post", "all",
+    code = main(["run", str(scan), "-o", str(out), "--robot", "all", "--post", "all",
                  "--step-mm", "2", "--line-width-mm", "5", "-q", "--no-report"])
     assert code == 0
     return scan, out
@@ -46,8 +46,17 @@ def test_report_has_the_contract_keys(finished_run):
         assert key in rep, key
     assert np.array(rep["cell"]["T_base_scan"]).shape == (4, 4)
     assert np.array(rep["cell"]["T_flange_tcp"]).shape == (4, 4)
-    assert rep["cell"]["robot"] == "abb_irb2400"
+    assert rep["cell"]["robot"] == "abb_irb2400"          # the first robot of --robot all (by name)
     assert set(rep["programs"]) >= {"kuka_krl", "abb_rapid", "ur_script"}
+    # each brand planned on its own robot: OUT/robots/<robot>/trajectory.csv and report.json robots.<robot>
+    own = {"abb_irb2400": "abb_rapid", "kuka_kr16_2": "kuka_krl", "ur10e": "ur_script"}
+    assert set(rep["robots"]) == set(own)
+    for robot, post in own.items():
+        entry = rep["robots"][robot]
+        assert entry["cell"]["robot"] == robot and entry["posts"] == [post] and entry["timing"]
+        tr = read_trajectory_csv(out / entry["trajectory"])
+        assert len(tr.t_s) == len(read_toolpath_csv(out / "toolpath.csv"))
+    assert (out / "trajectory.csv").read_text() == (out / "robots" / "abb_irb2400" / "trajectory.csv").read_text()
     for name, entry in rep["programs"].items():
         for f in entry["files"]:
             assert (out / "programs" / name / f).is_file()

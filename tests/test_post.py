@@ -100,7 +100,10 @@ def test_rapid_conventions():
         q = np.array([float(v) for v in m.group(1).split(",")])
         assert abs(np.linalg.norm(q) - 1) < 1e-8 and q[0] >= 0
         assert m.group(2) == "9E9,9E9,9E9,9E9,9E9,9E9"
-    assert len(re.findall(r"^\s*MoveL ", allt, re.M)) == len(job) - 1
+    from postprocessors.motions import plan_motions
+    plan = plan_motions(job)        # the configuration change where pass 1 starts is a MoveAbsJ
+    assert len(re.findall(r"^\s*MoveL ", allt, re.M)) == int((~plan.joint).sum()) == len(job) - 2
+    assert len(re.findall(r"^\s*MoveAbsJ ", allt, re.M)) == int(plan.joint.sum()) == 2
     for fname, text in pf.files.items():
         kinds = r"MODULE|PROC|robtarget|speeddata|zonedata|jointtarget|tooldata|wobjdata"
         for ident in re.findall(rf"\b(?:{kinds})\s+(\w+)", text):
@@ -117,7 +120,8 @@ def test_ur_conventions():
     assert moves[0].startswith("movej([0.1745329,")          # joint space, rad
     assert len(moves) == 7
     # contact points movep, transition points movel
-    assert [m[:5] for m in moves[1:]] == ["movep", "movep", "movep", "movel", "movep", "movep"]
+    # (the configuration change where pass 1's transition starts is a joint move)
+    assert [m[:5] for m in moves[1:]] == ["movep", "movep", "movep", "movej", "movep", "movep"]
 
 
 def test_blend_radii_never_overlap(rng):
@@ -203,7 +207,7 @@ def test_split_keeps_every_point_once():
     job = example_job()
     pf = post.render(job)
     allt = "\n".join(t for f, t in sorted(pf.files.items()) if f.endswith(".src"))
-    lins = re.findall(r"^\s*LIN XP(\d+)", allt, re.M)
+    lins = re.findall(r"^\s*(?:LIN XP|PTP XJ)(\d+)", allt, re.M)
     assert sorted(int(i) for i in lins) == list(range(1, len(job)))
     assert len([f for f in pf.files if f.endswith(".src")]) == 1 + 3
 

@@ -30,7 +30,11 @@ def test_sample_plugin_loads_through_discovery():
     pf = post.render(job)
     text = pf.files[pf.main]
     g1 = [ln for ln in text.splitlines() if ln.startswith("G1 ")]
-    assert text.startswith("%\nO0001") and "M30" in text and len(g1) == len(job) - 1
+    g0 = [ln for ln in text.splitlines() if ln.startswith("G0 ")]
+    from postprocessors.motions import plan_motions
+    plan = plan_motions(job)     # the configuration change of the example is a joint move (G0)
+    assert text.startswith("%\nO0001") and "M30" in text
+    assert len(g1) == int((~plan.joint).sum()) and len(g0) == int(plan.joint.sum()) and len(g1) + len(g0) == len(job)
     # positions in mm in the scan frame, tool axis a unit vector
     T = job.T_scan_tcp[1]
     vals = dict((w[0], float(w[1:])) for w in g1[0].split()[1:7])
@@ -100,15 +104,21 @@ def test_job_from_output_rebuilds_the_job(saved_run):
     assert np.allclose(job.T_flange_tcp, ref.T_flange_tcp) and job.tool_mass_kg == ref.tool_mass_kg
 
 
-def test_post_command_writes_all_brands(saved_run):
+def test_post_command_writes_the_robots_brand(saved_run, capsys):
     from helmetcam.cli import main
     out = saved_run[0]
-    assert main(["post", str(out), "--post", "all", "-q"]) == 0
-    for name, ext in (("kuka_krl", ".src"), ("abb_rapid", ".mod"), ("ur_script", ".script")):
-        files = list((out / "programs" / name).iterdir())
-        assert any(f.suffix == ext for f in files)
+    assert main(["post", str(out), "--post", "all", "-q"]) == 0     # 'all': every brand for this (KUKA) robot
+    assert any(f.suffix == ".src" for f in (out / "programs" / "kuka_krl").iterdir())
+    assert not (out / "programs" / "abb_rapid").exists() and not (out / "programs" / "ur_script").exists()
     listing = json.loads((out / "report.json").read_text())["programs"]
     assert listing["kuka_krl"]["main"] == "helmet.src"
+    before = sorted(str(p) for p in out.rglob("*"))
+    capsys.readouterr()
+    for other in ("abb_rapid", "ur_script", "kuka_krl,abb_rapid"):      # another controller: refused, nothing written
+        assert main(["post", str(out), "--post", other, "-q"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "programs, not for robot kuka_kr16_2" in err
+    assert sorted(str(p) for p in out.rglob("*")) == before
 
 
 def test_raising_plugin_is_named_and_nothing_is_written(saved_run, raising_plugin, capsys):

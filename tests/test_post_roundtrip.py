@@ -16,8 +16,9 @@ import re
 import numpy as np
 import pytest
 
+from postprocessors.motions import plan_motions
 from postprocessors.registry import load
-from postprocessors.roundtrip import round_trip
+from postprocessors.roundtrip import follow, round_trip
 
 CASES = [("kuka_krl", "kuka_kr16_2"), ("abb_rapid", "abb_irb2400"), ("ur_script", "ur10e")]
 
@@ -42,7 +43,7 @@ def case(request):
 def test_round_trip_within_tolerance(case):
     post, job, robot, pf = case
     rt = round_trip(post, job, pf, robot=robot, fk_all=True)
-    assert rt.n_motions == len(job) == rt.n_points
+    assert rt.n_points == len(job) and rt.n_motions == len(plan_motions(job))
     assert rt.max_pos_err_mm <= 0.01 and rt.max_ori_err_deg <= 0.01
     assert rt.max_fk_pos_err_mm <= 0.01 and rt.max_fk_ori_err_deg <= 0.01
     assert rt.max_joint_err_deg <= 0.01
@@ -58,7 +59,8 @@ def test_split_programs_have_a_main_calling_parts(case):
     assert len(pf.files) > 2 and pf.main in pf.files
     parsed = post.read(dict(pf.files), pf.main)
     assert [m.kind for m in parsed.motions[:2]] == ["joint", "linear"]
-    assert all(m.kind == "linear" for m in parsed.motions[1:])
+    plan = plan_motions(job)
+    assert [m.kind == "joint" for m in parsed.motions] == plan.joint.tolist()
 
 
 def test_tool_and_frame_read_back(case):
@@ -73,14 +75,16 @@ def test_tool_and_frame_read_back(case):
 def test_speeds_and_blends_read_back(case):
     post, job, robot, pf = case
     parsed = post.read(dict(pf.files), pf.main)
-    lin = parsed.motions[1:]
+    plan = plan_motions(job)
+    lin = [m for m, j in zip(parsed.motions, plan.joint) if not j]
     v = np.array([m.speed_mps for m in lin])
-    assert np.allclose(v, job.tcp_speed_mps[1:], atol=1e-4)
-    r = np.array([m.blend_m for m in lin])
-    p = job.T_base_tcp[:, :3, 3]
+    assert np.allclose(v, plan.tcp_speed_mps[~plan.joint], atol=1e-4)
+    r = np.array([m.blend_m or 0.0 for m in parsed.motions])
+    p = plan.T_base_tcp[:, :3, 3]
     seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
-    # blend zones never overlap and the path ends with an exact stop
-    assert (r[:-1] + r[1:] <= seg[1:] + 1e-9).all() and r[-1] == 0
+    # blend zones never overlap, joint moves are exact stops, and the path ends with an exact stop
+    assert (r[:-1] + r[1:] <= seg + 1e-9).all() and r[-1] == 0
+    assert (r[plan.joint] == 0).all() and (r[:-1][plan.joint[1:]] == 0).all()
 
 
 @pytest.mark.parametrize("post_name,robot_name", CASES[:2], ids=[c[0] for c in CASES[:2]])
@@ -130,13 +134,14 @@ def test_ur_servoj_stream_follows_the_trajectory():
     assert len(inner) > 100 and err.max() <= job.feed_mps * dt + 1e-6
 
 
-def test_other_brand_programs_say_whose_joints_they_carry():
+def test_posts_write_only_for_their_own_controller():
+    """Each brand writes programs for a robot of its controller family only: another brand's job is refused."""
+    from helmetcam.errors import InputError
     post, job, robot, pf = _case("kuka_krl", "kuka_kr16_2")
-    assert "NOTE" not in pf.files[pf.main]
-    for other in ("abb_rapid", "ur_script"):
-        text = load(other).render(job).files
-        main = text["helmet.mod"] if other == "abb_rapid" else text["helmet.script"]
-        assert "NOTE: joint values and configurations come from robot kuka_kr16_2" in main
+    assert "robot kuka_kr16_2" in pf.files[pf.main]
+    for other in ("abb_rapid", "ur_script", "ur_servoj"):
+        with pytest.raises(InputError, match=r"writes .* programs but robot kuka_kr16_2 has a KUKA"):
+            load(other).render(job)
 
 
 def test_tool_angle_chosen_by_the_robot_stage_is_written():

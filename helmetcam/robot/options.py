@@ -6,10 +6,37 @@ from __future__ import annotations
 def add_robot_arguments(p) -> None:
     g = p.add_argument_group("robot cell")
     g.add_argument("--robot", default=None,
-                   help="robot model (see `helmetcam robots`); default: the cell file's robot, else kuka_kr16_2")
+                   help="robot model (see `helmetcam robots`), a comma list, or 'all' (every installed robot, "
+                        "each planned on its own); default: the cell file's robot, else kuka_kr16_2")
     g.add_argument("--cell", default=None, help="cell file (TOML): robot, tool, placement, feed (see samples/cell.toml)")
 
 
+def robot_names(spec: str | None) -> list[str] | None:
+    """The robots of ``--robot``: None (the cell file's), a name, a comma list or 'all' (installed, by name)."""
+    from ..errors import InputError
+    if spec is None:
+        return None
+    if spec.strip() == "all":
+        from .models import list_robots
+        return [r["name"] for r in list_robots() if r.get("joints")]
+    names = [s.strip() for s in spec.split(",") if s.strip()]
+    if not names:
+        raise InputError("--robot: give a robot name, a comma list or 'all' (see `helmetcam robots`)")
+    if len(set(names)) != len(names):
+        raise InputError(f"--robot {spec}: a robot is named twice; name each robot once")
+    return names
+
+
 def cell_from_args(args):
+    """The cell of the first robot of ``--robot`` (or the cell file's robot)."""
+    return cells_from_args(args)[0]
+
+
+def cells_from_args(args) -> list:
+    """One Cell per robot of ``--robot`` (the cell file's values, each with its own robot)."""
     from .cell import load_cell
-    return load_cell(getattr(args, "cell", None), robot=getattr(args, "robot", None), args=args)
+    names = robot_names(getattr(args, "robot", None))
+    cell_path = getattr(args, "cell", None)
+    if names is None:
+        return [load_cell(cell_path, robot=None, args=args)]
+    return [load_cell(cell_path, robot=n, args=args) for n in names]

@@ -127,7 +127,8 @@ def transition_points(robot, T_flange, q, branch, mask, margin_rad: float = 2 * 
     return np.concatenate(out_s), np.concatenate(out_f), np.vstack(out_q)
 
 
-RECONFIG_LIFT_M = 0.15     # a branch change or unwinding between passes happens this far off the part
+RECONFIG_LIFT_M = 0.15     # a branch change or unwinding between passes happens this far off the part ...
+RECONFIG_LIFTS_M = (RECONFIG_LIFT_M, 0.12, 0.10)   # ... or, where the arm cannot lift that far, the first of these
 RECONFIG_MIN_RAD = 30 * DEG  # ... when a joint moves more than this in one step
 RECONFIG_STEP_RAD = 10 * DEG  # joint step between the points of the swing
 
@@ -136,29 +137,13 @@ def off_part_points(robot, T_flange_tcp, T_flange, q, branch, mask, margin_rad: 
     """Joint vectors inside the ``mask`` segments (off the part): the Cartesian points of the
     transitions (``transition_points``), and for a large joint step that has none (a branch
     change or a joint unwinding by a turn, usually where a pass starts) two points lifted
-    ``RECONFIG_LIFT_M`` back along the tool axis at both ends, so that the arm swings into the
+    ``RECONFIG_LIFT_M`` (or less, ``RECONFIG_LIFTS_M``) back along the tool axis at both ends, so that the arm swings into the
     new posture away from the part (lift on the old posture, swing in joint space, lower on the
-    new one).  Returns (seg (M,), f (M,), q (M, J)) as ``transition_points``."""
+    new one; ``reconfiguration_lifts``).  Returns (seg (M,), f (M,), q (M, J)) as ``transition_points``."""
     seg, f, qv = transition_points(robot, T_flange, q, branch, mask, margin_rad)
-    big = mask & (np.abs(np.diff(q, axis=0)).max(axis=1) > RECONFIG_MIN_RAD)
-    big[seg] = False
-    idx = np.flatnonzero(big)
+    idx, q_up = reconfiguration_lifts(robot, T_flange_tcp, T_flange, q, branch, mask, seg, margin_rad)
     if len(idx) == 0:
         return seg, f, qv
-    ends = np.stack([idx, idx + 1], axis=1)                       # (S, 2) rows at both ends
-    T = T_flange[ends].copy()
-    lift = -(T[..., :3, :3] @ T_flange_tcp[:3, 2])                # away from the part, along the tool axis
-    T[..., :3, 3] += RECONFIG_LIFT_M * lift
-    qs, ok = robot.ik_all(T.reshape(-1, 4, 4))
-    rows = ends.ravel()
-    b = np.minimum(branch[rows], qs.shape[1] - 1)
-    q_up = qs[np.arange(len(rows)), b]
-    q_up = q[rows] + F._wrap(q_up - q[rows])                      # the turn of the row it lifts from
-    good = ok[np.arange(len(rows)), b] & (np.abs(q_up - q[rows]).max(axis=1) < 0.5) \
-        & (q_up >= robot.q_min_rad + margin_rad).all(axis=1) & (q_up <= robot.q_max_rad - margin_rad).all(axis=1)
-    good = good.reshape(-1, 2).all(axis=1)
-    q_up = q_up.reshape(-1, 2, q.shape[1])[good]
-    idx = idx[good]
     # the swing between the lifted points is a joint-space line (points every RECONFIG_STEP_RAD,
     # so the spline through the waypoints follows it instead of overshooting a long step)
     segs, fs, qs_out = [seg], [f], [qv]
@@ -169,6 +154,44 @@ def off_part_points(robot, T_flange_tcp, T_flange, q, branch, mask, margin_rad: 
         fs.append(0.25 + 0.5 * w)
         qs_out.append(qa + w[:, None] * (qb - qa))
     return np.concatenate(segs), np.concatenate(fs), np.vstack(qs_out)
+
+
+def reconfiguration_lifts(robot, T_flange_tcp, T_flange, q, branch, mask, cartesian_segments,
+                          margin_rad: float = 2 * DEG):
+    """The lifted ends of the reconfigurations: ``mask`` segments with a joint step above
+    ``RECONFIG_MIN_RAD`` and no Cartesian points (``cartesian_segments``, from
+    ``transition_points``), where IK on each end's branch, lifted back along the tool axis by the
+    first of ``RECONFIG_LIFTS_M`` that works, stays within the limits and near the row's joints.
+    The robot programs use the same points (lift on the old posture, joint move, lower on the new
+    one).  Returns (idx (S,) segment indices, q_up (S, 2, J) rad: lifted joints at both ends)."""
+    J = q.shape[1]
+    big = mask & (np.abs(np.diff(q, axis=0)).max(axis=1) > RECONFIG_MIN_RAD)
+    big[np.asarray(cartesian_segments, int)] = False
+    todo = np.flatnonzero(big)
+    found_i, found_q = [], []
+    for lift_m in RECONFIG_LIFTS_M:
+        if len(todo) == 0:
+            break
+        ends = np.stack([todo, todo + 1], axis=1)                 # (S, 2) rows at both ends
+        T = T_flange[ends].copy()
+        lift = -(T[..., :3, :3] @ T_flange_tcp[:3, 2])            # away from the part, along the tool axis
+        T[..., :3, 3] += lift_m * lift
+        qs, ok = robot.ik_all(T.reshape(-1, 4, 4))
+        rows = ends.ravel()
+        b = np.minimum(branch[rows], qs.shape[1] - 1)
+        q_up = qs[np.arange(len(rows)), b]
+        q_up = q[rows] + F._wrap(q_up - q[rows])                  # the turn of the row it lifts from
+        good = ok[np.arange(len(rows)), b] & (np.abs(q_up - q[rows]).max(axis=1) < 0.5) \
+            & (q_up >= robot.q_min_rad + margin_rad).all(axis=1) & (q_up <= robot.q_max_rad - margin_rad).all(axis=1)
+        good = good.reshape(-1, 2).all(axis=1)
+        found_i.append(todo[good])
+        found_q.append(q_up.reshape(-1, 2, J)[good])
+        todo = todo[~good]
+    if not found_i:
+        return np.zeros(0, int), np.zeros((0, 2, J))
+    idx, q_up = np.concatenate(found_i), np.concatenate(found_q)
+    order = np.argsort(idx)
+    return idx[order], q_up[order]
 
 
 def segment_subdivisions(T_flange, T_flange_tcp, mask, q=None, min_n: int = 4, max_n: int = 24,

@@ -44,7 +44,7 @@ class GcodePost(PostProcessor):
 
     # one hook per kind of instruction -------------------------------------------------
     def program_start(self, main, prep):
-        return ["G21 G90 G94"]
+        return ["G21 G90 G94", f"(robot {prep.job.robot})"]
 
     def program_end(self, main, prep):
         return ["M30"]
