@@ -114,6 +114,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "and OUT/report.json.")
     p.add_argument("output", type=Path, help="an output folder of `helmetcam run`")
     p.add_argument("--post", default="auto", help="a name, a comma list, 'all' or 'auto'")
+    p.add_argument("--force-n", type=float, default=None,
+                   help="contact force along the tool axis, N: force-controlled programs (into "
+                        "OUT/programs/<post>_force/); default: the run's cell value")
     _add_common(p)
 
     p = sub.add_parser("preview", help="show a run in meshcat, or write a static page", formatter_class=fmt)

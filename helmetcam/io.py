@@ -215,17 +215,21 @@ def read_surface_ply(path: str | os.PathLike) -> Surface:
 
 
 # ----------------------------------------------------------------------------- CSV contract
-def toolpath_csv_text(path: ToolPath) -> str:
-    """The text of ``toolpath.csv`` (contract header, mm, unit vectors), rows in execution order."""
+def toolpath_csv_text(path: ToolPath, force_n=None) -> str:
+    """The text of ``toolpath.csv`` (contract header, mm, unit vectors), rows in execution order.
+
+    force_n: (N,) contact force per row, N (force-controlled runs): written as a last column
+    ``force_n`` (0 on transitions); None: no such column."""
     idx = path.index_in_pass()
     pos = path.positions_m / MM
-    lines = [",".join(TOOLPATH_HEADER)]
+    lines = [",".join(TOOLPATH_HEADER + (["force_n"] if force_n is not None else []))]
     for i in range(len(path)):
         x, y, z = pos[i]
         nx, ny, nz = path.normals[i]
         fx, fy, fz = path.feeds[i]
         lines.append(f"{path.pass_index[i]},{idx[i]},{KIND_NAMES[path.kind[i]]},"
-                     f"{x:.6f},{y:.6f},{z:.6f},{nx:.9f},{ny:.9f},{nz:.9f},{fx:.9f},{fy:.9f},{fz:.9f}")
+                     f"{x:.6f},{y:.6f},{z:.6f},{nx:.9f},{ny:.9f},{nz:.9f},{fx:.9f},{fy:.9f},{fz:.9f}"
+                     + (f",{force_n[i]:.3f}" if force_n is not None else ""))
     return "\n".join(lines) + "\n"
 
 
@@ -242,7 +246,7 @@ def read_toolpath_csv(path: str | os.PathLike, feed_mps: float = 0.02) -> ToolPa
     with p.open(newline="") as fh:
         reader = csv.reader(fh)
         header = next(reader, None)
-        if header != TOOLPATH_HEADER:
+        if header not in (TOOLPATH_HEADER, TOOLPATH_HEADER + ["force_n"]):
             raise InputError(f"{p}: not a helmetcam tool path (header must be {','.join(TOOLPATH_HEADER)})")
         rows = list(reader)
     if not rows:
@@ -261,14 +265,16 @@ def trajectory_header(n_joints: int) -> list[str]:
     return ["t_s", "pass", "index", "kind"] + [f"q{j + 1}_rad" for j in range(n_joints)]
 
 
-def trajectory_csv_text(traj: JointTrajectory) -> str:
-    """The text of ``trajectory.csv``: one row per tool-path row, same order."""
+def trajectory_csv_text(traj: JointTrajectory, force_n=None) -> str:
+    """The text of ``trajectory.csv``: one row per tool-path row, same order (force_n: as in
+    ``toolpath_csv_text``, a last column ``force_n``)."""
     idx = ToolPath(np.zeros((len(traj), 3)), np.tile([0, 0, 1.0], (len(traj), 1)),
                    np.tile([1.0, 0, 0], (len(traj), 1)), traj.pass_index, traj.kind).index_in_pass()
-    lines = [",".join(trajectory_header(traj.q_rad.shape[1]))]
+    lines = [",".join(trajectory_header(traj.q_rad.shape[1]) + (["force_n"] if force_n is not None else []))]
     for i in range(len(traj)):
         q = ",".join(f"{v:.9f}" for v in traj.q_rad[i])
-        lines.append(f"{traj.t_s[i]:.6f},{traj.pass_index[i]},{idx[i]},{KIND_NAMES[traj.kind[i]]},{q}")
+        lines.append(f"{traj.t_s[i]:.6f},{traj.pass_index[i]},{idx[i]},{KIND_NAMES[traj.kind[i]]},{q}"
+                     + (f",{force_n[i]:.3f}" if force_n is not None else ""))
     return "\n".join(lines) + "\n"
 
 
@@ -299,7 +305,8 @@ def read_trajectory_csv(path: str | os.PathLike) -> TrajectoryTable:
     pi = np.array([int(r[1]) for r in rows], np.int32)
     ix = np.array([int(r[2]) for r in rows], np.int32)
     k = np.array([kinds[r[3]] for r in rows], np.int8)
-    q = np.array([[float(v) for v in r[4:]] for r in rows])
+    nq = len(header) - 4 - (1 if header[-1] == "force_n" else 0)
+    q = np.array([[float(v) for v in r[4:4 + nq]] for r in rows])
     return TrajectoryTable(t, pi, ix, k, q)
 
 

@@ -151,6 +151,38 @@ def pair_posts(spec: str, cells: list, every_robot: bool = True) -> list[list[st
     return out
 
 
+def check_force_posts(names: list[str], force, robot: str) -> None:
+    """InputError (exit 2) when force control is asked for and a post cannot write it, or KUKA's
+    routine names are missing (before any long work)."""
+    if force is None or not force.active:
+        return
+    from postprocessors.registry import load_class
+    for n in names:
+        cls = load_class(n)
+        if not getattr(cls, "supports_force", False):
+            raise InputError(f"post-processor {n} cannot write force-controlled programs ({cls.controller}); "
+                             "leave out --force-n / [process] contact_force_n for it, or use another post-processor")
+        if n == "kuka_krl" and not (force.krl_on and force.krl_off):
+            raise InputError(f"robot {robot}: KUKA force control calls the integrator's subroutines; name them in the "
+                             "cell file: [force] krl_on = \"FTC_ON\", krl_off = \"FTC_OFF\"")
+
+
+def program_dir(name: str, job) -> str:
+    """The folder under OUT/programs/ of post ``name``'s programs for ``job``: ``<post>_force`` for
+    force-controlled ones, so that plain and force programs of one run sit side by side."""
+    return f"{name}_force" if job.has_force else name
+
+
+def force_summary(job) -> dict | None:
+    """report.json ``force``: the process values and where the force acts (None without force)."""
+    if not job.has_force:
+        return None
+    f = job.contact_force_n
+    on = f > 0
+    return dict(job.force.summary(), rows_under_force=int(on.sum()),
+                passes_under_force=int(len(set(job.pass_index[on].tolist()))), max_force_n=float(f.max()))
+
+
 def check_posts_for_robot(names: list[str], controller: str, robot: str) -> None:
     """InputError (exit 2) when one of the posts writes for another controller family than the robot's."""
     from postprocessors.registry import load_class
@@ -162,14 +194,15 @@ def check_posts_for_robot(names: list[str], controller: str, robot: str) -> None
 
 
 def render_posts(names: list[str], job, progress: Progress) -> dict:
-    """Render each post-processor; returns name -> ProgramFiles.  Nothing is written here."""
+    """Render each post-processor; returns program folder (``program_dir``) -> ProgramFiles.
+    Nothing is written here."""
     from postprocessors.registry import load
     out = {}
     for name in names:
         with stage(f"post.{name}", progress):
             post = load(name)
             try:
-                out[name] = post.render(job)
+                out[program_dir(name, job)] = post.render(job)
             except HelmetcamError:
                 raise
             except Exception as exc:  # a plugin's bug: name it, write nothing
@@ -243,7 +276,7 @@ def plan_command(args, progress: Progress) -> dict:
     return report
 
 
-ROBOT_KEYS = ("feasibility", "timing", "cell", "programs", "robots")      # report.json keys of the robot stage
+ROBOT_KEYS = ("feasibility", "timing", "cell", "programs", "robots", "force")   # report.json keys of the robot stage
 ROBOT_FILES = ("programs", "trajectory.csv", "report_joints.png", "robots")  # its files in OUT
 
 
@@ -262,9 +295,17 @@ def run_command(args, progress: Progress) -> dict:
     post_sets = pair_posts(args.post, cells)
     for cell, names in zip(cells, post_sets):
         check_posts_for_robot(names, cell.robot.controller, cell.robot.name)
+        check_force_posts(names, cell.force, cell.robot.name)
     loaded = load_input(args, progress)
     rep = run_repair(loaded, args, progress)
     surface, planned = run_plan(rep.cloud, None, args, progress)
+    from .robot.force import check_ramp, force_profile
+    force = cells[0].force
+    force_n = None
+    if force is not None and force.active:     # the ramp must fit the passes (nothing written yet)
+        tp = planned.toolpath
+        check_ramp(force, tp.positions_m, tp.kind, tp.pass_index)
+        force_n = force_profile(tp.positions_m, tp.kind, tp.pass_index, force)
     report = {"version": __version__, "input": input_summary(args.scan, loaded), "units": "mm",
               "repair": rep.summary, "plan": planned.summary}
     several = len(cells) > 1
@@ -283,19 +324,21 @@ def run_command(args, progress: Progress) -> dict:
     first = results[0][2]
     report.update({"feasibility": first.summary.get("feasibility", {}), "timing": first.summary.get("timing", {}),
                    "cell": first.summary.get("cell", {})})
+    if force_n is not None:
+        report["force"] = force_summary(job)
     if several:
         report["robots"] = {c.robot.name: {"feasibility": r.summary.get("feasibility", {}),
                                            "timing": r.summary.get("timing", {}), "cell": r.summary.get("cell", {}),
                                            "posts": names, "trajectory": f"robots/{c.robot.name}/trajectory.csv"}
                             for c, names, r in results}
-    all_names = [n for names in post_sets for n in names]
-    with staged_output(args.output, replace_dirs=tuple(f"programs/{n}" for n in all_names),
+    with staged_output(args.output, replace_dirs=tuple(f"programs/{n}" for n in programs),
                        remove=_stale_pages(args) + (() if several else ("robots",))) as tmp:
-        _write_repair_and_plan(tmp, rep, surface, planned)
-        atomic_write_text(tmp / "trajectory.csv", trajectory_csv_text(first.trajectory))
+        _write_repair_and_plan(tmp, rep, surface, planned, force_n)
+        atomic_write_text(tmp / "trajectory.csv", trajectory_csv_text(first.trajectory, force_n))
         if several:
             for c, _, r in results:
-                atomic_write_text(tmp / "robots" / c.robot.name / "trajectory.csv", trajectory_csv_text(r.trajectory))
+                atomic_write_text(tmp / "robots" / c.robot.name / "trajectory.csv",
+                                  trajectory_csv_text(r.trajectory, force_n))
         report["programs"] = write_programs(tmp, programs)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
         atomic_write_text(tmp / "report.json", json_text(report))
@@ -326,14 +369,15 @@ def _write_pages(args, progress: Progress) -> None:
             write_static_html(args.output, args.html, progress=progress)
 
 
-def _write_repair_and_plan(tmp: Path, rep, surface, planned) -> None:
-    """The repair's clouds, the surface and the tool path of a run, into the staging folder."""
+def _write_repair_and_plan(tmp: Path, rep, surface, planned, force_n=None) -> None:
+    """The repair's clouds, the surface and the tool path of a run (with the contact force per row
+    when the run grinds under force control), into the staging folder."""
     write_cloud_ply(tmp / "cloud_repaired.ply", rep.cloud)
     write_cloud_ply(tmp / "hole_fill.ply", rep.filled)
     if len(rep.removed):
         write_cloud_ply(tmp / "removed.ply", rep.removed, colors=rep.removed_colors())
     write_surface_ply(tmp / "surface.ply", surface)
-    atomic_write_text(tmp / "toolpath.csv", toolpath_csv_text(planned.toolpath))
+    atomic_write_text(tmp / "toolpath.csv", toolpath_csv_text(planned.toolpath, force_n))
 
 
 def _write_infeasible(args, report: dict, rep, surface, planned, cell, exc: InfeasibleError,
@@ -364,14 +408,22 @@ def post_command(args, progress: Progress) -> dict:
     report = read_report(out)
     robots = _run_robots(out, report)
     post_sets = pair_posts(args.post, [_RobotCell(m) for m in robots], every_robot=False)
+    force_n = getattr(args, "force_n", None)
     for m, names in zip(robots, post_sets):
         check_posts_for_robot(names, m.controller, m.name)
-    programs = {}
+        check_force_posts(names, _run_force(report, m, force_n), m.name)
+    programs, forces = {}, {}
     for m, names in zip(robots, post_sets):
         if not names:
             continue
-        job = job_from_output(out, robot=m.name if "robots" in report else None)
+        job = job_from_output(out, robot=m.name if "robots" in report else None, force_n=force_n)
+        if job.has_force:
+            from .robot.force import check_ramp
+            check_ramp(job.force, job.T_scan_tcp[:, :3, 3], job.kind, job.pass_index)
+            forces[m.name] = force_summary(job)
         programs.update(render_posts(names, job, progress))
+    if forces:
+        report["force"] = next(iter(forces.values()))
     names = list(programs)
     with staged_output(out, replace_dirs=tuple(f"programs/{n}" for n in names)) as tmp:
         listing = write_programs(tmp, programs)
@@ -379,6 +431,20 @@ def post_command(args, progress: Progress) -> dict:
         atomic_write_text(tmp / "report.json", json_text(report))
     progress.say(f"wrote {', '.join(f'{out}/programs/{n}/' for n in names)}")
     return {"programs": listing}
+
+
+def _run_force(report: dict, model, force_n):
+    """The ForceSpec a `post` re-render uses: the run's cell values, ``--force-n`` overriding the force
+    (checked: > 0 and within the robot's payload)."""
+    from .robot.force import ForceSpec, check_force
+    cell = ((report.get("robots") or {}).get(model.name) or {}).get("cell") or report.get("cell") or {}
+    spec = ForceSpec.from_summary(cell.get("force")).with_force(force_n)
+    if force_n is not None:
+        if not force_n > 0:
+            raise InputError(f"--force-n {force_n:g}: the contact force must be > 0 N (leave the option out for "
+                             "no force control)")
+        check_force(spec, model.payload_kg, model.name)
+    return spec
 
 
 class _RobotCell:

@@ -23,6 +23,7 @@ from .base import CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcess
 EAX = "[9E9,9E9,9E9,9E9,9E9,9E9]"
 TOOL = "tHelmetcam"
 WOBJ = "wHelmetcam"
+LOAD = "ldHelmetcam"
 
 
 def confdata(q_deg: np.ndarray, config: np.ndarray) -> np.ndarray:
@@ -53,6 +54,8 @@ class AbbRapidPost(PostProcessor):
     n_joints = 6
     controller_keywords = ("ABB",)
     name_reserve = 4               # "_run" of the routine in a part module
+    supports_force = True          # option Force Control: FCCalib, FCPress1LStart, FCPressL, FCPressEnd, FCDeact
+    force_threshold_pct = 80       # FCPress1LStart ForceThreshold: % of the force that counts as contact
     max_points_per_file = 2400     # robtargets per module (robot.toml [program] overrides)
     max_lines_per_file = 5000      # RoboDK's ABB post cuts at 5,000 lines
     blend_quantum = 0.01
@@ -82,6 +85,9 @@ class AbbRapidPost(PostProcessor):
         main.decls.append(
             f"PERS tooldata {TOOL} := [TRUE,{pose_text(T[:3, 3] / self.length_unit_m, quat_wxyz(T[None, :3, :3])[0])},"
             f"[{fmt(mass, 3)},[{fmt(cog[0], 3)},{fmt(cog[1], 3)},{fmt(cog[2], 3)}],[1,0,0,0],0,0,0]];")
+        if job.has_force:   # the load the force sensor is calibrated with (FCCalib)
+            main.decls.append(f"PERS loaddata {LOAD} := [{fmt(mass, 3)},[{fmt(cog[0], 3)},{fmt(cog[1], 3)},"
+                              f"{fmt(cog[2], 3)}],[1,0,0,0],0,0,0];")
         return []
 
     def frame(self, main, prep):
@@ -123,12 +129,42 @@ class AbbRapidPost(PostProcessor):
         part.decls.append(f"LOCAL CONST jointtarget {name} := [[{q}],{EAX}];")
         return [f"MoveAbsJ {name}\\NoEOffs, {vel}, fine, {TOOL}\\WObj:={WOBJ};"]
 
-    def linear_move(self, part, prep, i):
+    def _robtarget(self, part, prep, i) -> str:
         cf = prep.extra["conf"][i]
         name = f"p{prep.row[i]}" if prep.row[i] >= 0 else f"pv{i}"
         part.decls.append(f"LOCAL CONST robtarget {name} := {pose_text(prep.pos[i], prep.ori[i])[:-1]},"
                           f"[{cf[0]},{cf[1]},{cf[2]},{cf[3]}],{EAX}];")
+        return name
+
+    def linear_move(self, part, prep, i):
+        name = self._robtarget(part, prep, i)
         return [f"MoveL {name}, {part.state['vel']}, {part.state['zone']}, {TOOL}\\WObj:={WOBJ};"]
+
+    # ------------------------------------------------------------------ force control
+    def force_on(self, part, prep, i):
+        return [f"FCCalib {LOAD};"]
+
+    def force_move(self, part, prep, i):
+        """FCPress1LStart to the first contact point (\\Fz along the tool z, the ramp as \\ForceChange),
+        FCPressL through the pass with the force of each point, FCPressEnd at the last point."""
+        name = self._robtarget(part, prep, i)
+        spec, job = prep.job.force, prep.job
+        tail = f"{TOOL}\\WObj:={WOBJ};"
+        vel, zone = part.state["vel"], part.state["zone"]
+        if prep.force_first[i]:
+            opt = ""
+            if spec.ramp_m > 0:
+                rate = spec.force_n * job.feed_mps / spec.ramp_m        # N/s over the ramp at the feed
+                opt = f"\\ForceChange:={fmt(rate, 1)}"
+            opt += f"\\PosSupvDist:={fmt(spec.deviation_m / self.length_unit_m, 1)}"
+            return [f"FCPress1LStart {name}, {vel}, \\Fz:={fmt(prep.force[i], 1)}, {self.force_threshold_pct}, "
+                    f"{opt}, {zone}, {tail}"]
+        if prep.force_last[i]:
+            return [f"FCPressEnd {name}, {vel}, {tail}"]
+        return [f"FCPressL {name}, {vel}, {fmt(prep.force[i], 1)}, {zone}, {tail}"]
+
+    def force_off(self, part, prep, i):
+        return ["FCDeact;"]
 
     def comment(self, text):
         return [f"! {text}"]

@@ -68,6 +68,9 @@ class PostJob:
     blend_m:       largest blend radius wanted between path points, m.
     program_limits: the robot file's ``[program]`` table (``max_targets_per_file``,
                    ``max_lines_per_file``); empty: the post-processor's defaults.
+    force:         ``helmetcam.robot.force.ForceSpec`` or None (no force control).
+    contact_force_n: (N,) float64 force at each point along the tool z axis into the part, N
+                   (0 on transitions and without force control).
     """
 
     T_base_tcp: np.ndarray
@@ -88,6 +91,8 @@ class PostJob:
     program_name: str = "helmet"
     blend_m: float = 0.5 * MM
     program_limits: dict = field(default_factory=dict)
+    force: object = None
+    contact_force_n: np.ndarray | None = None
 
     def __post_init__(self):
         T = np.array(self.T_base_tcp, np.float64)
@@ -113,6 +118,8 @@ class PostJob:
         if len(self.joint_names) != q.shape[1]:
             raise ValueError("PostJob.joint_names: one name per joint column of q_rad")
         object.__setattr__(self, "tool_mass_kg", float(self.tool_mass_kg))
+        f = np.zeros(n) if self.contact_force_n is None else self.contact_force_n
+        object.__setattr__(self, "contact_force_n", _frozen(f, np.float64, (n,)))
 
     def __len__(self) -> int:
         return len(self.T_base_tcp)
@@ -122,13 +129,18 @@ class PostJob:
         return self.q_rad.shape[1]
 
     @property
+    def has_force(self) -> bool:
+        """True when the programs are to grind under force control."""
+        return bool(self.force is not None and getattr(self.force, "active", False) and self.contact_force_n.any())
+
+    @property
     def T_scan_tcp(self) -> np.ndarray:
         """(N, 4, 4) tool poses in the scan (work-object) frame, m."""
         return np.linalg.inv(self.T_base_scan) @ self.T_base_tcp
 
     @classmethod
     def from_stages(cls, toolpath, trajectory, cell_summary: dict | None = None, use_fk: bool = True,
-                    **overrides) -> "PostJob":
+                    force_n: float | None = None, **overrides) -> "PostJob":
         """A job from the plan stage's ``ToolPath`` (scan frame) and the robot stage's ``JointTrajectory``.
 
         cell_summary: the robot stage's ``summary["cell"]`` (robot, controller, T_base_scan,
@@ -140,7 +152,8 @@ class PostJob:
         target is taken from FK of the chosen joints: the written targets are then exactly the poses
         the joint values (and so S/T, confdata) belong to.  An FK pose whose position or tool axis
         disagrees with the plan (> 0.05 mm or 0.05 deg) means the two files do not belong together:
-        InputError.
+        InputError.  The cell summary's ``force`` (and ``force_n``, N, overriding its force) gives
+        the contact force per row (``helmetcam.robot.force.force_profile``).
         """
         cell = {k: v for k, v in dict(cell_summary or {}).items() if v is not None}
         if len(toolpath) != len(trajectory):
@@ -166,6 +179,11 @@ class PostJob:
         if "blend_mm" in cell:
             kw["blend_m"] = float(cell["blend_mm"]) * MM
         kw["program_limits"] = _program_limits_of(robot)
+        from helmetcam.robot.force import ForceSpec, force_profile
+        spec = ForceSpec.from_summary(cell.get("force")).with_force(force_n)
+        if spec.active:
+            kw["force"] = spec
+            kw["contact_force_n"] = force_profile(toolpath.positions_m, toolpath.kind, toolpath.pass_index, spec)
         kw.update(overrides)
         return cls(**kw)
 
@@ -240,7 +258,7 @@ def _config_from_model(robot: str, q_rad: np.ndarray) -> np.ndarray | None:
     return None
 
 
-def job_from_output(out_dir, robot: str | None = None, **overrides) -> PostJob:
+def job_from_output(out_dir, robot: str | None = None, force_n: float | None = None, **overrides) -> PostJob:
     """Rebuild the ``PostJob`` of a finished run from OUT/toolpath.csv, OUT/trajectory.csv, OUT/report.json.
 
     robot: for a run with several robots, the one whose job it is (OUT/robots/<robot>/trajectory.csv
@@ -308,7 +326,7 @@ def job_from_output(out_dir, robot: str | None = None, **overrides) -> PostJob:
     traj = JointTrajectory(tr.t_s, tr.q_rad, tr.pass_index, tr.kind, names, cell["robot"], speed, config,
                            np.asarray(cell.get("T_base_scan", np.eye(4))),
                            np.asarray(cell.get("T_flange_tcp", np.eye(4))))
-    return PostJob.from_stages(tp, traj, cell, **overrides)
+    return PostJob.from_stages(tp, traj, cell, force_n=force_n, **overrides)
 
 
 # ----------------------------------------------------------------------------- rotation helpers
@@ -426,6 +444,9 @@ class Prepared:
     kind: np.ndarray = None
     pass_index: np.ndarray = None
     config: np.ndarray = None
+    force: np.ndarray = None           # (N,) contact force of each motion, N (0: no force control)
+    force_first: np.ndarray = None     # (N,) bool: the first motion of a pass under force
+    force_last: np.ndarray = None      # (N,) bool: its last motion
 
     def __len__(self) -> int:
         return len(self.pos)
@@ -467,6 +488,7 @@ class PostProcessor:
     max_lines_per_file: int | None = None    # lines per file (None: no limit); robot.toml
                                              # [program] max_lines_per_file overrides it
     standalone_parts: bool = False     # parts are programs run one after another (no calls)
+    supports_force: bool = False       # the brand writes force-controlled passes (force_on/_move/_off hooks)
     can_split: bool = True
     min_speed_mps: float = 0.001
     n_joints: int | None = None        # joints the controller format takes (None: any)
@@ -515,10 +537,18 @@ class PostProcessor:
         r = blend_radii_m(mp.T_base_tcp[:, :3, 3], job.blend_m)
         r[mp.joint] = 0.0                                   # exact stops at joint moves ...
         r[np.flatnonzero(mp.joint[1:])] = 0.0               # ... and before them
+        force = np.where(mp.row >= 0, job.contact_force_n[np.maximum(mp.row, 0)], 0.0)
+        force[mp.joint | (mp.kind != 0)] = 0.0
+        on = force > 0
+        first = on & ~np.r_[False, on[:-1] & (mp.pass_index[1:] == mp.pass_index[:-1])]
+        last = on & ~np.r_[on[1:] & (mp.pass_index[1:] == mp.pass_index[:-1]), False]
+        r[last] = 0.0                                       # force control starts and ends at exact stops
+        r[np.flatnonzero(first[1:])] = 0.0
         blend = np.floor(self.to_length(r) / self.blend_quantum + 1e-9) * self.blend_quantum
         return Prepared(job, self.to_length(T[:, :3, 3]), T[:, :3, :3], self.orientations(T[:, :3, :3]),
                         self.to_angle(mp.q_rad), self.to_speed(speed_mps), blend, T, motions=mp, row=mp.row,
-                        joint=mp.joint, kind=mp.kind, pass_index=mp.pass_index, config=mp.config)
+                        joint=mp.joint, kind=mp.kind, pass_index=mp.pass_index, config=mp.config,
+                        force=force, force_first=first, force_last=last)
 
     def limits_for(self, job: PostJob) -> tuple[int | None, int | None]:
         """(targets, lines) per file: the robot file's ``[program]`` values, else the brand's."""
@@ -542,6 +572,10 @@ class PostProcessor:
         problem = self.foreign_robot_problem(job)
         if problem:
             raise InputError(problem)
+        if job.has_force and not self.supports_force:
+            raise InputError(f"post-processor {self.name} cannot write force-controlled programs "
+                             f"({self.controller}); leave out --force-n / [process] contact_force_n, or use a "
+                             "post-processor with force support")
         if self.n_joints is not None and job.n_joints != self.n_joints:
             raise InputError(f"{self.name}: {self.controller} programs take {self.n_joints} joints but robot "
                              f"{job.robot!r} has {job.n_joints}; use a post-processor for that robot")
@@ -658,9 +692,19 @@ class PostProcessor:
             why = prep.motions.reason[i]
             if why in ("lift", "jump") or (why == "chain" and prep.motions.reason[i - 1] != "chain"):
                 part.body += self.comment(REASON_TEXT[why])
+            under_force = prep.force[i] > 0
+            if prep.force_first[i]:
+                part.body += self.force_on(part, prep, i)
+            elif under_force and i == start and self.standalone_parts:
+                part.body += self.force_resume(part, prep, i)
             part.body += self.speed(part, prep, i)
             part.body += self.blending(part, prep, i)
-            part.body += self.joint_move(part, prep, i) if prep.joint[i] else self.linear_move(part, prep, i)
+            if under_force:
+                part.body += self.force_move(part, prep, i)
+            else:
+                part.body += self.joint_move(part, prep, i) if prep.joint[i] else self.linear_move(part, prep, i)
+            if prep.force_last[i] or (under_force and i == stop - 1 and self.standalone_parts):
+                part.body += self.force_off(part, prep, i)
 
     # ------------------------------------------------------------------ hooks (lists of lines)
     def program_start(self, main: Part, prep: Prepared) -> list:
@@ -692,6 +736,23 @@ class PostProcessor:
     def comment(self, text: str) -> list:
         return []
 
+    # force control (a brand with ``supports_force = True``): around every pass under force
+    def force_on(self, part: Part, prep: Prepared, i: int) -> list:
+        """Lines before motion i, the first contact point of a pass under force (``prep.force[i]`` N)."""
+        raise NotImplementedError(f"{self.name} has no force control")
+
+    def force_resume(self, part: Part, prep: Prepared, i: int) -> list:
+        """Lines at the start of a standalone part that begins inside a pass under force."""
+        return self.force_on(part, prep, i)
+
+    def force_move(self, part: Part, prep: Prepared, i: int) -> list:
+        """The motion to contact point i under force (default: the linear move)."""
+        return self.linear_move(part, prep, i)
+
+    def force_off(self, part: Part, prep: Prepared, i: int) -> list:
+        """Lines after motion i, the last contact point of a pass under force."""
+        raise NotImplementedError(f"{self.name} has no force control")
+
     def call(self, main: Part, part: Part) -> list:
         raise NotImplementedError(f"{self.name} cannot split a program")
 
@@ -713,7 +774,8 @@ class PostProcessor:
 
     @classmethod
     def describe(cls) -> dict:
-        return {"name": cls.name, "controller": cls.controller, "file_types": list(cls.file_types)}
+        return {"name": cls.name, "controller": cls.controller, "file_types": list(cls.file_types),
+                "force": bool(cls.supports_force)}
 
     # ------------------------------------------------------------------ helpers for the brands
     @staticmethod

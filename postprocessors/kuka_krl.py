@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from helmetcam.errors import InputError
+
 from .base import CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, euler_zyx_deg, fmt
 
 HEADER = "&ACCESS RVP\n&REL 1\n&PARAM TEMPLATE = C:\\KRC\\Roboter\\Template\\vorgabe\n&PARAM EDITMASK = *\n"
@@ -67,6 +69,18 @@ class KukaKrlPost(PostProcessor):
     max_points_per_file = 1200    # E6POS declarations per .dat (robot.toml [program] overrides)
     max_lines_per_file = 1400     # RoboDK's KRC4 post cuts at 1,400 lines
     ptp_velocity_pct = 20.0
+    supports_force = True         # through the integrator's subroutines named in the cell ([force] krl_on/krl_off)
+
+    def check(self, job):
+        super().check(job)
+        if job.has_force and not (job.force.krl_on and job.force.krl_off):
+            raise InputError("kuka_krl: force control on a KR C4 calls the integrator's subroutines; name them in "
+                             "the cell file: [force] krl_on = \"FTC_ON\", krl_off = \"FTC_OFF\"")
+        if job.has_force:
+            for key in ("krl_on", "krl_off"):
+                v = getattr(job.force, key)
+                if len(v) > self.max_identifier or not v[0].isalpha() or not v.replace("_", "a").isalnum():
+                    raise InputError(f"kuka_krl: [force] {key} = {v!r} is not a KRL name (<= 24 letters, digits, _)")
 
     def orientations(self, R):
         return euler_zyx_deg(R)
@@ -127,6 +141,22 @@ class KukaKrlPost(PostProcessor):
 
     def comment(self, text):
         return [f";{text}"]
+
+    # ------------------------------------------------------------------ force control
+    def _declare_force(self, part, prep):
+        if not part.state.get("ext_force"):
+            part.state["ext_force"] = True
+            f = prep.job.force
+            part.decls += [f"EXT {f.krl_on} (REAL :IN )", f"EXT {f.krl_off} ( )"]
+
+    def force_on(self, part, prep, i):
+        """The integrator's routine with the pass's force in N (the ramp and the frame are theirs)."""
+        self._declare_force(part, prep)
+        return [f"{prep.job.force.krl_on}({fmt(prep.job.force.force_n, 1)})"]
+
+    def force_off(self, part, prep, i):
+        self._declare_force(part, prep)
+        return [f"{prep.job.force.krl_off}( )"]
 
     def call(self, main, part):
         return [f"{part.name}( )"]

@@ -42,13 +42,16 @@ class Motion:
 
 @dataclass
 class ParsedProgram:
-    """A program read back: motions in execution order, the tool and work-object frames, names used."""
+    """A program read back: motions in execution order, the tool and work-object frames, names used,
+    and the force-control instructions (``events``: ``at`` = the number of motions before it, ``name``,
+    and per brand ``force_n``, ``frame`` (4, 4), ``selection``, ``wrench``, ``type``, ``limits``)."""
 
     motions: list
     T_flange_tcp: np.ndarray
     T_base_frame: np.ndarray
     tool_mass_kg: float | None
     identifiers: list = field(default_factory=list)
+    events: list = field(default_factory=list)   # force control: {"at": motions before it, "name", ...}
 
 
 def _T(R, p) -> np.ndarray:
@@ -93,6 +96,7 @@ def read_krl(files: dict, main: str) -> ParsedProgram:
     state = {"base": np.eye(4), "tool": np.eye(4), "mass": None, "vel": None, "apo": None}
     motions: list[Motion] = []
     idents: list[str] = []
+    events: list[dict] = []
 
     def run(module: str, depth: int = 0):
         if depth > 4:
@@ -104,6 +108,7 @@ def read_krl(files: dict, main: str) -> ParsedProgram:
             raise ReadError(f"KRL: DEF/DEFDAT names of {module} do not match the file names")
         idents.append(m.group(1))
         data = {}
+        ext = {e.upper() for e in re.findall(r"^EXT\s+(\w+)", dat, re.M)} - {"BAS"}
         for mm in re.finditer(r"^DECL\s+(E6POS|E6AXIS)\s+(\w+)\s*=\s*\{([^}]*)\}", dat, re.M):
             data[mm.group(2).upper()] = (mm.group(1), _krl_agg(mm.group(3)))
             idents.append(mm.group(2))
@@ -137,6 +142,10 @@ def read_krl(files: dict, main: str) -> ParsedProgram:
                     T = state["base"] @ _krl_frame_from(name)
                     motions.append(Motion("linear", T_base_tcp=T, status={"S": int(name["S"]), "T": int(name["T"])},
                                           speed_mps=state["vel"], blend_m=blend, name=words[1]))
+            elif re.match(r"^\w+\s*\(", ln) and ln.split("(")[0].strip().upper() in ext:
+                name = ln.split("(")[0].strip()
+                arg = ln[ln.index("(") + 1:ln.rindex(")")].strip()
+                events.append({"at": len(motions), "name": name, "force_n": float(arg) if arg else None})
             elif re.match(r"^\w+\s*\(\s*\)$", ln):
                 run(ln.split("(")[0].strip(), depth + 1)
             elif ln.startswith(("$", "BAS", "GLOBAL", "INTERRUPT")):
@@ -145,7 +154,7 @@ def read_krl(files: dict, main: str) -> ParsedProgram:
                 raise ReadError(f"KRL {module}: cannot read {ln!r}")
 
     run(main.rsplit(".", 1)[0])
-    return ParsedProgram(motions, state["tool"], state["base"], state["mass"], idents)
+    return ParsedProgram(motions, state["tool"], state["base"], state["mass"], idents, events)
 
 
 def _krl_frame_from(d: dict) -> np.ndarray:
@@ -193,6 +202,7 @@ def read_rapid(files: dict, main: str) -> ParsedProgram:
     if "main" not in procs or procs["main"][0] != main_mod:
         raise ReadError(f"RAPID: no PROC main() in module {main_mod}")
     motions: list[Motion] = []
+    events: list[dict] = []
     frames = {}
 
     def lookup(mod, name):
@@ -237,6 +247,31 @@ def read_rapid(files: dict, main: str) -> ParsedProgram:
                     sp = lookup(mod, speed)[1]
                     motions.append(Motion("linear", T_base_tcp=T_wobj @ _rapid_pose(v), status={"conf": list(v[2])},
                                           speed_mps=float(sp[0]) * MM, blend_m=blend, name=target))
+            elif ln.startswith(("FCPress1LStart ", "FCPressL ", "FCPressEnd ")):
+                instr, rest = ln.split(None, 1)
+                args = [a.strip() for a in rest.split(",")]
+                tname, _, wname = args[-1].partition("\\WObj:=")
+                T_wobj = _rapid_pose(lookup(mod, wname.strip())[1][3]) @ _rapid_pose(lookup(mod, wname.strip())[1][4])
+                typ, v = lookup(mod, args[0])
+                if typ != "robtarget":
+                    raise ReadError(f"RAPID: {instr} to a {typ}")
+                ev = {"at": len(motions), "name": instr}
+                if instr == "FCPress1LStart":
+                    fz = re.search(rf"\\Fz:=({_NUM})", rest)
+                    ev.update(force_n=float(fz.group(1)) if fz else None, threshold=float(args[3]),
+                              options=args[4], zone=args[5])
+                elif instr == "FCPressL":
+                    ev.update(force_n=float(args[2]), zone=args[3])
+                events.append(ev)
+                sp = lookup(mod, args[1])[1]
+                motions.append(Motion("linear", T_base_tcp=T_wobj @ _rapid_pose(v), status={"conf": list(v[2])},
+                                      speed_mps=float(sp[0]) * MM, name=args[0]))
+            elif ln.startswith(("FCCalib ", "FCDeact")):
+                words = ln.split()
+                ev = {"at": len(motions), "name": words[0]}
+                if words[0] == "FCCalib":
+                    ev["load"] = lookup(mod, words[1])[1]
+                events.append(ev)
             elif re.match(r"^\w+$", ln) and ln in procs:
                 if depth > 4:
                     raise ReadError("RAPID: calls nested too deep")
@@ -248,7 +283,7 @@ def read_rapid(files: dict, main: str) -> ParsedProgram:
 
     run("main")
     tool_T, mass = frames.get("tool", (np.eye(4), None))
-    return ParsedProgram(motions, tool_T, frames.get("wobj", np.eye(4)), mass, idents)
+    return ParsedProgram(motions, tool_T, frames.get("wobj", np.eye(4)), mass, idents, events)
 
 
 # ----------------------------------------------------------------------------- URScript
@@ -271,6 +306,9 @@ def read_urscript(files: dict, main: str, T_controller_model: np.ndarray) -> Par
     parsed = [_read_one_urscript(files[f], T_controller_model) for f in order]
     first = parsed[0]
     for p in parsed[1:]:
+        for ev in p.events:
+            ev["at"] += len(first.motions)
+        first.events.extend(p.events)
         first.motions.extend(p.motions)
         first.identifiers.extend(p.identifiers)
     return first
@@ -283,6 +321,7 @@ def _read_one_urscript(txt: str, T_controller_model: np.ndarray) -> ParsedProgra
     T_model_ctrl = np.linalg.inv(T_controller_model)
     tool, mass = np.eye(4), None
     motions: list[Motion] = []
+    events: list[dict] = []
     body = txt[m.end():txt.rfind("\nend")]
     for raw in body.splitlines():
         ln = raw.strip()
@@ -302,8 +341,21 @@ def _read_one_urscript(txt: str, T_controller_model: np.ndarray) -> ParsedProgra
             T = T_model_ctrl @ _T(rot_from_rotvec(v[3:])[0], v[:3])
             motions.append(Motion("linear", T_base_tcp=T, speed_mps=_ur_kw(ln, "v"),
                                   blend_m=_ur_kw(ln, "r") or 0.0, name=ln.split("(")[0]))
+        elif ln.startswith("force_mode("):
+            fr = _ur_list(re.search(r"p\[([^\]]*)\]", ln).group(1))
+            lists = re.findall(r"(?<!p)\[([^\]]*)\]", ln)
+            typ = int(re.search(r"\],\s*(\d+)\s*,\s*\[", ln).group(1))
+            sel, wrench, lim = (_ur_list(x) for x in lists[-3:])
+            events.append({"at": len(motions), "name": "force_mode", "type": typ, "selection": sel, "wrench": wrench,
+                           "limits": lim, "frame": T_model_ctrl @ _T(rot_from_rotvec(fr[3:])[0], fr[:3]),
+                           "force_n": float(wrench[2])})
+        elif ln in ("zero_ftsensor()", "end_force_mode()") or ln.startswith("force_mode_set_damping("):
+            ev = {"at": len(motions), "name": ln.split("(")[0]}
+            if ev["name"] == "force_mode_set_damping":
+                ev["damping"] = float(ln[ln.index("(") + 1:ln.rindex(")")])
+            events.append(ev)
         elif ln.startswith(("stopj(", "if point_dist(", "popup(")) or ln in ("halt", "end"):
             continue
         else:
             raise ReadError(f"URScript: cannot read {ln!r}")
-    return ParsedProgram(motions, tool, np.eye(4), mass, [m.group(1)])
+    return ParsedProgram(motions, tool, np.eye(4), mass, [m.group(1)], events)

@@ -44,6 +44,9 @@ class UrScriptPost(PostProcessor):
     max_points_per_file = 2000
     max_lines_per_file = 2500
     standalone_parts = True
+    supports_force = True          # force_mode around every pass (e-Series force/torque sensor)
+    force_damping = 0.1            # force_mode_set_damping: 0 (none) .. 1 (full)
+    force_frame_turn_rad = np.radians(5.0)   # a new force_mode when the tool axis turned this much
     tool_acc_mps2 = 1.2
     joint_speed_rps = 0.5
     joint_acc_rps2 = 1.0
@@ -113,6 +116,35 @@ class UrScriptPost(PostProcessor):
 
     def comment(self, text):
         return [f"# {text}"]
+
+    # ------------------------------------------------------------------ force control
+    def _force_mode(self, part, prep, i):
+        """force_mode with the target's tool frame as task frame, compliant along its z only (type 2:
+        the frame as given), the force in the wrench's z, limits from the cell."""
+        from helmetcam.robot.force import ANGLE_DEVIATION_RAD
+        spec = prep.job.force
+        dev, v, a = fmt(spec.deviation_m, 4), fmt(spec.speed_limit_mps, 4), fmt(ANGLE_DEVIATION_RAD, 4)
+        part.state["fm"] = (fmt(prep.force[i], 2), prep.rot[i][:, 2].copy())
+        return [f"force_mode({pose_text(prep.pos[i], prep.ori[i])}, [0,0,1,0,0,0], "
+                f"[0.0,0.0,{fmt(prep.force[i], 2)},0.0,0.0,0.0], 2, [{dev},{dev},{v},{a},{a},{a}])"]
+
+    def force_on(self, part, prep, i):
+        return ["zero_ftsensor()", f"force_mode_set_damping({self.force_damping:g})"] + self._force_mode(part, prep, i)
+
+    def force_resume(self, part, prep, i):
+        return [f"force_mode_set_damping({self.force_damping:g})"] + self._force_mode(part, prep, i)
+
+    def force_move(self, part, prep, i):
+        f, axis = part.state.get("fm", (None, None))
+        lines = []
+        if axis is not None and not prep.force_first[i] and (
+                fmt(prep.force[i], 2) != f or np.dot(axis, prep.rot[i][:, 2]) < np.cos(self.force_frame_turn_rad)):
+            lines += self._force_mode(part, prep, i)     # the ramp, or the tool axis turned along the pass
+        return lines + self.linear_move(part, prep, i)
+
+    def force_off(self, part, prep, i):
+        part.state.pop("fm", None)
+        return ["end_force_mode()"]
 
     def files(self, part, prep, is_main):
         body = "\n".join("  " + ln for ln in "\n".join(part.body).split("\n"))

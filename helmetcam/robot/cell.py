@@ -24,6 +24,14 @@ A cell file (all keys optional except where noted; lengths in mm and angles in d
     transition_speed_mm_s = 500           # TCP speed cap off the part
     tool_angle_range_deg = [-180, 180]    # free rotation about the tool axis (disc grinder)
     tool_angle_step_deg = 30
+    contact_force_n = 30                  # force control along the tool axis (helmetcam.robot.force);
+    force_ramp_mm = 5                     # absent or 0: none.  Ramp at each pass start, speed limit
+    force_speed_mm_s = 20                 # along the compliant axis, allowed deviation on the others
+    force_deviation_mm = 5
+
+    [force]                               # KUKA: the integrator's force subroutines (EXT, force in N)
+    krl_on = "FTC_ON"
+    krl_off = "FTC_OFF"
 
     [table]
     clearance_mm = 350                    # table top this far below the part's lowest point
@@ -102,6 +110,7 @@ class Cell:
     elbow_singularity_rad: float = 5 * DEG
     shoulder_singularity_m: float = 0.05
     collision_margin_m: float = 0.005
+    force: object = None                   # helmetcam.robot.force.ForceSpec (None: no force control)
     source: str = "defaults"
 
     @property
@@ -125,7 +134,8 @@ class Cell:
                 "T_base_scan": None if self.T_base_scan is None else np.asarray(self.T_base_scan).tolist(),
                 "T_flange_tcp": np.asarray(self.tool.T_flange_tcp).tolist(), "tool": self.tool.name,
                 "tool_mass_kg": self.tool.mass_kg, "feed_mps": self.feed_mps,
-                "approach_m": self.approach_m, "retract_m": self.retract_m, "source": self.source}
+                "approach_m": self.approach_m, "retract_m": self.retract_m, "source": self.source,
+                "force": None if self.force is None else self.force.summary()}
 
 
 DEFAULT_TCP_MM = (60.0, 0.0, 220.0)
@@ -170,11 +180,13 @@ class _Reader:
         return np.array(v, np.float64)
 
 
-_KNOWN = {"": {"robot", "tool", "placement", "process", "table", "limits", "name"},
+_KNOWN = {"": {"robot", "tool", "placement", "process", "table", "limits", "name", "force"},
+          "force": {"krl_on", "krl_off"},
           "tool": {"mass_kg", "tcp_mm", "tcp_rpy_deg", "disc_radius_mm", "body_radius_mm", "body_clearance_mm", "name"},
           "placement": {"xyz_mm", "rpy_deg"},
           "process": {"feed_mm_s", "approach_mm", "retract_mm", "transition_speed_mm_s", "tool_angle_range_deg",
-                      "tool_angle_step_deg"},
+                      "tool_angle_step_deg", "contact_force_n", "force_ramp_mm", "force_speed_mm_s",
+                      "force_deviation_mm"},
           "table": {"clearance_mm", "top_z_mm"},
           "limits": {"joint_margin_deg", "wrist_singularity_deg", "elbow_singularity_deg",
                      "shoulder_singularity_mm", "collision_margin_mm"}}
@@ -222,7 +234,8 @@ def parse_cell(data: dict, where: str, robot: str | None = None) -> Cell:
     tb = rd.section("table")
     lim = rd.section("limits")
     top = rd.num(tb, "table", "top_z_mm", None)
-    return Cell(robot=model, tool=tool, T_base_scan=T_base_scan, feed_mps=None if feed is None else feed * MM,
+    force = _force_spec(rd, pr, model, where)
+    return Cell(force=force, robot=model, tool=tool, T_base_scan=T_base_scan, feed_mps=None if feed is None else feed * MM,
                 approach_m=rd.num(pr, "process", "approach_mm", 20, lo=0, hi=500) * MM,
                 retract_m=rd.num(pr, "process", "retract_mm", 20, lo=0, hi=500) * MM,
                 transition_speed_mps=rd.num(pr, "process", "transition_speed_mm_s", 500, lo=1) * MM,
@@ -236,6 +249,28 @@ def parse_cell(data: dict, where: str, robot: str | None = None) -> Cell:
                 shoulder_singularity_m=rd.num(lim, "limits", "shoulder_singularity_mm", 50, lo=0) * MM,
                 collision_margin_m=rd.num(lim, "limits", "collision_margin_mm", 5, lo=0, hi=200) * MM,
                 source=where)
+
+
+def _force_spec(rd: "_Reader", pr: dict, model, where: str):
+    """The ForceSpec of [process] contact_force_n ... and [force] (None without a force)."""
+    from .force import ForceSpec, check_force
+    fs = rd.section("force")
+    names = {}
+    for key in ("krl_on", "krl_off"):
+        v = fs.get(key, "")
+        if not isinstance(v, str) or (v and not v.replace("_", "a").isalnum()) or (v and not v[0].isalpha()):
+            raise InputError(f"{where}: [force] {key} = {v!r} must be a KRL routine name (letters, digits, _); "
+                             "fix the cell file")
+        names[key] = v
+    force = rd.num(pr, "process", "contact_force_n", 0.0)
+    if "contact_force_n" in pr and not force > 0:
+        raise InputError(f"{where}: [process] contact_force_n = {force:g} must be > 0 N (remove it for no force "
+                         "control); fix the cell file")
+    spec = ForceSpec(force_n=force, ramp_m=rd.num(pr, "process", "force_ramp_mm", 5.0, lo=0, hi=1000) * MM,
+                     speed_limit_mps=rd.num(pr, "process", "force_speed_mm_s", 20.0, lo=0.1, hi=1000) * MM,
+                     deviation_m=rd.num(pr, "process", "force_deviation_mm", 5.0, lo=0.1, hi=500) * MM, **names)
+    check_force(spec, model.payload_kg, model.name, f"{where}: [process] contact_force_n")
+    return spec
 
 
 def load_cell(path=None, robot: str | None = None, args=None) -> Cell:
@@ -257,4 +292,13 @@ def load_cell(path=None, robot: str | None = None, args=None) -> Cell:
         except UnicodeDecodeError:
             raise InputError(f"{p}: not a text file; give a TOML cell file") from None
         cell = parse_cell(data, str(p), robot=robot)
+    force_n = getattr(args, "force_n", None) if args is not None else None
+    if force_n is not None:
+        from .force import check_force
+        spec = cell.force.with_force(force_n)
+        if not force_n > 0:
+            raise InputError(f"--force-n {force_n:g}: the contact force must be > 0 N (leave the option out for "
+                             "no force control)")
+        check_force(spec, cell.robot.payload_kg, cell.robot.name)
+        cell = replace(cell, force=spec)
     return cell

@@ -9,6 +9,9 @@ def add_robot_arguments(p) -> None:
                    help="robot model (see `helmetcam robots`), a comma list, or 'all' (every installed robot, "
                         "each planned on its own); default: the cell file's robot, else kuka_kr16_2")
     g.add_argument("--cell", default=None, help="cell file (TOML): robot, tool, placement, feed (see samples/cell.toml)")
+    g.add_argument("--force-n", type=float, default=None,
+                   help="contact force along the tool axis, N: force-controlled grinding (overrides the cell "
+                        "file's [process] contact_force_n)")
 
 
 def robot_names(spec: str | None) -> list[str] | None:

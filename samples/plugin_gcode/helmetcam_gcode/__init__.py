@@ -33,6 +33,8 @@ class GcodePost(PostProcessor):
     speed_unit_mps = 1e-3 / 60.0         # mm/min
     max_identifier = 16
     max_points_per_file = 50_000
+    supports_force = False               # plain G-code has no force control: a job with a contact
+                                         # force is refused (exit 2) instead of written without it
 
     def orientations(self, R):
         return R[:, :, 2]                # the tool axis (z column) as I, J, K
