@@ -1,5 +1,6 @@
 # helmetcam: fresh-machine set-up and the two quick-start commands.
-#   make demo   set up, then run the main job on the bundled sample -> out/demo/
+#   make demo   set up, then run the main job on the bundled sample (each brand on its own robot,
+#               plain and force-controlled programs) -> out/demo/
 #   make test   set up, then run the whole test suite
 # Set-up: a .venv with the package (editable) and its dependencies, plus the Debian packages
 # open3d needs to import (libusb-1.0-0) and, for the browser test, chromium.
@@ -15,7 +16,8 @@ DEMO   := out/demo
 .PHONY: demo test setup system-deps browser-deps bench clean samples
 
 demo: setup
-	$(BIN)/helmetcam run $(SAMPLE) -o $(DEMO) --robot all --post all --html $(DEMO)/preview.html
+	$(BIN)/helmetcam run $(SAMPLE) -o $(DEMO) --cell samples/cell.toml --robot all --post all --html $(DEMO)/preview.html
+	$(BIN)/helmetcam post $(DEMO) --post all --force-n 30
 
 test: setup browser-deps
 	$(BIN)/python -m pytest -q tests

@@ -13,6 +13,8 @@ surface         surface.ply                                         steel-blue m
 passes          toolpath.csv contact rows, one line per pass        ``PASS_COLORS`` by pass
 contact_frames  toolpath.csv, a subsample of contact points        RGB triads (x feed, z tool)
 transitions     toolpath.csv transition moves                       thin grey lines
+contact_force   report.json ``force`` (force-controlled programs)   orange strokes along the
+                at a subsample of contact points                    normal, length ~ force
 infeasible      report.json ``feasibility.failures`` (exit 3 runs)  large black points
 workpiece       report.json ``cell.T_base_scan``                    a large triad
 table           report.json ``cell`` (table) or the part's bottom   a translucent slab
@@ -103,6 +105,7 @@ class OutputData:
     robot: str | None = None
     T_flange_tcp: np.ndarray = field(default_factory=lambda: np.eye(4))
     missing: dict = field(default_factory=dict)
+    force_n: np.ndarray | None = None     # (N,) contact force per tool-path row, N (force-controlled runs)
 
     def part_points(self) -> np.ndarray:
         """(M, 3) points of the part (display frame) for framing the camera and the table."""
@@ -254,6 +257,11 @@ def load_output(out_dir, max_raw_points: int = MAX_RAW_POINTS, progress: Progres
     if p.is_file():
         try:
             data.toolpath = read_toolpath_csv(p).transformed(T, "base" if frame == "robot base" else "scan")
+            if (report.get("force") or {}).get("contact_force_n"):
+                from ..robot.force import ForceSpec, force_profile
+                tp = data.toolpath
+                data.force_n = force_profile(tp.positions_m, tp.kind, tp.pass_index,
+                                             ForceSpec.from_summary(report["force"]))
         except InputError as exc:
             for layer in ("passes", "contact_frames", "transitions"):
                 missing[layer] = str(exc)
@@ -491,6 +499,8 @@ def draw_scene(vis, data: OutputData, include_robot: bool = True, progress: Prog
         done("surface", len(sf.faces))
     if data.toolpath is not None:
         _draw_toolpath(root, data.toolpath, diag, s, done)
+    if data.toolpath is not None and data.force_n is not None and data.force_n.any():
+        _draw_force(root, data.toolpath, data.force_n, diag, s, done)
     if data.failed_m is not None:
         _points(root["infeasible"], data.failed_m, FAILED, 8 * point_m)
         done("infeasible", len(data.failed_m))
@@ -567,6 +577,21 @@ def _draw_toolpath(root, tp: ToolPath, diag: float, s: SceneSummary, done) -> No
         done("transitions", int(moving.sum()))
     else:
         s.missing["transitions"] = "toolpath.csv has no transition moves"
+
+
+FORCE_ORANGE = 0xFF8C00
+
+
+def _draw_force(root, tp: ToolPath, force_n: np.ndarray, diag: float, s: SceneSummary, done) -> None:
+    """The contact force: strokes along the outward normal at a subsample of contact points, the
+    longest (the full force) diag / 25 long; ``s.counts["contact_force_max_n"]`` the largest force."""
+    on = np.flatnonzero(force_n > 0)
+    pick = on[np.unique(np.linspace(0, len(on) - 1, min(2 * MAX_TRIADS, len(on))).round().astype(int))]
+    f = force_n[pick] / force_n.max()
+    o = tp.positions_m[pick] + LINE_LIFT_M * tp.normals[pick]
+    _segments(root["contact_force"], o, o + (diag / 25) * f[:, None] * tp.normals[pick], color=FORCE_ORANGE)
+    done("contact_force", len(pick))
+    s.counts["contact_force_max_n"] = float(force_n.max())
 
 
 # ----------------------------------------------------------------------------- serving

@@ -37,6 +37,9 @@ A cell file (all keys optional except where noted; lengths in mm and angles in d
     clearance_mm = 350                    # table top this far below the part's lowest point
     # top_z_mm = 250                      # or an absolute height in the base frame
 
+    [robots.ur10e.placement]              # per robot (--robot all / a comma list): sections under
+    xyz_mm = [700, 0, 0]                  # [robots.<name>] override the ones above for that robot
+
     [limits]
     joint_margin_deg = 2                  # stay this far inside the joint limits
     wrist_singularity_deg = 5             # |axis 5| at least this far from 0
@@ -180,7 +183,7 @@ class _Reader:
         return np.array(v, np.float64)
 
 
-_KNOWN = {"": {"robot", "tool", "placement", "process", "table", "limits", "name", "force"},
+_KNOWN = {"": {"robot", "tool", "placement", "process", "table", "limits", "name", "force", "robots"},
           "force": {"krl_on", "krl_off"},
           "tool": {"mass_kg", "tcp_mm", "tcp_rpy_deg", "disc_radius_mm", "body_radius_mm", "body_clearance_mm", "name"},
           "placement": {"xyz_mm", "rpy_deg"},
@@ -193,8 +196,11 @@ _KNOWN = {"": {"robot", "tool", "placement", "process", "table", "limits", "name
 
 
 def parse_cell(data: dict, where: str, robot: str | None = None) -> Cell:
-    """A Cell from parsed TOML ``data``; ``robot`` (if given) overrides the file's robot."""
+    """A Cell from parsed TOML ``data``; ``robot`` (if given) overrides the file's robot.  A table
+    ``[robots.<name>]`` holds sections (tool, placement, process, table, limits, force) that
+    override, key by key, the top-level ones for robot ``<name>``."""
     from .models import load_robot
+    data = _for_robot(data, robot or data.get("robot") or DEFAULT_ROBOT, where)
     rd = _Reader(data, where)
     for sec, keys in _KNOWN.items():
         d = data if sec == "" else rd.section(sec)
@@ -249,6 +255,22 @@ def parse_cell(data: dict, where: str, robot: str | None = None) -> Cell:
                 shoulder_singularity_m=rd.num(lim, "limits", "shoulder_singularity_mm", 50, lo=0) * MM,
                 collision_margin_m=rd.num(lim, "limits", "collision_margin_mm", 5, lo=0, hi=200) * MM,
                 source=where)
+
+
+def _for_robot(data: dict, name, where: str) -> dict:
+    """``data`` with the sections of ``[robots.<name>]`` merged over the top-level ones."""
+    per = data.get("robots", {})
+    if not isinstance(per, dict) or not all(isinstance(v, dict) for v in per.values()):
+        raise InputError(f"{where}: [robots] must hold one table per robot, e.g. [robots.ur10e.placement]; "
+                         "fix the cell file")
+    out = {k: v for k, v in data.items() if k != "robots"}
+    for sec, vals in (per.get(name) or {}).items() if isinstance(name, str) else ():
+        if sec not in _KNOWN or sec == "" or not isinstance(vals, dict):
+            raise InputError(f"{where}: [robots.{name}] may hold the tables {', '.join(sorted(set(_KNOWN) - {''}))}, "
+                             f"not {sec!r}; fix the cell file")
+        base = out.get(sec, {})
+        out[sec] = {**(base if isinstance(base, dict) else {}), **vals}
+    return out
 
 
 def _force_spec(rd: "_Reader", pr: dict, model, where: str):
