@@ -17,8 +17,8 @@ def finished_run(tmp_path_factory, repo_dir):
     # the bundled demo helmet (helmetcam synth m1 --seed 7), as `make demo` runs it
     scan = repo_dir / "samples" / "demo_helmet.ply"
     out = tmp_path_factory.mktemp("run") / "OUT"
-    code = main(["run", str(scan), "-o", str(out), "--robot", "all", "--post", "all",
-                 "--step-mm", "2", "--line-width-mm", "5", "-q", "--no-report"])
+    code = main(["run", str(scan), "-o", str(out), "--robot", "all", "--post", "all", "--cell",
+                 str(repo_dir / "samples" / "cell.toml"), "--step-mm", "2", "--line-width-mm", "5", "-q", "--no-report"])
     assert code == 0
     return scan, out
 
@@ -124,3 +124,21 @@ def test_plan_into_a_run_folder_removes_the_robot_results_of_the_old_path(finish
     rep = json.loads((out2 / "report.json").read_text())
     assert rep["plan"]["line_width_mm"] == 8 and not {"feasibility", "timing", "programs", "cell"} & set(rep)
     assert "repair" in rep                                               # the rest of the report stays
+
+
+def test_force_programs_beside_the_plain_ones(finished_run, tmp_path):
+    # `post --force-n` on a run of three robots: each brand's force programs for its own robot in
+    # programs/<post>_force/, the plain ones untouched, report.json force
+    import shutil
+    _, out = finished_run
+    out2 = tmp_path / "OUT"
+    shutil.copytree(out, out2)
+    plain = {p: p.read_text() for p in (out2 / "programs").rglob("*") if p.is_file()}
+    assert main(["post", str(out2), "--post", "all", "--force-n", "30", "-q"]) == 0
+    rep = json.loads((out2 / "report.json").read_text())
+    assert rep["force"]["contact_force_n"] == 30 and rep["force"]["passes_under_force"] > 10
+    for post, word in (("kuka_krl", "FTC_ON(30.0)"), ("abb_rapid", "FCPress1LStart"), ("ur_script", "force_mode(")):
+        text = "".join(p.read_text() for p in (out2 / "programs" / f"{post}_force").iterdir())
+        assert word in text
+        assert rep["programs"][f"{post}_force"]["files"]
+    assert {p: p.read_text() for p in plain} == plain

@@ -33,8 +33,12 @@ def _golden_case(name: str):
 @pytest.mark.parametrize("name", BUILTIN)
 def test_golden_files(name):
     post, job = _golden_case(name)
-    pf = post.render(job)
-    folder = GOLDEN / name
+    check_golden(GOLDEN / name, post.render(job))
+
+
+def check_golden(folder: Path, pf) -> None:
+    """The rendered files equal the golden files in ``folder`` (HELMETCAM_REGEN_GOLDEN=1 rewrites them)."""
+    name = folder.name
     if os.environ.get("HELMETCAM_REGEN_GOLDEN"):
         folder.mkdir(parents=True, exist_ok=True)
         for old in folder.iterdir():

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import functools
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +25,7 @@ from postprocessors.motions import plan_motions
 from postprocessors.registry import available, load
 from postprocessors.roundtrip import round_trip
 
+from test_post import check_golden
 from test_post_motions import CASES, flipped_job
 
 GOLDEN = Path(__file__).parent / "golden" / "post_force"
@@ -134,16 +134,7 @@ def test_profile_ramps_and_is_zero_off_the_passes():
 def test_golden_force_files(name):
     post = load(name)
     job = with_force(example_job(), ForceSpec(25.0, 0.005, 0.02, 0.004, "FTC_ON", "FTC_OFF"))
-    pf = post.render(job)
-    folder = GOLDEN / name
-    if os.environ.get("HELMETCAM_REGEN_GOLDEN"):
-        folder.mkdir(parents=True, exist_ok=True)
-        for old in folder.iterdir():
-            old.unlink()
-        for fname, text in pf.files.items():
-            (folder / fname).write_text(text)
-    expected = {p.name: p.read_text() for p in folder.iterdir()}
-    assert pf.files == expected
+    check_golden(GOLDEN / name, post.render(job))
 
 
 def test_post_without_force_support_refuses():
