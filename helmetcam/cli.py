@@ -181,7 +181,8 @@ def _cmd_posts(args, progress):
     from postprocessors.registry import describe_all
     posts = describe_all()
     if not args.json:
-        _print_rows([[p["name"], p["controller"], ", ".join(p["file_types"]), p["source"]] for p in posts])
+        _print_rows([[p["name"], p["controller"], ", ".join(p["file_types"]),
+                      "force" if p.get("force") else "no force", p["source"]] for p in posts])
     return {"posts": posts}
 
 

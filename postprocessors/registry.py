@@ -77,7 +77,8 @@ def load(name: str):
 
 
 def describe_all() -> list[dict]:
-    """[{name, controller, file_types, source}] for every registered post-processor that loads."""
+    """[{name, controller, file_types, force, source}] for every registered post-processor that loads
+    (``force``: it writes force-controlled programs, ``supports_force``)."""
     out = []
     for name, ep in sorted(available().items()):
         try:
@@ -88,5 +89,5 @@ def describe_all() -> list[dict]:
         desc = cls.describe() if hasattr(cls, "describe") else {}
         out.append({"name": name, "controller": desc.get("controller", getattr(cls, "controller", "")),
                     "file_types": list(desc.get("file_types", getattr(cls, "file_types", ()))),
-                    "source": _source(ep)})
+                    "force": bool(getattr(cls, "supports_force", False)), "source": _source(ep)})
     return out

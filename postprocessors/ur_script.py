@@ -162,6 +162,7 @@ class UrServojPost(UrScriptPost):
     """URScript that streams the timed joint trajectory with ``servoj`` at the controller's rate."""
 
     name = "ur_servoj"
+    supports_force = False         # a joint stream: no force_mode around the passes
     rate_hz = 500.0
     lookahead_s = 0.1
     gain = 300

@@ -206,6 +206,27 @@ def test_kuka_force_without_routine_names_is_refused(saved_run, capsys):
     assert "[force] krl_on" in capsys.readouterr().err
 
 
+def test_ramp_longer_than_a_pass_is_refused_on_the_command_line(saved_run, capsys):
+    from helmetcam.cli import main
+    rep = json.loads((saved_run / "report.json").read_text())
+    rep["cell"]["force"]["ramp_mm"] = 5000.0
+    (saved_run / "report.json").write_text(json.dumps(rep))
+    before = sorted(str(p) for p in saved_run.rglob("*"))
+    assert main(["post", str(saved_run), "--post", "kuka_krl", "--force-n", "30", "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "force_ramp_mm = 5000 is longer than pass" in err
+    assert sorted(str(p) for p in saved_run.rglob("*")) == before
+
+
+def test_describe_lists_the_force_capability():
+    from postprocessors.registry import describe_all
+    rows = {r["name"]: r for r in describe_all()}
+    assert rows["ur_script"]["force"] and rows["abb_rapid"]["force"] and rows["kuka_krl"]["force"]
+    assert not rows["ur_servoj"]["force"]
+    if "gcode" in rows:
+        assert not rows["gcode"]["force"]
+
+
 def test_ramp_longer_than_a_pass_is_refused():
     from helmetcam.robot.force import check_ramp
     job, _ = flipped_job("abb_irb2400", 600)
