@@ -25,7 +25,7 @@ A cell file (all keys optional except where noted; lengths in mm and angles in d
     tool_angle_range_deg = [-180, 180]    # free rotation about the tool axis (disc grinder)
     tool_angle_step_deg = 30
     contact_force_n = 30                  # force control along the tool axis (helmetcam.robot.force);
-    force_ramp_mm = 5                     # absent or 0: none.  Ramp at each pass start, speed limit
+    force_ramp_mm = 1.5                   # absent or 0: none.  Ramp at each pass start (default 0), speed limit
     force_speed_mm_s = 20                 # along the compliant axis, allowed deviation on the others
     force_deviation_mm = 5
 
@@ -288,7 +288,7 @@ def _force_spec(rd: "_Reader", pr: dict, model, where: str):
     if "contact_force_n" in pr and not force > 0:
         raise InputError(f"{where}: [process] contact_force_n = {force:g} must be > 0 N (remove it for no force "
                          "control); fix the cell file")
-    spec = ForceSpec(force_n=force, ramp_m=rd.num(pr, "process", "force_ramp_mm", 5.0, lo=0, hi=1000) * MM,
+    spec = ForceSpec(force_n=force, ramp_m=rd.num(pr, "process", "force_ramp_mm", 0.0, lo=0, hi=1000) * MM,
                      speed_limit_mps=rd.num(pr, "process", "force_speed_mm_s", 20.0, lo=0.1, hi=1000) * MM,
                      deviation_m=rd.num(pr, "process", "force_deviation_mm", 5.0, lo=0.1, hi=500) * MM, **names)
     check_force(spec, model.payload_kg, model.name, f"{where}: [process] contact_force_n")

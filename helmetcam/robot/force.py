@@ -6,7 +6,8 @@ mm/s at this edge, SI inside)::
 
     [process]
     contact_force_n = 30          # 0 or absent: no force control
-    force_ramp_mm = 5             # the force rises linearly over this length at the start of a pass
+    force_ramp_mm = 1.5           # the force rises linearly over this length at the start of a pass
+                                  # (default 0: the full force from the first contact point)
     force_speed_mm_s = 20         # largest TCP speed along the compliant (tool z) axis
     force_deviation_mm = 5        # largest deviation from the programmed path on the other axes
 
@@ -37,7 +38,7 @@ class ForceSpec:
     """Force-control process values (SI).  ``force_n`` 0 means no force control."""
 
     force_n: float = 0.0
-    ramp_m: float = 0.005
+    ramp_m: float = 0.0
     speed_limit_mps: float = 0.02
     deviation_m: float = 0.005
     krl_on: str = ""
@@ -56,7 +57,7 @@ class ForceSpec:
     @classmethod
     def from_summary(cls, d: dict | None) -> "ForceSpec":
         d = dict(d or {})
-        return cls(force_n=float(d.get("contact_force_n", 0.0) or 0.0), ramp_m=float(d.get("ramp_mm", 5.0)) * MM,
+        return cls(force_n=float(d.get("contact_force_n", 0.0) or 0.0), ramp_m=float(d.get("ramp_mm", 0.0)) * MM,
                    speed_limit_mps=float(d.get("speed_limit_mm_s", 20.0)) * MM,
                    deviation_m=float(d.get("deviation_mm", 5.0)) * MM,
                    krl_on=str(d.get("krl_on") or ""), krl_off=str(d.get("krl_off") or ""))
