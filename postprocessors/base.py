@@ -68,6 +68,8 @@ class PostJob:
     blend_m:       largest blend radius wanted between path points, m.
     program_limits: the robot file's ``[program]`` table (``max_targets_per_file``,
                    ``max_lines_per_file``); empty: the post-processor's defaults.
+    approach_m, retract_m: the cell's approach / retract along the surface normal before the first
+                   and after the last point, m (0: the program starts with a joint move to point 0).
     force:         ``helmetcam.robot.force.ForceSpec`` or None (no force control).
     contact_force_n: (N,) float64 force at each point along the tool z axis into the part, N
                    (0 on transitions and without force control).
@@ -91,6 +93,8 @@ class PostJob:
     program_name: str = "helmet"
     blend_m: float = 0.5 * MM
     program_limits: dict = field(default_factory=dict)
+    approach_m: float = 0.0
+    retract_m: float = 0.0
     force: object = None
     contact_force_n: np.ndarray | None = None
 
@@ -178,6 +182,9 @@ class PostJob:
                   feed_mps=float(cell.get("feed_mps", toolpath.feed_mps)))
         if "blend_mm" in cell:
             kw["blend_m"] = float(cell["blend_mm"]) * MM
+        for key in ("approach_m", "retract_m"):
+            if isinstance(cell.get(key), (int, float)):
+                kw[key] = float(cell[key])
         kw["program_limits"] = _program_limits_of(robot)
         from helmetcam.robot.force import ForceSpec, force_profile
         spec = ForceSpec.from_summary(cell.get("force")).with_force(force_n)

@@ -16,7 +16,11 @@ does (``helmetcam.robot.waypoints``):
 * any other step that changes the configuration or jumps (no robot model, or IK failed where the
   stage would lift): a joint move straight to the row;
 * every other step: a linear move.  A row at the same pose as the one before (a zero-length move)
-  is not written.
+  is not written;
+* with a robot model and the cell's approach / retract (``job.approach_m``, ``retract_m``), the
+  program starts with a joint move to the first point lifted along its normal, moves down to it,
+  and ends lifted off the last point, as the timed trajectory does (else it starts with a joint
+  move to the first point).
 
 ``plan_motions(job) -> MotionPlan`` does this once per render; the post-processors write one
 instruction per motion, and the round trip compares what it reads back with the same plan.
@@ -49,7 +53,7 @@ class MotionPlan:
     pass_index: (M,) int32; tcp_speed_mps: (M,) speed arriving, m/s.
     skipped:    (K,) rows not written (zero-length moves).
     reason:     (M,) str: "" (a row), "lift", "swing", "lower", "chain" (through the stage's
-                Cartesian points), "jump" (a joint move straight to a row).
+                Cartesian points), "jump" (a joint move straight to a row), "approach", "retract".
     """
 
     row: np.ndarray
@@ -85,6 +89,31 @@ def _branches(model, T_flange: np.ndarray, q: np.ndarray) -> np.ndarray:
     return d.argmin(axis=1)
 
 
+def _lifted_ends(model, job):
+    """((T_base_tcp, q) above the first point, (T, q) above the last) lifted by ``job.approach_m`` /
+    ``retract_m`` along the surface normal (back along the tool axis) on the row's own branch, or
+    None where there is no lift or no IK near the row's joints within the limits."""
+    from helmetcam.robot.feasibility import _wrap
+    out = []
+    for row, lift in ((0, job.approach_m), (len(job) - 1, job.retract_m)):
+        if not lift > 0:
+            out.append(None)
+            continue
+        T = np.array(job.T_base_tcp[row])
+        T[:3, 3] -= lift * T[:3, 2]
+        qs, ok = model.ik_all((T @ np.linalg.inv(job.T_flange_tcp))[None])
+        q0 = job.q_rad[row]
+        cand = q0 + _wrap(qs[0] - q0)
+        d = np.abs(cand - q0).max(axis=1)
+        d[~ok[0]] = np.inf
+        b = int(np.argmin(d))
+        qb = cand[b]
+        good = d[b] < 0.5 and (qb >= model.q_min_rad).all() and (qb <= model.q_max_rad).all() \
+            and model.config_bits(qb[None])[0] == model.config_bits(q0[None])[0]
+        out.append((T, qb) if good else None)
+    return out[0], out[1]
+
+
 def plan_motions(job) -> MotionPlan:
     """The motions of ``job`` (a ``PostJob``); see the module docstring."""
     from helmetcam.robot import waypoints as W
@@ -116,7 +145,13 @@ def plan_motions(job) -> MotionPlan:
         rows.append(r); joint.append(jnt); Ts.append(Tm); qs.append(qm); cs.append(c)
         ks.append(k); ps.append(p); vs.append(v); reasons.append(why)
 
-    add(0, True, T[0], q[0], cfg[0], kind[0], pi[0], job.tcp_speed_mps[0], "")
+    lifted = _lifted_ends(model, job) if model is not None else (None, None)
+    if lifted[0] is not None:                          # approach: joint move above point 0, then down
+        Ta, qa = lifted[0]
+        add(-1, True, Ta, qa, model.config_bits(qa[None])[0], TRANSITION, pi[0], job.feed_mps, "approach")
+        add(0, False, T[0], q[0], cfg[0], kind[0], pi[0], job.feed_mps, "")
+    else:
+        add(0, True, T[0], q[0], cfg[0], kind[0], pi[0], job.tcp_speed_mps[0], "")
     last = 0                                           # the last row written
     for i in range(1, n):
         s = i - 1
@@ -147,6 +182,9 @@ def plan_motions(job) -> MotionPlan:
         else:
             add(i, True, T[i], q[i], cfg[i], kind[i], pi[i], v, "jump")
         last = i
+    if lifted[1] is not None:                          # retract off the last point
+        Tr, qr = lifted[1]
+        add(-1, False, Tr, qr, model.config_bits(qr[None])[0], TRANSITION, pi[-1], job.feed_mps, "retract")
     return MotionPlan(row=np.array(rows, np.int64), joint=np.array(joint, bool),
                       T_base_tcp=np.array(Ts, np.float64).reshape(-1, 4, 4),
                       q_rad=np.array(qs, np.float64).reshape(-1, J), config=np.array(cs, np.int16),

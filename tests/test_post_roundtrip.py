@@ -190,6 +190,13 @@ def test_round_trip_on_the_robot_stage_output():
     job = PostJob.from_stages(tp, res.trajectory, res.summary["cell"])
     post = load("kuka_krl")
     rt = round_trip(post, job, post.render(job), robot=load_robot("kuka_kr16_2"), fk_all=True)
-    assert rt.ok and rt.n_motions == len(tp), rt.problems
+    plan = plan_motions(job)
+    assert rt.ok and rt.n_motions == len(plan), rt.problems
+    # approach above the first point and retract off the last, as the timed trajectory does
+    assert plan.reason[0] == "approach" and plan.joint[0] and plan.row[1] == 0 and not plan.joint[1]
+    assert plan.reason[-1] == "retract" and plan.row[-2] == len(tp) - 1
+    for k, r in ((0, 0), (-1, len(tp) - 1)):
+        d = plan.T_base_tcp[k, :3, 3] - job.T_base_tcp[r, :3, 3]
+        assert np.isclose(np.linalg.norm(d), 0.02) and np.dot(d, job.T_base_tcp[r, :3, 2]) < 0
     assert np.allclose(job.T_base_tcp[:, :3, 3], (res.trajectory.T_base_scan[:3, :3] @ tp.positions_m.T).T
                        + res.trajectory.T_base_scan[:3, 3], atol=1e-12)
