@@ -101,101 +101,17 @@ def run_robot(toolpath, cell, progress: Progress, name: str = "robot"):
         return solve(toolpath, cell, progress)
 
 
-BUILTIN_POSTS = ("kuka_krl", "abb_rapid", "ur_script")
-
-
-def pair_posts(spec: str, cells: list, every_robot: bool = True) -> list[list[str]]:
-    """The post-processors of each cell's robot from ``--post`` (name, comma list, 'all', 'auto').
-
-    'auto': each robot's own brand (robot.toml ``default_post``); 'all': the built-in brands that
-    write for each robot's controller; names: each post goes to the one robot of its controller
-    family.  A post for no robot (another controller), a post matching several robots, or a robot
-    left without a post: InputError naming it (before any long work).
-    """
-    from postprocessors.registry import available, load_class
-    names = sorted(available())
-    robots = [c.robot for c in cells]
-    if spec == "auto":
-        out = [[r.default_post] for r in robots]
-        for r in robots:
-            if r.default_post not in names:
-                raise InputError(f"robot {r.name}: its default post-processor {r.default_post!r} is not installed; "
-                                 f"give --post NAME (one of: {', '.join(names)})")
-    elif spec == "all":
-        builtin = [n for n in BUILTIN_POSTS if n in names] or names
-        out = [[n for n in builtin if load_class(n).writes_for(r.controller)] for r in robots]
-    else:
-        wanted = [s.strip() for s in spec.split(",") if s.strip()]
-        unknown = [w for w in wanted if w not in names]
-        if unknown or not wanted:
-            raise InputError(f"unknown post-processor {(unknown or [spec])[0]!r}; available: {', '.join(names)}")
-        out = [[] for _ in robots]
-        for w in wanted:
-            cls = load_class(w)
-            fits = [k for k, r in enumerate(robots) if cls.writes_for(r.controller)]
-            if not fits:
-                have = ", ".join(f"{r.name} ({r.controller})" for r in robots)
-                raise InputError(f"post-processor {w} writes {cls.controller} programs, not for robot {have}; "
-                                 f"use --post auto, or --robot with a robot of that family")
-            if len(fits) > 1:
-                raise InputError(f"post-processor {w} would write for robots "
-                                 f"{', '.join(robots[k].name for k in fits)}; give one of them with --robot")
-            out[fits[0]].append(w)
-    for r, posts in zip(robots, out):
-        if not posts and (every_robot or not any(out)):
-            raise InputError(f"robot {r.name} ({r.controller}) gets no post-processor from --post {spec}; "
-                             "add its brand to --post or leave the robot out of --robot")
-    flat = [n for posts in out for n in posts]
-    if len(set(flat)) != len(flat):
-        raise InputError(f"--post {spec}: a post-processor would write for several robots; give one robot per brand")
-    return out
-
-
-def check_force_posts(names: list[str], force, robot: str) -> None:
-    """InputError (exit 2) when force control is asked for and a post cannot write it, or KUKA's
-    routine names are missing (before any long work)."""
-    if force is None or not force.active:
-        return
-    from postprocessors.registry import load_class
-    for n in names:
-        cls = load_class(n)
-        if not getattr(cls, "supports_force", False):
-            raise InputError(f"post-processor {n} cannot write force-controlled programs ({cls.controller}); "
-                             "leave out --force-n / [process] contact_force_n for it, or use another post-processor")
-        if n == "kuka_krl" and not (force.krl_on and force.krl_off):
-            raise InputError(f"robot {robot}: KUKA force control calls the integrator's subroutines; name them in the "
-                             "cell file: [force] krl_on = \"FTC_ON\", krl_off = \"FTC_OFF\"")
-
-
-def program_dir(name: str, job) -> str:
-    """The folder under OUT/programs/ of post ``name``'s programs for ``job``: ``<post>_force`` for
-    force-controlled ones, so that plain and force programs of one run sit side by side."""
-    return f"{name}_force" if job.has_force else name
-
-
-def force_summary(job) -> dict | None:
-    """report.json ``force``: the process values and where the force acts (None without force)."""
-    if not job.has_force:
-        return None
-    f = job.contact_force_n
-    on = f > 0
-    return dict(job.force.summary(), rows_under_force=int(on.sum()),
-                passes_under_force=int(len(set(job.pass_index[on].tolist()))), max_force_n=float(f.max()))
-
-
-def check_posts_for_robot(names: list[str], controller: str, robot: str) -> None:
-    """InputError (exit 2) when one of the posts writes for another controller family than the robot's."""
-    from postprocessors.registry import load_class
-    for n in names:
-        cls = load_class(n)
-        if not cls.writes_for(controller):
-            raise InputError(f"post-processor {n} writes {cls.controller} programs but robot {robot} has a "
-                             f"{controller} controller; use --post auto, or a robot of that family (--robot)")
+def resolve_posts(spec: str, robot_name: str) -> list[str]:
+    """Post-processor names from ``--post`` (name, comma list, 'all', 'auto') for one robot."""
+    from postprocessors.pairing import pair_posts
+    from .robot.models import load_robot
+    return pair_posts(spec, [load_robot(robot_name)])[0]
 
 
 def render_posts(names: list[str], job, progress: Progress) -> dict:
     """Render each post-processor; returns program folder (``program_dir``) -> ProgramFiles.
     Nothing is written here."""
+    from postprocessors.pairing import program_dir
     from postprocessors.registry import load
     out = {}
     for name in names:
@@ -290,9 +206,10 @@ def run_command(args, progress: Progress) -> dict:
     post-processor's programs (for the robot of its brand) in OUT/programs/<post>/.
     """
     from postprocessors.base import PostJob
+    from postprocessors.pairing import check_force_posts, check_posts_for_robot, force_summary, pair_posts
     t0 = time.perf_counter()
     cells = load_cells_early(args)          # bad robot/cell/post names fail before the long work
-    post_sets = pair_posts(args.post, cells)
+    post_sets = pair_posts(args.post, [c.robot for c in cells])
     for cell, names in zip(cells, post_sets):
         check_posts_for_robot(names, cell.robot.controller, cell.robot.name)
         check_force_posts(names, cell.force, cell.robot.name)
@@ -402,12 +319,13 @@ def _write_infeasible(args, report: dict, rep, surface, planned, cell, exc: Infe
 def post_command(args, progress: Progress) -> dict:
     """Re-render programs from a finished run; each post-processor for the run's robot of its brand."""
     from postprocessors.base import job_from_output
+    from postprocessors.pairing import check_force_posts, check_posts_for_robot, force_summary, pair_posts
     out = Path(args.output)
     if not out.is_dir():
         raise InputError(f"{out}: no such folder; give the output folder of `helmetcam run`")
     report = read_report(out)
     robots = _run_robots(out, report)
-    post_sets = pair_posts(args.post, [_RobotCell(m) for m in robots], every_robot=False)
+    post_sets = pair_posts(args.post, robots, every_robot=False)
     force_n = getattr(args, "force_n", None)
     for m, names in zip(robots, post_sets):
         check_posts_for_robot(names, m.controller, m.name)
@@ -445,13 +363,6 @@ def _run_force(report: dict, model, force_n):
                              "no force control)")
         check_force(spec, model.payload_kg, model.name)
     return spec
-
-
-class _RobotCell:
-    """A robot model standing in for a cell (``pair_posts`` only reads ``.robot``)."""
-
-    def __init__(self, model):
-        self.robot = model
 
 
 def _run_robots(out: Path, report: dict) -> list:
