@@ -16,6 +16,7 @@ from . import __version__
 from .errors import HelmetcamError, InputError
 
 EXIT_OK, EXIT_INPUT, EXIT_INFEASIBLE = 0, 2, 3
+EXIT_SOME_FAILED = 4            # `batch`: some jobs failed (each one's code is in OUT/batch.csv)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -109,6 +110,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-report", action="store_true", help="skip the plots and report.html")
     _add_common(p)
 
+    p = sub.add_parser("batch", help="many runs: scans or a job file, parameter sweeps, on a Dask cluster",
+                       formatter_class=fmt,
+                       description="Run `helmetcam run` for every job (a TOML/CSV job file, or scans x --sweep "
+                                   "values) on a local Dask cluster or --scheduler's; writes OUT/<job-id>/ per job, "
+                                   "OUT/batch.csv and OUT/batch.html.  Run options given here apply to every job.  "
+                                   "Exit 0: all jobs ok; 4: some failed; 2: bad input (nothing run).")
+    from .batch import add_batch_arguments
+    add_batch_arguments(p, [_add_input, add_repair_arguments, add_plan_arguments, add_robot_arguments])
+    _add_common(p)
+
     p = sub.add_parser("post", help="render robot programs from a finished run", formatter_class=fmt,
                        description="Re-render OUT/programs/<post>/ from OUT/toolpath.csv, OUT/trajectory.csv "
                                    "and OUT/report.json.")
@@ -131,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="measure accuracy and speed against the targets", formatter_class=fmt,
                        description="Benchmarks: synth, repair, plan, robot, post, or all.  Each prints a "
                                    "table and writes JSON (and plots where useful) to --out.")
-    p.add_argument("which", choices=["synth", "repair", "plan", "surface", "robot", "post", "all"])
+    p.add_argument("which", choices=["synth", "repair", "plan", "surface", "robot", "post", "batch", "all"])
     p.add_argument("--out", type=Path, default=Path("out/bench"), help="folder for the JSON and plots")
     p.add_argument("--quick", action="store_true", help="fewer cases (a smoke run)")
     p.add_argument("--seed", type=int, default=0)
@@ -205,6 +216,9 @@ def dispatch(args, progress) -> dict:
         return pipeline.run_command(args, progress)
     if cmd == "post":
         return pipeline.post_command(args, progress)
+    if cmd == "batch":
+        from .batch import batch_command
+        return batch_command(args, progress)
     if cmd == "preview":
         return pipeline.preview_command(args, progress)
     if cmd == "robots":
@@ -228,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
         progress = Progress(quiet=args.quiet)
         summary = dispatch(args, progress)
         _emit(args, summary or {})
-        return EXIT_OK
+        return EXIT_SOME_FAILED if args.command == "batch" and summary.get("failed") else EXIT_OK
     except (InfeasibleError, StageError) as exc:
         inner = exc.error if isinstance(exc, StageError) else exc
         if not isinstance(inner, InfeasibleError):
