@@ -93,15 +93,17 @@ def killed_summary(spec: JobSpec, exc: BaseException) -> dict:
 
 
 def run_jobs(client, specs: list[JobSpec], fn: Callable | None = None) -> Iterator[tuple[JobSpec, dict]]:
-    """Submit one task per job (``fn(spec)``, default ``worker.run_job``); yield (spec, summary) in
-    the order they finish."""
+    """Submit one task per job (``fn(spec)``, default ``worker.run_job``), the longest first
+    (``JobSpec.cost``: fewer workers idle at the end); yield (spec, summary) in the order they finish."""
     from distributed import as_completed
     from distributed.scheduler import KilledWorker
     if fn is None:
         from .worker import run_job as fn
     futures = {}
-    for spec in specs:
-        fut = client.submit(fn, spec, key=f"helmetcam-batch-{spec.id}-{os.getpid()}-{id(specs)}", pure=False)
+    ranked = sorted(specs, key=lambda s: -s.cost())
+    for rank, spec in enumerate(ranked):
+        fut = client.submit(fn, spec, key=f"helmetcam-batch-{spec.id}-{os.getpid()}-{id(specs)}", pure=False,
+                            priority=len(ranked) - rank)
         futures[fut] = spec
     try:
         for fut in as_completed(list(futures), loop=client.loop):

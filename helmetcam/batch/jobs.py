@@ -26,6 +26,7 @@ import difflib
 import glob
 import itertools
 import math
+import os
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -57,6 +58,16 @@ class JobSpec:
     out_dir: str
     params: dict = field(hash=False, compare=False)
     swept: tuple[str, ...] = ()
+
+    def cost(self) -> float:
+        """A rough relative cost, to start the longest jobs first: the scan's size in bytes over
+        line width x step (the robot stage, most of a run, grows with the tool path's points)."""
+        try:
+            size = os.path.getsize(self.scan)
+        except OSError:
+            return 0.0
+        lw, st = self.params.get("line_width_mm"), self.params.get("step_mm")
+        return size / max(float(lw or 5.0), 0.1) / max(float(st or 2.0), 0.1)
 
     def run_argv(self) -> list[str]:
         """The whole ``helmetcam run`` command line of the job (after ``run``)."""

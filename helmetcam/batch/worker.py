@@ -118,7 +118,7 @@ def run_job(spec: JobSpec, plan_processes: str | None = "1") -> dict:
     plan_processes: the value of ``HELMETCAM_PLAN_PROCESSES`` for the run ("1": the planner
     grows its shards in this process; None: leave the environment as it is).
     Summary keys: id, status (ok / failed), exit_code, message, params, metrics, coverage,
-    stages (wall s), total_s, worker (host:pid).
+    stages (wall s), total_s, cpu_s (CPU seconds of the worker process, all its threads), worker (host:pid).
     """
     with _ONE_AT_A_TIME:
         if plan_processes is not None:
@@ -129,14 +129,14 @@ def run_job(spec: JobSpec, plan_processes: str | None = "1") -> dict:
         out = Path(spec.out_dir)
         (out / JOB_FILE).unlink(missing_ok=True)
         progress = Progress(quiet=True)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         report, code, message = None, 0, ""
         try:
             args = build_parser().parse_args(["run", *spec.run_argv()])
             report = run_command(args, progress)
         except Exception as exc:                  # noqa: BLE001 - a job's failure is its summary
             code, message = _exit_and_message(exc)
-        total = time.perf_counter() - t0
+        total, cpu = time.perf_counter() - t0, time.process_time() - c0
         if report is None and code == 3:          # an infeasible run wrote its report (the failures)
             try:
                 report = json.loads((out / "report.json").read_text())
@@ -144,7 +144,7 @@ def run_job(spec: JobSpec, plan_processes: str | None = "1") -> dict:
                 report = None
         summary = {"id": spec.id, "status": "ok" if code == 0 else "failed", "exit_code": code,
                    "message": message, "params": spec.params, "metrics": metrics_of(report or {}),
-                   "coverage": None, "stages": _stage_times(progress.times_s), "total_s": total,
+                   "coverage": None, "stages": _stage_times(progress.times_s), "total_s": total, "cpu_s": cpu,
                    "worker": f"{socket.gethostname()}:{os.getpid()}"}
         if report is not None and (report.get("plan") or {}).get("line_width_mm"):
             try:
