@@ -139,6 +139,14 @@ def test_bad_input_exit_2(tmp_path, scans, capsys):
     assert not out.exists()                          # nothing ran, nothing written
 
 
+def test_help_names_the_job_keys(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["batch", "--help"])
+    assert e.value.code == 0
+    text = capsys.readouterr().out
+    assert "usage: helmetcam batch" in text and "--sweep" in text and "--line-width-mm" in text
+
+
 def test_dask_is_imported_lazily():
     code = "import sys, helmetcam.cli as c; c.build_parser(); print([m for m in ('dask', 'distributed', 'tqdm') if m in sys.modules])"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()

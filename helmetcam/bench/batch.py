@@ -3,9 +3,10 @@
 The same jobs twice, in the same run: first one after the other in this process (``run`` as a
 user would call it in a loop, with its own defaults: the planner's worker process on), then as
 ``helmetcam batch`` on a local Dask cluster of one worker process per core (cluster start and stop
-included).  Jobs: simulated scans (hemisphere, m1, pasgt, stahlhelm; 60k points; seed ``--seed``)
-x line widths 5 and 8 mm, --no-report (8 jobs, about 2-4 minutes in all on a quiet 2-core
-machine); ``--quick``: two small hemisphere scans x 5 and 8 mm.
+included).  Jobs: simulated scans (hemisphere and m1, seeds ``--seed`` and the next, 60k points)
+x line widths 5 and 8 mm, --no-report: 8 jobs, about 2-3 minutes in all on a quiet 2-core
+machine (all feasible on the default robot; pasgt and stahlhelm take 3-5x as long and the
+stahlhelm is infeasible there); ``--quick``: two 40k-point hemisphere scans x 5 and 8 mm.
 
 Target: batch throughput >= 1.6x the loop's on a 2-core machine.  Also checked: every job
 succeeds both ways and writes the same tool path (toolpath.csv byte for byte) and cycle time.
@@ -28,7 +29,7 @@ TARGET_RATIO = 1.6
 def _scans(folder: Path, quick: bool, seed: int, progress: Progress) -> list[Path]:
     from ..synth import SynthOptions, simulate, write_scan
     cases = ([("hemisphere", 40_000, seed), ("hemisphere", 40_000, seed + 1)] if quick else
-             [(s, 60_000, seed) for s in ("hemisphere", "m1", "pasgt", "stahlhelm")])
+             [(s, 60_000, sd) for s in ("hemisphere", "m1") for sd in (seed, seed + 1)])
     paths = []
     for shape, n, sd in cases:
         p = folder / f"{shape}_s{sd}_{n // 1000}k.ply"
