@@ -1,8 +1,9 @@
 """The ``helmetcam`` command: parses options, calls the stages, maps errors to exit codes.
 
 Exit codes: 0 success; 2 bad input or usage (one line naming the problem and the fix);
-3 planned but infeasible on the robot (what failed and where).  Lengths on the command line are
-millimetres, with the unit in the option name; everything inside is SI.
+3 planned but infeasible on the robot (what failed and where); 4 (``batch``) some jobs failed.
+Lengths on the command line are millimetres, with the unit in the option name; everything inside
+is SI.
 """
 
 from __future__ import annotations
