@@ -32,6 +32,11 @@ SLOW_MALLOC = "MALLOC_TRIM_THRESHOLD_"
 off glibc's adaptive mmap threshold, so every large numpy temporary is mapped and unmapped again:
 a run took 1.4x as long (robot placement 13 s instead of 8 s, system time 3.4 s instead of 0.7 s).
 The local cluster's workers start without it; a cluster's own workers should too."""
+QUIET_WORKERS = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                 "distributed.worker.memory.monitor-interval": "1s", "distributed.admin.system-monitor.interval": "2s"}
+"""A worker's own threads take the GIL from the job's thread: the statistical profiler every 10 ms,
+the event loop's tick every 20 ms, the memory and system monitors.  Without the profiler and with
+the rest at 1-2 s, a 40k-point job took 10.7-10.9 CPU s instead of 11.0-13.3 (same host, same run)."""
 CONNECT_TIMEOUT_S = 10.0
 WORKER_WAIT_S = 30.0
 WORKER_ENV = {"HELMETCAM_PLAN_PROCESSES": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
@@ -51,7 +56,8 @@ def open_cluster(scheduler: str | None, n_workers: int | None = None):
     from distributed import Client, LocalCluster          # (also loads distributed's config)
     spawn_env = {k: v for k, v in (dask.config.get("distributed.nanny.pre-spawn-environ") or {}).items()
                  if k != "MALLOC_TRIM_THRESHOLD_"}       # (see SLOW_MALLOC)
-    dask.config.set({"distributed.scheduler.allowed-failures": 1, "distributed.nanny.pre-spawn-environ": spawn_env})
+    dask.config.set({"distributed.scheduler.allowed-failures": 1, "distributed.nanny.pre-spawn-environ": spawn_env,
+                     **QUIET_WORKERS})
     if scheduler:
         if "://" not in scheduler and ":" not in scheduler:
             raise InputError(f"--scheduler {scheduler}: give the scheduler's address, e.g. tcp://HOST:8786")

@@ -16,6 +16,7 @@ The host's load average is recorded: the ratio is only meaningful on a quiet hos
 from __future__ import annotations
 
 import csv
+import json
 import os
 import time
 from pathlib import Path
@@ -38,6 +39,14 @@ def _scans(folder: Path, quick: bool, seed: int, progress: Progress) -> list[Pat
             write_scan(simulate(SynthOptions(shape=shape, seed=sd, n_points=n)), p)
         paths.append(p)
     return paths
+
+
+def _cycle_s(job_dir: Path) -> float | None:
+    """The cycle time in a job folder's report.json, None without one."""
+    try:
+        return json.loads((job_dir / "report.json").read_text())["timing"]["cycle_time_s"]
+    except (OSError, ValueError, KeyError):
+        return None
 
 
 def run(args, progress: Progress) -> dict:
@@ -82,9 +91,7 @@ def run(args, progress: Progress) -> dict:
                      and (seq_out / s.id / "toolpath.csv").read_bytes()
                      == (batch_out / s.id / "toolpath.csv").read_bytes() for s in specs
                      if (batch_out / s.id / "toolpath.csv").is_file())
-    same_cycle = sum(abs(float(rows[s.id]["cycle_time_s"] or "nan") - (seq[s.id]["metrics"].get("cycle_time_s")
-                                                                       or float("nan"))) < 1e-6
-                     for s in specs if s.id in rows)
+    same_cycle = sum(_cycle_s(batch_out / s.id) == _cycle_s(seq_out / s.id) is not None for s in specs)
     per_min_seq, per_min_batch = 60.0 * n / t_seq, 60.0 * n / t_batch
     ratio = per_min_batch / per_min_seq
     progress.say(f"[bench.batch] sequential {t_seq:.1f} s ({per_min_seq:.2f} scans/min), batch {t_batch:.1f} s "
