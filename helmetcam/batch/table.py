@@ -4,8 +4,8 @@ Columns (batch.csv): ``job, status, exit_code, message, scan``, the job paramete
 options set anywhere in the batch, plus line width, step, feed, robot and post, with their
 effective values), the measures (line width mean and deviations, step mean and deviations,
 coverage, passes, contact points, feasible, cycle and grinding time, ``removal_*`` when the run
-reports removal), the wall time of each stage (``time_<stage>_s``, ``time_total_s``) and the
-worker (host:pid).  status: ``ok``, ``failed`` (exit code and message of the run), ``killed`` (its
+reports removal), the wall time of each stage (``time_<stage>_s``, ``time_total_s``), the CPU
+seconds of the worker process during the job (``cpu_s``, all its threads) and the worker (host:pid).  status: ``ok``, ``failed`` (exit code and message of the run), ``killed`` (its
 worker died twice) or ``skipped`` (complete from an earlier batch; its numbers are that run's).
 
 batch.html is self-contained (plots embedded as PNG): counts, the failed jobs with their messages,
@@ -43,7 +43,7 @@ def rows_of(specs: list[JobSpec], summaries: dict[str, dict]) -> tuple[list[str]
     removal = sorted({k for s in summaries.values() for k in (s.get("metrics") or {}) if k.startswith("removal_")})
     stages = [st for st in STAGES if any(st in (s.get("stages") or {}) for s in summaries.values())]
     columns = (["job", "status", "exit_code", "message", "scan"] + params + list(MEASURES) + removal
-               + [f"time_{st}_s" for st in stages] + ["time_total_s", "worker"])
+               + [f"time_{st}_s" for st in stages] + ["time_total_s", "cpu_s", "worker"])
     rows = []
     for spec in specs:
         s = summaries.get(spec.id, {})
@@ -57,6 +57,7 @@ def rows_of(specs: list[JobSpec], summaries: dict[str, dict]) -> tuple[list[str]
         row.update({k: m.get(k) for k in removal})
         row.update({f"time_{st}_s": (s.get("stages") or {}).get(st) for st in stages})
         row["time_total_s"] = s.get("total_s")
+        row["cpu_s"] = s.get("cpu_s")
         row["worker"] = s.get("worker", "")
         rows.append(row)
     return columns, rows

@@ -10,7 +10,8 @@ stahlhelm is infeasible there); ``--quick``: two 40k-point hemisphere scans x 5 
 
 Target: batch throughput >= 1.6x the loop's on a 2-core machine.  Also checked: every job
 succeeds both ways and writes the same tool path (toolpath.csv byte for byte) and cycle time.
-The host's load average is recorded: the ratio is only meaningful on a quiet host.
+The host's load average is recorded, and the cores used on average (CPU seconds of the jobs over
+the wall time): the ratio is only meaningful on a quiet host, where the batch uses close to 2.
 """
 
 from __future__ import annotations
@@ -93,6 +94,10 @@ def run(args, progress: Progress) -> dict:
                      if (batch_out / s.id / "toolpath.csv").is_file())
     same_cycle = sum(_cycle_s(batch_out / s.id) == _cycle_s(seq_out / s.id) is not None for s in specs)
     per_min_seq, per_min_batch = 60.0 * n / t_seq, 60.0 * n / t_batch
+    cpu_seq = sum(s["cpu_s"] for s in seq.values())
+    cpu_batch = sum(float(r["cpu_s"] or 0.0) for r in rows.values())
+    progress.say(f"[bench.batch] CPU seconds per job: loop {cpu_seq / n:.2f}, batch {cpu_batch / n:.2f}; cores used on "
+                 f"average: loop {cpu_seq / t_seq:.2f}, batch {cpu_batch / t_batch:.2f} (near 2 only on a quiet host)")
     ratio = per_min_batch / per_min_seq
     progress.say(f"[bench.batch] sequential {t_seq:.1f} s ({per_min_seq:.2f} scans/min), batch {t_batch:.1f} s "
                  f"({per_min_batch:.2f} scans/min): {ratio:.2f}x; load average {load_before[0]:.2f} before, "
@@ -108,6 +113,8 @@ def run(args, progress: Progress) -> dict:
     extra = {"jobs": n, "quick": quick, "sequential_s": t_seq, "batch_s": t_batch, "ratio": ratio,
              "batch_exit_code": code, "load_average_before": load_before, "load_average_after": load_after,
              "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+             "cpu_per_job_s": {"sequential": cpu_seq / n, "batch": cpu_batch / n},
+             "cores_used": {"sequential": cpu_seq / t_seq, "batch": cpu_batch / t_batch},
              "sequential_job_s": {k: v["total_s"] for k, v in seq.items()},
              "batch_job_s": {k: float(r["time_total_s"] or "nan") for k, r in rows.items()}}
     return finish("batch", args.out, checks, extra, quiet=args.json)
