@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import os
+import uuid
 from typing import Callable, Iterator
 
 from ..errors import InputError
@@ -108,7 +109,7 @@ def run_jobs(client, specs: list[JobSpec], fn: Callable | None = None) -> Iterat
     futures = {}
     ranked = sorted(specs, key=lambda s: -s.cost())
     for rank, spec in enumerate(ranked):
-        fut = client.submit(fn, spec, key=f"helmetcam-batch-{spec.id}-{os.getpid()}-{id(specs)}", pure=False,
+        fut = client.submit(fn, spec, key=f"helmetcam-batch-{spec.id}-{uuid.uuid4().hex}", pure=False,
                             priority=len(ranked) - rank)
         futures[fut] = spec
     try:
