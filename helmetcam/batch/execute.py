@@ -77,7 +77,7 @@ def open_cluster(scheduler: str | None, n_workers: int | None = None):
                              "start some with `dask worker " + scheduler + "`") from None
         return client, None
     n = n_workers or default_workers()
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                            silence_logs=logging.ERROR, env=dict(WORKER_ENV))
     return Client(cluster, set_as_default=False), cluster
 
