@@ -51,6 +51,7 @@ def _add_input(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     from .plan.options import add_plan_arguments
+    from .removal.model import add_removal_arguments
     from .repair.options import add_repair_arguments
     from .robot.options import add_robot_arguments
     from .synth import SynthOptions
@@ -102,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = stage_command(
         "run", "scan", "the whole job: scan -> repair -> plan -> robot -> programs (-> preview)",
         "Run every stage on a scan and write the output contract into OUT (see README, 'Output contract').",
-        [add_repair_arguments, add_plan_arguments, add_robot_arguments])
+        [add_repair_arguments, add_plan_arguments, add_robot_arguments, add_removal_arguments])
     p.add_argument("--post", default="auto",
                    help="post-processor(s): a name, a comma list, 'all', or 'auto' (the robot's own brand)")
     p.add_argument("--html", type=Path, default=None, help="also write a self-contained preview page here")
@@ -114,6 +115,15 @@ def build_parser() -> argparse.ArgumentParser:
                                    "and OUT/report.json.")
     p.add_argument("output", type=Path, help="an output folder of `helmetcam run`")
     p.add_argument("--post", default="auto", help="a name, a comma list, 'all' or 'auto'")
+    _add_common(p)
+
+    p = sub.add_parser("removal", help="recompute the material-removal map of a run", formatter_class=fmt,
+                       description="Preston's law along the timed tool path (trajectory.csv; without it the planned "
+                                   "feed): writes OUT/removal.ply and report.json removal.  The footprint and the "
+                                   "process values come from the cell's [removal] table, overridden here.")
+    p.add_argument("output", type=Path, help="an output folder of `helmetcam run` (or `plan`)")
+    p.add_argument("--cell", default=None, help="cell file with a [removal] table (default: the run's cell)")
+    add_removal_arguments(p)
     _add_common(p)
 
     p = sub.add_parser("preview", help="show a run in meshcat, or write a static page", formatter_class=fmt)
@@ -207,6 +217,8 @@ def dispatch(args, progress) -> dict:
         return pipeline.post_command(args, progress)
     if cmd == "preview":
         return pipeline.preview_command(args, progress)
+    if cmd == "removal":
+        return pipeline.removal_command(args, progress)
     if cmd == "robots":
         return _cmd_robots(args, progress)
     if cmd == "posts":

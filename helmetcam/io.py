@@ -158,11 +158,13 @@ def _ply_header(n_vertex: int, props: list[tuple[str, str]], n_face: int = 0, co
 
 
 def ply_bytes(points_m: np.ndarray, normals: np.ndarray | None = None, faces: np.ndarray | None = None,
-              colors: np.ndarray | None = None, comments=("units mm",), single: bool = False) -> bytes:
+              colors: np.ndarray | None = None, comments=("units mm",), single: bool = False,
+              scalars: dict | None = None) -> bytes:
     """Binary little-endian PLY of points (written in millimetres), optional normals, colours, faces.
 
     points_m: (N, 3) metres.  normals: (N, 3) unit.  colors: (N, 3) uint8.  faces: (F, 3) int.
     single: coordinates as 32-bit floats (scanner-like files, half the size) instead of doubles.
+    scalars: extra per-vertex float properties, name -> (N,) values (written as given).
     """
     pts = np.asarray(points_m, np.float64) / MM
     ft, pt = ("<f4", "float") if single else ("<f8", "double")
@@ -174,12 +176,17 @@ def ply_bytes(points_m: np.ndarray, normals: np.ndarray | None = None, faces: np
     if colors is not None:
         fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
         props += [("red", "uchar"), ("green", "uchar"), ("blue", "uchar")]
+    for name in (scalars or {}):
+        fields.append((name, "<f4"))
+        props.append((name, "float"))
     v = np.empty(len(pts), dtype=fields)
     v["x"], v["y"], v["z"] = pts.T
     if normals is not None:
         v["nx"], v["ny"], v["nz"] = np.asarray(normals, np.float32).T
     if colors is not None:
         v["red"], v["green"], v["blue"] = np.asarray(colors, np.uint8).T
+    for name, values in (scalars or {}).items():
+        v[name] = np.asarray(values, np.float32)
     n_face = 0 if faces is None else len(faces)
     out = [_ply_header(len(pts), props, n_face, comments), v.tobytes()]
     if n_face:

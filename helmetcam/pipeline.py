@@ -196,8 +196,9 @@ def plan_command(args, progress: Progress) -> dict:
     return report
 
 
-ROBOT_KEYS = ("feasibility", "timing", "cell", "programs")       # report.json keys of the robot stage
-ROBOT_FILES = ("programs", "trajectory.csv", "report_joints.png")  # its files in OUT
+ROBOT_KEYS = ("feasibility", "timing", "cell", "programs", "removal")  # report.json keys of the robot stage
+ROBOT_FILES = ("programs", "trajectory.csv", "report_joints.png",      # its files in OUT
+               "removal.ply", "report_removal.png")
 
 
 def run_command(args, progress: Progress) -> dict:
@@ -205,6 +206,7 @@ def run_command(args, progress: Progress) -> dict:
     t0 = time.perf_counter()
     cell = load_cell_early(args)            # bad robot/cell/post names fail before the long work
     names = resolve_posts(args.post, cell.robot.name)
+    check_removal_early(args)
     loaded = load_input(args, progress)
     rep = run_repair(loaded, args, progress)
     surface, planned = run_plan(rep.cloud, None, args, progress)
@@ -225,6 +227,7 @@ def run_command(args, progress: Progress) -> dict:
                        remove=_stale_pages(args)) as tmp:
         _write_repair_and_plan(tmp, rep, surface, planned)
         atomic_write_text(tmp / "trajectory.csv", trajectory_csv_text(robot.trajectory))
+        run_removal(tmp, surface, planned.toolpath, robot.trajectory, report, args, progress)
         report["programs"] = write_programs(tmp, programs)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
         atomic_write_text(tmp / "report.json", json_text(report))
@@ -233,8 +236,27 @@ def run_command(args, progress: Progress) -> dict:
     return report
 
 
+def check_removal_early(args) -> None:
+    """Bad removal options (footprint kind, k_p, pressure) fail before the long work."""
+    from .removal.model import check_options, options_from_args
+    check_options(options_from_args(args, getattr(args, "cell", None)), args.line_width_mm * 1e-3, float("inf"))
+
+
+def run_removal(tmp: Path, surface, toolpath, trajectory, report: dict, args, progress: Progress) -> None:
+    """The removal map of the run (``helmetcam.removal``): OUT/removal.ply and report.json ``removal``."""
+    from .removal.run import removal_step
+    with stage("removal", progress):
+        removal_step(tmp, surface, toolpath, trajectory.t_s, report, args, progress)
+
+
+def removal_command(args, progress: Progress) -> dict:
+    from .removal.run import removal_command as command
+    with stage("removal", progress):
+        return command(args, progress)
+
+
 REPORT_PAGES = ("report.html", "report_step_linewidth.png", "report_hole_fill.png", "report_joints.png",
-                "report_stages.png")
+                "report_stages.png", "report_removal.png")
 
 
 def _stale_pages(args) -> tuple[str, ...]:

@@ -35,7 +35,7 @@ def test_steps_and_line_widths_on_hemisphere(hemi_plan):
     st = metrics.step_stats(P, opts.step_m)
     assert st["max_dev_in_pass_mm"] < 0.005
     assert st["max_dev_mm"] < 0.05
-    w = metrics.line_widths(P, list(r.reference_pass))
+    w = metrics.line_widths(P, opts.line_width_m)
     assert len(w) > 0.8 * r.summary["contact_points"]
     assert abs(w.mean() - opts.line_width_m) < 0.01 * MM
     assert np.max(np.abs(w - opts.line_width_m)) < 0.03 * MM
@@ -345,7 +345,7 @@ def test_wide_line_width_next_to_a_hole_stays_exact(holed):
     ts, surf, _ = holed
     opts = PlanOptions(line_width_m=15 * MM)
     r = plan(surf, opts)
-    w = metrics.line_widths(metrics.toolpath_passes(r.toolpath), list(r.reference_pass))
+    w = metrics.line_widths(metrics.toolpath_passes(r.toolpath), opts.line_width_m)
     assert len(w) > 0.7 * r.summary["contact_points"]
     assert np.max(np.abs(w - opts.line_width_m)) < 0.06 * MM
 

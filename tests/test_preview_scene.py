@@ -50,7 +50,7 @@ def _transform(T, p):
 def test_every_layer_is_drawn_in_the_robot_base_frame(out_dir, recorded):
     window, s = recorded
     assert s.frame == "robot base"
-    assert set(s.layers) == {"scan_raw", "cloud_repaired", "removed", "hole_fill", "surface", "passes",
+    assert set(s.layers) == {"scan_raw", "cloud_repaired", "removed", "hole_fill", "surface", "removal", "passes",
                              "contact_frames", "transitions", "workpiece", "robot_base", "table", "robot"}
     assert s.missing == {}
     T = fixture.T_BASE_SCAN
@@ -61,6 +61,23 @@ def test_every_layer_is_drawn_in_the_robot_base_frame(out_dir, recorded):
     assert np.abs(got - _transform(T, fill)).max() < 1e-6
     # the workpiece triad sits at T_base_scan
     assert np.allclose(_matrix(window.last("set_transform", "/meshcat/workpiece")), T)
+
+
+def test_removal_layer_is_the_surface_coloured_by_depth_and_hidden_at_start(out_dir, recorded):
+    from helmetcam.preview.scene import removal_colors
+    from helmetcam.removal.run import read_removal_ply
+    window, s = recorded
+    V, F, depth, ratio = read_removal_ply(out_dir / "removal.ply")
+    cmd = window.last("set_object", "/meshcat/removal")
+    got = _positions(cmd)
+    assert np.abs(got - _transform(fixture.T_BASE_SCAN, V)).max() < 1e-6
+    col = cmd["object"]["geometries"][0]["data"]["attributes"]["color"]["array"]
+    rgb = np.frombuffer(col.data, np.float32).reshape(-1, 3)
+    assert np.abs(rgb * 255 - removal_colors(ratio)).max() < 0.01
+    assert ratio.max() > 0.9 and (ratio == 0).any()     # three passes ground a band of the hemisphere
+    assert removal_colors(np.array([0.0, 1.0, 2.0])).tolist() == [[40, 60, 220], [245, 245, 245], [220, 20, 20]]
+    vis = [c for c in window.commands if c.get("type") == "set_property" and c.get("path") == "/meshcat/removal"]
+    assert vis and vis[-1]["value"] is False
 
 
 def test_passes_are_one_line_each_in_their_colour_and_transitions_separate(out_dir, recorded):

@@ -43,7 +43,7 @@ def evaluate(ts, result, opts, samples=None) -> dict:
     tp = result.toolpath
     P = metrics.toolpath_passes(tp)
     st = metrics.step_stats(P, opts.step_m)
-    w = metrics.line_widths(P, list(result.reference_pass), opts.line_width_m)
+    w = metrics.line_widths(P, opts.line_width_m)
     c = tp.positions_m[tp.is_contact]
     cl, n_true, dist, _, on_rim = ts.closest(c)
     ang = np.degrees(np.arccos(np.clip(np.sum(n_true * tp.normals[tp.is_contact], axis=1), -1, 1)))

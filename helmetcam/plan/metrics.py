@@ -1,8 +1,9 @@
 """Measures of a tool path (paper IV-B): step, line width and coverage.
 
-Step: Euclidean distance between consecutive contact points of a pass.  Line width: distance
-from each contact point to the contact polyline of its neighbouring pass (the one it was planned
-from), points whose closest point is an end of that polyline left out.  Coverage: the share of
+Step: Euclidean distance between consecutive contact points of a pass.  Line width (one
+definition, used by report.json, report.html and the benches): distance from each contact point
+to the nearest near-parallel neighbouring pass, whatever its shard or order (a pass lying on
+another has width 0), points whose closest point is an end of that polyline left out.  Coverage: the share of
 surface samples within d_w / 2 + 0.1 mm of some pass.  Lengths in metres, reported in mm.
 """
 
@@ -11,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 
 from ..types import ToolPath
-from .polyline import PolylineSet
 
 MM = 1e-3
 
@@ -34,27 +34,61 @@ def step_stats(passes: list[np.ndarray], step_m: float) -> dict:
             "min_mm": float(s.min() / MM), "max_mm": float(s.max() / MM)}
 
 
-def line_widths(passes: list[np.ndarray], refs: list, cell_m: float | None = None) -> np.ndarray:
-    """Line widths (m) of all contact points that have an interior foot on their neighbouring
-    pass.  refs: per pass the index of its neighbouring pass, or a tuple of indices when that
-    pass is split into pieces (the nearest piece counts); -1 or () for none.  cell_m: the search
-    grid's cell (``PolylineSet``; about the line width is fastest)."""
-    out = []
-    for P, r in zip(passes, refs):
-        ids = [i for i in ((r,) if np.isscalar(r) else r) if i >= 0 and len(passes[i]) >= 2]
-        if not ids or not len(P):
-            continue
-        f = PolylineSet([passes[i] for i in ids], cell_m=cell_m).query(P)
-        out.append(f.distance[~f.at_end])
-    return np.concatenate(out) if out else np.zeros(0)
+def nearest_line_widths(passes: list[np.ndarray], d_w: float, max_angle_deg: float = 30.0,
+                        reach_factor: float = 2.5, end_tol_m: float = 0.1 * MM):
+    """The line width at every contact point: the distance (m) to the nearest near-parallel
+    neighbouring pass, whatever its shard or order.
+
+    passes: contact points (K, 3) per pass, metres.  A neighbour's segment counts when its
+    direction is within ``max_angle_deg`` of the point's feed (either sense) and lies within
+    ``reach_factor * d_w``; a nearest point at an end of the neighbour's polyline (or within
+    ``end_tol_m`` of it) does not count (it measures the pass end, or a pass that continues this
+    one).  A pass lying on another has width 0 there.  Compiled: ``widthkernel``.
+    Returns ``(widths, neighbour)``: per pass (K,) float64 widths (NaN: no neighbour measured) and
+    (K,) int the pass measured against (-1: none)."""
+    from .widthkernel import nearest_parallel
+    widths = [np.full(len(P), np.nan) for P in passes]
+    neighbour = [np.full(len(P), -1, np.int64) for P in passes]
+    segs = [(i, P) for i, P in enumerate(passes) if len(P) >= 2]
+    if len(passes) < 2 or not segs:
+        return widths, neighbour
+    A = np.concatenate([P[:-1] for _, P in segs])
+    B = np.concatenate([P[1:] for _, P in segs])
+    sp = np.concatenate([np.full(len(P) - 1, i) for i, P in segs])
+    first = np.concatenate([np.arange(len(P) - 1) == 0 for _, P in segs])
+    last = np.concatenate([np.arange(len(P) - 1) == len(P) - 2 for _, P in segs])
+    ids = [i for i, P in enumerate(passes) if len(P)]
+    X = np.concatenate([passes[i] for i in ids])
+    xp = np.concatenate([np.full(len(passes[i]), i) for i in ids])
+    T = np.concatenate([np.gradient(passes[i], axis=0) if len(passes[i]) >= 2 else np.zeros((1, 3)) for i in ids])
+    T /= np.maximum(np.linalg.norm(T, axis=1), 1e-30)[:, None]
+    d, who = nearest_parallel(X, T, xp, A, B, sp, first, last, reach_factor * d_w,
+                              float(np.cos(np.radians(max_angle_deg))), end_tol_m)
+    at = 0
+    for i in ids:
+        k = len(passes[i])
+        widths[i] = np.where(np.isfinite(d[at:at + k]), d[at:at + k], np.nan)
+        neighbour[i] = who[at:at + k]
+        at += k
+    return widths, neighbour
 
 
-def line_width_stats(passes: list[np.ndarray], refs: list[int], d_w: float) -> dict:
-    w = line_widths(passes, refs, d_w)
+def line_widths(passes: list[np.ndarray], d_w: float) -> np.ndarray:
+    """Line widths (m) of all contact points that have a near-parallel neighbouring pass
+    (``nearest_line_widths``), flat."""
+    w, _ = nearest_line_widths(passes, d_w)
+    w = np.concatenate(w) if w else np.zeros(0)
+    return w[np.isfinite(w)]
+
+
+def line_width_stats(passes: list[np.ndarray], d_w: float) -> dict:
+    w = line_widths(passes, d_w)
     if not len(w):
         return {"n": 0}
     return {"n": int(len(w)), "mean_mm": float(w.mean() / MM), "max_dev_mm": float(np.max(np.abs(w - d_w)) / MM),
-            "mean_dev_mm": float(abs(w.mean() - d_w) / MM)}
+            "mean_dev_mm": float(abs(w.mean() - d_w) / MM),
+            "share_within_0_05mm": float(np.mean(np.abs(w - d_w) <= 0.05 * MM)),
+            "share_below_half": float(np.mean(w < 0.5 * d_w))}
 
 
 def coverage(passes: list[np.ndarray], samples_m: np.ndarray, d_w: float, margin_m: float = 0.1 * MM) -> float:

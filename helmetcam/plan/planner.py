@@ -29,8 +29,8 @@ class PlanResult:
     """toolpath: scan frame, metres, rows in execution order (contact and transition points).
     summary: JSON-able statistics (mm, s).
     reference_pass: for each pass of the tool path, the passes it was offset from (a tuple: the
-    neighbouring pass, or its pieces when a gap splits it; empty for a seed), which the line
-    width is measured against."""
+    neighbouring pass, or its pieces when a gap splits it; empty for a seed).  (The line width is
+    measured against the nearest near-parallel pass, ``metrics.nearest_line_widths``.)"""
 
     toolpath: ToolPath
     summary: dict
@@ -133,11 +133,11 @@ def _plan(surface: Surface, opts: PlanOptions, progress) -> PlanResult:
                  for i in order)
     P = [p for p, _ in oriented]
     st = metrics.step_stats(P, opts.step_m)
-    lw = metrics.line_width_stats(P, list(refs), opts.line_width_m)
+    lw = metrics.line_width_stats(P, opts.line_width_m)
     summary = {"planner": opts.planner, "passes": toolpath.n_passes,
                "contact_points": int(toolpath.is_contact.sum()),
                "transition_points": int((~toolpath.is_contact).sum()),
-               "step_mm": opts.step_m / MM, "line_width_mm": opts.line_width_m / MM,
+               "step_mm": opts.step_m / MM, "line_width_mm": opts.line_width_m / MM, "feed_mm_s": opts.feed_mps / MM,
                "step": st, "line_width": lw, "planning_time_s": planning_time, "planning_cpu_s": planning_cpu,
                "surface_prepared_s": prep.prepare_s, "surface_prepared_cached": from_cache,
                "planning_parts_s": {"pose_and_index": t_mesh - t0, "passes": t_passes - t_mesh,

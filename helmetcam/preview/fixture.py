@@ -232,6 +232,13 @@ def make_output(out_dir, with_robot: bool = True, seed: int = 0, n_raw: int = 40
                           "urdf": str(urdf)}
         report["feasibility"] = {"feasible": True, "n_failures": 0}
         report["timing"] = {"cycle_time_s": float(_trajectory_text(tp, q).splitlines()[-1].split(",")[0])}
+        from ..io import read_surface_ply, read_trajectory_csv
+        from ..removal import RemovalOptions, compute
+        from ..removal.run import write_removal_ply
+        surf = read_surface_ply(out / "surface.ply")
+        res = compute(surf, tp, RemovalOptions(), line_width_mm * MM, t_s=read_trajectory_csv(out / "trajectory.csv").t_s)
+        write_removal_ply(out / "removal.ply", surf, res)
+        report["removal"] = res.summary
     atomic_write_text(out / "report.json", json_text(report))
     return out
 

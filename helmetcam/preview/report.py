@@ -4,14 +4,17 @@ Plots (matplotlib, Agg canvas, no pyplot state), each only when its inputs exist
 
 * ``report_step_linewidth.png`` - step and line-width deviation along each pass, as the paper's
   figures 19-20: step = Euclidean distance between consecutive contact points of a pass; line
-  width = distance from each contact point to the polyline of the nearest neighbouring pass (points whose
-  nearest point is an end of that polyline are left out: they measure the pass ends, not the
-  spacing).  Deviations from the set values in report.json ``plan`` (else from the mean).
+  width = distance from each contact point to the polyline of the nearest near-parallel
+  neighbouring pass (``helmetcam.plan.metrics.nearest_line_widths``, the definition report.json
+  and the benches use; points whose nearest point is an end of that polyline are left out: they
+  measure the pass ends, not the spacing).  Deviations from the set values in report.json ``plan`` (else from the mean).
 * ``report_hole_fill.png`` - signed distance of the hole-fill points to the fitted surface
   (surface.ply; without it, to a plane fitted to the 16 nearest kept points of the repaired cloud).
 * ``report_joints.png`` - joint positions, velocities and accelerations (finite differences of
   trajectory.csv) against the robot's limits over time.
 * ``report_stages.png`` - wall time of each stage (report.json ``stages``).
+* ``report_removal.png`` - the removal map (removal.ply): depth / nominal seen from above the
+  work frame, and its histogram over the surface at least d_w/2 from the rim.
 """
 
 from __future__ import annotations
@@ -67,52 +70,25 @@ class PassMetrics:
     neighbour: list
 
 
-def pass_metrics(tp: ToolPath, line_width_m: float | None = None, k: int = 24) -> PassMetrics:
-    """Step and line width of every pass of ``tp`` (see ``PassMetrics``).
-
-    toolpath.csv does not say which pass a pass was planned from, so the neighbour of each
-    contact point is the nearest other pass (by the point-to-polyline distance, interior feet
-    only) among the passes with a contact point within 2.5 x the set line width (the ``k``
-    nearest contact points are searched; without a set width, 2.5 x the median spacing).
-    """
-    from scipy.spatial import cKDTree
+def pass_metrics(tp: ToolPath, line_width_m: float | None = None) -> PassMetrics:
+    """Step and line width of every pass of ``tp`` (see ``PassMetrics``).  The line width is the
+    one definition of ``helmetcam.plan.metrics.nearest_line_widths``: the distance to the nearest
+    near-parallel neighbouring pass, within 2.5 x the set line width (without a set width, 2.5 x
+    the median nearest spacing of contact points of different passes)."""
+    from ..plan.metrics import nearest_line_widths
     passes = [tp.positions_m[i] for i in tp.contact_passes()]
     steps = [np.linalg.norm(np.diff(p, axis=0), axis=1) if len(p) > 1 else np.zeros(0) for p in passes]
-    widths = [np.full(len(p), np.nan) for p in passes]
-    neighbour = [-1] * len(passes)
-    labels = np.concatenate([np.full(len(p), i) for i, p in enumerate(passes)]) if passes else np.zeros(0, int)
-    if len(set(labels.tolist())) < 2:
-        return PassMetrics(steps, widths, neighbour)
-    pts = np.concatenate(passes)
-    tree = cKDTree(pts)
-    k = min(k, len(pts))
-    dist, idx = tree.query(pts, k=k)
-    other = labels[idx] != labels[:, None]
+    if sum(len(p) > 0 for p in passes) < 2:
+        return PassMetrics(steps, [np.full(len(p), np.nan) for p in passes], [-1] * len(passes))
     if line_width_m is None:
-        nearest = np.where(other, dist, np.inf).min(axis=1)
+        from scipy.spatial import cKDTree
+        pts = np.concatenate(passes)
+        labels = np.concatenate([np.full(len(p), i) for i, p in enumerate(passes)])
+        dist, idx = cKDTree(pts).query(pts, k=min(24, len(pts)))
+        nearest = np.where(labels[idx] != labels[:, None], dist, np.inf).min(axis=1)
         line_width_m = float(np.median(nearest[np.isfinite(nearest)])) if np.isfinite(nearest).any() else 0.0
-    reach = 2.5 * line_width_m
-    start = 0
-    for p, P in enumerate(passes):
-        rows = slice(start, start + len(P))
-        start += len(P)
-        ok = other[rows] & (dist[rows] <= reach)
-        cands = np.unique(labels[idx[rows]][ok])
-        if not len(cands):
-            continue
-        best = np.full(len(P), np.inf)
-        who = np.full(len(P), -1)
-        for c in cands:
-            if len(passes[c]) < 2:
-                continue
-            d, at_end = point_polyline_distance(P, passes[c])
-            d[at_end] = np.inf
-            better = d < best
-            best[better], who[better] = d[better], c
-        found = np.isfinite(best)
-        if found.any():
-            widths[p] = np.where(found, best, np.nan)
-            neighbour[p] = int(np.bincount(who[found]).argmax())
+    widths, who = nearest_line_widths(passes, line_width_m)
+    neighbour = [int(np.bincount(w[w >= 0]).argmax()) if (w >= 0).any() else -1 for w in who]
     return PassMetrics(steps, widths, neighbour)
 
 
@@ -266,6 +242,51 @@ def plot_hole_fill(d_m: np.ndarray, against: str, path: Path) -> dict:
     return numbers
 
 
+def plot_removal(removal_ply: Path, report: dict, path: Path) -> dict:
+    """Depth map (top view in the plan's work frame, depth / nominal per face) and the histogram of
+    depth / nominal over the surface at least d_w/2 from the rim (area-weighted); returns the key
+    numbers of report.json ``removal``."""
+    from ..removal import rim_distance, vertex_areas
+    from ..removal.run import read_removal_ply
+    from ..types import Surface
+    V, F, depth, ratio = read_removal_ply(removal_ply)
+    rem = report.get("removal") or {}
+    T = np.array((report.get("plan") or {}).get("T_scan_work") or np.eye(4), np.float64)
+    W = (V - T[:3, 3]) @ T[:3, :3]                         # scan -> work frame (T_scan_work: work -> scan)
+    surf = Surface(V, F, np.tile([0.0, 0.0, 1.0], (len(V), 1)))
+    lw = float((report.get("plan") or {}).get("line_width_mm") or rem.get("line_width_mm") or 0.0) * MM
+    inside = rim_distance(surf, lw) >= 0.5 * lw
+    area = vertex_areas(surf)
+    fig = _figure(12, 5.2)
+    ax, axh = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.25, 1]})
+    import matplotlib.tri as mtri
+    tri = mtri.Triangulation(W[:, 0] / MM, W[:, 1] / MM, F)
+    face_ratio = ratio[F].mean(axis=1)
+    pc = ax.tripcolor(tri, facecolors=np.clip(face_ratio, 0, 2), cmap="coolwarm", vmin=0, vmax=2, shading="flat")
+    fig.colorbar(pc, ax=ax, label="depth / nominal")
+    ax.set_aspect("equal")
+    ax.set_xlabel("work x [mm]")
+    ax.set_ylabel("work y [mm]")
+    ax.set_title(f"removal depth (nominal {rem.get('nominal_mm', float('nan')) * 1e3:.3g} um, {rem.get('times', '?')})",
+                 fontsize=10)
+    r = np.clip(ratio[inside], 0, 3)
+    axh.hist(r, bins=120, range=(0, 3), weights=area[inside] / max(area[inside].sum(), 1e-30) * 100,
+             color=(0.3, 0.45, 0.8))
+    for x in (0.5, 0.9, 1.1, 1.5):
+        axh.axvline(x, color="k", lw=0.6, ls=":" if x in (0.9, 1.1) else "--")
+    axh.set_yscale("log")
+    axh.set_xlabel("depth / nominal (surface >= d_w/2 from the rim)")
+    axh.set_ylabel("share of the area [%]")
+    pct = lambda k: 100 * rem[k] if isinstance(rem.get(k), (int, float)) else float("nan")  # noqa: E731
+    axh.set_title(f"within +-10%: {pct('within_10pct'):.2f}%, > 1.5x: {pct('above_1_5x'):.2f}%, "
+                  f"< 0.5x: {pct('below_0_5x'):.2f}%", fontsize=10)
+    axh.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+    return {k: rem.get(k) for k in ("nominal_mm", "mean_mm", "p1_mm", "p99_mm", "within_10pct", "above_1_5x",
+                                    "below_0_5x", "times")}
+
+
 def _joint_kinds(robot, n: int) -> list[bool]:
     """True for a prismatic joint (metres), from the pinocchio model when there is one."""
     try:
@@ -397,6 +418,11 @@ def report_html(out: Path, report: dict, numbers: dict, plots: list[tuple[str, P
                   "line_width_max_dev_mm"):
             if m.get(k) is not None:
                 key.append((k.replace("_", " "), f"{m[k]:.4f}"))
+    rm = numbers.get("removal") or {}
+    if isinstance(rm.get("within_10pct"), (int, float)):
+        key.append(("removal (surface >= d_w/2 from the rim)",
+                    f"{100 * rm['within_10pct']:.2f}% within +-10% of nominal, {100 * rm['above_1_5x']:.2f}% above 1.5x, "
+                    f"{100 * rm['below_0_5x']:.2f}% below 0.5x ({rm.get('times')})"))
     h = numbers.get("hole_fill") or {}
     if h:
         key.append(("hole fill", f"{h['n']} points; mean |d| {h['mean_abs_mm']:.4f} mm, max {h['max_abs_mm']:.4f} mm "
@@ -431,7 +457,7 @@ def report_html(out: Path, report: dict, numbers: dict, plots: list[tuple[str, P
             links.append(f'<a href="programs/{_html.escape(post)}/{_html.escape(info["main"])}">{_html.escape(post)}: '
                          f'{_html.escape(info["main"])}</a>')
     sections = []
-    for title in ("repair", "plan", "feasibility", "timing", "cell"):
+    for title in ("repair", "plan", "feasibility", "timing", "cell", "removal"):
         rows = _flat(report.get(title) or {})
         if rows:
             sections.append(f"<details><summary>{title}</summary>{_table(rows)}</details>")
@@ -530,6 +556,14 @@ def write_report(out_dir, progress: Progress = QUIET, robot_loader=None) -> list
             plots.append(("joint positions, velocities and accelerations against their limits", p))
     else:
         notes["joints"] = "no trajectory.csv"
+
+    if (out / "removal.ply").is_file():
+        with progress.stage("report.removal"):
+            p = out / "report_removal.png"
+            numbers["removal"] = plot_removal(out / "removal.ply", report, p)
+            plots.append(("material removal: depth map and histogram (depth / nominal)", p))
+    else:
+        notes["removal"] = "no removal.ply (`helmetcam removal OUT` makes it)"
 
     stages = report.get("stages") or {}
     if any(k != "total" for k in stages):

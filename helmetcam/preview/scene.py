@@ -10,6 +10,7 @@ cloud_repaired  cloud_repaired.ply (hidden at start)                light blue-g
 removed         removed.ply                                         its own colours, else red
 hole_fill       hole_fill.ply                                       green points
 surface         surface.ply                                         steel-blue mesh
+removal         removal.ply (hidden at start)                       surface coloured by depth / nominal
 passes          toolpath.csv contact rows, one line per pass        ``PASS_COLORS`` by pass
 contact_frames  toolpath.csv, a subsample of contact points        RGB triads (x feed, z tool)
 transitions     toolpath.csv transition moves                       thin grey lines
@@ -43,7 +44,7 @@ from ..io import MM, TrajectoryTable, load_scan, read_cloud_ply, read_report, re
 from ..progress import QUIET, Progress
 from ..types import CONTACT, TRANSITION, Surface, ToolPath
 
-LAYERS = ("scan_raw", "cloud_repaired", "removed", "hole_fill", "surface", "passes", "contact_frames",
+LAYERS = ("scan_raw", "cloud_repaired", "removed", "hole_fill", "surface", "removal", "passes", "contact_frames",
           "transitions", "infeasible", "workpiece", "robot_base", "table", "robot")
 # distinctive, saturated pass colours (RGB 0-255): none grey, red, green or orange, so that the
 # scan, the removed (red) and hole-fill (green) points and the robots' paint (KUKA orange, ABB and
@@ -80,7 +81,8 @@ class OutputData:
     T_display_scan: (4, 4) scan frame -> display frame (``cell.T_base_scan`` or identity).
     frame: "robot base" or "scan".
     raw_m, repaired_m, removed_m, hole_fill_m: (N, 3) point arrays or None; removed_rgb (N, 3) uint8.
-    surface: Surface in the display frame or None.  toolpath: ToolPath in the display frame or None.
+    surface: Surface in the display frame or None.  removal: removal.ply's mesh in the display frame,
+    removal_rgb (V, 3) uint8 its colours by depth ratio (``removal_colors``), or None.  toolpath: ToolPath in the display frame or None.
     trajectory: trajectory.csv as read, or None.  robot: the robot name from the report, or None.
     failed_m: (F, 3) the tool-path points the robot check named as failing (an infeasible run), or None.
     missing: layer -> why it is not drawn.
@@ -97,6 +99,8 @@ class OutputData:
     removed_rgb: np.ndarray | None = None
     hole_fill_m: np.ndarray | None = None
     surface: Surface | None = None
+    removal: Surface | None = None
+    removal_rgb: np.ndarray | None = None
     toolpath: ToolPath | None = None
     failed_m: np.ndarray | None = None
     trajectory: TrajectoryTable | None = None
@@ -250,6 +254,8 @@ def load_output(out_dir, max_raw_points: int = MAX_RAW_POINTS, progress: Progres
     else:
         missing["surface"] = "no surface.ply (run `helmetcam plan`)"
 
+    _load_removal(data, out, T, missing)
+
     p = out / "toolpath.csv"
     if p.is_file():
         try:
@@ -291,6 +297,30 @@ def load_output(out_dir, max_raw_points: int = MAX_RAW_POINTS, progress: Progres
         raise InputError(f"{out}: nothing to preview (found: {', '.join(found[:8])}); give the output folder "
                          "of `helmetcam run`, `repair` or `plan`")
     return data
+
+
+def removal_colors(ratio: np.ndarray) -> np.ndarray:
+    """(V, 3) uint8 colours of depth / nominal: blue 0 (not ground), white 1, red 2 and above."""
+    r = np.clip(np.nan_to_num(np.asarray(ratio, np.float64)), 0.0, 2.0)[:, None]
+    blue, white, red = np.array([40.0, 60, 220]), np.array([245.0, 245, 245]), np.array([220.0, 20, 20])
+    rgb = np.where(r <= 1, blue + r * (white - blue), white + (r - 1) * (red - white))
+    return np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
+
+
+def _load_removal(data: OutputData, out: Path, T: np.ndarray, missing: dict) -> None:
+    p = out / "removal.ply"
+    if not p.is_file():
+        missing["removal"] = "no removal.ply (run `helmetcam run`, or `helmetcam removal OUT`)"
+        return
+    try:
+        from ..removal.run import read_removal_ply
+        V, F, _, ratio = read_removal_ply(p)
+        import trimesh
+        normals = np.asarray(trimesh.Trimesh(V, F, process=False).vertex_normals)
+        data.removal = Surface(_transform_points(T, V), F, normals @ T[:3, :3].T)
+        data.removal_rgb = removal_colors(ratio)
+    except Exception as exc:  # noqa: BLE001 (trimesh raises many types for a broken file)
+        missing["removal"] = f"removal.ply cannot be read ({type(exc).__name__}: {str(exc)[:80]})"
 
 
 # ----------------------------------------------------------------------------- drawing
@@ -354,16 +384,19 @@ def _polyline(vis, pts: np.ndarray, color: int) -> None:
     vis.set_object(mg.Line(mg.PointsGeometry(pts.T.astype(np.float32)), mg.LineBasicMaterial(color=color)))
 
 
-def _mesh_geometry(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray):
-    """A meshcat BufferGeometry with vertex normals (smooth Lambert shading)."""
+def _mesh_geometry(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray, colors: np.ndarray | None = None):
+    """A meshcat BufferGeometry with vertex normals (smooth Lambert shading) and optional vertex
+    colours (V, 3) uint8 (draw with ``vertexColors=True``)."""
     import meshcat.geometry as mg
 
     class MeshWithNormals(mg.Geometry):
         def lower(self, object_data):
+            attrs = {"position": mg.pack_numpy_array(vertices.T.astype(np.float32)),
+                     "normal": mg.pack_numpy_array(normals.T.astype(np.float32))}
+            if colors is not None:
+                attrs["color"] = mg.pack_numpy_array((np.asarray(colors).T / 255.0).astype(np.float32))
             return {"uuid": self.uuid, "type": "BufferGeometry",
-                    "data": {"attributes": {"position": mg.pack_numpy_array(vertices.T.astype(np.float32)),
-                                            "normal": mg.pack_numpy_array(normals.T.astype(np.float32))},
-                             "index": mg.pack_numpy_array(faces.T.astype(np.uint32))}}
+                    "data": {"attributes": attrs, "index": mg.pack_numpy_array(faces.T.astype(np.uint32))}}
 
     return MeshWithNormals()
 
@@ -489,6 +522,13 @@ def draw_scene(vis, data: OutputData, include_robot: bool = True, progress: Prog
         root["surface"].set_object(_mesh_geometry(sf.vertices_m, sf.faces, sf.vertex_normals),
                                    mg.MeshLambertMaterial(color=SURFACE, side=2))
         done("surface", len(sf.faces))
+    if data.removal is not None:
+        import meshcat.geometry as mg
+        rm = data.removal
+        root["removal"].set_object(_mesh_geometry(rm.vertices_m, rm.faces, rm.vertex_normals, data.removal_rgb),
+                                   mg.MeshLambertMaterial(vertexColors=True, side=2))
+        root["removal"].set_property("visible", False)       # the tree toggles it on (it covers the surface)
+        done("removal", len(rm.faces))
     if data.toolpath is not None:
         _draw_toolpath(root, data.toolpath, diag, s, done)
     if data.failed_m is not None:

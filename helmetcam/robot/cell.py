@@ -170,7 +170,7 @@ class _Reader:
         return np.array(v, np.float64)
 
 
-_KNOWN = {"": {"robot", "tool", "placement", "process", "table", "limits", "name"},
+_KNOWN = {"": {"robot", "tool", "placement", "process", "table", "limits", "name", "removal"},
           "tool": {"mass_kg", "tcp_mm", "tcp_rpy_deg", "disc_radius_mm", "body_radius_mm", "body_clearance_mm", "name"},
           "placement": {"xyz_mm", "rpy_deg"},
           "process": {"feed_mm_s", "approach_mm", "retract_mm", "transition_speed_mm_s", "tool_angle_range_deg",
