@@ -3,7 +3,10 @@
 * posture: tool axis along the surface normal (z_tool = -n), feed x along the pass tangent;
 * order: "serpentine" orients every pass to start next to the end of the previous one;
   "oneway" gives every pass a tangent with positive projection on Y (the paper's rule);
-* transitions p_A, p_B: the end of a pass and the start of the next lifted by ``lift_m`` (along the
+* lead-in and lead-out: every pass is entered and left along its own tangent, a transition row
+  ``LEAD_M`` before its first and after its last contact point with the pass's end posture, so
+  the robot is at the feed (and done turning) when the disc touches down and until it lifts off;
+* transitions p_A, p_B: the lead-out of a pass and the lead-in of the next lifted by ``lift_m`` (along the
   surface normal, or +Z of the work frame as in the paper), orientations at 1/3 and 2/3 of the
   rotation between the two tool frames.  When the straight move p_A -> p_B would come closer to
   the part than half the lift, lifted points above the surface are inserted between them.
@@ -23,6 +26,9 @@ from .meshquery import MeshQuery
 from .polyline import ranks, split_rows, tangents
 
 RETRACT_SPAN_M = 0.02   # transitions whose lifted ends lie farther apart than this become retracts
+LEAD_M = 4.5e-3         # lead-in / lead-out: the pass's tangent line this far beyond its ends,
+LEAD_ROWS = 3           # in this many equal steps (the joint spline's ringing from the turn at the lift
+                        # decays by about 4 per row, so the contact rows run at the feed)
 
 
 def feeds_along(passes: list[tuple[np.ndarray, np.ndarray]]) -> list[np.ndarray]:
@@ -202,14 +208,47 @@ def _retracts(pA, pB, r0: np.ndarray, r1: np.ndarray, z_axis, z_safe_m, step_m, 
     return [(pos[e - k:e], -mats[e - k:e, :, 2], mats[e - k:e, :, 0]) for e, k in zip(ends, m)]
 
 
+def _leads(passes, feeds, lead_m: float):
+    """Lead-in and lead-out rows of every pass: ``LEAD_ROWS`` points on its tangent line up to
+    ``lead_m`` before its first / after its last contact point, the tool frame turning on at the
+    rate of the pass's end segment (so the joints keep their motion through the end of the pass:
+    no kink in the joint path where the disc touches down or lifts off).  Returns two lists of
+    (positions (LEAD_ROWS, 3), normals, feeds), in execution order."""
+    u = np.arange(1, LEAD_ROWS + 1) * (lead_m / LEAD_ROWS)
+    K = len(passes)
+    P0 = np.array([P[0] for P, _ in passes]); P1 = np.array([P[min(1, len(P) - 1)] for P, _ in passes])
+    Pn = np.array([P[-1] for P, _ in passes]); Pm = np.array([P[max(len(P) - 2, 0)] for P, _ in passes])
+    R0 = _frames(np.array([N[0] for _, N in passes]), np.array([F[0] for F in feeds]))
+    R1 = _frames(np.array([N[min(1, len(N) - 1)] for _, N in passes]), np.array([F[min(1, len(F) - 1)] for F in feeds]))
+    Rn = _frames(np.array([N[-1] for _, N in passes]), np.array([F[-1] for F in feeds]))
+    Rm = _frames(np.array([N[max(len(N) - 2, 0)] for _, N in passes]), np.array([F[max(len(F) - 2, 0)] for F in feeds]))
+    L0 = np.maximum(np.linalg.norm(P1 - P0, axis=1), 1e-9)
+    Ln = np.maximum(np.linalg.norm(Pn - Pm, axis=1), 1e-9)
+    back = _relative_rotvecs(R1, R0)                  # the turn per end segment, backwards / onwards
+    on = _relative_rotvecs(Rm, Rn)
+    rep = lambda a: np.repeat(a, LEAD_ROWS, axis=0)   # noqa: E731
+    frac_in = (np.tile(u, K) / np.repeat(L0, LEAD_ROWS))
+    frac_out = (np.tile(u, K) / np.repeat(Ln, LEAD_ROWS))
+    Rin = _turned(rep(R0), rep(back), frac_in).reshape(K, LEAD_ROWS, 3, 3)[:, ::-1]
+    Rout = _turned(rep(Rn), rep(on), frac_out).reshape(K, LEAD_ROWS, 3, 3)
+    f0 = R0[:, :, 0]
+    fn = Rn[:, :, 0]
+    pin = P0[:, None, :] - u[::-1][None, :, None] * f0[:, None, :]
+    pout = Pn[:, None, :] + u[None, :, None] * fn[:, None, :]
+    lead_in = [(pin[i], -Rin[i, :, :, 2], Rin[i, :, :, 0]) for i in range(K)]
+    lead_out = [(pout[i], -Rout[i, :, :, 2], Rout[i, :, :, 0]) for i in range(K)]
+    return lead_in, lead_out
+
+
 def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_along: str,
              z_axis: np.ndarray, feed_mps: float, mq: MeshQuery | None = None, n_check: int = 8,
              retract_span_m: float = RETRACT_SPAN_M, retract_clearance_m: float = 0.02,
-             retract_step_m: float = 0.05, retract_away_m: float = 0.05) -> ToolPath:
+             retract_step_m: float = 0.05, retract_away_m: float = 0.05, lead_m: float = LEAD_M) -> ToolPath:
     """One ToolPath from oriented passes (P (K, 3), N (K, 3)) in execution order (same frame).
 
     z_axis: (3,) unit "up" of the frame (the shell's axis, rim towards crown).  Transitions longer
-    than ``retract_span_m`` become retracts over the part (see the module docstring).
+    than ``retract_span_m`` become retracts over the part (see the module docstring).  lead_m:
+    the lead-in / lead-out rows along the pass tangent (0: none).
     """
     if not passes:
         z = np.zeros((0, 3))
@@ -217,13 +256,15 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
     feeds = feeds_along(passes)
     T = len(passes) - 1
     trans = [None] * T
+    # lead-in / lead-out rows: each pass's tangent line beyond its ends, with its end postures
+    lead_in, lead_out = _leads(passes, feeds, lead_m)
     if T > 0:
-        Pe = np.array([P[-1] for P, _ in passes[:-1]])
-        Ne = np.array([N[-1] for _, N in passes[:-1]])
-        Fe = np.array([F[-1] for F in feeds[:-1]])
-        Ps = np.array([P[0] for P, _ in passes[1:]])
-        Ns = np.array([N[0] for _, N in passes[1:]])
-        Fs = np.array([F[0] for F in feeds[1:]])
+        Pe = np.array([L[0][-1] for L in lead_out[:-1]])
+        Ne = np.array([L[1][-1] for L in lead_out[:-1]])
+        Fe = np.array([L[2][-1] for L in lead_out[:-1]])
+        Ps = np.array([L[0][0] for L in lead_in[1:]])
+        Ns = np.array([L[1][0] for L in lead_in[1:]])
+        Fs = np.array([L[2][0] for L in lead_in[1:]])
         la = Ne if lift_along == "normal" else np.tile(z_axis, (T, 1))
         lb = Ns if lift_along == "normal" else np.tile(z_axis, (T, 1))
         pA, pB = Pe + lift_m * la, Ps + lift_m * lb
@@ -272,11 +313,24 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
                 trans[t] = (np.array([pA[t], *mids[t], pB[t]]), -R[:, :, 2], R[:, :, 0])
             else:
                 trans[t] = (two_p[t], two_n[t], two_f[t])
-    # rows in order: pass 0, move 0 -> 1, pass 1, ...; a move has the index of the pass it leads to
+    # rows in order: lead-in 0, pass 0, move 0 -> 1 (lead-out 0, p_A, ..., p_B, lead-in 1), pass 1,
+    # ..., lead-out of the last pass; a move has the index of the pass it leads to (the last
+    # lead-out, that of the last pass)
     blocks = [(P, N, F) for (P, N), F in zip(passes, feeds)]
-    order = [blocks[0]] + [b for i in range(1, len(passes)) for b in (trans[i - 1], blocks[i])]
+    if T > 0 and lead_m > 0:
+        trans = [tuple(np.concatenate([a, b, c]) for a, b, c in zip(lead_out[t], trans[t], lead_in[t + 1]))
+                 for t in range(T)]
+    order, pids, kinds = [], [], []
+    for i in range(len(passes)):
+        if i == 0 and lead_m > 0:
+            order.append(lead_in[0]); pids.append(0); kinds.append(TRANSITION)
+        elif i > 0:
+            order.append(trans[i - 1]); pids.append(i); kinds.append(TRANSITION)
+        order.append(blocks[i]); pids.append(i); kinds.append(CONTACT)
+    if lead_m > 0:
+        order.append(lead_out[-1]); pids.append(len(passes) - 1); kinds.append(TRANSITION)
     lens = np.array([len(b[0]) for b in order])
-    pid = np.repeat(np.arange(len(order)) // 2 + np.arange(len(order)) % 2, lens).astype(np.int32)
-    kind = np.repeat(np.where(np.arange(len(order)) % 2, TRANSITION, CONTACT), lens).astype(np.int8)
+    pid = np.repeat(np.array(pids), lens).astype(np.int32)
+    kind = np.repeat(np.array(kinds), lens).astype(np.int8)
     return ToolPath(np.concatenate([b[0] for b in order]), np.concatenate([b[1] for b in order]),
                     np.concatenate([b[2] for b in order]), pid, kind, feed_mps)
