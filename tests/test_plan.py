@@ -58,13 +58,28 @@ def test_contacts_on_surface_normals_outward_and_covered(hemi_plan, rng):
 
 
 def test_transitions_lifted_between_every_pair_of_passes(hemi_plan):
+    from helmetcam.plan.toolpath import LEAD_M, LEAD_ROWS
     ts, surf, opts, r = hemi_plan
     tp = r.toolpath
     tr = tp.kind == TRANSITION
-    assert tr.sum() >= 2 * (tp.n_passes - 1)
-    assert ts.distance(tp.positions_m[tr]).min() > 0.99 * opts.lift_m
-    # every transition point carries the pass it leads into and comes right before it
-    for i in np.flatnonzero(tr):
+    lead = np.zeros(len(tp), bool)
+    for idx in tp.contact_passes():
+        a, b = idx[0], idx[-1]
+        for rows, end, sign in ((np.arange(a - LEAD_ROWS, a), a, -1), (np.arange(b + 1, b + 1 + LEAD_ROWS), b, 1)):
+            # lead-in / lead-out: transition rows of the same pass on its tangent line, just off the part
+            assert tr[rows].all() and (tp.pass_index[rows] == tp.pass_index[end]).all()
+            u = (tp.positions_m[rows] - tp.positions_m[end]) @ tp.feeds[end]
+            np.testing.assert_allclose(np.sort(sign * u), np.arange(1, LEAD_ROWS + 1) * LEAD_M / LEAD_ROWS, atol=1e-9)
+            off_line = tp.positions_m[rows] - tp.positions_m[end] - u[:, None] * tp.feeds[end]
+            assert np.abs(off_line).max() < 1e-9
+            # just off the part (on a convex part the tangent line is outside), or past its rim
+            _, _, dist, signed, on_rim = ts.closest(tp.positions_m[rows])
+            assert np.all(on_rim | ((dist < 0.2 * MM) & (signed > -1e-9)))
+            lead[rows] = True
+    assert tr.sum() >= 2 * (tp.n_passes - 1) + lead.sum()
+    assert ts.distance(tp.positions_m[tr & ~lead]).min() > 0.99 * opts.lift_m
+    # every other transition point carries the pass it leads into and comes right before it
+    for i in np.flatnonzero(tr & ~lead):
         j = i
         while tp.kind[j] == TRANSITION:
             j += 1
@@ -111,28 +126,34 @@ def test_growing_index_matches_brute_force():
 
 
 def test_transition_orientations_at_thirds_and_retracts_keep_pass_ends(hemi_plan):
-    """p_A / p_B at 1/3 and 2/3 of the rotation between the passes; a retract (ends farther apart
-    than RETRACT_SPAN_M) leaves and reaches the part with the pass-end orientations."""
+    """p_A / p_B at 1/3 and 2/3 of the rotation between the passes' lead ends; a retract (ends
+    farther apart than RETRACT_SPAN_M: a oneway plan has them) leaves and reaches the part with
+    the lead-end orientations."""
     from scipy.spatial.transform import Rotation
 
-    from helmetcam.plan.toolpath import RETRACT_SPAN_M
-    tp = hemi_plan[3].toolpath
-    R = Rotation.from_matrix(tp.tool_rotations())
-    tr = np.flatnonzero(tp.kind == TRANSITION)
-    runs = np.split(tr, np.flatnonzero(np.diff(tr) > 1) + 1)
+    from helmetcam.plan.toolpath import LEAD_ROWS, RETRACT_SPAN_M
+    ts, surf, opts, r = hemi_plan
     seen = {"plain": 0, "retract": 0}
-    for run in runs:
-        a, b = run[0], run[-1]
-        R0, R1 = R[a - 1], R[b + 1]
-        rel = (R0.inv() * R1).as_rotvec()
-        if np.linalg.norm(tp.positions_m[b] - tp.positions_m[a]) > RETRACT_SPAN_M:
-            seen["retract"] += 1
-            want_a, want_b = R0, R1
-        else:
-            seen["plain"] += 1
-            want_a, want_b = R0 * Rotation.from_rotvec(rel / 3), R0 * Rotation.from_rotvec(2 * rel / 3)
-        assert np.degrees((want_a.inv() * R[a]).magnitude()) < 1e-6
-        assert np.degrees((want_b.inv() * R[b]).magnitude()) < 1e-6
+    for tp in (r.toolpath, plan(surf, PlanOptions(step_m=opts.step_m, line_width_m=opts.line_width_m,
+                                                  order="oneway")).toolpath):
+        R = Rotation.from_matrix(tp.tool_rotations())
+        tr = np.flatnonzero(tp.kind == TRANSITION)
+        runs = np.split(tr, np.flatnonzero(np.diff(tr) > 1) + 1)
+        for run in runs:
+            if run[0] == 0 or run[-1] == len(tp) - 1:
+                continue                                      # (the first lead-in, the last lead-out)
+            # lead-out rows, p_A, ..., p_B, lead-in rows: the rotation between the lead ends
+            a, b = run[LEAD_ROWS], run[-LEAD_ROWS - 1]
+            R0, R1 = R[a - 1], R[b + 1]
+            rel = (R0.inv() * R1).as_rotvec()
+            if np.linalg.norm(tp.positions_m[b] - tp.positions_m[a]) > RETRACT_SPAN_M:
+                seen["retract"] += 1
+                want_a, want_b = R0, R1
+            else:
+                seen["plain"] += 1
+                want_a, want_b = R0 * Rotation.from_rotvec(rel / 3), R0 * Rotation.from_rotvec(2 * rel / 3)
+            assert np.degrees((want_a.inv() * R[a]).magnitude()) < 1e-6
+            assert np.degrees((want_b.inv() * R[b]).magnitude()) < 1e-6
     assert seen["plain"] > 10 and seen["retract"] >= 1
 
 
@@ -345,9 +366,11 @@ def test_wide_line_width_next_to_a_hole_stays_exact(holed):
     ts, surf, _ = holed
     opts = PlanOptions(line_width_m=15 * MM)
     r = plan(surf, opts)
-    w = metrics.line_widths(metrics.toolpath_passes(r.toolpath), opts.line_width_m)
-    assert len(w) > 0.7 * r.summary["contact_points"]
-    assert np.max(np.abs(w - opts.line_width_m)) < 0.06 * MM
+    P = metrics.toolpath_passes(r.toolpath)
+    w = np.concatenate(metrics.nearest_line_widths(P, opts.line_width_m)[0])
+    away = ts.distance_to_rim(np.concatenate(P)) >= 0.5 * opts.line_width_m     # (the hole's edge counts)
+    assert np.isfinite(w[away]).sum() > 0.7 * r.summary["contact_points"]
+    assert np.nanmax(np.abs(w[away] - opts.line_width_m)) < 0.06 * MM
 
 
 def test_step_many_equal_chords_per_curve_and_batching_keeps_curves_apart():
@@ -390,10 +413,17 @@ def test_a_transition_that_would_dip_into_the_part_is_lifted_over_it():
     th = np.arcsin(9.5e-3 / (R + lift))
     A = np.array([[R * np.cos(-th), R * np.sin(-th), z] for z in (-0.01, 0.0)])
     B = np.array([[R * np.cos(th), R * np.sin(th), z] for z in (0.0, -0.01)])
+    from helmetcam.plan.toolpath import LEAD_ROWS
     tp = assemble([(A, A * [1, 1, 0] / R), (B, B * [1, 1, 0] / R)], lift, "normal", np.array([0, 0, 1.0]), 0.02, mq)
-    moves = tp.positions_m[tp.kind != CONTACT]
+    # the move between the passes: after the lead-out rows of pass 0, before the lead-in of pass 1
+    tr = np.flatnonzero(tp.kind != CONTACT)
+    run = np.split(tr, np.flatnonzero(np.diff(tr) > 1) + 1)[1][LEAD_ROWS:-LEAD_ROWS]
+    moves = tp.positions_m[run]
     assert len(moves) > 2                                             # points between p_A and p_B
     assert np.hypot(moves[:, 0], moves[:, 1]).min() >= R + 0.5 * lift - 1e-6
+    # (the lead rows run along the cylinder's axis, on the surface line of the pass)
+    lead = np.setdiff1d(tr, run)
+    np.testing.assert_allclose(np.hypot(tp.positions_m[lead, 0], tp.positions_m[lead, 1]), R, atol=1e-9)
 
 
 def test_coverage_masks_of_pass_groups_or_to_the_mask_of_all_passes(plane_mq):

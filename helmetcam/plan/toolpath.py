@@ -3,9 +3,11 @@
 * posture: tool axis along the surface normal (z_tool = -n), feed x along the pass tangent;
 * order: "serpentine" orients every pass to start next to the end of the previous one;
   "oneway" gives every pass a tangent with positive projection on Y (the paper's rule);
-* lead-in and lead-out: every pass is entered and left along its own tangent, a transition row
-  ``LEAD_M`` before its first and after its last contact point with the pass's end posture, so
-  the robot is at the feed (and done turning) when the disc touches down and until it lifts off;
+* lead-in and lead-out: every pass is entered and left along its own tangent, ``LEAD_ROWS``
+  transition rows up to ``LEAD_M`` before its first and after its last contact point, the tool
+  frame turning on at the rate of the pass's end segment, so the robot is at the feed when the
+  disc touches down and until it lifts off.  The lead-out rows carry the pass they leave (the
+  other transition rows the pass they lead into), so a posture change falls on the lift;
 * transitions p_A, p_B: the lead-out of a pass and the lead-in of the next lifted by ``lift_m`` (along the
   surface normal, or +Z of the work frame as in the paper), orientations at 1/3 and 2/3 of the
   rotation between the two tool frames.  When the straight move p_A -> p_B would come closer to
@@ -313,13 +315,12 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
                 trans[t] = (np.array([pA[t], *mids[t], pB[t]]), -R[:, :, 2], R[:, :, 0])
             else:
                 trans[t] = (two_p[t], two_n[t], two_f[t])
-    # rows in order: lead-in 0, pass 0, move 0 -> 1 (lead-out 0, p_A, ..., p_B, lead-in 1), pass 1,
-    # ..., lead-out of the last pass; a move has the index of the pass it leads to (the last
-    # lead-out, that of the last pass)
+    # rows in order: lead-in 0, pass 0, lead-out 0, move 0 -> 1 (p_A, ..., p_B, lead-in 1), pass 1,
+    # ..., lead-out of the last pass; a move has the index of the pass it leads to, a lead-out that
+    # of the pass it leaves (so a posture change between passes falls on the lift, off the part)
     blocks = [(P, N, F) for (P, N), F in zip(passes, feeds)]
     if T > 0 and lead_m > 0:
-        trans = [tuple(np.concatenate([a, b, c]) for a, b, c in zip(lead_out[t], trans[t], lead_in[t + 1]))
-                 for t in range(T)]
+        trans = [tuple(np.concatenate([b, c]) for b, c in zip(trans[t], lead_in[t + 1])) for t in range(T)]
     order, pids, kinds = [], [], []
     for i in range(len(passes)):
         if i == 0 and lead_m > 0:
@@ -327,8 +328,8 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
         elif i > 0:
             order.append(trans[i - 1]); pids.append(i); kinds.append(TRANSITION)
         order.append(blocks[i]); pids.append(i); kinds.append(CONTACT)
-    if lead_m > 0:
-        order.append(lead_out[-1]); pids.append(len(passes) - 1); kinds.append(TRANSITION)
+        if lead_m > 0:
+            order.append(lead_out[i]); pids.append(i); kinds.append(TRANSITION)
     lens = np.array([len(b[0]) for b in order])
     pid = np.repeat(np.array(pids), lens).astype(np.int32)
     kind = np.repeat(np.array(kinds), lens).astype(np.int8)

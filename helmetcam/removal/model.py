@@ -167,28 +167,29 @@ def vertex_areas(surface) -> np.ndarray:
     return sum(np.bincount(F[:, k], weights=fa, minlength=len(V)) for k in range(3))
 
 
-def rim_distance(surface, upper_m: float = np.inf, spacing_m: float = 0.2 * MM) -> np.ndarray:
-    """(V,) distance (m) of each vertex to the rim: the mesh's boundary edges, sampled every
-    ``spacing_m``; inf for a closed mesh and beyond ``upper_m``."""
+def rim_distance(surface, upper_m: float = np.inf, spacing_m: float = 0.2 * MM, points=None) -> np.ndarray:
+    """(V,) distance (m) of each vertex (or of ``points`` (N, 3) when given) to the rim: the
+    mesh's boundary edges, sampled every ``spacing_m``; inf for a closed mesh and beyond ``upper_m``."""
     from scipy.spatial import cKDTree
     F = surface.faces
     V = surface.vertices_m
+    X = V if points is None else np.asarray(points, np.float64).reshape(-1, 3)
     if not len(F):
-        return np.full(len(V), np.inf)
+        return np.full(len(X), np.inf)
     p, q = np.concatenate([F[:, 0], F[:, 1], F[:, 2]]), np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
     key = np.minimum(p, q) * np.int64(len(V)) + np.maximum(p, q)     # one int per undirected edge
     uniq, count = np.unique(key, return_counts=True)
     once = uniq[count == 1]
     b = np.stack([once // len(V), once % len(V)], axis=1)
     if not len(b):
-        return np.full(len(V), np.inf)
+        return np.full(len(X), np.inf)
     p, q = V[b[:, 0]], V[b[:, 1]]
     k = np.maximum(np.ceil(np.linalg.norm(q - p, axis=1) / spacing_m).astype(int), 1)
     seg = np.repeat(np.arange(len(b)), k)
     frac = (np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k)) / np.repeat(k, k)
     samples = p[seg] + frac[:, None] * (q - p)[seg]
     samples = np.vstack([samples, q])
-    return cKDTree(samples).query(V, distance_upper_bound=upper_m)[0]
+    return cKDTree(samples).query(X, distance_upper_bound=upper_m)[0]
 
 
 def _weighted_quantile(x: np.ndarray, w: np.ndarray, q: float) -> float:
