@@ -83,7 +83,7 @@ def test_write_report_writes_the_plots_and_the_page(out_dir):
     files = write_report(out_dir, robot_loader=fixture.robot_loader(out_dir))
     names = [f.name for f in files]
     assert names == ["report_step_linewidth.png", "report_hole_fill.png", "report_joints.png",
-                     "report_stages.png", "report.html"]
+                     "report_removal.png", "report_stages.png", "report.html"]
     for f in files[:-1]:
         data = f.read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
@@ -92,6 +92,8 @@ def test_write_report_writes_the_plots_and_the_page(out_dir):
         assert f'src="{n}"' in page
     assert "line width max dev mm" in page and "0.0070" in page  # measured 0.007 mm (chord sag)
     assert "hole fill" in page and "to the fitted surface" in page
+    rem = json.loads((out_dir / "report.json").read_text())["removal"]
+    assert f"{100 * rem['within_10pct']:.2f}% within +-10% of nominal" in page and "(trajectory)" in page
     assert "Not plotted" not in page
     assert not list(out_dir.glob(".*"))  # atomic writes leave no temporary files
 
@@ -108,6 +110,7 @@ def test_report_of_a_partial_folder_says_what_is_not_plotted(out_dir, tmp_path):
     assert [f.name for f in files] == ["report_step_linewidth.png", "report.html"]
     page = (part / "report.html").read_text()
     assert "no trajectory.csv" in page and "no hole_fill.ply" in page and "no stages" in page
+    assert "no removal.ply" in page
     with pytest.raises(InputError, match="no such folder"):
         write_report(tmp_path / "absent")
 
