@@ -156,15 +156,12 @@ def removal_depth(surface, tp, t_s, opts: RemovalOptions, line_width_m: float):
 
 # ----------------------------------------------------------------------------- rim and areas
 def vertex_areas(surface) -> np.ndarray:
-    """(V,) a third of the area of the faces around each vertex (m^2)."""
+    """(V,) a third of the area of the faces around each vertex (m^2); compiled (``kernel``)."""
+    from .kernel import vertex_areas as areas
     V, F = surface.vertices_m, surface.faces
     if not len(F):
         return np.full(len(V), 1.0 / max(len(V), 1))
-    a, b = V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]
-    c = np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                  a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
-    fa = np.sqrt(np.einsum("ij,ij->i", c, c)) / 6.0
-    return sum(np.bincount(F[:, k], weights=fa, minlength=len(V)) for k in range(3))
+    return areas(np.ascontiguousarray(V, np.float64), np.ascontiguousarray(F, np.int64))
 
 
 def rim_distance(surface, upper_m: float = np.inf, spacing_m: float = 0.2 * MM, points=None) -> np.ndarray:
