@@ -2,8 +2,9 @@
 
 Inputs: the exact hemisphere and three helmets (``helmetcam.shapes``), meshed with exact vertices
 (``TrueSurface.mesh``) and cleaned by ``make_surface``; the same surface for the three planners.
-Measured against the exact TrueSurface: steps, line widths (distance of each contact point to the
-contact polyline of its neighbouring pass), coverage (surface samples within d_w/2 + 0.1 mm of a
+Measured against the exact TrueSurface: steps, line widths (``metrics.nearest_line_widths``: the
+distance of each contact point to the nearest near-parallel pass, at the points at least d_w from
+the rim; ``lw_max_dev_all_mm`` all points), coverage (surface samples within d_w/2 + 0.1 mm of a
 pass), contact distance, tool-axis angle, transition lift and orientation, hole bridging, planning
 time (inside ``plan``, after one warm-up call; the fastest of ``TIME_REPEATS`` plans, half of them
 before the baselines and half after, the median printed beside it) against the geodesic baseline in
@@ -43,7 +44,11 @@ def evaluate(ts, result, opts, samples=None) -> dict:
     tp = result.toolpath
     P = metrics.toolpath_passes(tp)
     st = metrics.step_stats(P, opts.step_m)
-    w = metrics.line_widths(P, opts.line_width_m)
+    # line width (one definition: the nearest near-parallel pass) at the contact points at least
+    # d_w from the rim; all points beside it
+    wp = np.concatenate(metrics.nearest_line_widths(P, opts.line_width_m)[0])
+    w_all = wp[np.isfinite(wp)]
+    w = wp[np.isfinite(wp) & (ts.distance_to_rim(np.concatenate(P)) >= opts.line_width_m)]
     c = tp.positions_m[tp.is_contact]
     cl, n_true, dist, _, on_rim = ts.closest(c)
     ang = np.degrees(np.arccos(np.clip(np.sum(n_true * tp.normals[tp.is_contact], axis=1), -1, 1)))
@@ -51,6 +56,7 @@ def evaluate(ts, result, opts, samples=None) -> dict:
            "lw_mean_mm": float(w.mean() / MM) if len(w) else float("nan"),
            "lw_max_dev_mm": float(np.max(np.abs(w - opts.line_width_m)) / MM) if len(w) else float("nan"),
            "lw_n": int(len(w)),
+           "lw_max_dev_all_mm": float(np.max(np.abs(w_all - opts.line_width_m)) / MM) if len(w_all) else float("nan"),
            "contact_dist_max_mm": float(dist.max() / MM), "axis_angle_max_deg": float(ang.max()),
            "time_s": result.summary["planning_time_s"], "cpu_s": result.summary.get("planning_cpu_s", float("nan")),
            "prepare_s": result.summary.get("surface_prepared_s", float("nan")),
@@ -63,23 +69,38 @@ def evaluate(ts, result, opts, samples=None) -> dict:
     mids = np.concatenate([0.5 * (p[1:] + p[:-1]) for p in P if len(p) > 1])
     d_mid = ts.distance(mids)
     out["bridging_segments"] = int(np.sum(d_mid > 0.2 * MM))
-    # transitions: clearance and orientation fractions
-    tr = ~tp.is_contact
+    # transitions: clearance and orientation fractions (the lead-in / lead-out rows on the passes'
+    # tangents, just off the part, are left out of the clearance)
+    tr = ~tp.is_contact & ~_lead_rows(tp)
     if tr.any():
         out["transition_clearance_min_mm"] = float(ts.distance(tp.positions_m[tr]).min() / MM)
         out["transition_orientation_error_deg"] = _orientation_fraction_error(tp)
     return out
 
 
+def _lead_rows(tp) -> np.ndarray:
+    """(N,) bool: the lead-in / lead-out rows (``toolpath.LEAD_ROWS`` transition rows right before
+    and after the contact rows of each pass)."""
+    from ..plan.toolpath import LEAD_ROWS
+    lead = np.zeros(len(tp), bool)
+    for idx in tp.contact_passes():
+        if len(idx):
+            for r in (np.arange(idx[0] - LEAD_ROWS, idx[0]), np.arange(idx[-1] + 1, idx[-1] + 1 + LEAD_ROWS)):
+                r = r[(r >= 0) & (r < len(tp))]
+                lead[r[tp.kind[r] == 1]] = True
+    return lead
+
+
 def _orientation_fraction_error(tp) -> float:
-    """Max error (deg) of p_A / p_B orientations against 1/3 and 2/3 of the pass-to-pass rotation.
-    A retract (p_A, p_B farther apart than ``toolpath.RETRACT_SPAN_M``) keeps the pass-end
-    orientations at p_A and p_B instead (the tool leaves and reaches the part normal to it)."""
+    """Max error (deg) of p_A / p_B orientations against 1/3 and 2/3 of the rotation between the
+    lead ends of two passes.  A retract (p_A, p_B farther apart than ``toolpath.RETRACT_SPAN_M``)
+    keeps the lead-end orientations at p_A and p_B instead (the tool leaves and reaches the part
+    normal to it)."""
     from scipy.spatial.transform import Rotation
 
     from ..plan.toolpath import RETRACT_SPAN_M
     R = Rotation.from_matrix(tp.tool_rotations())
-    kind = tp.kind
+    kind = np.where(_lead_rows(tp), 0, tp.kind)          # (the lead rows as the ends of the moves)
     err = 0.0
     i = 0
     n = len(tp)
