@@ -8,7 +8,7 @@ import pytest
 
 from helmetcam.cli import build_parser, main
 
-COMMANDS = ["synth", "repair", "plan", "run", "post", "preview", "robots", "posts", "bench"]
+COMMANDS = ["synth", "repair", "plan", "run", "post", "preview", "removal", "robots", "posts", "bench"]
 
 
 @pytest.mark.parametrize("cmd", COMMANDS)
