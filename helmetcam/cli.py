@@ -139,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(p)
 
     p = sub.add_parser("bench", help="measure accuracy and speed against the targets", formatter_class=fmt,
-                       description="Benchmarks: synth, repair, plan, robot, post, or all.  Each prints a "
+                       description="Benchmarks: synth, repair, plan, robot, post, removal, or all.  Each prints a "
                                    "table and writes JSON (and plots where useful) to --out.")
     p.add_argument("which", choices=["synth", "repair", "plan", "surface", "robot", "post", "removal", "all"])
     p.add_argument("--out", type=Path, default=Path("out/bench"), help="folder for the JSON and plots")
@@ -194,7 +194,7 @@ def _cmd_posts(args, progress):
 
 def _cmd_bench(args, progress):
     import importlib
-    names = ["synth", "repair", "plan", "robot", "post"] if args.which == "all" else [args.which]
+    names = ["synth", "repair", "plan", "robot", "post", "removal"] if args.which == "all" else [args.which]
     results = {}
     for name in names:
         mod = importlib.import_module(f"helmetcam.bench.{name}")
