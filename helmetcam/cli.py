@@ -53,6 +53,7 @@ def _add_input(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     from .plan.options import add_plan_arguments
+    from .removal.model import add_removal_arguments
     from .repair.options import add_repair_arguments
     from .robot.options import add_robot_arguments
     from .synth import SynthOptions
@@ -104,7 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = stage_command(
         "run", "scan", "the whole job: scan -> repair -> plan -> robot -> programs (-> preview)",
         "Run every stage on a scan and write the output contract into OUT (see README, 'Output contract').",
-        [add_repair_arguments, add_plan_arguments, add_robot_arguments])
+        [add_repair_arguments, add_plan_arguments, add_robot_arguments, add_removal_arguments])
     p.add_argument("--post", default="auto",
                    help="post-processor(s): a name, a comma list, 'all', or 'auto' (the robot's own brand)")
     p.add_argument("--html", type=Path, default=None, help="also write a self-contained preview page here")
@@ -131,6 +132,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "OUT/programs/<post>_force/); default: the run's cell value")
     _add_common(p)
 
+    p = sub.add_parser("removal", help="recompute the material-removal map of a run", formatter_class=fmt,
+                       description="Preston's law along the timed tool path (trajectory.csv; without it the planned "
+                                   "feed): writes OUT/removal.ply and report.json removal.  The footprint and the "
+                                   "process values come from the cell's [removal] table, overridden here.")
+    p.add_argument("output", type=Path, help="an output folder of `helmetcam run` (or `plan`)")
+    p.add_argument("--cell", default=None, help="cell file with a [removal] table (default: the run's cell)")
+    add_removal_arguments(p)
+    _add_common(p)
+
     p = sub.add_parser("preview", help="show a run in meshcat, or write a static page", formatter_class=fmt)
     p.add_argument("output", type=Path, help="an output folder (any stage)")
     p.add_argument("--html", type=Path, default=None, help="write a self-contained page instead of serving")
@@ -144,9 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(p)
 
     p = sub.add_parser("bench", help="measure accuracy and speed against the targets", formatter_class=fmt,
-                       description="Benchmarks: synth, repair, plan, robot, post, or all.  Each prints a "
+                       description="Benchmarks: synth, repair, plan, robot, post, removal, or all.  Each prints a "
                                    "table and writes JSON (and plots where useful) to --out.")
-    p.add_argument("which", choices=["synth", "repair", "plan", "surface", "robot", "post", "batch", "all"])
+    p.add_argument("which", choices=["synth", "repair", "plan", "surface", "robot", "post", "removal", "batch", "all"])
     p.add_argument("--out", type=Path, default=Path("out/bench"), help="folder for the JSON and plots")
     p.add_argument("--quick", action="store_true", help="fewer cases (a smoke run)")
     p.add_argument("--seed", type=int, default=0)
@@ -200,7 +210,7 @@ def _cmd_posts(args, progress):
 
 def _cmd_bench(args, progress):
     import importlib
-    names = ["synth", "repair", "plan", "robot", "post"] if args.which == "all" else [args.which]
+    names = ["synth", "repair", "plan", "robot", "post", "removal"] if args.which == "all" else [args.which]
     results = {}
     for name in names:
         mod = importlib.import_module(f"helmetcam.bench.{name}")
@@ -226,6 +236,8 @@ def dispatch(args, progress) -> dict:
         return batch_command(args, progress)
     if cmd == "preview":
         return pipeline.preview_command(args, progress)
+    if cmd == "removal":
+        return pipeline.removal_command(args, progress)
     if cmd == "robots":
         return _cmd_robots(args, progress)
     if cmd == "posts":

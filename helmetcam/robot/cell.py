@@ -183,7 +183,7 @@ class _Reader:
         return np.array(v, np.float64)
 
 
-_KNOWN = {"": {"robot", "tool", "placement", "process", "table", "limits", "name", "force", "robots"},
+_KNOWN = {"": {"robot", "tool", "placement", "process", "table", "limits", "name", "force", "robots", "removal"},
           "force": {"krl_on", "krl_off"},
           "tool": {"mass_kg", "tcp_mm", "tcp_rpy_deg", "disc_radius_mm", "body_radius_mm", "body_clearance_mm", "name"},
           "placement": {"xyz_mm", "rpy_deg"},
