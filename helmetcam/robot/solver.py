@@ -124,6 +124,26 @@ def _subpath(toolpath, rows):
                     toolpath.pass_index[rows], toolpath.kind[rows], toolpath.feed_mps)
 
 
+def forbid_array(forbid, n: int, gammas: np.ndarray, n_branches: int) -> np.ndarray | None:
+    """Forbidden postures as an (n, K, B) bool array over rows x tool angles ``gammas`` (K,) x
+    branches, from such an array (returned as is) or from a dict {row: {(branch, gamma or None)}}
+    (gamma None: every tool angle of the branch).  None when nothing is forbidden."""
+    if forbid is None:
+        return None
+    if isinstance(forbid, np.ndarray):
+        return forbid if forbid.any() else None
+    if not forbid:
+        return None
+    fa = np.zeros((n, len(gammas), n_branches), bool)
+    for r, keys in forbid.items():
+        for (b, gam) in keys:
+            if gam is None:
+                fa[r, :, b] = True
+            else:
+                fa[r, np.abs(F._wrap(gammas - gam)) < 1e-6, b] = True
+    return fa
+
+
 def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: float = 3.0,
                 R_ref=None, decimate: int | None = None, cache: dict | None = None) -> tuple[JointPlan | None, list[dict]]:
     """IK + branch/angle choice over the whole path.  Returns (plan, failures); plan None when infeasible.
@@ -132,8 +152,9 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
     angles are interpolated and smoothed (Gaussian, ``sigma_rows``) over all rows and the IK
     re-solved on the chosen branch at every row (light smoothing only on passes with ``forbid`` rows); if
     a row then fails, the programme is re-run on all rows.  ``forbid``: postures to avoid after
-    collisions, {row: {(branch, gamma or None)}} (gamma None: the whole branch at that row; else
-    the candidate tool angle gamma, rad).  ``cache``: a dict kept by the caller across re-plans
+    collisions, an (N, K, B) bool array over rows x the cell's tool angles x branches, or
+    {row: {(branch, gamma or None)}} (gamma None: the whole branch at that row; else the candidate
+    tool angle gamma, rad; see ``forbid_array``).  ``cache``: a dict kept by the caller across re-plans
     of the same path and placement; the IK candidates of the rows the programme sees (which do not
     depend on ``forbid``) are computed once per ``decimate`` and kept there.
     """
@@ -168,15 +189,8 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
             f["row"] = int(rows[f["row"]])
             f["index"] = int(ip[f["row"]])
         return None, fails
-    fb = None
-    if forbid:
-        fb = np.zeros(cand.node_cost.shape, bool)
-        for j, r in enumerate(rows):
-            for (b, gam) in forbid.get(int(r), ()):
-                if gam is None:
-                    fb[j, :, b] = True
-                    continue
-                fb[j, np.abs(F._wrap(cand.gammas - gam)) < 1e-6, b] = True
+    fa = forbid_array(forbid, n, cand.gammas, cand.q.shape[2])
+    fb = fa[rows] if fa is not None else None
     choice, fail = F.choose(robot, cand, pi, forbid=fb)
     if choice is None:
         i = min(max(fail, 0) + 1, len(rows) - 1)
@@ -194,7 +208,7 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
     pending = np.ones(n, bool)
     # passes with forbidden postures keep close to the programme's angles (strong smoothing could
     # bring a collision back): only the lightest smoothing there
-    exact = np.isin(pi_all, np.unique(pi_all[list(forbid)])) if forbid else np.zeros(n, bool)
+    exact = np.isin(pi_all, np.unique(pi_all[fa.any(axis=(1, 2))])) if fa is not None else np.zeros(n, bool)
     for sig in SMOOTHING_ROWS + (0.0,):
         g_try = F.smooth_angles_raw(g, pi_all, sig)
         q_t, _, r_t, lj_t, Tf_t = F.resolve(robot, cell, toolpath, T_base_scan, R_ref, g_try, branch)
@@ -209,7 +223,7 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
             break
     if (reason > 0).any():
         if decimate > 1:
-            return plan_joints(robot, cell, toolpath, T_base_scan, forbid, sigma_rows, R_ref, decimate=1, cache=cache)
+            return plan_joints(robot, cell, toolpath, T_base_scan, fa, sigma_rows, R_ref, decimate=1, cache=cache)
         bad = np.flatnonzero(reason > 0)
         ip = toolpath.index_in_pass()
         return None, [{"pass": int(pi_all[i]), "index": int(ip[i]), "row": int(i),
@@ -234,12 +248,14 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
     ip = toolpath.index_in_pass()
     off_part = ~((kind[:-1] == CONTACT) & (kind[1:] == CONTACT) & (np.diff(pi) == 0))
     grid, _ = cell.tool_angles_rad()
-    forbid: dict = {}
+    n = len(toolpath)
+    forbid = np.zeros((n, len(grid), robot.n_branches), bool)
 
-    def around(i, w, key):
-        for j in range(max(0, i - w), min(len(toolpath), i + w + 1)):
-            if pi[j] == pi[i]:
-                forbid.setdefault(int(j), set()).add(key(j))
+    def around(i, w, k):
+        """Forbid tool angle k (None: every angle) on the plan's branch at rows i-w..i+w of i's pass."""
+        js = np.arange(max(0, i - w), min(n, i + w + 1))
+        js = js[pi[js] == pi[i]]
+        forbid[js, slice(None) if k is None else k, plan.branch[js]] = True
 
     for attempt in range(COLLISION_TRIES):
         # the motion as timed: rows plus the points off the part (transitions, reconfigurations)
@@ -262,13 +278,11 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
         if attempt == COLLISION_TRIES - 1:
             break
         if attempt == 0:
-            for j, keys in colliding_candidates(robot, cell, toolpath, T_base_scan, R_ref, scene).items():
-                forbid.setdefault(j, set()).update(keys)
+            forbid |= colliding_candidates(robot, cell, toolpath, T_base_scan, R_ref, scene)
         for i in hit_rows:
-            g = float(grid[np.argmin(np.abs(F._wrap(grid - plan.gamma[i])))])
-            around(i, 2, lambda j: (int(plan.branch[j]), g))
+            around(int(i), 2, int(np.argmin(np.abs(F._wrap(grid - plan.gamma[i])))))
             if attempt == COLLISION_TRIES - 2:
-                around(i, 6, lambda j: (int(plan.branch[j]), None))
+                around(int(i), 6, None)
         plan2, _ = plan_joints(robot, cell, toolpath, T_base_scan, forbid=forbid, R_ref=R_ref, cache=cache)
         if plan2 is None:
             break
@@ -276,8 +290,9 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
     return None, failures
 
 
-def colliding_candidates(robot, cell, toolpath, T_base_scan, R_ref, scene, every: int = 2) -> dict:
-    """Candidate postures that collide (coal, ``scene``): {row: {(branch, gamma)}}.
+def colliding_candidates(robot, cell, toolpath, T_base_scan, R_ref, scene, every: int = 2) -> np.ndarray:
+    """Candidate postures that collide (coal, ``scene``): (N, K, B) bool over rows x the cell's
+    tool angles x branches.
 
     Checks every feasible (tool angle, branch) candidate at every ``every``-th row the dynamic
     programme sees (the posture changes little between them: 2 mm steps); a colliding candidate
@@ -291,13 +306,14 @@ def colliding_candidates(robot, cell, toolpath, T_base_scan, R_ref, scene, every
     spread = step * every
     cand = F.candidates(robot, _subpath(toolpath, sel), cell, T_base_scan, R_ref=R_ref[sel])
     i, k, b = np.nonzero(np.isfinite(cand.node_cost))
-    out: dict = {}
-    for h in CO.colliding(scene, cand.q[i, k, b]):
-        r = int(sel[i[h]])
-        key = (int(b[h]), float(cand.gammas[k[h]]))
-        for j in range(max(0, r - spread), min(n, r + spread + 1)):
-            if pi[j] == pi[r]:
-                out.setdefault(j, set()).add(key)
+    out = np.zeros((n, len(cand.gammas), cand.q.shape[2]), bool)
+    h = CO.colliding(scene, cand.q[i, k, b])
+    r, k, b = sel[i[h]], k[h], b[h]
+    for o in range(-spread, spread + 1):
+        j = r + o
+        ok = (j >= 0) & (j < n)
+        ok[ok] &= pi[j[ok]] == pi[r[ok]]
+        out[j[ok], k[ok], b[ok]] = True
     return out
 
 
