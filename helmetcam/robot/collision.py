@@ -34,6 +34,7 @@ class CollisionScene:
     T_base_part0: np.ndarray = None     # pose the part hull was built in
     table_size: np.ndarray = None
     _pool: object = None                # pinocchio GeometryPool for batched checks (``pool``)
+    pre: object = None                  # spheres.SpherePreTest (None: every configuration goes to coal)
 
     def move(self, T_base_scan_new: np.ndarray, T_base_scan_built: np.ndarray, table_top_z_m: float,
              part_centre_xy: np.ndarray) -> None:
@@ -165,8 +166,10 @@ def build_scene(robot, cell, part_points_base: np.ndarray, part_normals_base: np
     gd = pin.GeometryData(gm)
     for req in gd.collisionRequests:
         req.security_margin = cell.collision_margin_m
+    from .spheres import pre_test
+    pre = pre_test(model, gm, robot_ids, table_ids, verts, tris, cell.collision_margin_m)
     return CollisionScene(model, model.createData(), gm, gd, names, table_top_z_m, part_id=part, table_id=table,
-                          table_size=np.asarray(size))
+                          table_size=np.asarray(size), pre=pre)
 
 
 def check(scene: CollisionScene, q: np.ndarray, max_hits: int = 300) -> list[tuple[int, str]]:
@@ -188,18 +191,32 @@ def check(scene: CollisionScene, q: np.ndarray, max_hits: int = 300) -> list[tup
 def colliding(scene: CollisionScene, q: np.ndarray) -> np.ndarray:
     """Indices of the rows of q (N, J) in collision with the part or the table (any pair).
 
-    One batched call over all rows (pinocchio's ``computeCollisionsInParallel`` on a pool of
-    copies of the scene, one per thread; each row stops at its first collision)."""
+    The sphere pre-test (``spheres``) decides most rows (no collision possible, or an inscribed
+    sphere within the margin); the others go to one batched call (pinocchio's
+    ``computeCollisionsInParallel`` on a pool of copies of the scene, one per thread; each row
+    stops at its first collision)."""
     import os
 
     import pinocchio as pin
     q = np.atleast_2d(q)
     if len(q) == 0:
         return np.zeros(0, np.int64)
+    idx = np.arange(len(q))
+    if scene.pre is not None:
+        part = scene.geom_model.geometryObjects[scene.part_id].placement.homogeneous
+        table = scene.geom_model.geometryObjects[scene.table_id].placement.translation
+        state = scene.pre.decide(q, part, np.asarray(table), 0.5 * scene.table_size)
+        sure = np.flatnonzero(state == 2)
+        idx = np.flatnonzero(state == 1)
+        if len(idx) == 0:
+            return sure.astype(np.int64)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     threads = max(1, min(4, cores))
-    hit = pin.computeCollisionsInParallel(threads, scene.pool(threads), np.asfortranarray(q.T, dtype=np.float64), True)
-    return np.flatnonzero(np.asarray(hit, bool)).astype(np.int64)
+    hit = pin.computeCollisionsInParallel(threads, scene.pool(threads), np.asfortranarray(q[idx].T, dtype=np.float64),
+                                          True)
+    if scene.pre is not None:
+        return np.sort(np.r_[sure, idx[np.asarray(hit, bool)]]).astype(np.int64)
+    return idx[np.asarray(hit, bool)].astype(np.int64)
 
 
 def rows_to_check(q: np.ndarray, max_step_rad: float = 0.04, max_inserted: int = 12) -> tuple[np.ndarray, np.ndarray]:
