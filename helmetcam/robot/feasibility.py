@@ -279,70 +279,22 @@ class Choice:
 
 def choose(robot, cand: Candidates, pass_index: np.ndarray, forbid=None) -> tuple[Choice | None, int]:
     """Viterbi over (k, b) states.  Returns (choice, -1) or (None, i) with the first row i where no
-    feasible chain exists.  ``forbid``: optional (N, K, B) bool of candidates to exclude."""
-    q, node = cand.q, cand.node_cost.copy()
+    feasible chain exists.  ``forbid``: optional (N, K, B) bool of candidates to exclude.
+
+    Inside a pass a state (k, b) follows (k - d, b), d in {-1, 0, 1} (no wrap-around of a
+    non-circular angle range), at the cost of the joint step time (float32) plus W_GAMMA |d|; at a
+    pass start any state follows any, with W_GAMMA per angle step and W_FLIP for a branch change.
+    The recursion runs compiled (``viterbi``)."""
+    from .viterbi import viterbi
+    node = np.array(cand.node_cost, np.float64)
     if forbid is not None:
         node[forbid] = np.inf
-    N, K, B, J = q.shape
-    shifts = (-1, 0, 1) if K > 1 else (0,)
-    # within-pass step costs for every row and shift: prev state (k - d) -> state k
-    step = np.empty((N, K, B, len(shifts)), np.float32)
-    for j, d in enumerate(shifts):
-        qp = np.roll(q, d, axis=1)                     # qp[:, k] = q[:, k - d]
-        st = np.full((N, K, B), np.inf, np.float32)
-        st[1:] = _step_time(robot, qp[:-1], q[1:])
-        if not cand.circular and d != 0:
-            bad_k = 0 if d == 1 else K - 1
-            st[:, bad_k, :] = np.inf                  # no wrap-around of the angle range
-        step[..., j] = st + (W_GAMMA * abs(d))
-    C = node[0].astype(np.float64)
-    back_d = np.zeros((N, K, B), np.int8)
-    back_full = {}
     new_pass = np.r_[False, np.diff(pass_index) != 0]
-    kk = np.arange(K)
-    kprev = np.stack([(kk - d) % K for d in shifts])          # (D, K): predecessor angle index
-    stepT = np.ascontiguousarray(np.moveaxis(step, -1, 1))    # (N, D, K, B)
-    ar_k = np.arange(K)[:, None]
-    ar_b = np.arange(B)[None, :]
-    for i in range(1, N):
-        if new_pass[i]:
-            if not np.isfinite(C).any():
-                return None, i - 1
-            # any state -> any state, with flip and angle-change penalties
-            qa = q[i - 1].reshape(K * B, 1, J)
-            qb = q[i].reshape(1, K * B, J)
-            st = _step_time(robot, qa, qb)
-            dk = np.abs(kk[:, None] - kk[None, :])
-            if cand.circular:
-                dk = np.minimum(dk, K - dk)
-            pen = (W_GAMMA * dk)[:, None, :, None] + W_FLIP * (np.arange(B)[:, None] != np.arange(B)[None, :])[None, :, None, :]
-            tot = C.reshape(K * B, 1) + st + pen.reshape(K * B, K * B)
-            arg = np.argmin(tot, axis=0)
-            C = tot[arg, np.arange(K * B)].reshape(K, B) + node[i]
-            back_full[i] = arg.reshape(K, B)
-        else:
-            opts = C[kprev] + stepT[i]                        # (D, K, B)
-            a = opts.argmin(axis=0)
-            C = opts[a, ar_k, ar_b] + node[i]
-            back_d[i] = a
-            if i % 256 == 0 and not np.isfinite(C).any():
-                # locate the first dead row exactly
-                return None, i - 1
-    if not np.isfinite(C).any():
-        return None, N - 1
-    ks = np.zeros(N, np.int64)
-    bs = np.zeros(N, np.int64)
-    s = int(np.argmin(C))
-    ks[-1], bs[-1] = divmod(s, B)
-    total = float(C.flat[s])
-    for i in range(N - 1, 0, -1):
-        k, b = ks[i], bs[i]
-        if i in back_full:
-            ks[i - 1], bs[i - 1] = divmod(int(back_full[i][k, b]), B)
-        else:
-            d = shifts[back_d[i, k, b]]
-            ks[i - 1], bs[i - 1] = (k - d) % K, b
-    return Choice(ks, bs, total), -1
+    ks, bs, total, fail = viterbi(np.ascontiguousarray(cand.q, np.float64), node, new_pass, bool(cand.circular),
+                                  np.ascontiguousarray(1.0 / robot.qd_max_rad_s, np.float64), W_GAMMA, W_FLIP)
+    if fail >= 0:
+        return None, int(fail)
+    return Choice(ks, bs, float(total)), -1
 
 
 def unwind(robot, q: np.ndarray, pass_index: np.ndarray, margin_rad: float = 0.0) -> np.ndarray:

@@ -1,0 +1,124 @@
+"""Compiled dynamic programme of ``feasibility.choose`` (numba): the same recursion, costs and tie
+rules as the numpy version it replaces (step costs inside a pass rounded to float32 as there,
+numpy's argmin rule: the first NaN, else the first minimum), without the (N, K, B, 3) arrays.
+Exact arithmetic flags (no fast-math), so the choice is the same."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..plan.jit import njit
+
+
+@njit(fastmath=False)
+def _step(qa, qb, inv_v):
+    """max_j |qb_j - qa_j| * inv_v_j, NaN when any difference is NaN (numpy's max)."""
+    m = 0.0
+    for j in range(qa.shape[0]):
+        v = abs(qb[j] - qa[j]) * inv_v[j]
+        if np.isnan(v):
+            return np.nan
+        if v > m:
+            m = v
+    return m
+
+
+@njit(fastmath=False)
+def _any_finite(C):
+    for x in C.ravel():
+        if np.isfinite(x):
+            return True
+    return False
+
+
+@njit(fastmath=False)
+def viterbi(q, node, new_pass, circular, inv_v, w_gamma, w_flip):
+    """q (N, K, B, J), node (N, K, B) float64 (inf: infeasible), new_pass (N,) bool.
+    Returns (ks (N,), bs (N,), total, fail): fail = -1 on success, else the row where no chain
+    goes on (ks, bs then undefined)."""
+    N, K, B, J = q.shape
+    D = 3 if K > 1 else 1
+    C = node[0].copy()
+    Cn = np.empty((K, B))
+    back_d = np.zeros((N, K, B), np.int8)
+    back_full = np.full((N, K, B), -1, np.int64)
+    ks = np.zeros(N, np.int64)
+    bs = np.zeros(N, np.int64)
+    opts = np.empty(3)
+    wg32 = np.float32(w_gamma)
+    for i in range(1, N):
+        if new_pass[i]:
+            if not _any_finite(C):
+                return ks, bs, np.inf, i - 1
+            for kc in range(K):
+                for bc in range(B):
+                    best = 0.0
+                    arg = -1
+                    for ka in range(K):
+                        dk = abs(kc - ka)
+                        if circular:
+                            dk = min(dk, K - dk)
+                        for ba in range(B):
+                            pen = w_gamma * dk + w_flip * (1.0 if ba != bc else 0.0)
+                            v = C[ka, ba] + _step(q[i - 1, ka, ba], q[i, kc, bc], inv_v) + pen
+                            if arg < 0:
+                                best, arg = v, ka * B + ba
+                                if np.isnan(v):
+                                    break
+                            elif np.isnan(v):
+                                best, arg = v, ka * B + ba
+                                break
+                            elif v < best:
+                                best, arg = v, ka * B + ba
+                        if np.isnan(best):
+                            break
+                    Cn[kc, bc] = best + node[i, kc, bc]
+                    back_full[i, kc, bc] = arg
+        else:
+            for k in range(K):
+                for b in range(B):
+                    for t in range(D):
+                        d = t - 1 if D == 3 else 0
+                        kp = (k - d) % K
+                        if i == 0 or ((not circular) and d != 0 and k == (0 if d == 1 else K - 1)):
+                            s = np.float32(np.inf)
+                        else:
+                            s = np.float32(_step(q[i - 1, kp, b], q[i, k, b], inv_v))
+                        s = np.float32(s + wg32 * np.float32(abs(d)))
+                        opts[t] = C[kp, b] + np.float64(s)
+                    a = 0
+                    best = opts[0]
+                    if not np.isnan(best):
+                        for t in range(1, D):
+                            if np.isnan(opts[t]):
+                                a = t
+                                best = opts[t]
+                                break
+                            if opts[t] < best:
+                                a = t
+                                best = opts[t]
+                    Cn[k, b] = best + node[i, k, b]
+                    back_d[i, k, b] = a
+        C[:, :] = Cn
+        if (not new_pass[i]) and i % 256 == 0 and not _any_finite(C):
+            return ks, bs, np.inf, i - 1
+    if not _any_finite(C):
+        return ks, bs, np.inf, N - 1
+    s_best = 0
+    for s in range(K * B):                  # numpy argmin over the flat (K, B) costs
+        v = C[s // B, s % B]
+        if np.isnan(v):
+            s_best = s
+            break
+        if v < C[s_best // B, s_best % B]:
+            s_best = s
+    ks[N - 1], bs[N - 1] = s_best // B, s_best % B
+    total = C[ks[N - 1], bs[N - 1]]
+    for i in range(N - 1, 0, -1):
+        k, b = ks[i], bs[i]
+        if back_full[i, k, b] >= 0:
+            ks[i - 1], bs[i - 1] = back_full[i, k, b] // B, back_full[i, k, b] % B
+        else:
+            d = back_d[i, k, b] - 1 if D == 3 else 0
+            ks[i - 1], bs[i - 1] = (k - d) % K, b
+    return ks, bs, total, -1
