@@ -49,6 +49,25 @@ def stage(name: str, progress: Progress):
 
 
 # ----------------------------------------------------------------------------- stages
+REPAIR_LENGTHS = ("voxel_mm", "cluster_mm", "boundary_radius_mm", "marker_k", "ring_mm", "max_hole_mm")
+
+
+def check_arguments(args) -> None:
+    """The checks that need no file: signs and order of the lengths of the stages the command runs
+    (repair, plan, feed), before the scan is read.  Raises InputError naming the option."""
+    import math
+    for name in REPAIR_LENGTHS:
+        v = getattr(args, name, None)
+        if v is not None and not (math.isfinite(v) and v >= 0):
+            raise InputError(f"--{name.replace('_', '-')} {v:g}: must be zero or a positive number")
+    if hasattr(args, "step_mm"):
+        from .plan.options import plan_options
+        from .plan.planner import check_options
+        check_options(plan_options(args))
+        if not (math.isfinite(args.feed_mm_s) and args.feed_mm_s > 0):
+            raise InputError(f"--feed-mm-s {args.feed_mm_s:g}: must be a positive speed in mm/s (e.g. 20)")
+
+
 def load_input(args, progress: Progress) -> LoadedScan:
     with stage("load", progress):
         loaded = load_scan(args.scan if hasattr(args, "scan") else args.input, units=args.units,
@@ -143,6 +162,7 @@ def write_programs(tmp: Path, programs: dict) -> dict:
 # ----------------------------------------------------------------------------- commands
 def repair_command(args, progress: Progress) -> dict:
     t0 = time.perf_counter()
+    check_arguments(args)
     loaded = load_input(args, progress)
     result = run_repair(loaded, args, progress)
     report = {"version": __version__, "input": input_summary(args.scan, loaded), "units": "mm",
@@ -174,6 +194,7 @@ def _plan_input(args, progress):
 
 def plan_command(args, progress: Progress) -> dict:
     t0 = time.perf_counter()
+    check_arguments(args)
     loaded, src = _plan_input(args, progress)
     surface, result = run_plan(loaded.cloud, loaded.mesh, args, progress)
     report = read_report(args.output) if Path(args.input).resolve() == Path(args.output).resolve() else {}
@@ -203,6 +224,7 @@ ROBOT_FILES = ("programs", "trajectory.csv", "report_joints.png")  # its files i
 def run_command(args, progress: Progress) -> dict:
     from postprocessors.base import PostJob
     t0 = time.perf_counter()
+    check_arguments(args)                   # signs and order of the lengths, before any file is read
     cell = load_cell_early(args)            # bad robot/cell/post names fail before the long work
     names = resolve_posts(args.post, cell.robot.name)
     loaded = load_input(args, progress)

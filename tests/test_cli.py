@@ -58,3 +58,17 @@ def test_console_script_exit_code(tmp_path):
     exe = [sys.executable, "-m", "helmetcam.cli"]
     r = subprocess.run(exe + ["synth", "nope", "-o", str(tmp_path / "a.ply")], capture_output=True, text=True)
     assert r.returncode == 2 and "unknown shape" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("extra, word", [(["--step-mm", "-1"], "--step-mm"),
+                                         (["--step-mm", "6", "--line-width-mm", "5"], "larger than the line width"),
+                                         (["--feed-mm-s", "0"], "--feed-mm-s"),
+                                         (["--voxel-mm", "-2"], "--voxel-mm"),
+                                         (["--robot", "nope"], "unknown robot"),
+                                         (["--post", "nope"], "unknown post-processor")])
+def test_cheap_argument_checks_come_before_the_scan_is_read(tmp_path, capsys, extra, word):
+    # the scan does not exist: the argument error must be what stops the run
+    rc = main(["run", str(tmp_path / "missing.ply"), "-o", str(tmp_path / "out"), *extra])
+    err = capsys.readouterr().err
+    assert rc == 2 and word in err and "missing.ply" not in err
+    assert not (tmp_path / "out").exists()
