@@ -260,16 +260,22 @@ REPORT_PAGES = ("report.html", "report_step_linewidth.png", "report_hole_fill.pn
 
 
 def _stale_pages(args) -> tuple[str, ...]:
-    """The report pages of an earlier run that --no-report would leave describing another run."""
-    return REPORT_PAGES if args.no_report else ()
+    """The report pages of an earlier run: --no-report would leave them describing another run, and
+    the report drawn in the background replaces them only seconds later."""
+    return REPORT_PAGES
 
 
 def _write_pages(args, progress: Progress) -> None:
     """The HTML report (unless --no-report) and the static preview page (--html) of OUT."""
     if not args.no_report:
-        from .preview.report import write_report
+        import os
+        from .preview.report import start_background, write_report
         with stage("report", progress):
-            write_report(args.output, progress)
+            if os.environ.get("HELMETCAM_REPORT", "background") == "foreground":
+                write_report(args.output, progress)
+            else:
+                start_background(args.output)
+                progress.say(f"drawing {args.output}/report.html and its plots in the background (a few seconds)")
     if args.html is not None:
         from .preview.html import write_static_html
         with stage("preview", progress):

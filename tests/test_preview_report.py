@@ -122,3 +122,18 @@ def test_real_robot_limits_are_used_when_installed():
     lim = robot_limits(robot, 6)
     assert all(np.isfinite(lim[k]).all() for k in lim)
     assert np.allclose(lim["qd_max"], np.radians([156, 156, 156, 330, 330, 615]))
+
+
+def test_background_report_draws_the_page_and_yields_to_a_newer_run(out_dir, tmp_path):
+    import shutil
+    from helmetcam.preview import report as R
+    copy = tmp_path / "bg"
+    shutil.copytree(out_dir, copy, ignore=shutil.ignore_patterns("report*.png", "report.html"))
+    proc = R.start_background(copy)
+    assert proc.wait(timeout=300) == 0
+    assert (copy / "report.html").is_file() and (copy / "report_stages.png").is_file()
+    for f in ["report.html", *[p.name for p in copy.glob("report_*.png")]]:
+        (copy / f).unlink()
+    # started for another report.json (a newer run wrote its own): nothing is written
+    assert R._main([str(copy), "0" * 64]) == 1
+    assert not (copy / "report.html").exists() and not list(copy.glob("report_*.png"))

@@ -12,6 +12,12 @@ Plots (matplotlib, Agg canvas, no pyplot state), each only when its inputs exist
 * ``report_joints.png`` - joint positions, velocities and accelerations (finite differences of
   trajectory.csv) against the robot's limits over time.
 * ``report_stages.png`` - wall time of each stage (report.json ``stages``).
+
+``helmetcam run`` draws them off its critical path: ``start_background`` starts
+``python -m helmetcam.preview.report OUT`` in its own session after the programs are written, and
+the page appears a few seconds after ``run`` returns (``HELMETCAM_REPORT=foreground`` draws them
+in the run itself).  The background writer gives up, writing nothing more, when ``report.json``
+changes under it (a newer run into the same folder).
 """
 
 from __future__ import annotations
@@ -543,3 +549,53 @@ def write_report(out_dir, progress: Progress = QUIET, robot_loader=None) -> list
     atomic_write_text(html_p, report_html(out, report, numbers, plots, notes))
     progress.say(f"wrote {html_p} ({len(plots)} plots)")
     return [p for _, p in plots] + [html_p]
+
+
+# ----------------------------------------------------------------------------- background
+def _report_hash(out: Path) -> str:
+    import hashlib
+    try:
+        return hashlib.sha256((out / "report.json").read_bytes()).hexdigest()
+    except OSError:
+        return ""
+
+
+def start_background(out_dir):
+    """Start drawing ``out_dir``'s report in a detached process (``subprocess.Popen``, returned);
+    it writes the plots and report.html unless report.json changes first."""
+    import subprocess
+    import sys
+    out = Path(out_dir)
+    return subprocess.Popen([sys.executable, "-m", "helmetcam.preview.report", str(out), _report_hash(out)],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+
+
+class _Superseded(Exception):
+    pass
+
+
+def _main(argv) -> int:
+    out, expect = Path(argv[0]), (argv[1] if len(argv) > 1 else "")
+
+    class Guard(Progress):
+        """Stops the writer (before each plot) when report.json is no longer the one it was started for."""
+
+        def __init__(self):
+            super().__init__(quiet=True)
+
+        def stage(self, name):
+            if expect and _report_hash(out) != expect:
+                raise _Superseded(name)
+            return super().stage(name)
+
+    try:
+        write_report(out, Guard())
+    except (_Superseded, InputError):
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(_main(sys.argv[1:]))
