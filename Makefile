@@ -2,7 +2,8 @@
 #   make demo   set up, then run the main job on the bundled sample -> out/demo/
 #   make test   set up, then run the whole test suite
 # Set-up: a .venv with the package (editable) and its dependencies, plus the Debian packages
-# open3d needs to import (libusb-1.0-0) and, for the browser test, chromium.
+# open3d needs to import (libusb-1.0-0) and, for the browser test, chromium; then one warm-up run
+# of the sample compiles the numba kernels into helmetcam/*/__pycache__, so the first real run is warm.
 
 SHELL  := /bin/bash
 PYTHON ?= python3
@@ -34,6 +35,10 @@ $(STAMP): pyproject.toml
 	    echo "error: installing the sample plugin failed (log: $(VENV)/pip.log)"; exit 1; }; fi
 	$(BIN)/python -c "import open3d, pinocchio, toppra, meshcat, trimesh, scipy, numba" || { \
 	  echo "error: the installed packages do not import; see the messages above"; exit 1; }
+	@echo "compiling the numba kernels (planner and robot) once, into their __pycache__ (30-60 s)"
+	@$(BIN)/helmetcam run $(SAMPLE) -o $(VENV)/warmup --robot abb_irb2400 --post all --no-report -q \
+	  || echo "warning: the warm-up run failed; the kernels compile at the first run instead"
+	@rm -rf $(VENV)/warmup
 	touch $(STAMP)
 
 # open3d's import needs libusb-1.0 (a Debian package, not a wheel)
