@@ -153,3 +153,70 @@ def test_reconfiguration_between_branches_is_lifted_off_the_part():
     assert np.abs(ends - (T0[:3, 3] + RECONFIG_LIFT_M * lift)).max() < 1e-6          # lifted at both ends
     assert np.abs(qv[0] - q[0]).max() < 0.5 and np.abs(qv[-1] - q[1]).max() < 0.5   # lift, swing, lower
     assert np.abs(np.diff(qv, axis=0)).max() <= RECONFIG_STEP_RAD + 1e-9             # the swing in small steps
+
+
+def test_sphere_cover_holds_the_shape_and_the_inscribed_spheres_lie_inside():
+    import coal
+    from helmetcam.robot.spheres import cover, inscribed
+    rng = np.random.default_rng(3)
+    for shape, inside in ((coal.Cylinder(0.035, 0.22), lambda x: (np.hypot(x[:, 0], x[:, 1]) <= 0.035)
+                           & (np.abs(x[:, 2]) <= 0.11)),
+                          (coal.Box(0.5, 0.2, 0.1), lambda x: (np.abs(x) <= [0.25, 0.1, 0.05]).all(axis=1))):
+        x = rng.uniform(-0.3, 0.3, (200_000, 3))
+        x = x[inside(x)]
+        c, r = cover(shape)
+        covered = (np.linalg.norm(x[:, None] - c[None], axis=2) <= r).any(axis=1)
+        assert covered.all()
+        ci, ri = inscribed(shape)
+        assert len(ri)
+        y = ci[rng.integers(len(ci), size=5000)] + ri[0] * 0.999 * _unit_ball(rng, 5000)
+        assert inside(y).all()
+
+
+def _unit_ball(rng, n):
+    v = rng.normal(size=(n, 3))
+    return v / np.linalg.norm(v, axis=1)[:, None] * rng.uniform(0, 1, (n, 1)) ** (1 / 3)
+
+
+def test_part_bound_brackets_the_distance_and_chain_fk_matches_pinocchio():
+    import pinocchio as pin
+    from helmetcam.robot.spheres import ChainFK, PartBound, sample_triangles
+    P, N = _dome(np.zeros(3))
+    V, T = CO.part_shell(P, N)
+    pb = PartBound(V, T)
+    rng = np.random.default_rng(4)
+    x = rng.uniform(-0.25, 0.25, (3000, 3))
+    fine = sample_triangles(V, T, 0.0005)                     # the mesh, densely
+    from scipy.spatial import cKDTree
+    d, _ = cKDTree(fine).query(x)
+    lo = pb.lower(x)
+    near = d < 0.05
+    assert (lo <= d + 1e-9).all() and near.sum() > 100 and (d - lo)[near].mean() < 0.01   # a useful lower bound
+    cell = load_cell(None, robot="ur10e")
+    m = cell.robot.pin_model
+    fk = ChainFK(m)
+    q = rng.uniform(-3, 3, (20, m.nq))
+    Fr = fk.frames(q)
+    data = m.createData()
+    for i in range(len(q)):
+        pin.forwardKinematics(m, data, q[i])
+        for j in range(1, m.njoints):
+            assert np.allclose(Fr[i, j], data.oMi[j].homogeneous, atol=1e-12)
+
+
+def test_pre_test_decides_most_configurations_as_coal_would():
+    import pinocchio as pin
+    cell = load_cell(None, robot="kuka_kr16_2")
+    r = cell.robot
+    flange = r.fk(r.q_home_rad[None])[0, :3, 3]
+    P, N = _dome(flange - [0, 0, 0.1], radius_m=0.25)
+    scene = CO.build_scene(r, cell, P, N, table_top_z_m=flange[2] - 0.45)
+    rng = np.random.default_rng(6)
+    q = r.q_home_rad + rng.uniform(-0.8, 0.8, (600, r.n_joints))
+    part = scene.geom_model.geometryObjects[scene.part_id].placement.homogeneous
+    table = np.asarray(scene.geom_model.geometryObjects[scene.table_id].placement.translation)
+    state = scene.pre.decide(q, part, table, 0.5 * scene.table_size)
+    hit = np.array([pin.computeCollisions(scene.model, scene.data, scene.geom_model, scene.geom_data, qi, True)
+                    for qi in q])
+    assert (state == 0).sum() > 50 and (state == 2).sum() > 50       # both decisions are taken
+    assert not hit[state == 0].any() and hit[state == 2].all()

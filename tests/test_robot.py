@@ -179,3 +179,40 @@ def test_failure_reason_names_the_grinder_body_when_it_took_the_last_postures(sm
     f = _failures_from_candidates(robot, cand, small_path, rows=np.array([0, 1]))
     assert f[0]["reason"].startswith("the grinder body hits the part") and "joint limit (joint_a2)" in f[0]["reason"]
     assert f[1]["reason"] == "joint limit (joint_a2)"
+
+
+def test_compiled_choice_is_the_cheapest_chain_by_brute_force():
+    # a tiny programme: 5 rows in two passes, 3 tool angles (not circular), 2 branches; every chain
+    # that keeps the branch inside a pass and moves the angle by at most one step is enumerated
+    import itertools
+    from types import SimpleNamespace
+    from helmetcam.robot import feasibility as F
+    rng = np.random.default_rng(8)
+    N, K, B, J = 5, 3, 2, 2
+    robot = SimpleNamespace(qd_max_rad_s=np.array([1.0, 2.0]))
+    q = rng.uniform(-1, 1, (N, K, B, J))
+    node = rng.uniform(0, 0.1, (N, K, B))
+    node[2, 1, 0] = np.inf
+    cand = F.Candidates(q=q, node_cost=node, reason=np.zeros((N, K, B), np.int8),
+                        limit_joint=np.full((N, K, B), -1, np.int8), gammas=np.linspace(-1, 1, K), circular=False,
+                        T_flange=None)
+    pi = np.array([0, 0, 0, 1, 1])
+    choice, fail = F.choose(robot, cand, pi)
+    assert fail == -1
+
+    def cost(states):
+        c = node[0][states[0]]
+        for i in range(1, N):
+            (ka, ba), (kb, bb) = states[i - 1], states[i]
+            step = np.max(np.abs(q[i, kb, bb] - q[i - 1, ka, ba]) / robot.qd_max_rad_s)
+            if pi[i] != pi[i - 1]:
+                c += step + F.W_GAMMA * abs(kb - ka) + F.W_FLIP * (ba != bb)
+            elif ba != bb or abs(kb - ka) > 1:
+                return np.inf
+            else:
+                c += step + F.W_GAMMA * abs(kb - ka)
+            c += node[i][kb, bb]
+        return c
+    best = min(itertools.product(itertools.product(range(K), range(B)), repeat=N), key=cost)
+    assert [tuple(s) for s in zip(choice.k, choice.b)] == list(best)
+    assert choice.cost == pytest.approx(cost(best), rel=1e-6)
