@@ -57,6 +57,43 @@ def path_parameter(robot, q, T_flange_tcp, joint_scale_m: float = 0.01) -> np.nd
     return np.r_[0.0, np.cumsum(ds)]
 
 
+class _LazyModule:
+    """Stands in for a module during an import that does not use it yet: the first attribute
+    looked up imports the real module (by then out of the way in ``sys.modules``)."""
+
+    def __init__(self, name: str):
+        self.__name__ = name
+
+    def __getattr__(self, attr):
+        import importlib
+        return getattr(importlib.import_module(self.__name__), attr)
+
+
+def load_toppra() -> None:
+    """Import toppra without the matplotlib.pyplot that two of its modules import at load time for
+    their plotting helpers only (1-4 s, most of toppra's import): a lazy stand-in is in
+    ``sys.modules`` during the import and removed after it, so any later use (toppra's plots,
+    the report) loads the real pyplot."""
+    import sys
+    if "toppra.algorithm" in sys.modules:
+        return
+    stand_in = {}
+    if "matplotlib.pyplot" not in sys.modules:
+        stand_in["matplotlib.pyplot"] = _LazyModule("matplotlib.pyplot")
+        if "matplotlib" not in sys.modules:
+            stand_in["matplotlib"] = _LazyModule("matplotlib")
+            stand_in["matplotlib"].__dict__["pyplot"] = stand_in["matplotlib.pyplot"]
+    sys.modules.update(stand_in)
+    try:
+        import toppra  # noqa: F401
+        import toppra.algorithm  # noqa: F401
+        import toppra.constraint  # noqa: F401
+    finally:
+        for name, mod in stand_in.items():
+            if sys.modules.get(name) is mod:
+                del sys.modules[name]
+
+
 def _make_tcp_constraint(robot, T_flange_tcp, v_max, rate=None):
     """The TCP speed cap as a toppra constraint; rate: optional |dp/ds| (G,) at the grid points,
     already known (``_tcp_rate``), else computed from the FK."""
@@ -172,6 +209,7 @@ class _Window:
 def joint_constraints(robot) -> list:
     """toppra's joint velocity and acceleration constraints at VEL_SCALE / ACC_SCALE of the limits
     (made once per path: their constructors format the limits into strings)."""
+    load_toppra()
     from toppra.constraint import JointAccelerationConstraint, JointVelocityConstraint
     return [JointVelocityConstraint(VEL_SCALE * robot.qd_max_rad_s),
             JointAccelerationConstraint(ACC_SCALE * robot.qdd_max_rad_s2)]
@@ -300,6 +338,7 @@ def time_path(robot, q: np.ndarray, T_flange_tcp: np.ndarray, v_max_mps: np.ndar
     Raises RuntimeError when toppra finds no parametrisation.
     """
     import time
+    load_toppra()
     import toppra
     t0 = time.perf_counter()
     s = path_parameter(robot, q, T_flange_tcp)
