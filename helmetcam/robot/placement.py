@@ -161,7 +161,7 @@ def auto_place(robot, cell, toolpath, R_ref, progress=None) -> list[tuple[np.nda
                                            toolpath.normals[cm] @ T[:3, :3].T, table_z)
                     T_built = T
                 scene.move(T, T_built, table_z, 0.5 * (P[:, :2].min(axis=0) + P[:, :2].max(axis=0)))
-                n_coll = len(CO.check(scene, q)) + n_wind
+                n_coll = min(len(CO.colliding(scene, q)), 300) + n_wind   # as len(check): no pair names
         info = {"automatic": True, "x_m": x, "z_m": z, "tilt_deg": float(np.rad2deg(tilt)),
                 "yaw_deg": float(np.rad2deg(yaw)), "unreachable_points": n_bad, "collisions": n_coll,
                 "chain_feasible": not chain_fail, "score": float(cost),
