@@ -225,20 +225,5 @@ def rows_to_check(q: np.ndarray, max_step_rad: float = 0.04, max_inserted: int =
     ~45 mm... in practice the rows are 2 mm apart and most rows are skipped): rows are taken
     greedily, interpolated points added inside large steps.
     Returns (q_check (M, J), row (M,) the row each belongs to)."""
-    keep_q, keep_r = [q[0]], [0]
-    last = q[0]
-    for i in range(1, len(q)):
-        d = np.abs(q[i] - last).max()
-        if d < max_step_rad and i < len(q) - 1:
-            continue
-        prev = q[i - 1]
-        dj = np.abs(q[i] - prev).max()
-        m = min(int(np.ceil(dj / max_step_rad)), max_inserted)
-        if m > 1:                               # a big single step: interpolate inside it
-            for f in np.arange(1, m) / m:
-                keep_q.append(prev + f * (q[i] - prev))
-                keep_r.append(i)
-        keep_q.append(q[i])
-        keep_r.append(i)
-        last = q[i]
-    return np.array(keep_q), np.array(keep_r)
+    from .spherekernel import rows_to_check_kernel
+    return rows_to_check_kernel(np.ascontiguousarray(q, np.float64), float(max_step_rad), int(max_inserted))

@@ -114,3 +114,37 @@ def _bounds(F, j, c, vs_table, vs_part, E, origin, h, half_diag, box_lo, box_hi,
             dz = max(box_lo[2] - u2, u2 - box_hi[2], 0.0)
             lb = np.sqrt(dx * dx + dy * dy + dz * dz) - delta
     return d_t, lb, ub
+
+
+@njit(fastmath=False)
+def rows_to_check_kernel(q, max_step_rad, max_inserted):
+    """The loop of ``collision.rows_to_check`` (same arithmetic): (q_check (M, J), row (M,))."""
+    n, J = q.shape
+    out_q = np.empty((n * max(max_inserted, 1) + 1, J))
+    out_r = np.empty(n * max(max_inserted, 1) + 1, np.int64)
+    out_q[0] = q[0]
+    out_r[0] = 0
+    m_out = 1
+    last = 0
+    for i in range(1, n):
+        d = 0.0
+        for j in range(J):
+            d = max(d, abs(q[i, j] - q[last, j]))
+        if d < max_step_rad and i < n - 1:
+            continue
+        dj = 0.0
+        for j in range(J):
+            dj = max(dj, abs(q[i, j] - q[i - 1, j]))
+        m = min(int(np.ceil(dj / max_step_rad)), max_inserted)
+        if m > 1:
+            for k in range(1, m):
+                f = k / m
+                for j in range(J):
+                    out_q[m_out, j] = q[i - 1, j] + f * (q[i, j] - q[i - 1, j])
+                out_r[m_out] = i
+                m_out += 1
+        out_q[m_out] = q[i]
+        out_r[m_out] = i
+        m_out += 1
+        last = i
+    return out_q[:m_out].copy(), out_r[:m_out].copy()
