@@ -124,28 +124,6 @@ class GrowingIndex:
         _insert(self._head, self._nxt, self._P, a, self._n, self._lo, self._h, self._dims)
         return self
 
-    def add(self, P: np.ndarray, region: int) -> "GrowingIndex":
-        """Add points P (K, 3) as contact points of ``region`` besides the passes (ground that
-        belongs to another region's pass, e.g. the seed that both sides of E1 start from); they
-        stay until a ``grow_to`` with a smaller n starts the index afresh."""
-        P = np.asarray(P, np.float64).reshape(-1, 3)
-        if not len(P):
-            return self
-        m = len(P)
-        if self._n + m > len(self._P):
-            cap = max(2 * len(self._P), self._n + m)
-            self._P = np.resize(self._P, (cap, 3))
-            self._grp = np.resize(self._grp, cap)
-            self._nxt = np.resize(self._nxt, cap)
-        a = self._n
-        self._P[a:a + m] = P
-        self._grp[a:a + m] = int(region)
-        self._n += m
-        if self._head is None:
-            self._grid(self._P[a:a + m])
-        _insert(self._head, self._nxt, self._P, a, self._n, self._lo, self._h, self._dims)
-        return self
-
     def near(self, X: np.ndarray, regions, within_m: float, ask: np.ndarray | None = None) -> np.ndarray:
         """(N,) bool: a contact point of the set in the region ``regions`` (N,) (or one int for
         all) of the point X (N, 3) lies within ``within_m`` (at most ``lim_m``).  ask: (N,) bool,
