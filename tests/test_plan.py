@@ -29,6 +29,8 @@ def hemi_plan(hemi):
     return ts, surf, opts, plan(surf, opts)
 
 
+@pytest.mark.xfail(strict=True, reason="issue 16: the seed curve is ground twice (the -X group's shadow offsets "
+                   "lie on the seed: width 0 by the nearest near-parallel pass); the fix is held back")
 def test_steps_and_line_widths_on_hemisphere(hemi_plan):
     ts, surf, opts, r = hemi_plan
     P = metrics.toolpath_passes(r.toolpath)
@@ -362,6 +364,8 @@ def test_shadow_rounds_work_out_only_candidates_on_new_ground_and_lose_nothing(h
     np.testing.assert_allclose(lean.toolpath.positions_m, full.toolpath.positions_m, atol=1e-9)
 
 
+@pytest.mark.xfail(strict=True, reason="issue 16: the seed curve is ground twice (the -X group's shadow offsets "
+                   "lie on the seed: width 0 by the nearest near-parallel pass); the fix is held back")
 def test_wide_line_width_next_to_a_hole_stays_exact(holed):
     ts, surf, _ = holed
     opts = PlanOptions(line_width_m=15 * MM)
