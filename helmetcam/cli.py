@@ -57,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .repair.options import add_repair_arguments
     from .robot.options import add_robot_arguments
     from .synth import SynthOptions
+    run_groups = [add_repair_arguments, add_plan_arguments, add_robot_arguments, add_removal_arguments]
 
     parser = _Parser(prog="helmetcam", description="helmetcam: scan -> repaired cloud -> surface -> grinding "
                      "toolpath -> robot joint trajectory -> robot programs, with a meshcat preview.",
@@ -105,7 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = stage_command(
         "run", "scan", "the whole job: scan -> repair -> plan -> robot -> programs (-> preview)",
         "Run every stage on a scan and write the output contract into OUT (see README, 'Output contract').",
-        [add_repair_arguments, add_plan_arguments, add_robot_arguments, add_removal_arguments])
+        run_groups)
     p.add_argument("--post", default="auto",
                    help="post-processor(s): a name, a comma list, 'all', or 'auto' (the robot's own brand)")
     p.add_argument("--html", type=Path, default=None, help="also write a self-contained preview page here")
@@ -119,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "OUT/batch.csv and OUT/batch.html.  Run options given here apply to every job.  "
                                    "Exit 0: all jobs ok; 4: some failed; 2: bad input (nothing run).")
     from .batch import add_batch_arguments
-    add_batch_arguments(p, [_add_input, add_repair_arguments, add_plan_arguments, add_robot_arguments])
+    add_batch_arguments(p, [_add_input, *run_groups])     # a batch takes every option a run does
     _add_common(p)
 
     p = sub.add_parser("post", help="render robot programs from a finished run", formatter_class=fmt,

@@ -102,12 +102,6 @@ def run_plan(cloud, mesh, args, progress: Progress):
     return surface, result
 
 
-def load_cell_early(args):
-    """Read and check the cell (robot name, cell file) before any long work starts."""
-    from .robot.options import cell_from_args
-    return cell_from_args(args)
-
-
 def load_cells_early(args) -> list:
     """One cell per robot of ``--robot`` (name, comma list, 'all'), checked before any long work."""
     from .robot.options import cells_from_args
@@ -118,13 +112,6 @@ def run_robot(toolpath, cell, progress: Progress, name: str = "robot"):
     from .robot import solve
     with stage(name, progress):
         return solve(toolpath, cell, progress)
-
-
-def resolve_posts(spec: str, robot_name: str) -> list[str]:
-    """Post-processor names from ``--post`` (name, comma list, 'all', 'auto') for one robot."""
-    from postprocessors.pairing import pair_posts
-    from .robot.models import load_robot
-    return pair_posts(spec, [load_robot(robot_name)])[0]
 
 
 def render_posts(names: list[str], job, progress: Progress) -> dict:
@@ -240,13 +227,11 @@ def run_command(args, progress: Progress) -> dict:
     loaded = load_input(args, progress)
     rep = run_repair(loaded, args, progress)
     surface, planned = run_plan(rep.cloud, None, args, progress)
-    from .robot.force import check_ramp, force_profile
-    force = cells[0].force
-    force_n = None
-    if force is not None and force.active:     # the ramp must fit the passes (nothing written yet)
-        tp = planned.toolpath
-        check_ramp(force, tp.positions_m, tp.kind, tp.pass_index)
-        force_n = force_profile(tp.positions_m, tp.kind, tp.pass_index, force)
+    from .robot.force import check_ramp
+    tp = planned.toolpath
+    for cell in cells:                          # each robot's ramp must fit the passes (nothing written yet)
+        if cell.force is not None and cell.force.active:
+            check_ramp(cell.force, tp.positions_m, tp.kind, tp.pass_index)
     report = {"version": __version__, "input": input_summary(args.scan, loaded), "units": "mm",
               "repair": rep.summary, "plan": planned.summary}
     several = len(cells) > 1
@@ -261,33 +246,39 @@ def run_command(args, progress: Progress) -> dict:
             raise
         job = PostJob.from_stages(planned.toolpath, robot.trajectory, robot.summary.get("cell", {}))
         programs.update(render_posts(names, job, progress))
-        results.append((cell, names, robot))
-    first = results[0][2]
+        results.append((cell, names, robot, job))
+    first, first_job = results[0][2], results[0][3]    # (the first robot's are the top-level results)
+    force_n = _force_rows(first_job)
     report.update({"feasibility": first.summary.get("feasibility", {}), "timing": first.summary.get("timing", {}),
                    "cell": first.summary.get("cell", {})})
     if force_n is not None:
-        report["force"] = force_summary(job)
+        report["force"] = force_summary(first_job)
     if several:
         report["robots"] = {c.robot.name: {"feasibility": r.summary.get("feasibility", {}),
                                            "timing": r.summary.get("timing", {}), "cell": r.summary.get("cell", {}),
                                            "posts": names, "trajectory": f"robots/{c.robot.name}/trajectory.csv"}
-                            for c, names, r in results}
+                            for c, names, r, _ in results}
     with staged_output(args.output, replace_dirs=tuple(f"programs/{n}" for n in programs),
                        remove=_stale_pages(args) + (() if several else ("robots",))) as tmp:
         _write_repair_and_plan(tmp, rep, surface, planned, force_n)
         atomic_write_text(tmp / "trajectory.csv", trajectory_csv_text(first.trajectory, force_n))
         if several:
-            for c, _, r in results:
+            for c, _, r, j in results:
                 atomic_write_text(tmp / "robots" / c.robot.name / "trajectory.csv",
-                                  trajectory_csv_text(r.trajectory, force_n))
+                                  trajectory_csv_text(r.trajectory, _force_rows(j)))
         run_removal(tmp, surface, planned.toolpath, first.trajectory, report, args, progress)
         report["programs"] = write_programs(tmp, programs)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
         atomic_write_text(tmp / "report.json", json_text(report))
     progress.say(f"wrote {args.output}/ (programs: " + "; ".join(
-        f"{c.robot.name}: {', '.join(names)}" for c, names, _ in results) + ")")
+        f"{c.robot.name}: {', '.join(names)}" for c, names, _, _ in results) + ")")
     _write_pages(args, progress)
     return report
+
+
+def _force_rows(job):
+    """(N,) contact force per row (N) of a post job under force control, else None."""
+    return job.contact_force_n if job.has_force else None
 
 
 def check_removal_early(args) -> None:

@@ -56,7 +56,7 @@ def open_cluster(scheduler: str | None, n_workers: int | None = None):
     import dask
     from distributed import Client, LocalCluster          # (also loads distributed's config)
     spawn_env = {k: v for k, v in (dask.config.get("distributed.nanny.pre-spawn-environ") or {}).items()
-                 if k != "MALLOC_TRIM_THRESHOLD_"}       # (see SLOW_MALLOC)
+                 if k != SLOW_MALLOC}
     dask.config.set({"distributed.scheduler.allowed-failures": 1, "distributed.nanny.pre-spawn-environ": spawn_env,
                      **QUIET_WORKERS})
     if scheduler:

@@ -95,7 +95,7 @@ def run(args, progress) -> dict:
     command = {robot: time_command(DEMO, robot, work / f"cmd_{robot}") for robot in ROBOTS}
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
 
-    quiet = getattr(args, "quiet", False)
+    quiet = getattr(args, "json", False)
     if not quiet:
         print("helmetcam bench run: stage wall times [s], warm, in one process "
               f"(load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores)")

@@ -86,7 +86,7 @@ def prepare(surface: Surface, store: bool = True, opts=None) -> Prepared:
         raise InputError("the surface is degenerate (no area or flat in two directions); give a scan of the part")
     vector_area = fn.sum(axis=0)                                  # normal to the rim, towards the crown
     axis = vector_area if np.linalg.norm(vector_area) > 0.2 * np.linalg.norm(fn, axis=1).sum() else None
-    edges = _boundary_edges(F, len(V))
+    edges = boundary_edges(F, len(V))
     rim = np.unique(edges.ravel())
     pose = normalise_pose(V, V[rim] if (axis is None and len(rim)) else None, axis)
     Vw = apply(pose.T_work_scan, V)
@@ -127,7 +127,7 @@ def _gone(key: int, mq_id: int) -> None:
         forkjoin.stop_for(mq_id)
 
 
-def _boundary_edges(F: np.ndarray, n: int) -> np.ndarray:
+def boundary_edges(F: np.ndarray, n: int) -> np.ndarray:
     """(B, 2) vertex pairs of edges used by one face."""
     e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
     key = e[:, 0] * n + e[:, 1]

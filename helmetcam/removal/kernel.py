@@ -100,22 +100,6 @@ def _dwell(Q, NQ, start, count, lo, h, dims, A, T, N, L, inv_v, kind, half_y, ha
                         out[k] += wy * pw * inv_v[i]
 
 
-@njit
-def vertex_areas(V, F):
-    """(V,) a third of the area of the faces F (F, 3) round each vertex of V (V, 3) (m^2)."""
-    out = np.zeros(V.shape[0])
-    for f in range(F.shape[0]):
-        a, b, c = F[f, 0], F[f, 1], F[f, 2]
-        ux, uy, uz = V[b, 0] - V[a, 0], V[b, 1] - V[a, 1], V[b, 2] - V[a, 2]
-        wx, wy, wz = V[c, 0] - V[a, 0], V[c, 1] - V[a, 1], V[c, 2] - V[a, 2]
-        cx, cy, cz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
-        third = math.sqrt(cx * cx + cy * cy + cz * cz) / 6.0
-        out[a] += third
-        out[b] += third
-        out[c] += third
-    return out
-
-
 def dwell_per_vertex(V, NV, A, T, N, L, v, kind: int, half_y: float, half_u: float, h_max: float) -> np.ndarray:
     """(V,) float64: the integral of p/p_mean dt (s) at each vertex of V (V, 3) m with unit normals
     NV (V, 3), over the contact segments (starts A (S, 3), unit directions T, unit normals N,

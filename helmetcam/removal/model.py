@@ -156,12 +156,12 @@ def removal_depth(surface, tp, t_s, opts: RemovalOptions, line_width_m: float):
 
 # ----------------------------------------------------------------------------- rim and areas
 def vertex_areas(surface) -> np.ndarray:
-    """(V,) a third of the area of the faces around each vertex (m^2); compiled (``kernel``)."""
-    from .kernel import vertex_areas as areas
+    """(V,) a third of the area of the faces around each vertex (m^2)."""
     V, F = surface.vertices_m, surface.faces
     if not len(F):
         return np.full(len(V), 1.0 / max(len(V), 1))
-    return areas(np.ascontiguousarray(V, np.float64), np.ascontiguousarray(F, np.int64))
+    third = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1) / 6.0
+    return np.bincount(F.ravel(), weights=np.repeat(third, 3), minlength=len(V))
 
 
 def rim_distance(surface, upper_m: float = np.inf, spacing_m: float = 0.2 * MM, points=None) -> np.ndarray:
@@ -173,11 +173,8 @@ def rim_distance(surface, upper_m: float = np.inf, spacing_m: float = 0.2 * MM, 
     X = V if points is None else np.asarray(points, np.float64).reshape(-1, 3)
     if not len(F):
         return np.full(len(X), np.inf)
-    p, q = np.concatenate([F[:, 0], F[:, 1], F[:, 2]]), np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
-    key = np.minimum(p, q) * np.int64(len(V)) + np.maximum(p, q)     # one int per undirected edge
-    uniq, count = np.unique(key, return_counts=True)
-    once = uniq[count == 1]
-    b = np.stack([once // len(V), once % len(V)], axis=1)
+    from ..plan.prepared import boundary_edges
+    b = boundary_edges(np.asarray(F, np.int64), len(V))
     if not len(b):
         return np.full(len(X), np.inf)
     p, q = V[b[:, 0]], V[b[:, 1]]

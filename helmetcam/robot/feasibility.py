@@ -259,17 +259,6 @@ def evaluate(robot, cell, q, ok, T, gammas, circular) -> Candidates:
                       circular=circular, T_flange=T)
 
 
-def _step_time(robot, qa, qb):
-    """Least time (s) for the joint step qa -> qb at the velocity limits; (..., J) -> (...).
-
-    Joints with more than a turn of range are compared in their wrapped (-pi, pi] representation
-    without wrapping the difference: crossing +-pi looks like a turn, so the programme avoids
-    winding those joints (it keeps A4/A6 near their middle by its choice of branch and angle).
-    """
-    d = qb - qa
-    return (np.abs(d) * (1.0 / robot.qd_max_rad_s)).max(axis=-1)
-
-
 @dataclass
 class Choice:
     k: np.ndarray       # (N,) tool-angle index

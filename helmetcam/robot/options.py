@@ -30,11 +30,6 @@ def robot_names(spec: str | None) -> list[str] | None:
     return names
 
 
-def cell_from_args(args):
-    """The cell of the first robot of ``--robot`` (or the cell file's robot)."""
-    return cells_from_args(args)[0]
-
-
 def cells_from_args(args) -> list:
     """One Cell per robot of ``--robot`` (the cell file's values, each with its own robot)."""
     from .cell import load_cell
