@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from . import __version__
-from .errors import HelmetcamError, InputError
+from .errors import HelmetcamError, InputError, exit_code_of
 
 EXIT_OK, EXIT_INPUT, EXIT_INFEASIBLE = 0, 2, 3
 EXIT_SOME_FAILED = 4            # `batch`: some jobs failed (each one's code is in OUT/batch.csv)
@@ -267,14 +267,14 @@ def main(argv: list[str] | None = None) -> int:
         inner = exc.error if isinstance(exc, StageError) else exc
         if not isinstance(inner, InfeasibleError):
             print(f"helmetcam: error: {exc}", file=sys.stderr)
-            return exc.exit_code if exc.exit_code in (EXIT_INPUT, EXIT_INFEASIBLE) else 1
+            return exit_code_of(exc)
         print(f"helmetcam: infeasible: {exc}", file=sys.stderr)
         for f in inner.failures[:10]:
             print(f"  pass {f.get('pass')} index {f.get('index')}: {f.get('reason')}", file=sys.stderr)
         return EXIT_INFEASIBLE
     except HelmetcamError as exc:
         print(f"helmetcam: error: {exc}", file=sys.stderr)
-        return exc.exit_code if exc.exit_code in (EXIT_INPUT, EXIT_INFEASIBLE) else 1
+        return exit_code_of(exc)
     except KeyboardInterrupt:
         print("helmetcam: interrupted; nothing was written", file=sys.stderr)
         return 130

@@ -45,3 +45,12 @@ class StageError(HelmetcamError):
         self.stage = stage
         self.error = error
         self.exit_code = error.exit_code
+
+
+def exit_code_of(exc: HelmetcamError) -> int:
+    """The command's exit code for a reported error: 3 when the robot cannot run the path (also
+    inside a StageError), 2 for bad input, 1 for anything else."""
+    inner = exc.error if isinstance(exc, StageError) else exc
+    if isinstance(inner, InfeasibleError):
+        return 3
+    return exc.exit_code if exc.exit_code in (2, 3) else 1

@@ -61,11 +61,9 @@ def completed_summary(spec: JobSpec) -> dict:
 
 def _exit_and_message(exc: BaseException) -> tuple[int, str]:
     """Exit code and one-line message of a failed run, as ``helmetcam run`` reports them."""
-    from ..errors import HelmetcamError, InfeasibleError, StageError
+    from ..errors import HelmetcamError, exit_code_of
     if isinstance(exc, HelmetcamError):
-        inner = exc.error if isinstance(exc, StageError) else exc
-        code = 3 if isinstance(inner, InfeasibleError) else exc.exit_code
-        return (code if code in (2, 3) else 1), str(exc)
+        return exit_code_of(exc), str(exc)
     last = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
     where = f" (at {Path(last[0].filename).name}:{last[0].lineno})" if last else ""
     return 1, f"{type(exc).__name__}: {exc}{where}"
@@ -90,7 +88,8 @@ def coverage(out_dir: Path, line_width_m: float) -> float | None:
     if not ((out_dir / "surface.ply").is_file() and (out_dir / "toolpath.csv").is_file()):
         return None
     s = read_surface_ply(out_dir / "surface.ply")
-    samples = np.vstack((s.vertices_m, s.vertices_m[s.faces].mean(axis=1)))
+    # the planner's coverage samples (MeshQuery.samples): vertices in a face, then face centroids
+    samples = np.vstack((s.vertices_m[np.unique(s.faces)], s.vertices_m[s.faces].mean(axis=1)))
     passes = metrics.toolpath_passes(read_toolpath_csv(out_dir / "toolpath.csv"))
     return metrics.coverage(passes, samples, line_width_m)
 
