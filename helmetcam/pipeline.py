@@ -266,13 +266,16 @@ def run_command(args, progress: Progress) -> dict:
             for c, _, r, j in results:
                 atomic_write_text(tmp / "robots" / c.robot.name / "trajectory.csv",
                                   trajectory_csv_text(r.trajectory, _force_rows(j)))
-        run_removal(tmp, surface, planned.toolpath, first.trajectory, report, args, progress)
+        removal = run_removal(tmp, surface, planned.toolpath, first.trajectory, report, args, progress)
         report["programs"] = write_programs(tmp, programs)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
         atomic_write_text(tmp / "report.json", json_text(report))
     progress.say(f"wrote {args.output}/ (programs: " + "; ".join(
         f"{c.robot.name}: {', '.join(names)}" for c, names, _, _ in results) + ")")
-    _write_pages(args, progress)
+    from .preview.report import ReportInputs
+    _write_pages(args, progress, ReportInputs(toolpath=planned.toolpath, trajectory=first.trajectory,
+                                              surface=surface, hole_fill_m=rep.filled.points_m,
+                                              removal=removal, robot=results[0][0].robot))
     return report
 
 
@@ -287,11 +290,12 @@ def check_removal_early(args) -> None:
     check_options(options_from_args(args, getattr(args, "cell", None)), args.line_width_mm * 1e-3, float("inf"))
 
 
-def run_removal(tmp: Path, surface, toolpath, trajectory, report: dict, args, progress: Progress) -> None:
-    """The removal map of the run (``helmetcam.removal``): OUT/removal.ply and report.json ``removal``."""
+def run_removal(tmp: Path, surface, toolpath, trajectory, report: dict, args, progress: Progress):
+    """The removal map of the run (``helmetcam.removal``): OUT/removal.ply and report.json
+    ``removal``; returns the ``RemovalResult``."""
     from .removal.run import removal_step
     with stage("removal", progress):
-        removal_step(tmp, surface, toolpath, trajectory.t_s, report, args, progress)
+        return removal_step(tmp, surface, toolpath, trajectory.t_s, report, args, progress)
 
 
 def removal_command(args, progress: Progress) -> dict:
@@ -309,12 +313,14 @@ def _stale_pages(args) -> tuple[str, ...]:
     return REPORT_PAGES if args.no_report else ()
 
 
-def _write_pages(args, progress: Progress) -> None:
-    """The HTML report (unless --no-report) and the static preview page (--html) of OUT."""
+def _write_pages(args, progress: Progress, inputs=None) -> None:
+    """The HTML report (unless --no-report) and the static preview page (--html) of OUT.
+    inputs: the run's data in memory (``preview.report.ReportInputs``), so the report does not
+    read back what the run has just written."""
     if not args.no_report:
         from .preview.report import write_report
         with stage("report", progress):
-            write_report(args.output, progress)
+            write_report(args.output, progress, inputs=inputs)
     if args.html is not None:
         from .preview.html import write_static_html
         with stage("preview", progress):

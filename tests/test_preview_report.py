@@ -125,3 +125,57 @@ def test_real_robot_limits_are_used_when_installed():
     lim = robot_limits(robot, 6)
     assert all(np.isfinite(lim[k]).all() for k in lim)
     assert np.allclose(lim["qd_max"], np.radians([156, 156, 156, 330, 330, 615]))
+
+
+def test_envelope_keeps_every_bin_extreme():
+    from helmetcam.preview.report import envelope
+    t = np.linspace(0.0, 10.0, 100_001)
+    y = np.c_[np.sin(7 * t) + 0.01 * np.cos(900 * t), t ** 2]
+    te, ye = envelope(t, y, n_bins=500)
+    assert len(te) == 1000 and np.all(np.diff(te) >= 0)
+    assert np.allclose(ye.max(axis=0), y.max(axis=0)) and np.allclose(ye.min(axis=0), y.min(axis=0))
+    # every stretch of the series lies within the envelope of its bin
+    b = np.minimum((t / 10.0 * 500).astype(int), 499)
+    lo, hi = ye[0::2], ye[1::2]
+    assert np.all(y >= lo[b] - 1e-12) and np.all(y <= hi[b] + 1e-12)
+    short_t, short_y = envelope(t[:50], y[:50], n_bins=500)
+    assert short_t is t[:50] or np.array_equal(short_t, t[:50])
+
+
+def test_face_raster_of_a_plate_with_two_halves():
+    from helmetcam.preview.report import face_raster
+    n = 60
+    x, y = np.meshgrid(np.linspace(0, 59, n), np.linspace(0, 29, n // 2))
+    V = np.c_[x.ravel(), y.ravel()]
+    idx = np.arange(len(V)).reshape(n // 2, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    F = np.r_[np.c_[a, b, d], np.c_[a, d, c]]
+    value = np.where(V[F].mean(axis=1)[:, 0] < 30, 0.5, 1.5)
+    img, (x0, x1, y0, y1) = face_raster(V, F, value)
+    assert x0 < 1 and x1 > 58 and y0 < 1 and y1 > 28
+    cols = np.linspace(x0, x1, img.shape[1] + 1)
+    centre = (cols[:-1] + cols[1:]) / 2
+    assert np.isfinite(img).mean() > 0.95                  # the plate is filled, holes closed
+    left, right = img[:, centre < 28], img[:, centre > 32]
+    assert np.nanmax(np.abs(left - 0.5)) < 1e-12 and np.nanmax(np.abs(right - 1.5)) < 1e-12
+
+
+def test_report_from_memory_matches_the_report_from_files(out_dir, tmp_path):
+    import shutil
+    from helmetcam.io import read_cloud_ply, read_surface_ply, read_toolpath_csv, read_trajectory_csv
+    from helmetcam.preview.report import ReportInputs
+    mem = tmp_path / "mem"
+    shutil.copytree(out_dir, mem)
+    inputs = ReportInputs(toolpath=read_toolpath_csv(out_dir / "toolpath.csv"),
+                          trajectory=read_trajectory_csv(out_dir / "trajectory.csv"),
+                          surface=read_surface_ply(out_dir / "surface.ply"),
+                          hole_fill_m=read_cloud_ply(out_dir / "hole_fill.ply").points_m,
+                          robot=fixture.robot_loader(out_dir)(json.loads((out_dir / "report.json").read_text())["cell"]["robot"]))
+    for f in mem.glob("*.png"):
+        f.unlink()
+    names = [f.name for f in write_report(mem, inputs=inputs)]
+    assert names == [f.name for f in write_report(out_dir, robot_loader=fixture.robot_loader(out_dir))]
+    page_mem, page_files = (mem / "report.html").read_text(), (out_dir / "report.html").read_text()
+    strip = lambda p: p.replace(str(mem), "OUT").replace(str(out_dir), "OUT").replace(  # noqa: E731
+        f": {mem.name}<", ": OUT<").replace(f": {out_dir.name}<", ": OUT<")
+    assert strip(page_mem) == strip(page_files)

@@ -1,5 +1,9 @@
 """The run report: PNG plots beside report.json and one ``OUT/report.html`` with the key numbers.
 
+Kept light, as it runs at the end of every ``helmetcam run``: the run hands its data over in
+memory (``ReportInputs``), long series are drawn as their min/max envelope, many points as one
+collection, layouts are fixed (no tight_layout) and the PNGs are written with fast compression.
+
 Plots (matplotlib, Agg canvas, no pyplot state), each only when its inputs exist:
 
 * ``report_step_linewidth.png`` - step and line-width deviation along each pass, as the paper's
@@ -11,7 +15,8 @@ Plots (matplotlib, Agg canvas, no pyplot state), each only when its inputs exist
 * ``report_hole_fill.png`` - signed distance of the hole-fill points to the fitted surface
   (surface.ply; without it, to a plane fitted to the 16 nearest kept points of the repaired cloud).
 * ``report_joints.png`` - joint positions, velocities and accelerations (finite differences of
-  trajectory.csv) against the robot's limits over time.
+  trajectory.csv) as shares of the robot's limits, one line per joint on three axes; report.html
+  lists each joint's range and peaks in its own units beside the limits.
 * ``report_stages.png`` - wall time of each stage (report.json ``stages``).
 * ``report_removal.png`` - the removal map (removal.ply): depth / nominal seen from above the
   work frame, and its histogram over the surface at least d_w/2 from the rim.
@@ -33,6 +38,26 @@ from ..progress import QUIET, Progress
 from ..types import ToolPath
 
 DPI = 110
+PNG_COMPRESS_LEVEL = 1        # zlib level of the plots: 6 (matplotlib's) takes 3x longer for ~15% smaller files
+ENVELOPE_BINS = 1000          # a long time series is drawn as its min/max per bin (sub-pixel at the plots' width)
+
+
+@dataclass(frozen=True)
+class ReportInputs:
+    """A run's data in memory, so that ``write_report`` does not read back what the run has just
+    written (every field optional: what is None is read from OUT).
+
+    toolpath: ToolPath; trajectory: JointTrajectory (or io.TrajectoryTable); surface: Surface;
+    hole_fill_m: (K, 3) float64 hole-fill points, metres; removal: ``removal.RemovalResult`` of
+    that surface; robot: the robot model (limits), all in the scan frame, SI units.
+    """
+
+    toolpath: object = None
+    trajectory: object = None
+    surface: object = None
+    hole_fill_m: np.ndarray | None = None
+    removal: object = None
+    robot: object = None
 
 
 # ----------------------------------------------------------------------------- measurements
@@ -98,14 +123,23 @@ def hole_fill_distances(fill_m: np.ndarray, surface=None, cloud_m: np.ndarray | 
     fill_m = np.asarray(fill_m, np.float64)
     if surface is not None:
         import open3d as o3d
+        from scipy.spatial import cKDTree
+        V, F = surface.vertices_m, surface.faces
+        # only the faces near the fill points go into the scene (the closest point of a point that
+        # lies on the surface is within ``near`` of it); a point farther off gets the whole mesh
+        near = 10 * MM
+        d_v, _ = cKDTree(fill_m).query(V, distance_upper_bound=near) if len(fill_m) else (np.full(len(V), np.inf), None)
+        close_v = np.isfinite(d_v)
+        sub = np.flatnonzero(close_v[F].any(axis=1))
+        if len(sub) == 0 or cKDTree(V[close_v]).query(fill_m)[0].max() > 0.5 * near:
+            sub = np.arange(len(F))
         scene = o3d.t.geometry.RaycastingScene()
-        scene.add_triangles(o3d.core.Tensor(surface.vertices_m.astype(np.float32)),
-                            o3d.core.Tensor(surface.faces.astype(np.uint32)))
+        scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F[sub].astype(np.uint32)))
         q = scene.compute_closest_points(o3d.core.Tensor(fill_m.astype(np.float32)))
         closest = q["points"].numpy().astype(np.float64)
-        tri = q["primitive_ids"].numpy()
+        tri = sub[q["primitive_ids"].numpy()]
         # side from the mesh's vertex normals at the closest triangle
-        n = surface.vertex_normals[surface.faces[tri]].sum(axis=1)
+        n = surface.vertex_normals[F[tri]].sum(axis=1)
         d = np.linalg.norm(fill_m - closest, axis=1)
         return d * np.where(np.einsum("ij,ij->i", fill_m - closest, n) < 0, -1.0, 1.0)
     from scipy.spatial import cKDTree
@@ -161,7 +195,7 @@ def _figure(w_in: float, h_in: float):
 
 def _save(fig, path: Path) -> Path:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI)
+    fig.savefig(buf, format="png", dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     atomic_write_bytes(path, buf.getvalue())
     return path
 
@@ -172,53 +206,51 @@ def _pass_colors(n: int):
 
 
 def plot_pass_metrics(m: PassMetrics, step_set_mm: float, width_set_mm: float | None, path: Path) -> dict:
-    """Figure 19-20 style plot; returns the key numbers (mm)."""
+    """Figure 19-20 style plot; returns the key numbers (mm).  Each row's points are one scatter
+    collection (coloured by pass), not one line per pass."""
     fig = _figure(11, 7)
     axes = fig.subplots(2, 2, gridspec_kw={"width_ratios": [2.2, 1]})
-    cols = _pass_colors(len(m.steps))
+    cols = np.asarray(_pass_colors(len(m.steps)), np.float64).reshape(-1, 3)
     numbers = {"step_set_mm": step_set_mm, "line_width_set_mm": width_set_mm}
     for row, (vals, set_mm, what) in enumerate(((m.steps, step_set_mm, "step"),
                                                 (m.widths, width_set_mm, "line width"))):
         ax, axp = axes[row]
-        x0 = 0
-        per_max, per_mean, ids = [], [], []
-        all_dev = []
-        for p, v in enumerate(vals):
-            dev = v / MM - (set_mm if set_mm is not None else 0.0)
-            x = x0 + np.arange(len(dev))
-            x0 += len(dev) + 1
-            ok = np.isfinite(dev)
-            if not ok.any():
-                continue
-            ax.plot(x[ok], dev[ok], ".", ms=2.5, color=cols[p])
-            ids.append(p)
-            per_max.append(float(np.max(np.abs(dev[ok]))))
-            per_mean.append(float(np.mean(dev[ok])))
-            all_dev.append(dev[ok])
+        lens = np.array([len(v) for v in vals], np.int64)
         unit = "mm" if set_mm is not None else "mm (no set value)"
         ax.axhline(0, color="k", lw=0.6)
         ax.set_xlabel("contact point along the passes (coloured by pass)")
         ax.set_ylabel(f"{what} - set [{unit}]" if set_mm is not None else f"{what} [mm]")
-        if all_dev:
-            dv = np.concatenate(all_dev)
+        key = "step" if row == 0 else "line_width"
+        dev = (np.concatenate(vals) if lens.sum() else np.zeros(0)) / MM - (set_mm if set_mm is not None else 0.0)
+        ok = np.isfinite(dev)
+        if ok.any():
+            who = np.repeat(np.arange(len(vals)), lens)
+            x = np.arange(len(dev)) + who                       # one blank slot between passes
+            ax.scatter(x[ok], dev[ok], s=2.0, c=cols[who[ok]], marker="o", linewidths=0, rasterized=True)
+            ids = np.unique(who[ok])
+            per_max = np.zeros(len(vals))
+            np.maximum.at(per_max, who[ok], np.abs(dev[ok]))
+            per_max = per_max[ids]
+            cnt = np.bincount(who[ok], minlength=len(vals))[ids]
+            per_mean = np.bincount(who[ok], weights=dev[ok], minlength=len(vals))[ids] / cnt
+            dv = dev[ok]
             title = (f"{what}: set {set_mm:g} mm, max |dev| {np.max(np.abs(dv)):.4f} mm, mean dev {np.mean(dv):+.4f} mm"
                      if set_mm is not None else f"{what}: mean {np.mean(dv):.4f} mm")
-            key = "step" if row == 0 else "line_width"
             numbers[f"{key}_max_dev_mm"] = float(np.max(np.abs(dv))) if set_mm is not None else None
             numbers[f"{key}_mean_mm"] = float(np.mean(dv) + (set_mm or 0.0))
             numbers[f"{key}_n"] = int(len(dv))
+            axp.vlines(ids, 0, per_max, colors=cols[ids], lw=2.5, label="max |dev|")
+            axp.plot(ids, np.abs(per_mean), "k.", ms=4, label="|mean dev|")
+            axp.legend(fontsize=8, loc="upper right")
         else:
             title = f"{what}: nothing to measure"
         ax.set_title(title, fontsize=10)
-        axp.bar(ids, per_max, color=[cols[i] for i in ids], label="max |dev|")
-        axp.plot(ids, np.abs(per_mean), "k.", ms=4, label="|mean dev|")
         axp.set_xlabel("pass (curve ID)")
         axp.set_ylabel(f"{what} deviation [mm]")
-        axp.legend(fontsize=8, loc="upper right")
         ax.grid(alpha=0.3)
         axp.grid(alpha=0.3)
     fig.suptitle("Step and line-width deviation along each pass (cf. paper figs. 19-20)", fontsize=11)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.07, right=0.985, top=0.92, bottom=0.08, wspace=0.22, hspace=0.32)
     _save(fig, path)
     return numbers
 
@@ -237,32 +269,62 @@ def plot_hole_fill(d_m: np.ndarray, against: str, path: Path) -> dict:
     ax.set_title(f"{len(d)} filled points: mean |d| {numbers['mean_abs_mm']:.4f} mm, "
                  f"95% {numbers['p95_abs_mm']:.4f} mm, max {numbers['max_abs_mm']:.4f} mm", fontsize=10)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.11, right=0.97, top=0.91, bottom=0.13)
     _save(fig, path)
     return numbers
 
 
-def plot_removal(removal_ply: Path, report: dict, path: Path) -> dict:
+def face_raster(xy: np.ndarray, faces: np.ndarray, face_value: np.ndarray, max_px: int = 700):
+    """A top-view image of per-face values: face centroids binned into square pixels of about the
+    mesh's edge length (at most ``max_px`` pixels a side), the mean value per pixel, single empty
+    pixels filled from their neighbours.  xy: (V, 2) vertex positions (any length unit).
+    Returns ``(image (H, W) float64 with NaN where no face, extent (x0, x1, y0, y1))``."""
+    c = xy[faces].mean(axis=1)
+    lo, hi = c.min(axis=0), c.max(axis=0)
+    edge = float(np.median(np.linalg.norm(xy[faces[:, 1]] - xy[faces[:, 0]], axis=1))) if len(faces) else 1.0
+    px = max(0.8 * edge, float(np.max(hi - lo)) / max_px, 1e-12)
+    nx, ny = (np.floor((hi - lo) / px).astype(int) + 1)
+    ix = np.minimum(((c[:, 0] - lo[0]) / px).astype(int), nx - 1)
+    iy = np.minimum(((c[:, 1] - lo[1]) / px).astype(int), ny - 1)
+    k = iy * nx + ix
+    total = np.bincount(k, weights=face_value, minlength=nx * ny).reshape(ny, nx)
+    count = np.bincount(k, minlength=nx * ny).reshape(ny, nx).astype(np.float64)
+    # a pixel no centroid fell into, with at least 5 of its 8 neighbours filled, takes their mean
+    pt, pc = np.pad(total, 1), np.pad(count, 1)
+    nt = sum(pt[1 + a:ny + 1 + a, 1 + b:nx + 1 + b] for a in (-1, 0, 1) for b in (-1, 0, 1))
+    nn = sum((pc[1 + a:ny + 1 + a, 1 + b:nx + 1 + b] > 0).astype(np.float64) for a in (-1, 0, 1) for b in (-1, 0, 1))
+    nc = sum(pc[1 + a:ny + 1 + a, 1 + b:nx + 1 + b] for a in (-1, 0, 1) for b in (-1, 0, 1))
+    gap = (count == 0) & (nn >= 5)
+    img = np.where(count > 0, total / np.maximum(count, 1), np.nan)
+    img[gap] = nt[gap] / nc[gap]
+    return img, (lo[0] - px / 2, lo[0] + (nx - 0.5) * px, lo[1] - px / 2, lo[1] + (ny - 0.5) * px)
+
+
+def plot_removal(removal_ply: Path | None, report: dict, path: Path, surface=None, result=None) -> dict:
     """Depth map (top view in the plan's work frame, depth / nominal per face) and the histogram of
     depth / nominal over the surface at least d_w/2 from the rim (area-weighted); returns the key
-    numbers of report.json ``removal``."""
-    from ..removal import rim_distance, vertex_areas
-    from ..removal.run import read_removal_ply
-    from ..types import Surface
-    V, F, depth, ratio = read_removal_ply(removal_ply)
+    numbers of report.json ``removal``.  ``surface`` and ``result`` (a ``removal.RemovalResult``
+    of it) in memory, else read from ``removal_ply``."""
     rem = report.get("removal") or {}
+    if surface is not None and result is not None:
+        V, F = surface.vertices_m, surface.faces
+        ratio = result.depth_m / result.nominal_m
+        inside, area = result.interior, result.vertex_area_m2
+    else:
+        from ..removal import rim_distance, vertex_areas
+        from ..removal.run import read_removal_ply
+        from ..types import Surface
+        V, F, _, ratio = read_removal_ply(removal_ply)
+        surf = Surface(V, F, np.tile([0.0, 0.0, 1.0], (len(V), 1)))
+        lw = float((report.get("plan") or {}).get("line_width_mm") or rem.get("line_width_mm") or 0.0) * MM
+        inside = rim_distance(surf, lw) >= 0.5 * lw
+        area = vertex_areas(surf)
     T = np.array((report.get("plan") or {}).get("T_scan_work") or np.eye(4), np.float64)
     W = (V - T[:3, 3]) @ T[:3, :3]                         # scan -> work frame (T_scan_work: work -> scan)
-    surf = Surface(V, F, np.tile([0.0, 0.0, 1.0], (len(V), 1)))
-    lw = float((report.get("plan") or {}).get("line_width_mm") or rem.get("line_width_mm") or 0.0) * MM
-    inside = rim_distance(surf, lw) >= 0.5 * lw
-    area = vertex_areas(surf)
     fig = _figure(12, 5.2)
     ax, axh = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.25, 1]})
-    import matplotlib.tri as mtri
-    tri = mtri.Triangulation(W[:, 0] / MM, W[:, 1] / MM, F)
-    face_ratio = ratio[F].mean(axis=1)
-    pc = ax.tripcolor(tri, facecolors=np.clip(face_ratio, 0, 2), cmap="coolwarm", vmin=0, vmax=2, shading="flat")
+    img, extent = face_raster(W[:, :2] / MM, F, np.clip(ratio[F].mean(axis=1), 0, 2))
+    pc = ax.imshow(img, origin="lower", extent=extent, cmap="coolwarm", vmin=0, vmax=2, interpolation="nearest")
     fig.colorbar(pc, ax=ax, label="depth / nominal")
     ax.set_aspect("equal")
     ax.set_xlabel("work x [mm]")
@@ -281,7 +343,7 @@ def plot_removal(removal_ply: Path, report: dict, path: Path) -> dict:
     axh.set_title(f"within +-10%: {pct('within_10pct'):.2f}%, > 1.5x: {pct('above_1_5x'):.2f}%, "
                   f"< 0.5x: {pct('below_0_5x'):.2f}%", fontsize=10)
     axh.grid(alpha=0.3)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.06, right=0.98, top=0.92, bottom=0.11, wspace=0.18)
     _save(fig, path)
     return {k: rem.get(k) for k in ("nominal_mm", "mean_mm", "p1_mm", "p99_mm", "within_10pct", "above_1_5x",
                                     "below_0_5x", "times")}
@@ -310,57 +372,89 @@ def robot_limits(robot, n: int) -> dict:
     return out
 
 
+def envelope(t: np.ndarray, y: np.ndarray, n_bins: int = ENVELOPE_BINS):
+    """A long series as few points that draw the same line at plot resolution: per time bin its
+    minimum and maximum (at the bin's first and last time).  t: (K,) non-decreasing; y: (K,) or
+    (K, J).  Returns ``(t2, y2)`` (2 x bins rows); the series itself when it is short."""
+    if len(t) <= 2 * n_bins:
+        return t, y
+    b = np.minimum(((t - t[0]) / max(t[-1] - t[0], 1e-30) * n_bins).astype(np.int64), n_bins - 1)
+    start = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
+    stop = np.r_[start[1:], len(t)] - 1
+    lo, hi = np.minimum.reduceat(y, start, axis=0), np.maximum.reduceat(y, start, axis=0)
+    t2 = np.stack([t[start], t[stop]], axis=1).reshape(-1)
+    y2 = np.stack([lo, hi], axis=1).reshape((-1,) + y.shape[1:])
+    return t2, y2
+
+
 def plot_joints(traj, robot, robot_name: str | None, path: Path) -> dict:
-    """Joint positions/velocities/accelerations against the limits; returns the key numbers."""
+    """Joint positions, velocities and accelerations as shares of their limits (three axes, one
+    line per joint; 1 = at the limit, red dashed); returns the key numbers and, per joint, the
+    range of its position (deg or mm) and its peak velocity and acceleration (per second).
+    Without limits a joint's curves are scaled by their own peak and the legend says so."""
     q = traj.q_rad
     n = q.shape[1]
     lim = robot_limits(robot, n) if robot is not None else {k: np.full(n, np.nan) for k in ("q_min", "q_max", "qd_max", "qdd_max")}
     prism = _joint_kinds(robot, n) if robot is not None else [False] * n
     tv, v, ta, a = finite_differences(traj.t_s, q)
-    fig = _figure(12, 1.55 * n + 1.2)
-    axes = fig.subplots(n, 3, sharex=True, squeeze=False)
-    contact = traj.kind == 0
-    numbers = {"duration_s": float(traj.t_s[-1] - traj.t_s[0]), "robot": robot_name}
-    ratios = {"q": [], "qd": [], "qdd": []}
     names = list(getattr(robot, "joint_names", None) or [f"q{j + 1}" for j in range(n)])
+    mid, half = (lim["q_max"] + lim["q_min"]) / 2, (lim["q_max"] - lim["q_min"]) / 2
+    shares = (("position", traj.t_s, (q - mid) / half, "q"),
+              ("velocity (finite diff.)", tv, v / lim["qd_max"], "qd"),
+              ("acceleration (finite diff.)", ta, a / lim["qdd_max"], "qdd"))
+    fig = _figure(12, 8)
+    axes = fig.subplots(3, 1, sharex=True)
+    numbers = {"duration_s": float(traj.t_s[-1] - traj.t_s[0]), "robot": robot_name}
+    unlimited = set()
+    for ax, (title, t, y, key) in zip(axes, shares):
+        y = np.array(y, np.float64)
+        for j in range(n):                    # no limit known: the joint's own peak is 1
+            if not np.isfinite(y[:, j]).all():
+                raw = {"q": q[:, j], "qd": v[:, j], "qdd": a[:, j]}[key]
+                peak = float(np.max(np.abs(raw))) if len(raw) else 0.0
+                y[:, j] = raw / peak if peak > 0 else 0.0
+                unlimited.add(names[j])
+        if len(t):
+            te, ye = envelope(t, y)
+            for j in range(n):
+                ax.plot(te, ye[:, j], lw=0.7, color=f"C{j % 10}", label=names[j])
+        for bound in (-1.0, 1.0):
+            ax.axhline(bound, color="r", ls="--", lw=0.8)
+        finite = [float(np.max(np.abs(y[:, j]))) for j in range(n) if names[j] not in unlimited and len(y)]
+        numbers[{"q": "position_use", "qd": "velocity_max_ratio", "qdd": "acceleration_max_ratio"}[key]] = \
+            max(finite) if finite else None
+        ax.set_ylim(-1.15, 1.15)
+        ax.set_ylabel(f"{title.split()[0]} / limit", fontsize=9)
+        ax.set_title(title, fontsize=10, loc="left")
+        ax.tick_params(labelsize=8)
+        ax.grid(alpha=0.3)
+    contact = traj.kind == 0
+    if len(traj.t_s) > 1 and contact.any():
+        grind = (contact[1:] & contact[:-1]).astype(np.int8)  # intervals between two contact rows
+        edges = np.diff(np.r_[0, grind, 0])
+        t0, t1 = traj.t_s[:-1][edges[:-1] == 1], traj.t_s[1:][edges[1:] == -1]
+        spans = list(zip(t0, t1 - t0))
+        for ax in axes:                       # shade the grinding (contact) stretches: one bar collection
+            ax.broken_barh(spans, (0, 1), color="0.92", lw=0, zorder=0, transform=ax.get_xaxis_transform())
+    axes[0].legend(fontsize=8, ncol=n, loc="upper right", framealpha=0.8)
+    axes[-1].set_xlabel("t [s]")
+    note = f"; scaled by their own peak (no limit known): {', '.join(sorted(unlimited))}" if unlimited else ""
+    fig.suptitle(f"Joints of {robot_name or 'the robot'} along trajectory.csv as shares of their limits "
+                 f"(position: of the half range about its middle); red dashed: limits; grey: grinding{note}",
+                 fontsize=10)
+    fig.subplots_adjust(left=0.07, right=0.99, top=0.92, bottom=0.07, hspace=0.22)
+    _save(fig, path)
+    per_joint = []
     for j in range(n):
         s, unit = (1 / MM, "mm") if prism[j] else (180 / np.pi, "deg")
-        for c, (t, y, lo, hi, what, r) in enumerate((
-                (traj.t_s, q[:, j], lim["q_min"][j], lim["q_max"][j], "", "q"),
-                (tv, v[:, j], -lim["qd_max"][j], lim["qd_max"][j], "/s", "qd"),
-                (ta, a[:, j], -lim["qdd_max"][j], lim["qdd_max"][j], "/s²", "qdd"))):
-            ax = axes[j, c]
-            ax.plot(t, y * s, lw=0.8, color="C0")
-            for bound in (lo, hi):
-                if np.isfinite(bound):
-                    ax.axhline(bound * s, color="r", ls="--", lw=0.8)
-            if np.isfinite(hi) and len(y):
-                if r == "q":  # 1.0: at a limit
-                    half = (hi - lo) / 2
-                    ratios[r].append(float(np.max(np.abs(y - (hi + lo) / 2)) / half) if half > 0 else np.nan)
-                else:
-                    ratios[r].append(float(np.max(np.abs(y)) / hi) if hi > 0 else np.nan)
-            ax.set_ylabel(f"{names[j]} [{unit}{what}]", fontsize=8)
-            ax.tick_params(labelsize=7)
-            ax.grid(alpha=0.3)
-    if len(traj.t_s) > 1 and contact.any():
-        grind = contact[1:] & contact[:-1]  # intervals between two contact rows
-        tt = np.repeat(traj.t_s, 2)[1:-1]
-        mask = np.repeat(grind, 2)
-        for ax in axes.ravel():  # shade the grinding (contact) stretches: one patch collection
-            ax.fill_between(tt, 0, 1, where=mask, color="0.92", lw=0, zorder=0,
-                            transform=ax.get_xaxis_transform())
-    for c, title in enumerate(("position", "velocity (finite diff.)", "acceleration (finite diff.)")):
-        axes[0, c].set_title(title, fontsize=10)
-        axes[-1, c].set_xlabel("t [s]")
-    fig.suptitle(f"Joints of {robot_name or 'the robot'} along trajectory.csv; red dashed: limits; "
-                 "grey: grinding", fontsize=10)
-    fig.subplots_adjust(left=0.07, right=0.99, top=1 - 0.75 / fig.get_figheight(),
-                        bottom=0.45 / fig.get_figheight(), wspace=0.28, hspace=0.15)  # tight_layout is slow here
-    _save(fig, path)
-    for r, key in (("q", "position_use"), ("qd", "velocity_max_ratio"), ("qdd", "acceleration_max_ratio")):
-        vals = [x for x in ratios[r] if np.isfinite(x)]
-        numbers[key] = float(max(vals)) if vals else None
+        per_joint.append({"joint": names[j], "unit": unit,
+                          "min": float(q[:, j].min() * s), "max": float(q[:, j].max() * s),
+                          "limit_min": float(lim["q_min"][j] * s), "limit_max": float(lim["q_max"][j] * s),
+                          "velocity_peak": float(np.max(np.abs(v[:, j])) * s) if len(v) else 0.0,
+                          "velocity_limit": float(lim["qd_max"][j] * s),
+                          "acceleration_peak": float(np.max(np.abs(a[:, j])) * s) if len(a) else 0.0,
+                          "acceleration_limit": float(lim["qdd_max"][j] * s)})
+    numbers["per_joint"] = per_joint
     return numbers
 
 
@@ -378,7 +472,8 @@ def plot_stages(stages: dict, path: Path) -> dict:
     ax.set_title(f"Stage times (total {total:.3g} s)" if isinstance(total, (int, float)) else "Stage times", fontsize=10)
     ax.set_xlim(0, max(vals) * 1.25 if vals else 1)
     ax.tick_params(labelsize=8)
-    fig.tight_layout()
+    h = fig.get_figheight()
+    fig.subplots_adjust(left=0.25, right=0.97, top=1 - 0.45 / h, bottom=0.55 / h)
     _save(fig, path)
     return {"total_s": total, "n_stages": len(items)}
 
@@ -461,6 +556,18 @@ def report_html(out: Path, report: dict, numbers: dict, plots: list[tuple[str, P
         rows = _flat(report.get(title) or {})
         if rows:
             sections.append(f"<details><summary>{title}</summary>{_table(rows)}</details>")
+    joints = ""
+    if j.get("per_joint"):
+        head = ("joint", "position min / max", "limits", "peak velocity / limit", "peak acceleration / limit")
+        body = "".join(
+            "<tr>" + "".join(f"<td>{_html.escape(c)}</td>" for c in (
+                r["joint"], f"{r['min']:.1f} / {r['max']:.1f} {r['unit']}",
+                f"{r['limit_min']:.0f} / {r['limit_max']:.0f} {r['unit']}",
+                f"{r['velocity_peak']:.1f} / {r['velocity_limit']:.0f} {r['unit']}/s",
+                f"{r['acceleration_peak']:.0f} / {r['acceleration_limit']:.0f} {r['unit']}/s²")) + "</tr>"
+            for r in j["per_joint"])
+        joints = ("<h2>Joints</h2><table><tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>"
+                  + body + "</table>")
     figs = "".join(f'<figure><a href="{p.name}"><img src="{p.name}" alt="{_html.escape(t)}"></a>'
                    f"<figcaption>{_html.escape(t)}</figcaption></figure>" for t, p in plots)
     missing = "".join(f"<li><b>{_html.escape(k)}</b>: {_html.escape(v)}</li>" for k, v in notes.items())
@@ -478,6 +585,7 @@ figure {{ margin: 1em 0; }}
 <h2>Key numbers</h2>
 {_table(key)}
 <p>{' &middot; '.join(links)}</p>
+{joints}
 {f'<h2>Not plotted</h2><ul>{missing}</ul>' if missing else ''}
 <h2>Plots</h2>
 {figs}
@@ -487,13 +595,16 @@ figure {{ margin: 1em 0; }}
 """
 
 
-def write_report(out_dir, progress: Progress = QUIET, robot_loader=None) -> list[Path]:
+def write_report(out_dir, progress: Progress = QUIET, robot_loader=None,
+                 inputs: ReportInputs | None = None) -> list[Path]:
     """Write the plots and ``OUT/report.html`` for an output folder; returns the files written.
 
     Each plot is made when its inputs exist; what could not be plotted is listed in report.html.
     robot_loader: name -> robot model (default ``helmetcam.robot.models.load_robot``), for tests.
+    inputs: the run's data in memory (``ReportInputs``; what it holds is not read from OUT).
     Raises InputError when ``out_dir`` is not a folder.
     """
+    inputs = inputs or ReportInputs()
     out = Path(out_dir)
     if not out.is_dir():
         raise InputError(f"{out}: no such folder; give the output folder of `helmetcam run`")
@@ -505,7 +616,7 @@ def write_report(out_dir, progress: Progress = QUIET, robot_loader=None) -> list
 
     if (out / "toolpath.csv").is_file():
         with progress.stage("report.passes"):
-            tp = read_toolpath_csv(out / "toolpath.csv")
+            tp = inputs.toolpath if inputs.toolpath is not None else read_toolpath_csv(out / "toolpath.csv")
             step = _set_value(plan, ("step_mm", "step_set_mm", "d_mm"))
             width = _set_value(plan, ("line_width_mm", "line_width_set_mm", "dw_mm"))
             m = pass_metrics(tp, None if width is None else width * MM)
@@ -516,15 +627,18 @@ def write_report(out_dir, progress: Progress = QUIET, robot_loader=None) -> list
         notes["step and line width"] = "no toolpath.csv"
 
     fill_p = out / "hole_fill.ply"
-    if fill_p.is_file():
-        try:
-            fill = read_cloud_ply(fill_p).points_m
-        except InputError:
-            fill = np.zeros((0, 3))
+    if inputs.hole_fill_m is not None or fill_p.is_file():
+        fill = inputs.hole_fill_m
+        if fill is None:
+            try:
+                fill = read_cloud_ply(fill_p).points_m
+            except InputError:
+                fill = np.zeros((0, 3))
         if len(fill):
             with progress.stage("report.hole_fill"):
-                if (out / "surface.ply").is_file():
-                    d, against = hole_fill_distances(fill, surface=read_surface_ply(out / "surface.ply")), "fitted surface"
+                if inputs.surface is not None or (out / "surface.ply").is_file():
+                    surf = inputs.surface if inputs.surface is not None else read_surface_ply(out / "surface.ply")
+                    d, against = hole_fill_distances(fill, surface=surf), "fitted surface"
                 else:
                     cloud = read_cloud_ply(out / "cloud_repaired.ply").points_m
                     d, against = hole_fill_distances(fill, cloud_m=cloud), "local plane of the repaired cloud"
@@ -536,12 +650,12 @@ def write_report(out_dir, progress: Progress = QUIET, robot_loader=None) -> list
     else:
         notes["hole fill"] = "no hole_fill.ply"
 
-    if (out / "trajectory.csv").is_file():
+    if inputs.trajectory is not None or (out / "trajectory.csv").is_file():
         with progress.stage("report.joints"):
-            traj = read_trajectory_csv(out / "trajectory.csv")
+            traj = inputs.trajectory if inputs.trajectory is not None else read_trajectory_csv(out / "trajectory.csv")
             name = (report.get("cell") or {}).get("robot")
-            robot = None
-            if name:
+            robot = inputs.robot
+            if robot is None and name:
                 try:
                     loader = robot_loader
                     if loader is None:
@@ -549,7 +663,7 @@ def write_report(out_dir, progress: Progress = QUIET, robot_loader=None) -> list
                     robot = loader(name)
                 except (ImportError, InputError) as exc:
                     notes["joint limits"] = f"robot {name!r} not available ({exc}); limits not drawn"
-            else:
+            elif robot is None:
                 notes["joint limits"] = "report.json names no robot; limits not drawn"
             p = out / "report_joints.png"
             numbers["joints"] = plot_joints(traj, robot, name, p)
@@ -560,7 +674,7 @@ def write_report(out_dir, progress: Progress = QUIET, robot_loader=None) -> list
     if (out / "removal.ply").is_file():
         with progress.stage("report.removal"):
             p = out / "report_removal.png"
-            numbers["removal"] = plot_removal(out / "removal.ply", report, p)
+            numbers["removal"] = plot_removal(out / "removal.ply", report, p, inputs.surface, inputs.removal)
             plots.append(("material removal: depth map and histogram (depth / nominal)", p))
     else:
         notes["removal"] = "no removal.ply (`helmetcam removal OUT` makes it)"

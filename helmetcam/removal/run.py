@@ -61,9 +61,10 @@ def _feed_mps(report: dict) -> float:
     return float(v) * MM if isinstance(v, (int, float)) and v > 0 else DEFAULT_FEED_MPS
 
 
-def removal_step(tmp: Path, surface, toolpath, t_s, report: dict, args, progress: Progress = QUIET) -> dict:
+def removal_step(tmp: Path, surface, toolpath, t_s, report: dict, args, progress: Progress = QUIET) -> RemovalResult:
     """Compute the removal map of a run (surface and tool path in one frame, metres; ``t_s`` the
-    trajectory's times or None), write ``tmp/removal.ply`` and set ``report["removal"]``."""
+    trajectory's times or None), write ``tmp/removal.ply``, set ``report["removal"]`` and return
+    the map (the report draws it without reading the file back)."""
     opts = options_from_args(args, getattr(args, "cell", None))
     res = compute(surface, toolpath, opts, _line_width_m(report), t_s=t_s, feed_mps=_feed_mps(report))
     write_removal_ply(Path(tmp) / "removal.ply", surface, res)
@@ -73,7 +74,7 @@ def removal_step(tmp: Path, surface, toolpath, t_s, report: dict, args, progress
         progress.say(f"removal: {100 * s['within_10pct']:.2f}% of the surface within +-10% of nominal, "
                      f"{100 * s['above_1_5x']:.2f}% above 1.5x, {100 * s['below_0_5x']:.2f}% below 0.5x "
                      f"({s['times']})")
-    return res.summary
+    return res
 
 
 def removal_command(args, progress: Progress = QUIET) -> dict:
