@@ -85,18 +85,15 @@ def _number(v):
 
 
 def _png(fig) -> str:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    return base64.b64encode(buf.getvalue()).decode("ascii")
+    from ..preview.report import png_bytes
+    return base64.b64encode(png_bytes(fig, dpi=100)).decode("ascii")
 
 
 def _figure(n_panels: int, width_in: float = 12.0):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from ..preview.report import figure
     ncol = 3
     nrow = (n_panels + ncol - 1) // ncol
-    fig = Figure(figsize=(width_in, 3.1 * nrow))
-    FigureCanvasAgg(fig)
+    fig = figure(width_in, 3.1 * nrow, dpi=100)
     axes = fig.subplots(nrow, ncol, squeeze=False).ravel()
     for ax in axes[n_panels:]:
         ax.set_visible(False)

@@ -22,6 +22,8 @@ import time
 import traceback
 from pathlib import Path
 
+from ..errors import InputError
+from ..io import read_report
 from .jobs import JobSpec
 
 JOB_FILE = "batch_job.json"
@@ -44,8 +46,8 @@ def is_complete(spec: JobSpec) -> bool:
     if {k: rec.get(k) for k in ("id", "scan", "argv")} != job_record(spec) or rec.get("exit_code") != 0:
         return False
     try:
-        report = json.loads((out / "report.json").read_text())
-    except (OSError, ValueError):
+        report = read_report(out)
+    except InputError:
         return False
     needed = [out / "toolpath.csv", out / "trajectory.csv"]
     needed += [out / "programs" / post / info["main"] for post, info in (report.get("programs") or {}).items()
@@ -120,8 +122,8 @@ def run_job(spec: JobSpec, plan_processes: str | None = "1") -> dict:
     stages (wall s), total_s, cpu_s (CPU seconds of the worker process, all its threads), worker (host:pid).
     """
     with _ONE_AT_A_TIME:
-        if plan_processes is not None:
-            os.environ["HELMETCAM_PLAN_PROCESSES"] = plan_processes
+        if plan_processes is not None and os.environ.get("HELMETCAM_PLAN_PROCESSES") != plan_processes:
+            os.environ["HELMETCAM_PLAN_PROCESSES"] = plan_processes   # (a local cluster's workers have it already)
         from ..cli import build_parser
         from ..pipeline import run_command
         from ..progress import Progress
@@ -138,8 +140,8 @@ def run_job(spec: JobSpec, plan_processes: str | None = "1") -> dict:
         total, cpu = time.perf_counter() - t0, time.process_time() - c0
         if report is None and code == 3:          # an infeasible run wrote its report (the failures)
             try:
-                report = json.loads((out / "report.json").read_text())
-            except (OSError, ValueError):
+                report = read_report(out) or None
+            except InputError:
                 report = None
         summary = {"id": spec.id, "status": "ok" if code == 0 else "failed", "exit_code": code,
                    "message": message, "params": spec.params, "metrics": metrics_of(report or {}),

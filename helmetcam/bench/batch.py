@@ -17,7 +17,6 @@ the wall time): the ratio is only meaningful on a quiet host, where the batch us
 from __future__ import annotations
 
 import csv
-import json
 import os
 import time
 from pathlib import Path
@@ -44,9 +43,11 @@ def _scans(folder: Path, quick: bool, seed: int, progress: Progress) -> list[Pat
 
 def _cycle_s(job_dir: Path) -> float | None:
     """The cycle time in a job folder's report.json, None without one."""
+    from ..errors import InputError
+    from ..io import read_report
     try:
-        return json.loads((job_dir / "report.json").read_text())["timing"]["cycle_time_s"]
-    except (OSError, ValueError, KeyError):
+        return read_report(job_dir)["timing"]["cycle_time_s"]
+    except (InputError, KeyError):
         return None
 
 

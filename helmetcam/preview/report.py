@@ -185,18 +185,24 @@ def _set_value(section: dict, names: tuple[str, ...]) -> float | None:
 
 
 # ----------------------------------------------------------------------------- plotting
-def _figure(w_in: float, h_in: float):
+def figure(w_in: float, h_in: float, dpi: int = DPI):
+    """A matplotlib Figure on its own Agg canvas (no pyplot state), inches."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    fig = Figure(figsize=(w_in, h_in), dpi=DPI)
+    fig = Figure(figsize=(w_in, h_in), dpi=dpi)
     FigureCanvasAgg(fig)
     return fig
 
 
-def _save(fig, path: Path) -> Path:
+def png_bytes(fig, dpi: int = DPI) -> bytes:
+    """The figure as PNG (fast compression, ``PNG_COMPRESS_LEVEL``)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
-    atomic_write_bytes(path, buf.getvalue())
+    fig.savefig(buf, format="png", dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    return buf.getvalue()
+
+
+def _save(fig, path: Path) -> Path:
+    atomic_write_bytes(path, png_bytes(fig))
     return path
 
 
@@ -208,7 +214,7 @@ def _pass_colors(n: int):
 def plot_pass_metrics(m: PassMetrics, step_set_mm: float, width_set_mm: float | None, path: Path) -> dict:
     """Figure 19-20 style plot; returns the key numbers (mm).  Each row's points are one scatter
     collection (coloured by pass), not one line per pass."""
-    fig = _figure(11, 7)
+    fig = figure(11, 7)
     axes = fig.subplots(2, 2, gridspec_kw={"width_ratios": [2.2, 1]})
     cols = np.asarray(_pass_colors(len(m.steps)), np.float64).reshape(-1, 3)
     numbers = {"step_set_mm": step_set_mm, "line_width_set_mm": width_set_mm}
@@ -257,7 +263,7 @@ def plot_pass_metrics(m: PassMetrics, step_set_mm: float, width_set_mm: float | 
 
 def plot_hole_fill(d_m: np.ndarray, against: str, path: Path) -> dict:
     d = d_m / MM
-    fig = _figure(7, 4.2)
+    fig = figure(7, 4.2)
     ax = fig.subplots()
     ax.hist(d, bins=min(60, max(10, len(d) // 10)), color=(0.1, 0.7, 0.2), edgecolor="k", lw=0.3)
     ax.axvline(0, color="k", lw=0.8)
@@ -321,7 +327,7 @@ def plot_removal(removal_ply: Path | None, report: dict, path: Path, surface=Non
         area = vertex_areas(surf)
     T = np.array((report.get("plan") or {}).get("T_scan_work") or np.eye(4), np.float64)
     W = (V - T[:3, 3]) @ T[:3, :3]                         # scan -> work frame (T_scan_work: work -> scan)
-    fig = _figure(12, 5.2)
+    fig = figure(12, 5.2)
     ax, axh = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.25, 1]})
     img, extent = face_raster(W[:, :2] / MM, F, np.clip(ratio[F].mean(axis=1), 0, 2))
     pc = ax.imshow(img, origin="lower", extent=extent, cmap="coolwarm", vmin=0, vmax=2, interpolation="nearest")
@@ -402,7 +408,7 @@ def plot_joints(traj, robot, robot_name: str | None, path: Path) -> dict:
     shares = (("position", traj.t_s, (q - mid) / half, "q"),
               ("velocity (finite diff.)", tv, v / lim["qd_max"], "qd"),
               ("acceleration (finite diff.)", ta, a / lim["qdd_max"], "qdd"))
-    fig = _figure(12, 8)
+    fig = figure(12, 8)
     axes = fig.subplots(3, 1, sharex=True)
     numbers = {"duration_s": float(traj.t_s[-1] - traj.t_s[0]), "robot": robot_name}
     unlimited = set()
@@ -461,7 +467,7 @@ def plot_joints(traj, robot, robot_name: str | None, path: Path) -> dict:
 def plot_stages(stages: dict, path: Path) -> dict:
     items = [(k, float(v)) for k, v in stages.items() if k != "total" and isinstance(v, (int, float))]
     total = stages.get("total")
-    fig = _figure(7, 0.32 * len(items) + 1.4)
+    fig = figure(7, 0.32 * len(items) + 1.4)
     ax = fig.subplots()
     names = [k for k, _ in items][::-1]
     vals = [v for _, v in items][::-1]
