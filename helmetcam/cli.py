@@ -156,10 +156,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="measure accuracy and speed against the targets", formatter_class=fmt,
                        description="Benchmarks: synth, repair, plan, robot, post, removal, or all; run (whole runs, "
-                                   "stage by stage) and batch (not part of all).  Each prints a "
+                                   "stage by stage), batch and real (real parts) are not part of all.  Each prints a "
                                    "table and writes JSON (and plots where useful) to --out.")
     p.add_argument("which", choices=["synth", "repair", "plan", "surface", "robot", "post", "removal", "run", "batch",
-                                     "all"])
+                                     "real", "all"])
     p.add_argument("--out", type=Path, default=Path("out/bench"), help="folder for the JSON and plots")
     p.add_argument("--quick", action="store_true", help="fewer cases (a smoke run)")
     p.add_argument("--seed", type=int, default=0)
