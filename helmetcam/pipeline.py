@@ -244,7 +244,8 @@ def run_command(args, progress: Progress) -> dict:
                 raise
             _write_infeasible(args, report, rep, surface, planned, cell, exc.error, progress, t0)
             raise
-        job = PostJob.from_stages(planned.toolpath, robot.trajectory, robot.summary.get("cell", {}))
+        job = PostJob.from_stages(planned.toolpath, robot.trajectory, robot.summary.get("cell", {}),
+                                  robot_model=cell.robot)
         programs.update(render_posts(names, job, progress))
         results.append((cell, names, robot, job))
     first, first_job = results[0][2], results[0][3]    # (the first robot's are the top-level results)
@@ -369,7 +370,7 @@ def post_command(args, progress: Progress) -> dict:
     for m, names in zip(robots, post_sets):
         if not names:
             continue
-        job = job_from_output(out, robot=m.name if "robots" in report else None, force_n=force_n)
+        job = job_from_output(out, m, force_n=force_n)
         if job.has_force:
             from .robot.force import check_ramp
             check_ramp(job.force, job.T_scan_tcp[:, :3, 3], job.kind, job.pass_index)

@@ -16,6 +16,8 @@ Conventions:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .base import CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, fmt, quat_wxyz
@@ -33,6 +35,13 @@ def confdata(q_deg: np.ndarray, config: np.ndarray) -> np.ndarray:
     quad = np.floor(q[:, [0, 3, 5]] / 90.0 + 1e-12).astype(int)
     cfx = 4 * ((c & CFG_SHOULDER_BACK) != 0) + 2 * ((c & CFG_ELBOW_DOWN) != 0) + ((c & CFG_WRIST_FLIP) != 0)
     return np.column_stack([quad, cfx]).astype(int)
+
+
+@dataclass(frozen=True, eq=False)
+class Confdata:
+    """ABB confdata of every motion (``AbbRapidPost.brand_data``): (N, 4) int [cf1, cf4, cf6, cfx]."""
+
+    conf: np.ndarray
 
 
 def pose_text(p_mm, q_wxyz) -> str:
@@ -63,10 +72,8 @@ class AbbRapidPost(PostProcessor):
     def orientations(self, R):
         return quat_wxyz(R)
 
-    def prepare(self, job):
-        prep = super().prepare(job)
-        prep.extra["conf"] = confdata(prep.q, prep.config)
-        return prep
+    def brand_data(self, prep):
+        return Confdata(confdata(prep.q, prep.config))
 
     # ------------------------------------------------------------------ hooks
     def program_start(self, main, prep):
@@ -96,74 +103,69 @@ class AbbRapidPost(PostProcessor):
         main.decls.append(f"PERS wobjdata {WOBJ} := [FALSE,TRUE,\"\",{uframe},[[0,0,0],[1,0,0,0]]];")
         return []
 
-    def speed(self, part, prep, i):
-        v = fmt(prep.speed[i], 1)
+    def _speeddata(self, part, speed) -> str:
+        """The name of the speeddata for ``speed`` (mm/s), declared in the part at its first use."""
+        v = fmt(speed, 1)
         name = _num_name("vh", v)
         seen = part.state.setdefault("speeds", set())
         if name not in seen:
             seen.add(name)
             part.decls.append(f"LOCAL CONST speeddata {name} := [{v},500,5000,1000];")
-        part.state["vel"] = name
-        return []
+        return name
 
-    def blending(self, part, prep, i):
-        if prep.blend[i] <= 0:
-            part.state["zone"] = "fine"
-            return []
-        r = fmt(prep.blend[i], 2)
+    def _zonedata(self, part, blend) -> str:
+        """The name of the zonedata for the blend radius ``blend`` (mm; "fine" at 0), declared at its first use."""
+        if blend <= 0:
+            return "fine"
+        r = fmt(blend, 2)
         name = _num_name("zh", r)
         seen = part.state.setdefault("zones", set())
         if name not in seen:
             seen.add(name)
-            rz = fmt(0.1 * prep.blend[i], 3)
-            part.decls.append(f"LOCAL CONST zonedata {name} := [FALSE,{r},{r},{r},{rz},{r},{rz}];")
-        part.state["zone"] = name
-        return []
-
-    def joint_move(self, part, prep, i):
-        q = ",".join(fmt(a, 5) for a in prep.q[i])
-        if i == 0:
-            name, vel = "jStart", "v100"
-        else:   # a reconfiguration: exact stops (blending is 0 at and before joint moves)
-            name, vel = (f"j{prep.row[i]}" if prep.row[i] >= 0 else f"jv{i}"), part.state["vel"]
-        part.decls.append(f"LOCAL CONST jointtarget {name} := [[{q}],{EAX}];")
-        return [f"MoveAbsJ {name}\\NoEOffs, {vel}, fine, {TOOL}\\WObj:={WOBJ};"]
-
-    def _robtarget(self, part, prep, i) -> str:
-        cf = prep.extra["conf"][i]
-        name = f"p{prep.row[i]}" if prep.row[i] >= 0 else f"pv{i}"
-        part.decls.append(f"LOCAL CONST robtarget {name} := {pose_text(prep.pos[i], prep.ori[i])[:-1]},"
-                          f"[{cf[0]},{cf[1]},{cf[2]},{cf[3]}],{EAX}];")
+            part.decls.append(f"LOCAL CONST zonedata {name} := [FALSE,{r},{r},{r},{fmt(0.1 * blend, 3)},{r},"
+                              f"{fmt(0.1 * blend, 3)}];")
         return name
 
-    def linear_move(self, part, prep, i):
-        name = self._robtarget(part, prep, i)
-        return [f"MoveL {name}, {part.state['vel']}, {part.state['zone']}, {TOOL}\\WObj:={WOBJ};"]
+    def move(self, part, prep, m):
+        """MoveAbsJ to the start (v100) and at reconfigurations (exact stop), MoveL to a robtarget with
+        the confdata of the chosen joints, or under force FCPress1LStart / FCPressL / FCPressEnd."""
+        vel = "v100" if m.start else self._speeddata(part, m.speed)
+        if m.joint:
+            q = ",".join(fmt(a, 5) for a in m.q)
+            name = "jStart" if m.start else (f"j{m.row}" if m.row >= 0 else f"jv{m.index}")
+            part.decls.append(f"LOCAL CONST jointtarget {name} := [[{q}],{EAX}];")
+            return [f"MoveAbsJ {name}\\NoEOffs, {vel}, fine, {TOOL}\\WObj:={WOBJ};"]
+        zone = self._zonedata(part, m.blend)
+        cf = prep.brand.conf[m.index]
+        name = f"p{m.row}" if m.row >= 0 else f"pv{m.index}"
+        part.decls.append(f"LOCAL CONST robtarget {name} := {pose_text(m.pos, m.ori)[:-1]},"
+                          f"[{cf[0]},{cf[1]},{cf[2]},{cf[3]}],{EAX}];")
+        tail = f"{TOOL}\\WObj:={WOBJ};"
+        if m.force_n > 0:
+            return [self._force_move(prep, m, name, vel, zone, tail)]
+        return [f"MoveL {name}, {vel}, {zone}, {tail}"]
 
     # ------------------------------------------------------------------ force control
-    def force_on(self, part, prep, i):
+    def force_on(self, part, prep, m):
         return [f"FCCalib {LOAD};"]
 
-    def force_move(self, part, prep, i):
+    def _force_move(self, prep, m, name, vel, zone, tail) -> str:
         """FCPress1LStart to the first contact point (\\Fz along the tool z, the ramp as \\ForceChange),
         FCPressL through the pass with the force of each point, FCPressEnd at the last point."""
-        name = self._robtarget(part, prep, i)
         spec, job = prep.job.force, prep.job
-        tail = f"{TOOL}\\WObj:={WOBJ};"
-        vel, zone = part.state["vel"], part.state["zone"]
-        if prep.force_first[i]:
+        if m.force_first:
             opt = ""
             if spec.ramp_m > 0:
                 rate = spec.force_n * job.feed_mps / spec.ramp_m        # N/s over the ramp at the feed
                 opt = f"\\ForceChange:={fmt(rate, 1)}"
             opt += f"\\PosSupvDist:={fmt(spec.deviation_m / self.length_unit_m, 1)}"
-            return [f"FCPress1LStart {name}, {vel}, \\Fz:={fmt(prep.force[i], 1)}, {self.force_threshold_pct}, "
-                    f"{opt}, {zone}, {tail}"]
-        if prep.force_last[i]:
-            return [f"FCPressEnd {name}, {vel}, {tail}"]
-        return [f"FCPressL {name}, {vel}, {fmt(prep.force[i], 1)}, {zone}, {tail}"]
+            return (f"FCPress1LStart {name}, {vel}, \\Fz:={fmt(m.force_n, 1)}, {self.force_threshold_pct}, "
+                    f"{opt}, {zone}, {tail}")
+        if m.force_last:
+            return f"FCPressEnd {name}, {vel}, {tail}"
+        return f"FCPressL {name}, {vel}, {fmt(m.force_n, 1)}, {zone}, {tail}"
 
-    def force_off(self, part, prep, i):
+    def force_off(self, part, prep, m):
         return ["FCDeact;"]
 
     def comment(self, text):

@@ -15,14 +15,22 @@ The base does the common work once:
 * the walk over the path, calling one hook per kind of instruction.
 
 A brand is a small subclass: it sets a few class attributes (name, controller, file types, units,
-limits) and implements the hooks ``program_start``, ``program_end``, ``tool``, ``frame``, ``speed``,
-``blending``, ``joint_move``, ``linear_move``, ``comment``, ``call`` and ``files`` (which wraps the
-lines of a part into file texts).  A brand that can be read back also implements ``read``
-(see ``postprocessors.readers``).
+limits) and implements the required hooks (abstract methods) ``orientations``, ``move`` (one motion
+instruction: a ``Motion`` with its kind, target, speed, blend radius and force), ``files`` (which
+wraps the lines of a part into file texts) and ``main_file``; optional hooks are ``program_start``,
+``program_end``, ``tool``, ``frame``, ``comment``, ``call`` (a brand that splits), ``force_on`` /
+``force_resume`` / ``force_off`` (a brand with force control) and ``brand_data`` (the brand's own
+per-motion numbers, e.g. KUKA's Status/Turn, kept typed in ``ProgramMotions.brand``).  A brand that
+can be read back also implements ``read`` (see ``postprocessors.readers``).
+
+Everything a post needs about the robot comes with the ``PostJob`` (controller, joint names,
+program limits, base frame, and the robot model for the reconfiguration moves); the caller
+passes the model (``PostJob.from_stages(..., robot_model=...)``), the posts never load it.
 """
 
 from __future__ import annotations
 
+import abc
 import re
 import warnings
 from dataclasses import dataclass, field, replace
@@ -68,6 +76,11 @@ class PostJob:
     blend_m:       largest blend radius wanted between path points, m.
     program_limits: the robot file's ``[program]`` table (``max_targets_per_file``,
                    ``max_lines_per_file``); empty: the post-processor's defaults.
+    base_frame:    the robot model's root frame the poses are in: "base" (the controller's base) or
+                   "base_link" (ROS; URScript poses are then turned 180 deg about z).
+    robot_model:   the ``helmetcam.robot.models.RobotModel`` the joint values belong to (FK, IK,
+                   configuration bits, limits; ``postprocessors.motions`` plans the reconfiguration
+                   moves with it), or None for a hand-made job (every step then a plain move).
     approach_m, retract_m: the cell's approach / retract along the surface normal before the first
                    and after the last point, m (0: the program starts with a joint move to point 0).
     force:         ``helmetcam.robot.force.ForceSpec`` or None (no force control).
@@ -93,6 +106,8 @@ class PostJob:
     program_name: str = "helmet"
     blend_m: float = 0.5 * MM
     program_limits: dict = field(default_factory=dict)
+    base_frame: str = "base"
+    robot_model: object = None
     approach_m: float = 0.0
     retract_m: float = 0.0
     force: object = None
@@ -143,16 +158,18 @@ class PostJob:
         return np.linalg.inv(self.T_base_scan) @ self.T_base_tcp
 
     @classmethod
-    def from_stages(cls, toolpath, trajectory, cell_summary: dict | None = None, use_fk: bool = True,
-                    force_n: float | None = None, **overrides) -> "PostJob":
+    def from_stages(cls, toolpath, trajectory, cell_summary: dict | None = None, *, robot_model,
+                    use_fk: bool = True, force_n: float | None = None, **overrides) -> "PostJob":
         """A job from the plan stage's ``ToolPath`` (scan frame) and the robot stage's ``JointTrajectory``.
 
         cell_summary: the robot stage's ``summary["cell"]`` (robot, controller, T_base_scan,
         T_flange_tcp, tool_mass_kg, tool_cog_m, ...); missing keys fall back to the trajectory.
+        robot_model: the trajectory's ``RobotModel`` (controller, program limits, base frame, FK and
+        IK), or None (a job without a robot model: no FK, no lifted reconfigurations).
 
         Positions and tool axes are the plan's (``T_base_scan @ toolpath pose``).  The robot stage
         may turn the tool about its own axis (a disc grinder is symmetric; the angle gamma is chosen
-        per point for reach), so with ``use_fk`` and a loadable robot model the rotation of each
+        per point for reach), so with ``use_fk`` and a robot model the rotation of each
         target is taken from FK of the chosen joints: the written targets are then exactly the poses
         the joint values (and so S/T, confdata) belong to.  An FK pose whose position or tool axis
         disagrees with the plan (> 0.05 mm or 0.05 deg) means the two files do not belong together:
@@ -169,13 +186,14 @@ class PostJob:
         T_scan_tcp[:, :3, :3] = toolpath.tool_rotations()
         T_scan_tcp[:, :3, 3] = toolpath.positions_m
         robot = str(cell.get("robot") or trajectory.robot)
+        model = robot_model
         T_base_tcp = T_base_scan @ T_scan_tcp
-        if use_fk:
-            T_base_tcp = _with_chosen_tool_angle(robot, trajectory.q_rad, T_flange_tcp, T_base_tcp)
+        if use_fk and model is not None:
+            T_base_tcp = _with_chosen_tool_angle(model, robot, trajectory.q_rad, T_flange_tcp, T_base_tcp)
         kw = dict(T_base_tcp=T_base_tcp, kind=toolpath.kind, pass_index=toolpath.pass_index,
                   q_rad=trajectory.q_rad, config=trajectory.config, tcp_speed_mps=trajectory.tcp_speed_mps,
                   t_s=trajectory.t_s, joint_names=trajectory.joint_names, robot=robot,
-                  controller=str(cell.get("controller") or _controller_of(robot)),
+                  controller=str(cell.get("controller") or (model.controller if model is not None else "")),
                   T_flange_tcp=T_flange_tcp, T_base_scan=T_base_scan,
                   tool_mass_kg=float(cell.get("tool_mass_kg", 1.0)),
                   tool_cog_m=np.asarray(cell.get("tool_cog_m", [0.0, 0.0, 0.0]), np.float64),
@@ -185,7 +203,10 @@ class PostJob:
         for key in ("approach_m", "retract_m"):
             if isinstance(cell.get(key), (int, float)):
                 kw[key] = float(cell[key])
-        kw["program_limits"] = _program_limits_of(robot)
+        if model is not None:
+            table = model.meta.get("program", {})
+            kw.update(program_limits=dict(table) if isinstance(table, dict) else {},
+                      base_frame=str(model.base_frame), robot_model=model)
         from helmetcam.robot.force import ForceSpec, force_profile
         spec = ForceSpec.from_summary(cell.get("force")).with_force(force_n)
         if spec.active:
@@ -199,17 +220,12 @@ FK_POS_TOL_M = 0.05e-3
 FK_AXIS_TOL_RAD = 0.05 * np.pi / 180.0
 
 
-def _with_chosen_tool_angle(robot: str, q_rad: np.ndarray, T_flange_tcp: np.ndarray,
+def _with_chosen_tool_angle(model, robot: str, q_rad: np.ndarray, T_flange_tcp: np.ndarray,
                             T_plan: np.ndarray) -> np.ndarray:
     """(N, 4, 4) planned poses with their rotation replaced by FK(q) @ T_flange_tcp (see from_stages).
 
-    Returns ``T_plan`` unchanged when there is no robot model for ``robot``.
+    model: the robot model (``fk``); ``T_plan`` comes back unchanged when its joints do not match q.
     """
-    try:
-        from helmetcam.robot.models import load_robot
-        model = load_robot(robot)
-    except Exception:  # noqa: BLE001 - no model (e.g. a hand-made job): keep the planned rotations
-        return T_plan
     if model.n_joints != q_rad.shape[1]:
         return T_plan
     T_fk = np.asarray(model.fk(q_rad)).reshape(-1, 4, 4) @ T_flange_tcp
@@ -227,53 +243,16 @@ def _with_chosen_tool_angle(robot: str, q_rad: np.ndarray, T_flange_tcp: np.ndar
     return out
 
 
-def _program_limits_of(robot: str) -> dict:
-    """The ``[program]`` table of the robot's robot.toml (program size limits), {} without a model."""
-    try:
-        from helmetcam.robot.models import load_robot
-        table = load_robot(robot).meta.get("program", {})
-    except Exception:  # noqa: BLE001 - no model: the post-processor's defaults
-        return {}
-    return dict(table) if isinstance(table, dict) else {}
-
-
-def _controller_of(robot: str) -> str:
-    try:
-        from helmetcam.robot.models import load_robot
-        return str(load_robot(robot).controller)
-    except Exception:  # noqa: BLE001 - the controller name is only descriptive here
-        return ""
-
-
-def _config_from_model(robot: str, q_rad: np.ndarray) -> np.ndarray | None:
-    """Configuration bits from the robot model, when it offers a function for them."""
-    try:
-        from helmetcam.robot.models import load_robot
-        model = load_robot(robot)
-    except Exception:  # noqa: BLE001
-        return None
-    for attr in ("config_bits", "config_of", "configuration", "config"):
-        fn = getattr(model, attr, None)
-        if callable(fn):
-            try:
-                c = np.asarray(fn(q_rad))
-                if c.shape == (len(q_rad),):
-                    return c.astype(np.int16)
-                return np.array([int(fn(q)) for q in q_rad], np.int16)
-            except Exception:  # noqa: BLE001
-                continue
-    return None
-
-
-def job_from_output(out_dir, robot: str | None = None, force_n: float | None = None, **overrides) -> PostJob:
+def job_from_output(out_dir, robot_model, force_n: float | None = None, **overrides) -> PostJob:
     """Rebuild the ``PostJob`` of a finished run from OUT/toolpath.csv, OUT/trajectory.csv, OUT/report.json.
 
-    robot: for a run with several robots, the one whose job it is (OUT/robots/<robot>/trajectory.csv
-    and report.json ``robots.<robot>.cell``); None: the top-level trajectory and cell.
+    robot_model: the ``RobotModel`` of the run's robot whose job it is (``load_robot(name)``); for
+    a run with several robots its results are OUT/robots/<robot>/trajectory.csv and report.json
+    ``robots.<robot>.cell``, else the top-level trajectory and cell.
 
     The speed arriving at each point is the column ``tcp_speed_mps`` of trajectory.csv when present,
     else the segment length over its duration; the configuration bits are the column ``config`` when
-    present, else the robot model's, else the wrist bit from the sign of joint 5 only.
+    present, else the robot model's (``config_bits``).
     """
     import csv
 
@@ -284,7 +263,8 @@ def job_from_output(out_dir, robot: str | None = None, force_n: float | None = N
     report = read_report(out)
     traj_path = out / "trajectory.csv"
     cell_src = report.get("cell") or {}
-    if robot is not None:
+    robot = robot_model.name
+    if "robots" in report:
         entry = (report.get("robots") or {}).get(robot)
         if entry is None:
             raise InputError(f"{out}/report.json: no results for robot {robot!r}; run `helmetcam run --robot {robot}`")
@@ -293,6 +273,9 @@ def job_from_output(out_dir, robot: str | None = None, force_n: float | None = N
     cell = {k: v for k, v in dict(cell_src).items() if v is not None}
     if not cell.get("robot"):
         raise InputError(f"{out}/report.json: no 'cell' with the robot; run `helmetcam run` for this folder")
+    if cell["robot"] != robot:
+        raise InputError(f"{out}/report.json: the run's robot is {cell['robot']!r}, not {robot!r}; "
+                         "give the run's robot")
     if "T_base_scan" not in cell:
         raise InputError(f"{out}/report.json: the cell has no T_base_scan (placement); run `helmetcam run` again")
     feed = float(cell.get("feed_mps", 0.02) or 0.02)
@@ -312,28 +295,18 @@ def job_from_output(out_dir, robot: str | None = None, force_n: float | None = N
         speed = np.where(dt > 1e-9, seg / np.maximum(dt, 1e-9), feed)
         if n > 1:
             speed[0] = speed[1]
+    names = tuple(cell.get("joint_names") or robot_model.joint_names)
+    if len(names) != tr.q_rad.shape[1] or robot_model.n_joints != tr.q_rad.shape[1]:
+        raise InputError(f"{out}/trajectory.csv has {tr.q_rad.shape[1]} joint columns but robot {cell['robot']!r} "
+                         f"has {robot_model.n_joints} joints; run the job again")
     if rows and "config" in rows[0]:
         config = np.array([int(r["config"]) for r in rows], np.int16)
     else:
-        config = _config_from_model(cell["robot"], tr.q_rad)
-        if config is None:
-            config = np.where(tr.q_rad[:, 4] < 0, CFG_WRIST_FLIP, 0).astype(np.int16) \
-                if tr.q_rad.shape[1] >= 5 else np.zeros(n, np.int16)
-    names = cell.get("joint_names")
-    if not names:
-        try:
-            from helmetcam.robot.models import load_robot
-            names = load_robot(cell["robot"]).joint_names
-        except Exception:  # noqa: BLE001 - names are only labels here
-            names = [f"joint_{j + 1}" for j in range(tr.q_rad.shape[1])]
-    names = tuple(names)
-    if len(names) != tr.q_rad.shape[1]:
-        raise InputError(f"{out}/trajectory.csv has {tr.q_rad.shape[1]} joint columns but robot {cell['robot']!r} "
-                         f"has {len(names)} joints; run the job again")
+        config = np.asarray(robot_model.config_bits(tr.q_rad)).astype(np.int16)
     traj = JointTrajectory(tr.t_s, tr.q_rad, tr.pass_index, tr.kind, names, cell["robot"], speed, config,
                            np.asarray(cell.get("T_base_scan", np.eye(4))),
                            np.asarray(cell.get("T_flange_tcp", np.eye(4))))
-    return PostJob.from_stages(tp, traj, cell, force_n=force_n, **overrides)
+    return PostJob.from_stages(tp, traj, cell, robot_model=robot_model, force_n=force_n, **overrides)
 
 
 # ----------------------------------------------------------------------------- rotation helpers
@@ -406,7 +379,8 @@ class Part:
     name:   its identifier; index: 0 for the main program, 1.. for the parts it calls.
     start, stop: the path points whose motions it holds (stop exclusive).
     body:   instruction lines in execution order; decls: data declarations (KRL .dat, RAPID data).
-    state:  the brand's running state (current speed, blending) inside this unit.
+    state:  what the brand remembers inside this unit: the modal values last written (``changed``),
+            the data already declared.
     """
 
     name: str
@@ -419,8 +393,44 @@ class Part:
 
 
 @dataclass(frozen=True, eq=False)
-class Prepared:
-    """The job in controller units, computed once per render.
+class Motion:
+    """One motion instruction as the ``move`` hook gets it: what to move to, how, how fast.
+
+    index:  the motion's number in ``ProgramMotions`` (``start``: motion 0, the program's first
+            move, a joint move from wherever the robot stands, with the brand's own start speed).
+    row:    the path row it goes to (-1: a motion inserted by ``plan_motions``).
+    joint:  a joint move (True) or a linear move (False).
+    kind:   CONTACT (0) / TRANSITION (1) of the target; pass_index: its pass.
+    pos (3,), rot (3, 3), ori (k,), q (J,): the target in controller units (see ``ProgramMotions``).
+    speed:  speed arriving, controller speed unit; blend: blend radius, controller length unit
+            (0: exact stop).
+    force_n: the contact force along the tool z, N (0: no force control on this motion);
+    force_first / force_last: the first / last motion of a pass under force.
+    """
+
+    index: int
+    row: int
+    joint: bool
+    kind: int
+    pass_index: int
+    pos: np.ndarray
+    rot: np.ndarray
+    ori: np.ndarray
+    q: np.ndarray
+    speed: float
+    blend: float
+    force_n: float = 0.0
+    force_first: bool = False
+    force_last: bool = False
+
+    @property
+    def start(self) -> bool:
+        return self.index == 0
+
+
+@dataclass(frozen=True, eq=False)
+class ProgramMotions:
+    """The motions of a job in controller units, computed once per render (``PostProcessor.prepare``).
 
     pos:    (N, 3) target positions in the program's target frame, controller length unit.
     rot:    (N, 3, 3) target rotations in the program's target frame.
@@ -428,12 +438,16 @@ class Prepared:
     q:      (N, J) joint values in the controller's angle unit.
     speed:  (N,) speed arriving at each point, controller speed unit.
     blend:  (N,) blend radius at each point, controller length unit (0 = exact stop).
+    T_target: (N, 4, 4) the target poses in the target frame, m.
 
     The rows are the motions of the program (``postprocessors.motions.plan_motions``): the path
     points in order, without zero-length moves, with the lift / joint-move targets of the
     reconfigurations inserted.  ``row`` (N,) is the path row of each motion (-1: an inserted one),
     ``joint`` (N,) bool a joint move, ``kind``, ``pass_index``, ``config`` (N,) as in the job;
-    ``motions`` is the ``MotionPlan`` itself.
+    ``motions`` is the ``MotionPlan`` itself.  ``force`` (N,) the contact force of each motion, N
+    (0: no force control), ``force_first`` / ``force_last`` (N,) bool the first / last motion of a
+    pass under force.  ``brand``: the brand's own per-motion data (``PostProcessor.brand_data``, a
+    small dataclass such as KUKA's ``StatusTurn``), None for a brand without any.
     """
 
     job: PostJob
@@ -444,19 +458,25 @@ class Prepared:
     speed: np.ndarray
     blend: np.ndarray
     T_target: np.ndarray
-    extra: dict = field(default_factory=dict)
-    motions: object = None
-    row: np.ndarray = None
-    joint: np.ndarray = None
-    kind: np.ndarray = None
-    pass_index: np.ndarray = None
-    config: np.ndarray = None
-    force: np.ndarray = None           # (N,) contact force of each motion, N (0: no force control)
-    force_first: np.ndarray = None     # (N,) bool: the first motion of a pass under force
-    force_last: np.ndarray = None      # (N,) bool: its last motion
+    motions: object
+    row: np.ndarray
+    joint: np.ndarray
+    kind: np.ndarray
+    pass_index: np.ndarray
+    config: np.ndarray
+    force: np.ndarray
+    force_first: np.ndarray
+    force_last: np.ndarray
+    brand: object = None
 
     def __len__(self) -> int:
         return len(self.pos)
+
+    def motion(self, i: int) -> Motion:
+        """Motion i as the ``move`` hook gets it."""
+        return Motion(i, self.row[i], bool(self.joint[i]), self.kind[i], self.pass_index[i], self.pos[i],
+                      self.rot[i], self.ori[i], self.q[i], self.speed[i], self.blend[i], self.force[i],
+                      bool(self.force_first[i]), bool(self.force_last[i]))
 
 
 def blend_radii_m(p_m: np.ndarray, blend_m: float) -> np.ndarray:
@@ -478,8 +498,9 @@ REASON_TEXT = {"lift": "configuration change: lift along the tool axis, joint mo
                "jump": "configuration change: joint move"}
 
 
-class PostProcessor:
-    """Base class of all post-processors.  Subclasses set the attributes and implement the hooks."""
+class PostProcessor(abc.ABC):
+    """Base class of all post-processors.  Subclasses set the attributes and implement the hooks
+    (the abstract ones at least: ``orientations``, ``move``, ``files``, ``main_file``)."""
 
     name: str = ""
     controller: str = ""
@@ -523,9 +544,9 @@ class PostProcessor:
         T = job.T_base_tcp if T_base_tcp is None else T_base_tcp
         return np.linalg.inv(job.T_base_scan) @ T
 
+    @abc.abstractmethod
     def orientations(self, R: np.ndarray) -> np.ndarray:
         """(N, 3, 3) -> (N, k) the brand's orientation numbers."""
-        raise NotImplementedError
 
     def to_length(self, x_m):
         return np.asarray(x_m) / self.length_unit_m
@@ -536,7 +557,7 @@ class PostProcessor:
     def to_speed(self, v_mps):
         return np.asarray(v_mps) / self.speed_unit_mps
 
-    def prepare(self, job: PostJob) -> Prepared:
+    def prepare(self, job: PostJob) -> ProgramMotions:
         from .motions import plan_motions
         mp = plan_motions(job)
         T = self.target_poses(job, mp.T_base_tcp)
@@ -552,10 +573,16 @@ class PostProcessor:
         r[last] = 0.0                                       # force control starts and ends at exact stops
         r[np.flatnonzero(first[1:])] = 0.0
         blend = np.floor(self.to_length(r) / self.blend_quantum + 1e-9) * self.blend_quantum
-        return Prepared(job, self.to_length(T[:, :3, 3]), T[:, :3, :3], self.orientations(T[:, :3, :3]),
-                        self.to_angle(mp.q_rad), self.to_speed(speed_mps), blend, T, motions=mp, row=mp.row,
-                        joint=mp.joint, kind=mp.kind, pass_index=mp.pass_index, config=mp.config,
-                        force=force, force_first=first, force_last=last)
+        prep = ProgramMotions(job, self.to_length(T[:, :3, 3]), T[:, :3, :3], self.orientations(T[:, :3, :3]),
+                              self.to_angle(mp.q_rad), self.to_speed(speed_mps), blend, T, motions=mp,
+                              row=mp.row, joint=mp.joint, kind=mp.kind, pass_index=mp.pass_index,
+                              config=mp.config, force=force, force_first=first, force_last=last)
+        return replace(prep, brand=self.brand_data(prep))
+
+    def brand_data(self, prep: ProgramMotions):
+        """The brand's own per-motion data (a small frozen dataclass of (N,) arrays computed from
+        ``prep``, e.g. KUKA's Status/Turn), kept as ``prep.brand``; None: the brand has none."""
+        return None
 
     def limits_for(self, job: PostJob) -> tuple[int | None, int | None]:
         """(targets, lines) per file: the robot file's ``[program]`` values, else the brand's."""
@@ -606,7 +633,7 @@ class PostProcessor:
         return (f"post-processor {self.name} writes {self.controller} programs but robot {job.robot} has a "
                 f"{job.controller} controller; use --post auto, or a robot of that family (--robot)")
 
-    def part_ranges(self, prep: Prepared, lim: int | None = None) -> list[tuple[int, int]]:
+    def part_ranges(self, prep: ProgramMotions, lim: int | None = None) -> list[tuple[int, int]]:
         """Motion ranges of the parts called by main: motions 1..M-1 (motion 0 is main's joint move),
         at most ``lim`` (default: the job's target limit) each, cut where a pass ends when one ends
         in the second half of the range."""
@@ -650,7 +677,7 @@ class PostProcessor:
         raise InputError(f"{self.name}: a program file has {longest} lines but robot {job.robot} takes at most "
                          f"{max_lines} per file; raise [program] max_lines_per_file in its robot.toml")
 
-    def _render(self, prep: Prepared, lim: int | None) -> tuple[ProgramFiles, int]:
+    def _render(self, prep: ProgramMotions, lim: int | None) -> tuple[ProgramFiles, int]:
         """The files with parts of at most ``lim`` motions, and the most motions a file holds."""
         job = prep.job
         n = len(prep)
@@ -671,7 +698,7 @@ class PostProcessor:
         main.body += self.tool(main, prep)
         main.body += self.frame(main, prep)
         main.body += self.comment(f"start: joint move to point 0 of {len(job)}")
-        main.body += self.joint_move(main, prep, 0)
+        main.body += self.move(main, prep, prep.motion(0))
         self._walk(main, prep, 1, main.stop)
         for part in parts:
             if self.standalone_parts:
@@ -691,7 +718,7 @@ class PostProcessor:
         sizes = [main.stop - main.start] + [p.stop - p.start for p in parts]
         return ProgramFiles(files, self.name, self.main_file(main)), max(sizes)
 
-    def _walk(self, part: Part, prep: Prepared, start: int, stop: int) -> None:
+    def _walk(self, part: Part, prep: ProgramMotions, start: int, stop: int) -> None:
         for i in range(start, stop):
             if i == start or prep.pass_index[i] != prep.pass_index[i - 1] or prep.kind[i] != prep.kind[i - 1]:
                 at = f"point {prep.row[i]}" if prep.row[i] >= 0 else f"motion {i}"
@@ -699,76 +726,63 @@ class PostProcessor:
             why = prep.motions.reason[i]
             if why in ("lift", "jump") or (why == "chain" and prep.motions.reason[i - 1] != "chain"):
                 part.body += self.comment(REASON_TEXT[why])
-            under_force = prep.force[i] > 0
-            if prep.force_first[i]:
-                part.body += self.force_on(part, prep, i)
+            m = prep.motion(i)
+            under_force = m.force_n > 0
+            if m.force_first:
+                part.body += self.force_on(part, prep, m)
             elif under_force and i == start and self.standalone_parts:
-                part.body += self.force_resume(part, prep, i)
-            part.body += self.speed(part, prep, i)
-            part.body += self.blending(part, prep, i)
-            if under_force:
-                part.body += self.force_move(part, prep, i)
-            else:
-                part.body += self.joint_move(part, prep, i) if prep.joint[i] else self.linear_move(part, prep, i)
-            if prep.force_last[i] or (under_force and i == stop - 1 and self.standalone_parts):
-                part.body += self.force_off(part, prep, i)
+                part.body += self.force_resume(part, prep, m)
+            part.body += self.move(part, prep, m)
+            if m.force_last or (under_force and i == stop - 1 and self.standalone_parts):
+                part.body += self.force_off(part, prep, m)
 
     # ------------------------------------------------------------------ hooks (lists of lines)
-    def program_start(self, main: Part, prep: Prepared) -> list:
+    def program_start(self, main: Part, prep: ProgramMotions) -> list:
         return []
 
-    def program_end(self, main: Part, prep: Prepared) -> list:
+    def program_end(self, main: Part, prep: ProgramMotions) -> list:
         return []
 
-    def tool(self, main: Part, prep: Prepared) -> list:
+    def tool(self, main: Part, prep: ProgramMotions) -> list:
         return []
 
-    def frame(self, main: Part, prep: Prepared) -> list:
+    def frame(self, main: Part, prep: ProgramMotions) -> list:
         return []
 
-    def speed(self, part: Part, prep: Prepared, i: int) -> list:
-        """Lines setting the speed of the motion to point i (empty when unchanged)."""
-        return []
-
-    def blending(self, part: Part, prep: Prepared, i: int) -> list:
-        """Lines setting the blending at point i (empty when unchanged)."""
-        return []
-
-    def joint_move(self, part: Part, prep: Prepared, i: int) -> list:
-        raise NotImplementedError
-
-    def linear_move(self, part: Part, prep: Prepared, i: int) -> list:
-        raise NotImplementedError
+    @abc.abstractmethod
+    def move(self, part: Part, prep: ProgramMotions, m: Motion) -> list:
+        """Lines of one motion instruction: ``m`` carries the kind (``m.joint``, ``m.kind``), the
+        target, the speed, the blend radius and, under force control, the force (``m.force_n``).
+        ``m.start``: the program's first move (a joint move).  Modal values (a speed written only
+        when it changes) are kept with ``changed(part, key, value)``."""
 
     def comment(self, text: str) -> list:
         return []
 
-    # force control (a brand with ``supports_force = True``): around every pass under force
-    def force_on(self, part: Part, prep: Prepared, i: int) -> list:
-        """Lines before motion i, the first contact point of a pass under force (``prep.force[i]`` N)."""
+    # force control (a brand with ``supports_force = True``): around every pass under force; the
+    # motions in between come to ``move`` with ``m.force_n > 0``
+    def force_on(self, part: Part, prep: ProgramMotions, m: Motion) -> list:
+        """Lines before motion ``m``, the first contact point of a pass under force (``m.force_n`` N)."""
         raise NotImplementedError(f"{self.name} has no force control")
 
-    def force_resume(self, part: Part, prep: Prepared, i: int) -> list:
+    def force_resume(self, part: Part, prep: ProgramMotions, m: Motion) -> list:
         """Lines at the start of a standalone part that begins inside a pass under force."""
-        return self.force_on(part, prep, i)
+        return self.force_on(part, prep, m)
 
-    def force_move(self, part: Part, prep: Prepared, i: int) -> list:
-        """The motion to contact point i under force (default: the linear move)."""
-        return self.linear_move(part, prep, i)
-
-    def force_off(self, part: Part, prep: Prepared, i: int) -> list:
-        """Lines after motion i, the last contact point of a pass under force."""
+    def force_off(self, part: Part, prep: ProgramMotions, m: Motion) -> list:
+        """Lines after motion ``m``, the last contact point of a pass under force."""
         raise NotImplementedError(f"{self.name} has no force control")
 
     def call(self, main: Part, part: Part) -> list:
         raise NotImplementedError(f"{self.name} cannot split a program")
 
-    def files(self, part: Part, prep: Prepared, is_main: bool) -> dict:
+    @abc.abstractmethod
+    def files(self, part: Part, prep: ProgramMotions, is_main: bool) -> dict:
         """{file name: text} of one part (main or called)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def main_file(self, main: Part) -> str:
-        raise NotImplementedError
+        """The name of the main program's file."""
 
     # ------------------------------------------------------------------ optional: reading back
     def read(self, files: dict, main: str):

@@ -19,6 +19,8 @@ Conventions (as in real KRL programs, e.g. shared/reference/krl):
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from helmetcam.errors import InputError
@@ -49,6 +51,14 @@ def status_turn(q_deg: np.ndarray, config: np.ndarray) -> tuple[np.ndarray, np.n
     T = ((q[:, :6] < 0) * (1 << np.arange(q[:, :6].shape[1]))).sum(axis=1)
     S = ((c & CFG_SHOULDER_BACK) != 0) * 1 + ((c & CFG_ELBOW_DOWN) == 0) * 2 + ((c & CFG_WRIST_FLIP) != 0) * 4
     return S.astype(int), T.astype(int)
+
+
+@dataclass(frozen=True, eq=False)
+class StatusTurn:
+    """KUKA Status and Turn of every motion (``KukaKrlPost.brand_data``): (N,) int arrays."""
+
+    status: np.ndarray
+    turn: np.ndarray
 
 
 def frame_text(x_mm, abc_deg, d: int = 4) -> str:
@@ -85,11 +95,8 @@ class KukaKrlPost(PostProcessor):
     def orientations(self, R):
         return euler_zyx_deg(R)
 
-    def prepare(self, job):
-        prep = super().prepare(job)
-        S, T = status_turn(prep.q, prep.config)
-        prep.extra["status"] = (S, T)
-        return prep
+    def brand_data(self, prep):
+        return StatusTurn(*status_turn(prep.q, prep.config))
 
     # ------------------------------------------------------------------ hooks
     def program_start(self, main, prep):
@@ -112,32 +119,30 @@ class KukaKrlPost(PostProcessor):
         T = prep.job.T_base_scan
         return [f"$BASE = {frame_text(T[:3, 3] / self.length_unit_m, euler_zyx_deg(T[None, :3, :3])[0])}"]
 
-    def speed(self, part, prep, i):
-        v = fmt(prep.speed[i], 4)
-        return [f"$VEL.CP = {v}"] if self.changed(part, "vel", v) else []
-
-    def blending(self, part, prep, i):
-        r = fmt(prep.blend[i], 2)
-        return [f"$APO.CDIS = {r}"] if prep.blend[i] > 0 and self.changed(part, "apo", r) else []
-
-    def joint_move(self, part, prep, i):
-        axes = ",".join(f"A{j + 1} {fmt(a, 5)}" for j, a in enumerate(prep.q[i]))
-        if i > 0:   # a reconfiguration: PTP with all axis values, exact stop
-            name = f"XJ{prep.row[i]}" if prep.row[i] >= 0 else f"XJV{i}"
+    def move(self, part, prep, m):
+        """The start: PTP to all axis values at the BAS start speed.  Else $VEL.CP (m/s) and
+        $APO.CDIS (mm) when they change, then PTP (a reconfiguration, exact stop) or LIN to an
+        E6POS with the S/T of the chosen joints (C_DIS when blended)."""
+        axes = ",".join(f"A{j + 1} {fmt(a, 5)}" for j, a in enumerate(m.q))
+        if m.start:
+            part.decls.append(f"DECL E6AXIS XSTART={{{axes},{EXT_ZERO}}}")
+            return [f"BAS (#VEL_PTP,{self.ptp_velocity_pct:g} )", f"BAS (#ACC_PTP,{self.ptp_velocity_pct:g} )",
+                    "PTP XSTART"]
+        v, r = fmt(m.speed, 4), fmt(m.blend, 2)
+        lines = [f"$VEL.CP = {v}"] if self.changed(part, "vel", v) else []
+        if m.blend > 0 and self.changed(part, "apo", r):
+            lines.append(f"$APO.CDIS = {r}")
+        if m.joint:
+            name = f"XJ{m.row}" if m.row >= 0 else f"XJV{m.index}"
             part.decls.append(f"DECL E6AXIS {name}={{{axes},{EXT_ZERO}}}")
-            return [f"PTP {name}"]
-        part.decls.append(f"DECL E6AXIS XSTART={{{axes},{EXT_ZERO}}}")
-        return [f"BAS (#VEL_PTP,{self.ptp_velocity_pct:g} )", f"BAS (#ACC_PTP,{self.ptp_velocity_pct:g} )",
-                "PTP XSTART"]
-
-    def linear_move(self, part, prep, i):
-        S, T = prep.extra["status"]
-        p, abc = prep.pos[i], prep.ori[i]
-        name = f"XP{prep.row[i]}" if prep.row[i] >= 0 else f"XV{i}"
+            return lines + [f"PTP {name}"]
+        p, abc = m.pos, m.ori
+        S, T = prep.brand.status[m.index], prep.brand.turn[m.index]
+        name = f"XP{m.row}" if m.row >= 0 else f"XV{m.index}"
         part.decls.append(
             f"DECL E6POS {name}={{X {fmt(p[0], 4)},Y {fmt(p[1], 4)},Z {fmt(p[2], 4)},A {fmt(abc[0], 5)},"
-            f"B {fmt(abc[1], 5)},C {fmt(abc[2], 5)},S {S[i]},T {T[i]},{EXT_ZERO}}}")
-        return [f"LIN {name} C_DIS" if prep.blend[i] > 0 else f"LIN {name}"]
+            f"B {fmt(abc[1], 5)},C {fmt(abc[2], 5)},S {S},T {T},{EXT_ZERO}}}")
+        return lines + [f"LIN {name} C_DIS" if m.blend > 0 else f"LIN {name}"]
 
     def comment(self, text):
         return [f";{text}"]
@@ -149,12 +154,12 @@ class KukaKrlPost(PostProcessor):
             f = prep.job.force
             part.decls += [f"EXT {f.krl_on} (REAL :IN )", f"EXT {f.krl_off} ( )"]
 
-    def force_on(self, part, prep, i):
+    def force_on(self, part, prep, m):
         """The integrator's routine with the pass's force in N (the ramp and the frame are theirs)."""
         self._declare_force(part, prep)
         return [f"{prep.job.force.krl_on}({fmt(prep.job.force.force_n, 1)})"]
 
-    def force_off(self, part, prep, i):
+    def force_off(self, part, prep, m):
         self._declare_force(part, prep)
         return [f"{prep.job.force.krl_off}( )"]
 

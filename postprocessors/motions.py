@@ -72,12 +72,9 @@ class MotionPlan:
 
 
 def _model(job):
-    try:
-        from helmetcam.robot.models import load_robot
-        model = load_robot(job.robot)
-    except Exception:  # noqa: BLE001 - a hand-made job without a robot model
-        return None
-    return model if model.n_joints == job.n_joints else None
+    """The job's robot model (``job.robot_model``) when its joints are the job's, else None."""
+    model = job.robot_model
+    return model if model is not None and model.n_joints == job.n_joints else None
 
 
 def _branches(model, T_flange: np.ndarray, q: np.ndarray) -> np.ndarray:

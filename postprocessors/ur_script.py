@@ -56,14 +56,9 @@ class UrScriptPost(PostProcessor):
         """(4, 4) controller base <- the base frame of the job's poses.
 
         helmetcam's UR models use the controller base (robot.toml ``base_frame = "base"``), so this is
-        the identity; a model rooted at ROS ``base_link`` gets the half turn about Z.
+        the identity; a model rooted at ROS ``base_link`` (``job.base_frame``) gets the half turn about Z.
         """
-        try:
-            from helmetcam.robot.models import load_robot
-            base = load_robot(job.robot).base_frame
-        except Exception:  # noqa: BLE001 - no model: the poses are taken as controller-base poses
-            return self.T_controller_model
-        return T_URBASE_BASELINK if base == "base_link" else self.T_controller_model
+        return T_URBASE_BASELINK if job.base_frame == "base_link" else self.T_controller_model
 
     def prepare(self, job):
         self._T_ctrl = self.model_to_controller(job)
@@ -105,44 +100,46 @@ class UrScriptPost(PostProcessor):
                       "end"]
         return lines
 
-    def joint_move(self, part, prep, i):
-        q = ",".join(fmt(a, 7) for a in prep.q[i])
-        return [f"movej([{q}], a={self.joint_acc_rps2:g}, v={self.joint_speed_rps:g})"]
-
-    def linear_move(self, part, prep, i):
-        cmd = "movep" if prep.kind[i] == 0 else "movel"
-        return [f"{cmd}({pose_text(prep.pos[i], prep.ori[i])}, a={self.tool_acc_mps2:g}, "
-                f"v={fmt(prep.speed[i], 5)}, r={fmt(prep.blend[i], 5)})"]
+    def move(self, part, prep, m):
+        """movej in joint space; movep to a contact point, movel to a transition point (under force
+        a new force_mode first when the force ramps or the tool axis turned)."""
+        if m.joint:
+            q = ",".join(fmt(a, 7) for a in m.q)
+            return [f"movej([{q}], a={self.joint_acc_rps2:g}, v={self.joint_speed_rps:g})"]
+        lines = self._force_update(part, prep, m) if m.force_n > 0 else []
+        cmd = "movep" if m.kind == 0 else "movel"
+        return lines + [f"{cmd}({pose_text(m.pos, m.ori)}, a={self.tool_acc_mps2:g}, "
+                        f"v={fmt(m.speed, 5)}, r={fmt(m.blend, 5)})"]
 
     def comment(self, text):
         return [f"# {text}"]
 
     # ------------------------------------------------------------------ force control
-    def _force_mode(self, part, prep, i):
+    def _force_mode(self, part, prep, m):
         """force_mode with the target's tool frame as task frame, compliant along its z only (type 2:
         the frame as given), the force in the wrench's z, limits from the cell."""
         from helmetcam.robot.force import ANGLE_DEVIATION_RAD
         spec = prep.job.force
         dev, v, a = fmt(spec.deviation_m, 4), fmt(spec.speed_limit_mps, 4), fmt(ANGLE_DEVIATION_RAD, 4)
-        part.state["fm"] = (fmt(prep.force[i], 2), prep.rot[i][:, 2].copy())
-        return [f"force_mode({pose_text(prep.pos[i], prep.ori[i])}, [0,0,1,0,0,0], "
-                f"[0.0,0.0,{fmt(prep.force[i], 2)},0.0,0.0,0.0], 2, [{dev},{dev},{v},{a},{a},{a}])"]
+        part.state["fm"] = (fmt(m.force_n, 2), m.rot[:, 2].copy())
+        return [f"force_mode({pose_text(m.pos, m.ori)}, [0,0,1,0,0,0], "
+                f"[0.0,0.0,{fmt(m.force_n, 2)},0.0,0.0,0.0], 2, [{dev},{dev},{v},{a},{a},{a}])"]
 
-    def force_on(self, part, prep, i):
-        return ["zero_ftsensor()", f"force_mode_set_damping({self.force_damping:g})"] + self._force_mode(part, prep, i)
+    def force_on(self, part, prep, m):
+        return ["zero_ftsensor()", f"force_mode_set_damping({self.force_damping:g})"] + self._force_mode(part, prep, m)
 
-    def force_resume(self, part, prep, i):
-        return [f"force_mode_set_damping({self.force_damping:g})"] + self._force_mode(part, prep, i)
+    def force_resume(self, part, prep, m):
+        return [f"force_mode_set_damping({self.force_damping:g})"] + self._force_mode(part, prep, m)
 
-    def force_move(self, part, prep, i):
+    def _force_update(self, part, prep, m):
+        """A new force_mode before contact motion ``m`` when the force ramps or the tool axis turned."""
         f, axis = part.state.get("fm", (None, None))
-        lines = []
-        if axis is not None and not prep.force_first[i] and (
-                fmt(prep.force[i], 2) != f or np.dot(axis, prep.rot[i][:, 2]) < np.cos(self.force_frame_turn_rad)):
-            lines += self._force_mode(part, prep, i)     # the ramp, or the tool axis turned along the pass
-        return lines + self.linear_move(part, prep, i)
+        if axis is not None and not m.force_first and (
+                fmt(m.force_n, 2) != f or np.dot(axis, m.rot[:, 2]) < np.cos(self.force_frame_turn_rad)):
+            return self._force_mode(part, prep, m)
+        return []
 
-    def force_off(self, part, prep, i):
+    def force_off(self, part, prep, m):
         part.state.pop("fm", None)
         return ["end_force_mode()"]
 
@@ -177,7 +174,7 @@ class UrServojPost(UrScriptPost):
         prep = self.prepare(job)
         lines = self.program_start(None, prep) + self.tool(None, prep)
         lines += [f"# servoj stream: {len(t)} samples at {self.rate_hz:g} Hz"]
-        lines += self.joint_move(None, prep, 0)
+        lines += self.move(None, prep, prep.motion(0))
         fmt_q = ",".join(["{:.6f}"] * job.n_joints)
         tail = f"], t={dt:g}, lookahead_time={self.lookahead_s:g}, gain={self.gain})"
         lines += ["servoj([" + fmt_q.format(*row) + tail for row in q]

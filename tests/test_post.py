@@ -260,7 +260,7 @@ def test_from_stages_composes_base_scan_and_tool_frames():
     T_bs[:3, 3] = [1.0, 0.5, 0.2]
     tr = JointTrajectory(np.arange(n) * 0.5, np.zeros((n, 6)), tp.pass_index, tp.kind, tuple("abcdef"), "x",
                          np.full(n, 0.02), np.zeros(n), T_bs, np.eye(4))
-    job = PostJob.from_stages(tp, tr, {"tool_mass_kg": 3.0, "T_base_scan": None})
+    job = PostJob.from_stages(tp, tr, {"tool_mass_kg": 3.0, "T_base_scan": None}, robot_model=None)
     # scan point (0.01, 0, 0.1) -> base: rotated 90 deg about z, then shifted
     assert np.allclose(job.T_base_tcp[1, :3, 3], [1.0, 0.51, 0.3])
     # tool z = -normal = down; x = feed = scan x -> base y

@@ -48,7 +48,7 @@ def flipped_job(robot_name: str, n_points: int = 1500):
     assert inside.all(), "the flipped branch leaves the joint limits"
     tr = JointTrajectory(traj.t_s, q, traj.pass_index, traj.kind, traj.joint_names, traj.robot,
                          traj.tcp_speed_mps, robot.config_bits(q), traj.T_base_scan, traj.T_flange_tcp)
-    return PostJob.from_stages(tp, tr, cell), robot
+    return PostJob.from_stages(tp, tr, cell, robot_model=robot), robot
 
 
 @functools.lru_cache(maxsize=None)

@@ -66,10 +66,10 @@ def raising_plugin(tmp_path, monkeypatch):
         from postprocessors.kuka_krl import KukaKrlPost
         class BadPost(KukaKrlPost):
             name = "bad"
-            def linear_move(self, part, prep, i):
-                if i == 3:
+            def move(self, part, prep, m):
+                if m.index == 3:
                     raise RuntimeError("boom at point 3")
-                return super().linear_move(part, prep, i)
+                return super().move(part, prep, m)
     """))
     monkeypatch.syspath_prepend(str(tmp_path))
     _with_extra_entry_points(monkeypatch, EntryPoint("bad", "bad_post_plugin:BadPost", registry.GROUP))
@@ -90,10 +90,12 @@ def saved_run(tmp_path):
 
 
 def test_job_from_output_rebuilds_the_job(saved_run):
+    from helmetcam.robot.models import load_robot
     from postprocessors.base import PostJob, job_from_output
     out, tp, traj, cell = saved_run
-    job = job_from_output(out)
-    ref = PostJob.from_stages(tp, traj, cell)
+    robot = load_robot("kuka_kr16_2")
+    job = job_from_output(out, robot)
+    ref = PostJob.from_stages(tp, traj, cell, robot_model=robot)
     assert len(job) == len(ref)
     assert np.abs(job.T_base_tcp[:, :3, 3] - ref.T_base_tcp[:, :3, 3]).max() < 1e-8
     assert np.abs(job.T_base_tcp[:, :3, :3] - ref.T_base_tcp[:, :3, :3]).max() < 1e-7

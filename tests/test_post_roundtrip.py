@@ -150,8 +150,9 @@ def test_tool_angle_chosen_by_the_robot_stage_is_written():
     from helmetcam.robot.models import load_robot
     from postprocessors.base import PostJob
     tp, traj, cell = synthetic_stages("kuka_kr16_2", n_points=400, tool_angle_rad=np.radians(40))
-    job = PostJob.from_stages(tp, traj, cell)
-    plan = PostJob.from_stages(tp, traj, cell, use_fk=False)
+    robot = load_robot("kuka_kr16_2")
+    job = PostJob.from_stages(tp, traj, cell, robot_model=robot)
+    plan = PostJob.from_stages(tp, traj, cell, robot_model=robot, use_fk=False)
     assert np.abs(job.T_base_tcp[:, :3, 3] - plan.T_base_tcp[:, :3, 3]).max() == 0       # positions: the plan
     assert np.allclose(job.T_base_tcp[:, :3, 2], plan.T_base_tcp[:, :3, 2], atol=1e-9)   # tool axis: the plan
     twist = np.degrees(np.arccos(np.clip(np.sum(job.T_base_tcp[:, :3, 0] * plan.T_base_tcp[:, :3, 0], axis=1), -1, 1)))
@@ -167,6 +168,7 @@ def test_tool_angle_chosen_by_the_robot_stage_is_written():
 def test_trajectory_of_another_path_is_refused():
     from helmetcam.bench.post import synthetic_stages
     from helmetcam.errors import InputError
+    from helmetcam.robot.models import load_robot
     from helmetcam.types import JointTrajectory
     from postprocessors.base import PostJob
     tp, traj, cell = synthetic_stages("abb_irb2400", n_points=400)
@@ -174,7 +176,7 @@ def test_trajectory_of_another_path_is_refused():
                               traj.joint_names, traj.robot, traj.tcp_speed_mps, traj.config,
                               traj.T_base_scan, traj.T_flange_tcp)
     with pytest.raises(InputError, match="do not reach the tool path"):
-        PostJob.from_stages(tp, shifted, cell)
+        PostJob.from_stages(tp, shifted, cell, robot_model=load_robot("abb_irb2400"))
 
 
 @pytest.mark.slow
@@ -187,7 +189,7 @@ def test_round_trip_on_the_robot_stage_output():
     from postprocessors.base import PostJob
     tp = ring_toolpath("m1", step_m=0.004, spacing_m=0.02, max_rings=2)
     res = solve(tp, load_cell(None, robot="kuka_kr16_2"))
-    job = PostJob.from_stages(tp, res.trajectory, res.summary["cell"])
+    job = PostJob.from_stages(tp, res.trajectory, res.summary["cell"], robot_model=load_robot("kuka_kr16_2"))
     post = load("kuka_krl")
     rt = round_trip(post, job, post.render(job), robot=load_robot("kuka_kr16_2"), fk_all=True)
     plan = plan_motions(job)

@@ -70,9 +70,10 @@ def synthetic_job(robot_name: str, n_points: int = 20_000, transition_mps: float
     Every joint row reaches its pose exactly (FK of the joints = the target), so a round trip can
     compare the program's Cartesian targets with FK of its joints.
     """
+    from helmetcam.robot.models import load_robot
     from postprocessors.base import PostJob
     tp, traj, cell = synthetic_stages(robot_name, n_points, transition_mps)
-    return PostJob.from_stages(tp, traj, cell, program_name=program_name)
+    return PostJob.from_stages(tp, traj, cell, robot_model=load_robot(robot_name), program_name=program_name)
 
 
 def synthetic_stages(robot_name: str, n_points: int = 20_000, transition_mps: float = 0.1,
@@ -142,7 +143,7 @@ def run(args, progress) -> dict:
         robot = load_robot(robot_name)
         with progress.stage(f"bench.post.{post_name}.job"):
             tp, traj, cell = synthetic_stages(robot_name, n, tool_angle_rad=np.radians(40.0))
-            job = PostJob.from_stages(tp, traj, cell)
+            job = PostJob.from_stages(tp, traj, cell, robot_model=robot)
         # baseline in the same run: the project's own CSV writer on the same tool path
         t0 = time.perf_counter()
         toolpath_csv_text(tp)

@@ -4,7 +4,8 @@ Shows the whole plugin API on a small, readable format:
 
 * the class attributes say what the base class must do (units, name rules, point limit);
 * ``orientations`` gives the brand's orientation numbers (here the tool axis I, J, K);
-* one hook per kind of instruction returns lines; ``files`` wraps the lines into file texts.
+* ``move`` writes one motion (its kind, target, speed and blend come together in ``m``); the
+  other hooks return the lines around the motions; ``files`` wraps the lines into file texts.
 
 Output (one ``.nc`` file per 50,000 points, the main program calls the parts with M98)::
 
@@ -39,12 +40,6 @@ class GcodePost(PostProcessor):
     def orientations(self, R):
         return R[:, :, 2]                # the tool axis (z column) as I, J, K
 
-    def _xyz_ijk(self, prep, i):
-        p, k = prep.pos[i], prep.ori[i]
-        return (f"X{fmt(p[0], 4)} Y{fmt(p[1], 4)} Z{fmt(p[2], 4)} "
-                f"I{fmt(k[0], 6)} J{fmt(k[1], 6)} K{fmt(k[2], 6)}")
-
-    # one hook per kind of instruction -------------------------------------------------
     def program_start(self, main, prep):
         return ["G21 G90 G94", f"(robot {prep.job.robot})"]
 
@@ -60,17 +55,13 @@ class GcodePost(PostProcessor):
         t = prep.job.T_base_scan[:3, 3] / self.length_unit_m
         return [f"(frame: positions in the scan frame, origin at {fmt(t[0], 3)} {fmt(t[1], 3)} {fmt(t[2], 3)} mm)"]
 
-    def speed(self, part, prep, i):
-        f = fmt(prep.speed[i], 1)
-        part.state["feed"] = f if self.changed(part, "f", f) else None
-        return []
-
-    def joint_move(self, part, prep, i):
-        return [f"G0 {self._xyz_ijk(prep, i)}"]
-
-    def linear_move(self, part, prep, i):
-        feed = part.state.get("feed")
-        return [f"G1 {self._xyz_ijk(prep, i)}" + (f" F{feed}" if feed else "")]
+    def move(self, part, prep, m):
+        """G0 for a joint move, G1 for a linear one, with F (mm/min) when the speed changed."""
+        f = fmt(m.speed, 1)
+        feed = not m.start and self.changed(part, "F", f) and not m.joint
+        (x, y, z), (i, j, k) = m.pos, m.ori
+        return [f"{'G0' if m.joint else 'G1'} X{fmt(x, 4)} Y{fmt(y, 4)} Z{fmt(z, 4)} "
+                f"I{fmt(i, 6)} J{fmt(j, 6)} K{fmt(k, 6)}" + (f" F{f}" if feed else "")]
 
     def comment(self, text):
         return [f"({text})"]
