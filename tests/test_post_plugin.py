@@ -139,3 +139,22 @@ def test_unknown_post_on_the_command_line(saved_run, capsys):
     rc = main(["post", str(saved_run[0]), "--post", "fanuc", "-q"])
     err = capsys.readouterr().err
     assert rc == 2 and "unknown post-processor 'fanuc'" in err and "kuka_krl" in err
+
+
+def test_plugin_without_a_required_hook_is_refused(tmp_path, monkeypatch):
+    """The required hooks are abstract: a plugin class without ``move`` cannot start, and the error names it."""
+    (tmp_path / "nomove_post_plugin.py").write_text(textwrap.dedent("""
+        from postprocessors.base import PostProcessor
+        class NoMovePost(PostProcessor):
+            name = "nomove"
+            def orientations(self, R):
+                return R[:, :, 2]
+            def files(self, part, prep, is_main):
+                return {part.name + ".txt": "\\n".join(part.body)}
+            def main_file(self, main):
+                return main.name + ".txt"
+    """))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    _with_extra_entry_points(monkeypatch, EntryPoint("nomove", "nomove_post_plugin:NoMovePost", registry.GROUP))
+    with pytest.raises(InputError, match=r"post-processor 'nomove' failed to start: TypeError: .*abstract.*move"):
+        registry.load("nomove")
