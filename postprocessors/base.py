@@ -516,7 +516,7 @@ class PostProcessor(abc.ABC):
     max_lines_per_file: int | None = None    # lines per file (None: no limit); robot.toml
                                              # [program] max_lines_per_file overrides it
     standalone_parts: bool = False     # parts are programs run one after another (no calls)
-    supports_force: bool = False       # the brand writes force-controlled passes (force_on/_move/_off hooks)
+    supports_force: bool = False       # the brand writes force-controlled passes (force_on/_off hooks, move)
     can_split: bool = True
     min_speed_mps: float = 0.001
     n_joints: int | None = None        # joints the controller format takes (None: any)
@@ -606,10 +606,9 @@ class PostProcessor(abc.ABC):
         problem = self.foreign_robot_problem(job)
         if problem:
             raise InputError(problem)
-        if job.has_force and not self.supports_force:
-            raise InputError(f"post-processor {self.name} cannot write force-controlled programs "
-                             f"({self.controller}); leave out --force-n / [process] contact_force_n, or use a "
-                             "post-processor with force support")
+        problem = self.force_problem(job.force) if job.has_force else ""
+        if problem:
+            raise InputError(problem)
         if self.n_joints is not None and job.n_joints != self.n_joints:
             raise InputError(f"{self.name}: {self.controller} programs take {self.n_joints} joints but robot "
                              f"{job.robot!r} has {job.n_joints}; use a post-processor for that robot")
@@ -618,6 +617,15 @@ class PostProcessor(abc.ABC):
             raise InputError(f"{self.name}: the path has {len(job)} points but {self.controller} takes at most "
                              f"{lim} per program and this post-processor cannot split; thin the path "
                              "(larger --step) or use another post-processor")
+
+    @classmethod
+    def force_problem(cls, force) -> str:
+        """Why this brand cannot write force-controlled programs with ``force`` (an active
+        ``helmetcam.robot.force.ForceSpec``), or '' (checked before any long work and in ``check``)."""
+        if cls.supports_force:
+            return ""
+        return (f"post-processor {cls.name} cannot write force-controlled programs ({cls.controller}); leave out "
+                "--force-n / [process] contact_force_n for it, or use a post-processor with force support")
 
     @classmethod
     def writes_for(cls, controller: str) -> bool:

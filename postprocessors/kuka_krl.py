@@ -23,8 +23,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from helmetcam.errors import InputError
-
 from .base import CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, euler_zyx_deg, fmt
 
 HEADER = "&ACCESS RVP\n&REL 1\n&PARAM TEMPLATE = C:\\KRC\\Roboter\\Template\\vorgabe\n&PARAM EDITMASK = *\n"
@@ -81,16 +79,17 @@ class KukaKrlPost(PostProcessor):
     ptp_velocity_pct = 20.0
     supports_force = True         # through the integrator's subroutines named in the cell ([force] krl_on/krl_off)
 
-    def check(self, job):
-        super().check(job)
-        if job.has_force and not (job.force.krl_on and job.force.krl_off):
-            raise InputError("kuka_krl: force control on a KR C4 calls the integrator's subroutines; name them in "
-                             "the cell file: [force] krl_on = \"FTC_ON\", krl_off = \"FTC_OFF\"")
-        if job.has_force:
-            for key in ("krl_on", "krl_off"):
-                v = getattr(job.force, key)
-                if len(v) > self.max_identifier or not v[0].isalpha() or not v.replace("_", "a").isalnum():
-                    raise InputError(f"kuka_krl: [force] {key} = {v!r} is not a KRL name (<= 24 letters, digits, _)")
+    @classmethod
+    def force_problem(cls, force):
+        """Force control on a KR C4 calls the integrator's routines: the cell must name them, as KRL names."""
+        if not (force.krl_on and force.krl_off):
+            return ("kuka_krl: force control on a KR C4 calls the integrator's subroutines; name them in "
+                    "the cell file: [force] krl_on = \"FTC_ON\", krl_off = \"FTC_OFF\"")
+        for key in ("krl_on", "krl_off"):
+            v = getattr(force, key)
+            if len(v) > cls.max_identifier or not v[0].isalpha() or not v.replace("_", "a").isalnum():
+                return f"kuka_krl: [force] {key} = {v!r} is not a KRL name (<= 24 letters, digits, _)"
+        return ""
 
     def orientations(self, R):
         return euler_zyx_deg(R)

@@ -59,19 +59,16 @@ def pair_posts(spec: str, robots: list, every_robot: bool = True) -> list[list[s
 
 
 def check_force_posts(names: list[str], force, robot: str) -> None:
-    """InputError (exit 2) when force control is asked for and a post cannot write it, or KUKA's
-    routine names are missing (before any long work)."""
+    """InputError (exit 2) when force control is asked for and a post cannot write it with these
+    process values (``PostProcessor.force_problem``: no force control, KUKA's routine names
+    missing), before any long work."""
     if force is None or not force.active:
         return
     from postprocessors.registry import load_class
     for n in names:
-        cls = load_class(n)
-        if not getattr(cls, "supports_force", False):
-            raise InputError(f"post-processor {n} cannot write force-controlled programs ({cls.controller}); "
-                             "leave out --force-n / [process] contact_force_n for it, or use another post-processor")
-        if n == "kuka_krl" and not (force.krl_on and force.krl_off):
-            raise InputError(f"robot {robot}: KUKA force control calls the integrator's subroutines; name them in the "
-                             "cell file: [force] krl_on = \"FTC_ON\", krl_off = \"FTC_OFF\"")
+        problem = load_class(n).force_problem(force)
+        if problem:
+            raise InputError(f"robot {robot}: {problem}")
 
 
 def program_dir(name: str, job) -> str:

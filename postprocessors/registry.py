@@ -49,7 +49,7 @@ def _source(ep) -> str:
 
 
 def load_class(name: str):
-    """The PostProcessor class registered as ``name`` (InputError: unknown name or broken plugin)."""
+    """The PostProcessor subclass registered as ``name`` (InputError: unknown name or broken plugin)."""
     eps = available()
     if name not in eps:
         raise InputError(f"unknown post-processor {name!r}; available: {', '.join(sorted(eps)) or 'none'}")
@@ -59,8 +59,10 @@ def load_class(name: str):
     except Exception as exc:  # noqa: BLE001 - a plugin's import error is named, not a traceback
         raise InputError(f"post-processor {name!r} ({ep.value}) failed to load: {type(exc).__name__}: {exc}; "
                          "fix or uninstall the plugin") from exc
-    if not (isinstance(cls, type) and callable(getattr(cls, "render", None))):
-        raise InputError(f"post-processor {name!r} ({ep.value}) is not a class with render(job); fix the plugin")
+    from .base import PostProcessor
+    if not (isinstance(cls, type) and issubclass(cls, PostProcessor)):
+        raise InputError(f"post-processor {name!r} ({ep.value}) is not a subclass of "
+                         "postprocessors.base.PostProcessor; fix the plugin")
     return cls
 
 

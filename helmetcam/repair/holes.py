@@ -323,6 +323,26 @@ def _untrusted(g: np.ndarray, sel: np.ndarray, inner: np.ndarray, ring_xy: np.nd
     return far
 
 
+def _ring_density(loc: np.ndarray, poly: np.ndarray) -> float:
+    """Step 4: the ring's density, points per m^2 in the PCA plane: its points loc (R,3) over the
+    disc they span less the hole inside the mean boundary polygon poly (P,2) (shoelace area)."""
+    area_hole = 0.5 * abs(np.dot(poly[:, 0], np.roll(poly[:, 1], -1)) - np.dot(poly[:, 1], np.roll(poly[:, 0], -1)))
+    r_out = float(np.linalg.norm(loc[:, :2], axis=1).max())
+    area_ring = max(np.pi * r_out ** 2 - area_hole, MIN_RING_AREA_M2)
+    return len(loc) / area_ring
+
+
+def _agrees_with_quadratic(spl, loc_in: np.ndarray, bbox: list, g: np.ndarray, fit_rms_m: float) -> np.ndarray:
+    """Step 5: (G,) bool, where the cubic patch ``spl`` agrees at the samples g (G,2) with a
+    biquadratic fit to the same inlier ring points loc_in (R,3), within
+    max(``EXTRAPOLATION_AGREE_RMS`` fit rms, ``EXTRAPOLATION_AGREE_MIN_M``)."""
+    from scipy.interpolate import LSQBivariateSpline
+    quad = LSQBivariateSpline(loc_in[:, 0], loc_in[:, 1], loc_in[:, 2], [], [], bbox=bbox, kx=CHECK_DEGREE,
+                              ky=CHECK_DEGREE)
+    return np.abs(spl.ev(g[:, 0], g[:, 1]) - quad.ev(g[:, 0], g[:, 1])) <= max(
+        EXTRAPOLATION_AGREE_RMS * fit_rms_m, EXTRAPOLATION_AGREE_MIN_M)
+
+
 def _store_samples(patch: HolePatch, spl, g: np.ndarray, c: np.ndarray, R: np.ndarray, inner: np.ndarray,
                    over: np.ndarray, loose: np.ndarray) -> None:
     """Step 5: the samples g (G,2) lifted onto the spline, with normals, into ``patch`` (scan frame)."""
@@ -359,7 +379,6 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     samples outside the mean boundary, ``dense_removed`` those over the removed region,
     ``dense_loose`` those only in the loose band or the empty region.
     """
-    from scipy.interpolate import LSQBivariateSpline
     c_b = boundary_p.mean(0)
     diam = 2.0 * float(np.linalg.norm(boundary_p - c_b, axis=1).max())
     patch = HolePatch(hole, c_b, diam, "filled", n_boundary=len(boundary_p), n_ring=len(ring_p))
@@ -394,12 +413,9 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     if gap > np.deg2rad(MAX_BOUNDARY_GAP_DEG):
         patch.status = f"skipped: boundary open over {np.rad2deg(gap):.0f} deg (a notch in the rim, not a hole)"
         return patch
-    # step 4, the mean boundary; the ring's density (points per m^2 in the PCA plane)
+    # step 4, the mean boundary; the ring's density
     c2, r_tab, poly = mean_boundary(bl[:, :2], MEAN_BOUNDARY_SMOOTH_SPACINGS * spacing_m)
-    area_hole = 0.5 * abs(np.dot(poly[:, 0], np.roll(poly[:, 1], -1)) - np.dot(poly[:, 1], np.roll(poly[:, 0], -1)))
-    r_out = float(np.linalg.norm(loc[:, :2], axis=1).max())
-    area_ring = max(np.pi * r_out ** 2 - area_hole, MIN_RING_AREA_M2)
-    patch.ring_density_per_m2 = len(ring_p) / area_ring
+    patch.ring_density_per_m2 = _ring_density(loc, poly)
     # step 5, the dense samples
     step = SAMPLE_STEP_VOXELS * min(1.0 / np.sqrt(patch.ring_density_per_m2), max_voxel_m or np.inf)
     empty = empty_region(loc[keep, :2], c2, float(np.max(r_tab)), max(spacing_m, EMPTY_SEARCH_STEP_MIN_M),
@@ -416,10 +432,7 @@ def fit_patch(hole: int, ring_p: np.ndarray, ring_ids: np.ndarray, boundary_p: n
     sel &= (g[:, 0] >= bbox[0]) & (g[:, 0] <= bbox[1]) & (g[:, 1] >= bbox[2]) & (g[:, 1] <= bbox[3])
     far &= sel
     if far.any():
-        quad = LSQBivariateSpline(x[keep], y[keep], z[keep], [], [], bbox=bbox, kx=CHECK_DEGREE, ky=CHECK_DEGREE)
-        agree = np.abs(spl.ev(g[far, 0], g[far, 1]) - quad.ev(g[far, 0], g[far, 1])) <= max(
-            EXTRAPOLATION_AGREE_RMS * patch.fit_rms_m, EXTRAPOLATION_AGREE_MIN_M)
-        sel[np.flatnonzero(far)[~agree]] = False
+        sel[np.flatnonzero(far)[~_agrees_with_quadratic(spl, loc[keep], bbox, g[far], patch.fit_rms_m)]] = False
     if not sel.any():
         patch.status = "skipped: empty patch"
         return patch
