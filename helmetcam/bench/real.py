@@ -84,7 +84,7 @@ def _round_trips(out: Path, report: dict) -> dict:
     res = {}
     robot_name = (report.get("cell") or {}).get("robot")
     robot = load_robot(robot_name) if robot_name else None
-    job = job_from_output(out)
+    job = job_from_output(out, robot)
     for post, info in (report.get("programs") or {}).items():
         if not isinstance(info, dict) or not info.get("main") or post.endswith("_force"):
             continue
