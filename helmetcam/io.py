@@ -29,7 +29,7 @@ MM = 1e-3  # metres per millimetre
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
-CLOUD_SUFFIXES = (".ply", ".pcd", ".xyz", ".xyzn", ".pts", ".txt")
+CLOUD_SUFFIXES = (".ply", ".pcd", ".xyz", ".xyzn", ".pts", ".txt", ".e57")
 MESH_SUFFIXES = (".stl", ".obj", ".off", ".glb", ".ply")
 TOOLPATH_HEADER = ["pass", "index", "kind", "x_mm", "y_mm", "z_mm", "nx", "ny", "nz", "fx", "fy", "fz"]
 
@@ -42,8 +42,13 @@ class LoadedScan:
     cloud: the points in metres (scan frame).
     units: the units the file was read in ("mm" or "m").
     units_reason: why ("given", or the extent that decided it for ``auto``).
-    source: "points", "mesh vertices" or "mesh samples".
+    source: "points", "mesh vertices", "mesh samples" or, for E57, "E57 points (...)" naming the
+        scans merged and the attributes kept.
     mesh: (vertices_m, faces) when the file was a mesh, else None.
+    intensity: (N,) float32 per point of ``cloud`` when the file has it (E57: scaled to [0, 1] by
+        each scan's intensityLimits when the scan gives them), else None.
+    colors: (N, 3) uint8 RGB per point when the file has colour (E57), else None.
+    n_scans: how many scans the file held (E57: all merged into the file's frame), else 1.
     """
 
     cloud: Cloud
@@ -51,6 +56,9 @@ class LoadedScan:
     units_reason: str
     source: str
     mesh: tuple[np.ndarray, np.ndarray] | None = None
+    intensity: np.ndarray | None = None
+    colors: np.ndarray | None = None
+    n_scans: int = 1
 
 
 def decide_units(extent: float, units: str) -> tuple[str, str]:
@@ -78,11 +86,84 @@ def _read_xyz_text(path: Path) -> np.ndarray:
     return data[:, :3]
 
 
+@dataclass(frozen=True)
+class E57Points:
+    """The points of an E57 file, every scan moved into the file's frame by its pose (file units).
+
+    points: (N, 3) float64.  intensity: (N,) float32 or None (kept only when every scan has it).
+    colors: (N, 3) uint8 or None (same rule).  n_scans: scans merged.
+    """
+
+    points: np.ndarray
+    intensity: np.ndarray | None
+    colors: np.ndarray | None
+    n_scans: int
+
+
+def read_e57(path: Path) -> E57Points:
+    """Read every scan of an E57 file with pye57 and merge them in the file's frame.
+
+    pye57 applies each scan's pose (``p_file = R(q) p_scan + t``), drops points flagged invalid and
+    converts scans stored in spherical coordinates (range, azimuth, elevation) to Cartesian ones.
+    Raises InputError for a file without scans or points and for a scan with neither Cartesian nor
+    spherical coordinates.
+    """
+    import pye57  # lazy: only for E57 files
+    e57 = pye57.E57(str(path))
+    try:
+        n_scans = e57.scan_count
+        if n_scans == 0:
+            raise InputError(f"{path}: the E57 file holds no scans (no data3D entries); export the point "
+                             "clouds of the project, not only its images")
+        pts, inten, cols = [], [], []
+        for i in range(n_scans):
+            header = e57.get_header(i)
+            fields = set(header.point_fields)
+            if not {"cartesianX", "cartesianY", "cartesianZ"} <= fields and \
+                    not {"sphericalRange", "sphericalAzimuth", "sphericalElevation"} <= fields:
+                raise InputError(f"{path}: scan {i} has no Cartesian (cartesianX/Y/Z) or spherical coordinates "
+                                 f"(its fields: {', '.join(sorted(fields)) or 'none'}); export it with "
+                                 "Cartesian coordinates")
+            if header.point_count == 0:  # libE57 refuses to read an empty scan
+                continue
+            data = e57.read_scan(i, intensity="intensity" in fields,
+                                 colors={"colorRed", "colorGreen", "colorBlue"} <= fields,
+                                 transform=True, ignore_missing_fields=True)
+            pts.append(np.stack([data["cartesianX"], data["cartesianY"], data["cartesianZ"]], 1))
+            inten.append(_e57_intensity(header, data["intensity"]) if "intensity" in data else None)
+            cols.append(np.stack([data[c] for c in ("colorRed", "colorGreen", "colorBlue")], 1)
+                        .astype(np.uint8) if "colorRed" in data else None)
+    finally:
+        e57.close()
+    if not pts:
+        raise InputError(f"{path}: the E57 file's {n_scans} scan{'s hold' if n_scans > 1 else ' holds'} no points; "
+                         "export the scan again")
+    points = np.concatenate(pts).astype(np.float64)
+    intensity = None if any(v is None for v in inten) else np.concatenate(inten).astype(np.float32)
+    colors = None if any(v is None for v in cols) else np.concatenate(cols)
+    return E57Points(points, intensity, colors, n_scans)
+
+
+def _e57_intensity(header, values: np.ndarray) -> np.ndarray:
+    """Intensity scaled to [0, 1] by the scan's intensityLimits (raw values when it has none)."""
+    try:
+        lim = header["intensityLimits"]
+        lo, hi = float(lim["intensityMinimum"].value()), float(lim["intensityMaximum"].value())
+    except Exception:  # noqa: BLE001 - pye57 raises its own exception type for a missing node
+        return np.asarray(values, np.float32)
+    if not hi > lo:
+        return np.asarray(values, np.float32)
+    return ((np.asarray(values, np.float64) - lo) / (hi - lo)).astype(np.float32)
+
+
 def load_scan(path: str | os.PathLike, units: str = "auto", mesh_points: str = "vertices",
               sample_count: int = 200_000, min_points: int = 100) -> LoadedScan:
-    """Read a point cloud (PLY/PCD/XYZ) or a mesh (STL/OBJ/PLY with faces) as a Cloud in metres.
+    """Read a point cloud (PLY/PCD/XYZ/E57) or a mesh (STL/OBJ/PLY with faces) as a Cloud in metres.
 
-    units: "mm", "m" or "auto" (decided from the extent; ``LoadedScan.units_reason`` says how).
+    units: "mm", "m" or "auto" (decided from the extent; ``LoadedScan.units_reason`` says how;
+        E57 files are metres by the standard, so auto reads them as metres).
+    An E57 file's scans are merged in the file's frame (``read_e57``); its intensity and colour
+    are kept in ``LoadedScan.intensity`` / ``colors``.
     mesh_points: for meshes, "vertices" (use the scanner's vertices) or "sample" (``sample_count``
         points sampled uniformly on the faces).
     Raises InputError for a missing, empty, unreadable or non-finite file or fewer than
@@ -90,16 +171,23 @@ def load_scan(path: str | os.PathLike, units: str = "auto", mesh_points: str = "
     """
     p = Path(path)
     if not p.is_file():
-        raise InputError(f"{p}: no such file; give the path of a PLY, PCD, XYZ, STL or OBJ scan")
+        raise InputError(f"{p}: no such file; give the path of a PLY, PCD, XYZ, E57, STL or OBJ scan")
     if p.stat().st_size == 0:
         raise InputError(f"{p}: the file is empty; export the scan again")
     suffix = p.suffix.lower()
     if suffix not in CLOUD_SUFFIXES + MESH_SUFFIXES:
-        raise InputError(f"{p}: unsupported format {suffix!r}; use .ply, .pcd, .xyz, .stl or .obj")
+        raise InputError(f"{p}: unsupported format {suffix!r}; use .ply, .pcd, .xyz, .e57, .stl or .obj")
     mesh = None
     source = "points"
+    e57 = None
     try:
-        if suffix in (".xyz", ".xyzn", ".pts", ".txt"):
+        if suffix == ".e57":
+            e57 = read_e57(p)
+            pts = e57.points
+            kept = [k for k, v in (("intensity", e57.intensity), ("colour", e57.colors)) if v is not None]
+            source = (f"E57 points ({e57.n_scans} scan{'s' if e57.n_scans != 1 else ''}"
+                      f"{' merged' if e57.n_scans > 1 else ''}{'; ' + ', '.join(kept) if kept else ''})")
+        elif suffix in (".xyz", ".xyzn", ".pts", ".txt"):
             pts = _read_xyz_text(p)
         elif suffix == ".pcd":
             import open3d as o3d  # lazy: heavy
@@ -128,7 +216,7 @@ def load_scan(path: str | os.PathLike, units: str = "auto", mesh_points: str = "
     except InputError:
         raise
     except Exception as exc:  # the readers raise many types; all mean "cannot read"
-        raise InputError(f"{p}: cannot read the file ({type(exc).__name__}: {str(exc)[:120]}); "
+        raise InputError(f"{p}: cannot read the file ({type(exc).__name__}: {' '.join(str(exc).split())[:120]}); "
                          "check that it is a valid point cloud or mesh") from None
     pts = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
     if len(pts) == 0:
@@ -137,11 +225,16 @@ def load_scan(path: str | os.PathLike, units: str = "auto", mesh_points: str = "
     if len(pts) < min_points:
         raise InputError(f"{p}: only {len(pts)} points, at least {min_points} are needed for a scan")
     extent = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
-    u, reason = decide_units(extent, units)
+    if e57 is not None and units == "auto":
+        u, reason = "m", "auto: E57 files are in metres (ASTM E2807)"
+    else:
+        u, reason = decide_units(extent, units)
     scale = MM if u == "mm" else 1.0
     if mesh is not None:
         mesh = (mesh[0] * scale, mesh[1])
-    return LoadedScan(Cloud(pts * scale), u, reason, source, mesh)
+    if e57 is None:
+        return LoadedScan(Cloud(pts * scale), u, reason, source, mesh)
+    return LoadedScan(Cloud(pts * scale), u, reason, source, None, e57.intensity, e57.colors, e57.n_scans)
 
 
 # ----------------------------------------------------------------------------- PLY writing/reading

@@ -157,3 +157,130 @@ def test_staged_output_removes_stale_entries_only_inside_the_folder(tmp_path):
             with staged_output(out, remove=(bad,)):
                 pass
     assert (tmp_path / "beside.txt").read_text() == "keep"
+
+
+# ----------------------------------------------------------------------------- E57
+def _quat_wxyz(axis, angle_rad):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    return np.r_[np.cos(angle_rad / 2), np.sin(angle_rad / 2) * axis]
+
+
+def _rot(axis, angle_rad):
+    from scipy.spatial.transform import Rotation
+    return Rotation.from_rotvec(np.asarray(axis, float) / np.linalg.norm(axis) * angle_rad).as_matrix()
+
+
+def _write_fields_scan(path, fields: dict):
+    """One scan with exactly the given point fields (float64 or uint8), written with libe57's
+    own nodes: pye57's writer always writes cartesianX/Y/Z, this lets a test leave them out."""
+    import pye57
+    from pye57 import libe57
+    e57 = pye57.E57(str(path), mode="w")
+    imf = e57.image_file
+    scan = libe57.StructureNode(imf)
+    scan.set("guid", libe57.StringNode(imf, "{00000000-0000-0000-0000-000000000001}"))
+    proto = libe57.StructureNode(imf)
+    for name, v in fields.items():
+        if v.dtype == np.uint8:
+            proto.set(name, libe57.IntegerNode(imf, 0, 0, 255))
+        else:
+            proto.set(name, libe57.FloatNode(imf, float(v.min(initial=0)), libe57.E57_DOUBLE,
+                                                    float(v.min(initial=0)), float(v.max(initial=0))))
+    points = libe57.CompressedVectorNode(imf, proto, libe57.VectorNode(imf, True))
+    scan.set("points", points)
+    e57.data3d.append(scan)
+    n = len(next(iter(fields.values())))
+    if n:
+        arrays, buffers = e57.make_buffers(list(fields), n)
+        for name, v in fields.items():
+            arrays[name][:] = v
+        writer = points.writer(buffers)
+        writer.write(n)
+        writer.close()
+    e57.close()
+
+
+def test_e57_scans_merged_in_the_file_frame_with_intensity_and_colour(tmp_path, rng):
+    """Two scans with different poses: every point lands at R p + t of its own scan's pose (file
+    frame, metres), intensity scaled by each scan's limits and colour kept row for row."""
+    import pye57
+    n1, n2 = 300, 200
+    p1 = rng.uniform(-0.1, 0.1, (n1, 3))
+    p2 = rng.uniform(-0.1, 0.1, (n2, 3))
+    q1, t1 = _quat_wxyz([0, 0, 1], np.pi / 2), np.array([0.5, 0.0, 0.2])
+    q2, t2 = _quat_wxyz([1, 1, 0], -0.7), np.array([-0.3, 0.4, 0.1])
+    col1 = rng.integers(0, 256, (n1, 3)).astype(np.uint8)
+    col2 = rng.integers(0, 256, (n2, 3)).astype(np.uint8)
+    i1 = rng.uniform(10, 20, n1).astype(np.float32)
+    i2 = rng.uniform(0, 4000, n2).astype(np.float32)
+    path = tmp_path / "two.e57"
+    w = pye57.E57(str(path), mode="w")
+    for p, q, t, c, it in ((p1, q1, t1, col1, i1), (p2, q2, t2, col2, i2)):
+        w.write_scan_raw({"cartesianX": p[:, 0], "cartesianY": p[:, 1], "cartesianZ": p[:, 2], "intensity": it,
+                          "colorRed": c[:, 0], "colorGreen": c[:, 1], "colorBlue": c[:, 2]},
+                         rotation=q, translation=t)
+    w.close()
+    s = load_scan(path)
+    assert s.units == "m" and "E57" in s.units_reason and s.n_scans == 2
+    assert "2 scans merged" in s.source and "intensity" in s.source and "colour" in s.source
+    expect = np.r_[p1 @ _rot([0, 0, 1], np.pi / 2).T + t1, p2 @ _rot([1, 1, 0], -0.7).T + t2]
+    # pye57 stores coordinates as 32-bit floats: agreement to a few micrometres
+    np.testing.assert_allclose(s.cloud.points_m, expect, atol=2e-6)
+    np.testing.assert_array_equal(s.colors, np.r_[col1, col2])
+    scaled = np.r_[(i1 - i1.min()) / (i1.max() - i1.min()), (i2 - i2.min()) / (i2.max() - i2.min())]
+    np.testing.assert_allclose(s.intensity, scaled, atol=1e-5)
+    assert s.intensity.dtype == np.float32 and s.colors.dtype == np.uint8
+    # read as millimetres when told: same points x 1e-3
+    np.testing.assert_allclose(load_scan(path, units="mm").cloud.points_m, expect * MM, atol=2e-9)
+
+
+def test_e57_attributes_kept_only_when_every_scan_has_them(tmp_path, rng):
+    import pye57
+    path = tmp_path / "mixed.e57"
+    w = pye57.E57(str(path), mode="w")
+    for k in range(2):
+        p = rng.uniform(0, 0.2, (150, 3))
+        d = {"cartesianX": p[:, 0], "cartesianY": p[:, 1], "cartesianZ": p[:, 2]}
+        if k == 0:
+            d["intensity"] = rng.uniform(0, 1, 150).astype(np.float32)
+        w.write_scan_raw(d)
+    w.close()
+    s = load_scan(path)
+    assert len(s.cloud) == 300 and s.intensity is None and s.colors is None
+    assert s.source == "E57 points (2 scans merged)"
+
+
+def test_e57_spherical_scan_is_converted(tmp_path, rng):
+    n = 400
+    r = rng.uniform(0.5, 1.5, n)
+    az = rng.uniform(-np.pi, np.pi, n)
+    el = rng.uniform(-0.6, 0.6, n)
+    path = tmp_path / "sph.e57"
+    _write_fields_scan(path, {"sphericalRange": r, "sphericalAzimuth": az, "sphericalElevation": el})
+    s = load_scan(path)
+    expect = np.stack([r * np.cos(el) * np.cos(az), r * np.cos(el) * np.sin(az), r * np.sin(el)], 1)
+    np.testing.assert_allclose(s.cloud.points_m, expect, atol=1e-9)
+
+
+@pytest.mark.parametrize("case,match", [
+    ("no_scans", "no scans"),
+    ("no_coordinates", "no Cartesian"),
+    ("empty_scan", "no points"),
+    ("garbage", "cannot read"),
+])
+def test_bad_e57_is_a_one_line_input_error(tmp_path, rng, case, match):
+    import pye57
+    path = tmp_path / "bad.e57"
+    if case == "no_scans":
+        pye57.E57(str(path), mode="w").close()
+    elif case == "no_coordinates":
+        _write_fields_scan(path, {"intensity": rng.uniform(0, 1, 50),
+                                  "colorRed": np.full(50, 7, np.uint8)})
+    elif case == "empty_scan":
+        _write_fields_scan(path, {"cartesianX": np.zeros(0), "cartesianY": np.zeros(0),
+                                  "cartesianZ": np.zeros(0)})
+    else:
+        path.write_bytes(b"ASTM-E57" + bytes(2000))
+    with pytest.raises(InputError, match=match) as info:
+        load_scan(path)
+    assert "\n" not in str(info.value)
