@@ -70,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("synth", help="simulate a scanner scan of a shape, with ground truth", formatter_class=fmt,
                        description="Simulate a structured-light scan (markers, bracket, table, noise) of a "
                                    "hemisphere or a helmet; writes SCAN.ply, SCAN.truth.json, SCAN.labels.npy.")
-    p.add_argument("shape", help="hemisphere, m1, pasgt or stahlhelm")
+    p.add_argument("shape", help="hemisphere, m1, pasgt, stahlhelm or brodie (brimmed, with a concave corner)")
     p.add_argument("-o", "--output", required=True, type=Path, help="output scan file (.ply)")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--points", type=_positive(int), default=d.n_points, help="points in the whole scan")

@@ -16,6 +16,8 @@ Shapes (sizes as real helmets):
   m1          M1-like dome, 290 x 244 mm, plain rim just below the equator with a slight flare
   pasgt       PASGT-like shell, nape extended down, brow and ear cut-outs in the rim
   stahlhelm   Stahlhelm-like dome with a flared skirt, longer at the back and sides
+  brodie      Brodie-like brimmed shell: a shallow dome, a tight concave fillet into a flat brim
+              and a rolled edge, with the region a flat disc cannot reach (``shapes_brim``)
 """
 
 from __future__ import annotations
@@ -60,6 +62,21 @@ class Shape:
             th = th - depth * _bump(phi, centre, half_width)
         return th
 
+    def eval_uv(self, u, v) -> np.ndarray:
+        """(N, 3) surface points at chart coordinates (u, v), shape frame, metres."""
+        u = np.asarray(u, np.float64)
+        v = np.asarray(v, np.float64)
+        t = np.hypot(u, v)
+        phi = np.arctan2(v, u)
+        th_rim = self.theta_rim(phi)
+        theta = t * th_rim
+        sinc = np.sinc(theta / np.pi)  # sin(theta)/theta, smooth at 0
+        s = 1.0 + self.flare * _smoothstep((theta - self.flare_start_rad) / self.flare_width_rad) ** 2
+        x = self.a_m * s * sinc * th_rim * u
+        y = self.b_m * s * sinc * th_rim * v
+        z = self.c_m * np.cos(theta)
+        return np.stack([x, y, z], axis=-1)
+
     def params(self) -> dict:
         return {"name": self.name, "a_m": self.a_m, "b_m": self.b_m, "c_m": self.c_m,
                 "rim_rad": self.rim_rad, "flare": self.flare, "flare_start_rad": self.flare_start_rad,
@@ -78,8 +95,12 @@ SHAPES: dict[str, Shape] = {
 }
 
 
-def shape_from_params(p: dict) -> Shape:
+def shape_from_params(p: dict):
+    """The Shape (or BrimShape, ``kind`` "brim") of a ``params()`` dict."""
     p = dict(p)
+    if p.pop("kind", "dome") == "brim":
+        from .shapes_brim import BrimShape
+        return BrimShape(**p)
     p["cutouts"] = tuple(tuple(c) for c in p.get("cutouts", ()))
     return Shape(**p)
 
@@ -100,19 +121,7 @@ class TrueSurface:
     # -- evaluation in the shape frame ------------------------------------------------------
     def eval_shape(self, u, v) -> np.ndarray:
         """(N, 3) points of the surface at chart coordinates (u, v), shape frame, metres."""
-        sh = self.shape
-        u = np.asarray(u, np.float64)
-        v = np.asarray(v, np.float64)
-        t = np.hypot(u, v)
-        phi = np.arctan2(v, u)
-        th_rim = sh.theta_rim(phi)
-        theta = t * th_rim
-        sinc = np.sinc(theta / np.pi)  # sin(theta)/theta, smooth at 0
-        s = 1.0 + sh.flare * _smoothstep((theta - sh.flare_start_rad) / sh.flare_width_rad) ** 2
-        x = sh.a_m * s * sinc * th_rim * u
-        y = sh.b_m * s * sinc * th_rim * v
-        z = sh.c_m * np.cos(theta)
-        return np.stack([x, y, z], axis=-1)
+        return self.shape.eval_uv(u, v)
 
     def _to_frame(self, p, is_vector=False):
         R, tr = self.T_frame_shape[:3, :3], self.T_frame_shape[:3, 3]
@@ -234,6 +243,18 @@ class TrueSurface:
         signed = np.where(on_rim, np.sign(signed) * dist, signed)
         return self._to_frame(S), self._to_frame(n, True), dist, signed, on_rim
 
+    def inaccessible(self, points: np.ndarray, disc_radius_m: float, tilt_rad=(0.0, 0.0),
+                     gouge_tol_m: float = 5e-5) -> np.ndarray:
+        """(N,) bool: surface points (placed frame) a disc grinder cannot touch without gouging.
+
+        Exact ground truth exists for shapes with a concave region (``brodie``: see
+        ``helmetcam.shapes_brim.BrimShape.inaccessible`` for the contact model); the convex domes have none.
+        """
+        fn = getattr(self.shape, "inaccessible", None)
+        if fn is None:
+            raise ValueError(f"shape {self.shape.name!r} has no accessibility ground truth; use brodie")
+        return fn(self._to_shape(np.asarray(points, np.float64).reshape(-1, 3)), disc_radius_m, tilt_rad, gouge_tol_m)
+
     def distance(self, points: np.ndarray) -> np.ndarray:
         """(N,) unsigned distance (metres) of points (frame) to the trimmed surface."""
         return self.closest(points)[2]
@@ -267,6 +288,14 @@ class TrueSurface:
             faces.append(np.stack([a + j, b + j, b + jn], 1))
             faces.append(np.stack([a + j, b + jn, a + jn], 1))
         return verts, np.concatenate(faces).astype(np.int64)
+
+
+def _add_brim_shapes():
+    from .shapes_brim import BRIM_SHAPES
+    SHAPES.update(BRIM_SHAPES)
+
+
+_add_brim_shapes()
 
 
 def true_surface(name: str, T_frame_shape: np.ndarray | None = None) -> TrueSurface:

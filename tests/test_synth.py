@@ -92,3 +92,24 @@ def test_impossible_requests_are_input_errors():
         simulate(SynthOptions(shape="teapot"))
     with pytest.raises(InputError):
         simulate(SynthOptions(shape="hemisphere", n_markers=400, marker_min_mm=9, marker_max_mm=10))
+
+
+def test_brodie_scan_and_its_truth_round_trip(tmp_path):
+    """The brimmed shell: points on the exact surface, the truth file rebuilds it (with its
+    accessibility ground truth) and the scanner sees the brim and the fillet (normals facing up)."""
+    s = simulate(SynthOptions(shape="brodie", seed=3, n_points=30_000, n_markers=6))
+    write_scan(s, tmp_path / "scan.ply")
+    truth, surf = load_truth(tmp_path / "scan.ply")
+    assert truth["shape_params"]["kind"] == "brim" and surf.shape == s.surface.shape
+    part = s.points_m[s.labels == LABELS["part"]]
+    assert np.percentile(surf.distance(part) * 1e3, 99.9) < 0.25
+    # in the shape frame: the whole profile is scanned, the brim and the fillet included
+    local = (part - surf.T_frame_shape[:3, 3]) @ surf.T_frame_shape[:3, :3]
+    pieces = np.bincount(surf.shape.piece(np.hypot(local[:, 0], local[:, 1])), minlength=4)
+    assert (pieces > 100).all(), pieces
+    ext_mm = (part.max(0) - part.min(0)) * 1e3
+    assert 300 < ext_mm[0] < 340 and 60 < ext_mm[2] < 80
+    # the rebuilt truth gives the same unreachable region as the simulated one, in the scan frame
+    bad = surf.inaccessible(part[:3000], 0.0625)
+    np.testing.assert_array_equal(bad, s.surface.inaccessible(part[:3000], 0.0625))
+    assert 0.2 < bad.mean() < 0.9
