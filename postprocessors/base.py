@@ -171,7 +171,8 @@ class PostJob:
         robot = str(cell.get("robot") or trajectory.robot)
         T_base_tcp = T_base_scan @ T_scan_tcp
         if use_fk:
-            T_base_tcp = _with_chosen_tool_angle(robot, trajectory.q_rad, T_flange_tcp, T_base_tcp)
+            T_base_tcp = _with_chosen_tool_angle(robot, trajectory.q_rad, T_flange_tcp, T_base_tcp,
+                                                 tilt_rad=np.deg2rad(cell.get("tilt_deg", (0.0, 0.0))))
         kw = dict(T_base_tcp=T_base_tcp, kind=toolpath.kind, pass_index=toolpath.pass_index,
                   q_rad=trajectory.q_rad, config=trajectory.config, tcp_speed_mps=trajectory.tcp_speed_mps,
                   t_s=trajectory.t_s, joint_names=trajectory.joint_names, robot=robot,
@@ -200,8 +201,12 @@ FK_AXIS_TOL_RAD = 0.05 * np.pi / 180.0
 
 
 def _with_chosen_tool_angle(robot: str, q_rad: np.ndarray, T_flange_tcp: np.ndarray,
-                            T_plan: np.ndarray) -> np.ndarray:
+                            T_plan: np.ndarray, tilt_rad=(0.0, 0.0)) -> np.ndarray:
     """(N, 4, 4) planned poses with their rotation replaced by FK(q) @ T_flange_tcp (see from_stages).
+
+    tilt_rad: the cell's tool tilt range (lo, hi): the FK tool axis may then lean that far from the
+    planned one (the disc's edge on the path, ``helmetcam.robot.feasibility``); the written rotation
+    is the tilted one.
 
     Returns ``T_plan`` unchanged when there is no robot model for ``robot``.
     """
@@ -216,7 +221,8 @@ def _with_chosen_tool_angle(robot: str, q_rad: np.ndarray, T_flange_tcp: np.ndar
     dp = np.linalg.norm(T_fk[:, :3, 3] - T_plan[:, :3, 3], axis=1)
     cos_axis = np.clip(np.sum(T_fk[:, :3, 2] * T_plan[:, :3, 2], axis=1), -1.0, 1.0)
     da = np.arccos(cos_axis)
-    bad = np.flatnonzero((dp > FK_POS_TOL_M) | (da > FK_AXIS_TOL_RAD))
+    bad = np.flatnonzero((dp > FK_POS_TOL_M) | (da > tilt_rad[1] + FK_AXIS_TOL_RAD)
+                         | (da < tilt_rad[0] - FK_AXIS_TOL_RAD))
     if len(bad):
         i = int(bad[0])
         raise InputError(f"the joint values do not reach the tool path at {len(bad)} row(s) (first row {i}: "

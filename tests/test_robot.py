@@ -216,3 +216,89 @@ def test_compiled_choice_is_the_cheapest_chain_by_brute_force():
     best = min(itertools.product(itertools.product(range(K), range(B)), repeat=N), key=cost)
     assert [tuple(s) for s in zip(choice.k, choice.b)] == list(best)
     assert choice.cost == pytest.approx(cost(best), rel=1e-6)
+
+
+# ----------------------------------------------------------------------------- tool tilt
+@pytest.mark.parametrize("tilt,needle", [
+    ([-5, 10], "tilt_deg"), ([0, 50], "tilt_deg"), ([20, 10], "tilt_deg"), ([5], "tilt_deg"), ("15", "tilt_deg"),
+])
+def test_bad_tilt_range_is_a_one_line_input_error(tilt, needle):
+    with pytest.raises(InputError) as e:
+        parse_cell({"process": {"tilt_deg": tilt}}, "cell.toml")
+    assert needle in str(e.value) and "\n" not in str(e.value)
+
+
+def test_tilt_range_and_the_working_tcp():
+    flat = parse_cell({}, "c")
+    assert not flat.tilted and flat.T_flange_tcp is flat.tool.T_flange_tcp
+    np.testing.assert_array_equal(flat.tilt_angles_rad(), [0.0])
+    c = parse_cell({"process": {"tilt_deg": [0, 15], "tilt_step_deg": 4}}, "c")
+    np.testing.assert_allclose(np.rad2deg(c.tilt_angles_rad()), [0, 3.75, 7.5, 11.25, 15])
+    # the working TCP: the disc rim point at -R along the disc frame's x, same orientation
+    T_disc_tcp = np.linalg.inv(c.tool.T_flange_tcp) @ c.T_flange_tcp
+    np.testing.assert_allclose(T_disc_tcp[:3, :3], np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(T_disc_tcp[:3, 3], [-c.tool.disc_radius_m, 0, 0], atol=1e-12)
+    s = c.summary()
+    assert s["tilt_deg"] == pytest.approx([0.0, 15.0]) and np.allclose(s["T_flange_disc"], c.tool.T_flange_tcp)
+
+
+def test_tilt_candidates_fold_tilt_into_the_branch_axis(small_path):
+    from dataclasses import replace
+    from helmetcam.robot import feasibility as F
+    cell = replace(_placed("kuka_kr16_2", small_path), tilt_min_rad=np.deg2rad(5), tilt_max_rad=np.deg2rad(15))
+    tilts = cell.tilt_angles_rad()
+    cand = F.candidates(cell.robot, small_path, cell, cell.T_base_scan)
+    B = cell.robot.n_branches
+    N, K = len(small_path), len(cand.gammas)
+    assert cand.q.shape[:3] == (N, K, len(tilts) * B)
+    z_n = -small_path.normals @ cell.T_base_scan[:3, :3].T
+    for t, alpha in enumerate(tilts):
+        for b in range(B):
+            ok = np.isfinite(cand.node_cost[:, :, t * B + b])
+            if not ok.any():
+                continue
+            T = cell.robot.fk(cand.q[:, :, t * B + b][ok]) @ cell.T_flange_tcp
+            ang = np.arccos(np.clip(np.sum(T[:, :3, 2] * np.repeat(z_n[:, None], K, 1)[ok], axis=1), -1, 1))
+            np.testing.assert_allclose(ang, alpha, atol=1e-7)
+
+
+def test_tilted_solution_keeps_the_disc_edge_on_the_path(small_path):
+    """FK of the chosen joints: the working TCP (the disc's edge) on the path point, the tool axis at
+    the reported per-pass tilt from the normal, the disc centre R from the point and R sin(alpha)
+    above the tangent plane (the disc rises away from the part), the feed at the contact point."""
+    from dataclasses import replace
+    cell = replace(_placed("kuka_kr16_2", small_path), tilt_min_rad=np.deg2rad(5), tilt_max_rad=np.deg2rad(15))
+    res = solve(small_path, cell)
+    tr, r = res.trajectory, cell.robot
+    np.testing.assert_allclose(tr.T_flange_tcp, cell.T_flange_tcp)
+    T_bs = tr.T_base_scan
+    p = small_path.positions_m @ T_bs[:3, :3].T + T_bs[:3, 3]
+    z_n = -small_path.normals @ T_bs[:3, :3].T
+    T_tcp = r.fk(tr.q_rad) @ tr.T_flange_tcp
+    assert np.abs(T_tcp[:, :3, 3] - p).max() < 1e-6
+    tilt = res.summary["feasibility"]["tilt_deg"]
+    row_tilt = np.deg2rad([tilt["per_pass"][str(i)] for i in small_path.pass_index])
+    ang = np.arccos(np.clip(np.sum(T_tcp[:, :3, 2] * z_n, axis=1), -1, 1))
+    np.testing.assert_allclose(ang, row_tilt, atol=1e-6)
+    assert 5 - 1e-9 <= tilt["min"] <= tilt["max"] <= 15 + 1e-9
+    centre = (r.fk(tr.q_rad) @ cell.tool.T_flange_tcp)[:, :3, 3]
+    R = cell.tool.disc_radius_m
+    np.testing.assert_allclose(np.linalg.norm(centre - p, axis=1), R, atol=1e-6)
+    np.testing.assert_allclose(np.sum((centre - p) * -z_n, axis=1), R * np.sin(row_tilt), atol=1e-6)
+    c = small_path.kind == CONTACT
+    assert np.abs(tr.tcp_speed_mps[c] - small_path.feed_mps).max() < 0.01 * small_path.feed_mps
+    assert res.summary["cell"]["tilt_deg"] == pytest.approx([5.0, 15.0])
+    # a fixed tilt is used everywhere
+    fixed = solve(small_path, replace(cell, tilt_min_rad=np.deg2rad(20), tilt_max_rad=np.deg2rad(20)))
+    assert fixed.summary["feasibility"]["tilt_deg"]["min"] == pytest.approx(20.0)
+    assert fixed.summary["feasibility"]["tilt_deg"]["max"] == pytest.approx(20.0)
+
+
+def test_tilt_0_0_is_todays_result(small_path):
+    base = _placed("kuka_kr16_2", small_path)
+    zero = parse_cell({"process": {"tilt_deg": [0, 0]}}, "c").with_placement(base.T_base_scan)
+    a, b = solve(small_path, base), solve(small_path, zero)
+    np.testing.assert_array_equal(a.trajectory.q_rad, b.trajectory.q_rad)
+    np.testing.assert_array_equal(a.trajectory.t_s, b.trajectory.t_s)
+    np.testing.assert_array_equal(a.trajectory.T_flange_tcp, b.trajectory.T_flange_tcp)
+    assert "tilt_deg" not in b.summary["feasibility"] and "tilt_deg" not in b.summary["cell"]

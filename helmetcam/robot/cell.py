@@ -24,6 +24,8 @@ A cell file (all keys optional except where noted; lengths in mm and angles in d
     transition_speed_mm_s = 500           # TCP speed cap off the part
     tool_angle_range_deg = [-180, 180]    # free rotation about the tool axis (disc grinder)
     tool_angle_step_deg = 30
+    tilt_deg = [0, 15]                    # tool tilt from the normal, disc edge in contact (default
+    tilt_step_deg = 5                     # [0, 0]: disc face centred on the path); grid of tilts tried
     contact_force_n = 30                  # force control along the tool axis (helmetcam.robot.force);
     force_ramp_mm = 1.5                   # absent or 0: none.  Ramp at each pass start (default 0), speed limit
     force_speed_mm_s = 20                 # along the compliant axis, allowed deviation on the others
@@ -106,6 +108,9 @@ class Cell:
     tool_angle_min_rad: float = -np.pi
     tool_angle_max_rad: float = np.pi
     tool_angle_step_rad: float = 30 * DEG
+    tilt_min_rad: float = 0.0              # tool tilt range ([process] tilt_deg); 0, 0: no tilt
+    tilt_max_rad: float = 0.0
+    tilt_step_rad: float = 5 * DEG
     table_clearance_m: float = 0.35
     table_top_z_m: float | None = None
     joint_margin_rad: float = 2 * DEG
@@ -117,8 +122,29 @@ class Cell:
     source: str = "defaults"
 
     @property
+    def tilted(self) -> bool:
+        """Whether the cell allows a tool tilt (edge contact; see ``robot.feasibility``)."""
+        return self.tilt_max_rad > 0
+
+    @property
     def T_flange_tcp(self) -> np.ndarray:
-        return self.tool.T_flange_tcp
+        """The working TCP in the flange frame: the disc centre on its face (``tool.T_flange_tcp``)
+        without tilt; with a tilt range the disc's working edge, the rim point at -R along the disc
+        frame's x (same orientation as the disc frame), which the robot stage keeps on the path."""
+        if not self.tilted:
+            return self.tool.T_flange_tcp
+        T_disc_edge = np.eye(4)
+        T_disc_edge[0, 3] = -self.tool.disc_radius_m
+        return self.tool.T_flange_tcp @ T_disc_edge
+
+    def tilt_angles_rad(self) -> np.ndarray:
+        """(T,) tool tilts tried by the robot stage: lo..hi in steps of at most ``tilt_step_rad``
+        (array([0.]) without tilt)."""
+        if not self.tilted:
+            return np.zeros(1)
+        span = self.tilt_max_rad - self.tilt_min_rad
+        n = 1 + int(np.ceil(span / self.tilt_step_rad - 1e-9)) if span > 0 else 1
+        return np.linspace(self.tilt_min_rad, self.tilt_max_rad, n)
 
     def with_placement(self, T_base_scan: np.ndarray) -> "Cell":
         return replace(self, T_base_scan=np.asarray(T_base_scan, np.float64))
@@ -135,7 +161,10 @@ class Cell:
     def summary(self) -> dict:
         return {"robot": self.robot.name, "controller": self.robot.controller, "brand": self.robot.brand,
                 "T_base_scan": None if self.T_base_scan is None else np.asarray(self.T_base_scan).tolist(),
-                "T_flange_tcp": np.asarray(self.tool.T_flange_tcp).tolist(), "tool": self.tool.name,
+                "T_flange_tcp": np.asarray(self.T_flange_tcp).tolist(), "tool": self.tool.name,
+                **({"tilt_deg": [float(np.rad2deg(self.tilt_min_rad)), float(np.rad2deg(self.tilt_max_rad))],
+                    "T_flange_disc": np.asarray(self.tool.T_flange_tcp).tolist(),
+                    "disc_radius_m": self.tool.disc_radius_m} if self.tilted else {}),
                 "tool_mass_kg": self.tool.mass_kg, "feed_mps": self.feed_mps,
                 "approach_m": self.approach_m, "retract_m": self.retract_m, "source": self.source,
                 "force": None if self.force is None else self.force.summary()}
@@ -188,7 +217,7 @@ _KNOWN = {"": {"robot", "tool", "placement", "process", "table", "limits", "name
           "tool": {"mass_kg", "tcp_mm", "tcp_rpy_deg", "disc_radius_mm", "body_radius_mm", "body_clearance_mm", "name"},
           "placement": {"xyz_mm", "rpy_deg"},
           "process": {"feed_mm_s", "approach_mm", "retract_mm", "transition_speed_mm_s", "tool_angle_range_deg",
-                      "tool_angle_step_deg", "contact_force_n", "force_ramp_mm", "force_speed_mm_s",
+                      "tool_angle_step_deg", "tilt_deg", "tilt_step_deg", "contact_force_n", "force_ramp_mm", "force_speed_mm_s",
                       "force_deviation_mm"},
           "table": {"clearance_mm", "top_z_mm"},
           "limits": {"joint_margin_deg", "wrist_singularity_deg", "elbow_singularity_deg",
@@ -237,6 +266,10 @@ def parse_cell(data: dict, where: str, robot: str | None = None) -> Cell:
     if not ang[0] < ang[1] or ang[1] - ang[0] > 360:
         raise InputError(f"{where}: [process] tool_angle_range_deg = {ang.tolist()} must be [min, max] "
                          "with min < max and max - min <= 360")
+    tilt = rd.vec(pr, "process", "tilt_deg", 2, np.zeros(2))
+    if not (0 <= tilt[0] <= tilt[1] <= 45):
+        raise InputError(f"{where}: [process] tilt_deg = {tilt.tolist()} must be [lo, hi] with 0 <= lo <= hi <= 45 "
+                         "(degrees of tool tilt from the normal); fix the cell file")
     tb = rd.section("table")
     lim = rd.section("limits")
     top = rd.num(tb, "table", "top_z_mm", None)
@@ -247,6 +280,8 @@ def parse_cell(data: dict, where: str, robot: str | None = None) -> Cell:
                 transition_speed_mps=rd.num(pr, "process", "transition_speed_mm_s", 500, lo=1) * MM,
                 tool_angle_min_rad=ang[0] * DEG, tool_angle_max_rad=ang[1] * DEG,
                 tool_angle_step_rad=rd.num(pr, "process", "tool_angle_step_deg", 30, lo=1, hi=180) * DEG,
+                tilt_min_rad=tilt[0] * DEG, tilt_max_rad=tilt[1] * DEG,
+                tilt_step_rad=rd.num(pr, "process", "tilt_step_deg", 5, lo=0.5, hi=45) * DEG,
                 table_clearance_m=rd.num(tb, "table", "clearance_mm", 350, lo=0) * MM,
                 table_top_z_m=None if top is None else top * MM,
                 joint_margin_rad=rd.num(lim, "limits", "joint_margin_deg", 2, lo=0, hi=30) * DEG,

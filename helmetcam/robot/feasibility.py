@@ -13,6 +13,19 @@ picks one candidate per point so that
 
 The chosen tool angle is then smoothed along each pass and the IK re-solved on the chosen branch,
 joints with more than one turn of range are unwound (2 pi shifts) along the path.
+
+Tool tilt (cell ``[process] tilt_deg = [lo, hi]``, hi > 0).  Model: a disc grinder with the disc's
+working edge on the path point.  Frames: the contact frame C at the point is R_ref Rz(gamma)
+(z_C = -normal into the part, x_C along the transported feed frame turned by gamma); the disc frame
+D (z_D the disc axis, origin at the disc centre on its face) is C Ry(alpha) translated by R along
+x_D, so the disc axis is tilted by alpha from the normal, the disc rises from the point at alpha
+above the tangent plane towards +x_C and the point is the disc rim point (-R, 0, 0) in D.  The TCP
+of a tilted cell is that rim point with D's orientation (``Cell.T_flange_tcp`` =
+T_flange_disc @ Trans(-R, 0, 0)), so TCP positions stay on the path (the feed is the contact
+point's) and the TCP orientation is the tilted one.  The tilt is a per-pass freedom: candidates
+for every tilt on the cell's grid are folded into the branch axis, which the programme keeps
+constant inside a pass.  Tilt [0, 0] (the default) is the face-contact model: TCP at the disc centre,
+tool axis along -normal, computed exactly as without this feature.
 """
 
 from __future__ import annotations
@@ -72,14 +85,35 @@ def _rot_z(gammas: np.ndarray) -> np.ndarray:
     return Rz
 
 
-def flange_targets(toolpath, T_base_scan, T_flange_tcp, R_ref, gammas, per_point: bool = False) -> np.ndarray:
+def _rot_y(alphas: np.ndarray) -> np.ndarray:
+    """(T, 3, 3) rotations about y by the angles alphas (T,), radians."""
+    c, s = np.cos(alphas), np.sin(alphas)
+    Ry = np.zeros((len(alphas), 3, 3))
+    Ry[:, 0, 0] = c
+    Ry[:, 0, 2] = s
+    Ry[:, 2, 0] = -s
+    Ry[:, 2, 2] = c
+    Ry[:, 1, 1] = 1
+    return Ry
+
+
+def flange_targets(toolpath, T_base_scan, T_flange_tcp, R_ref, gammas, per_point: bool = False,
+                   tilts=None) -> np.ndarray:
     """(N, K, 4, 4) T_base_flange for every point and tool angle gamma_k (radians).
 
-    per_point: ``gammas`` is (N,), one angle per point; returns (N, 1, 4, 4)."""
+    per_point: ``gammas`` is (N,), one angle per point; returns (N, 1, 4, 4).
+    tilts: None (no tilt: the TCP frame is the contact frame R_ref Rz(gamma)), or the tool tilts
+    alpha (T,) radians (per_point: (N,)): the TCP frame is R_ref Rz(gamma) Ry(alpha), its z axis
+    (the disc axis) tilted by alpha from -normal towards the frame's x; the TCP stays on the path
+    point (for a tilted cell it is the disc's working edge, ``Cell.T_flange_tcp``).  Without
+    per_point the targets are (N, K * T, 4, 4), tool angle major (index k * T + t)."""
     Rbs, tbs = T_base_scan[:3, :3], T_base_scan[:3, 3]
     Rft, tft = T_flange_tcp[:3, :3], T_flange_tcp[:3, 3]
     p = np.asarray(toolpath.positions_m) @ Rbs.T + tbs
     Rz = _rot_z(np.asarray(gammas, np.float64))
+    if tilts is not None:
+        Ry = _rot_y(np.asarray(tilts, np.float64))
+        Rz = Rz @ Ry if per_point else np.einsum("kij,tjl->ktil", Rz, Ry).reshape(-1, 3, 3)
     if per_point:
         R_bf = (Rbs @ R_ref @ Rz @ Rft.T)[:, None]
     else:
@@ -101,7 +135,8 @@ class Candidates:
     limit_joint: np.ndarray     # (N, K, B) int8 joint index violating a limit (or -1)
     gammas: np.ndarray
     circular: bool
-    T_flange: np.ndarray        # (N, K, 4, 4)
+    T_flange: np.ndarray        # (N, K, 4, 4); a tilted cell: (N, K, T, 4, 4)
+    tilts: np.ndarray = None    # (T,) tool tilts, rad: the third axis is tilt-major, index t * B_ik + b
 
 
 REASONS = {1: "out of reach", 2: "joint limit", 3: "wrist singularity", 4: "elbow singularity",
@@ -164,20 +199,25 @@ def tool_clearance(T_scan_flange: np.ndarray, tool, part: PartProximity, within_
 
 def candidates(robot, toolpath, cell, T_base_scan, gammas=None, circular=None, R_ref=None,
                part: PartProximity | None = None) -> Candidates:
-    """IK of every point x tool angle x branch, checked and scored (see module docstring).
+    """IK of every point x tool angle x (tilt x) branch, checked and scored (see module docstring).
 
     part: the part's contact points (scan frame); when given, tool angles whose grinder body
-    comes closer to the part than the collision margin are excluded (reason "collision")."""
+    comes closer to the part than the collision margin are excluded (reason "collision").
+    A cell with a tilt range (``cell.tilt_angles_rad()``, more than the one tilt 0) has candidates
+    for every tilt: the third axis then runs over tilt x IK branch (index t * B_ik + b), so the
+    programme's "one branch per pass" keeps the tilt constant inside a pass too."""
     if gammas is None:
         gammas, circular = cell.tool_angles_rad()
     if R_ref is None:
         R_ref = reference_rotations(toolpath)
-    T = flange_targets(toolpath, T_base_scan, cell.T_flange_tcp, R_ref, gammas)
-    N, K = T.shape[:2]
+    tilts = cell.tilt_angles_rad() if getattr(cell, "tilted", False) else None
+    n_t = 1 if tilts is None else len(tilts)
+    T = flange_targets(toolpath, T_base_scan, cell.T_flange_tcp, R_ref, gammas, tilts=tilts)
+    N, KT = T.shape[:2]
     q, ok = robot.ik_all(T.reshape(-1, 4, 4))
     B, J = q.shape[1], q.shape[2]
-    q = q.reshape(N, K, B, J)
-    ok = ok.reshape(N, K, B)
+    q = q.reshape(N, KT, B, J)
+    ok = ok.reshape(N, KT, B)
     c = evaluate(robot, cell, q, ok, T, gammas, bool(circular))
     c.node_cost += direction_cost(T, cell.T_flange_tcp)[:, :, None]
     if part is not None:
@@ -190,6 +230,11 @@ def candidates(robot, toolpath, cell, T_base_scan, gammas=None, circular=None, R
         hit = clear[:, :, None] & (c.reason == 0)
         c.reason[hit] = 6
         c.node_cost[hit] = np.inf
+    if tilts is not None:   # (N, K * T, B) -> (N, K, T * B): tilt folded into the branch axis
+        K = KT // n_t
+        c = Candidates(q=c.q.reshape(N, K, n_t * B, J), node_cost=c.node_cost.reshape(N, K, n_t * B),
+                       reason=c.reason.reshape(N, K, n_t * B), limit_joint=c.limit_joint.reshape(N, K, n_t * B),
+                       gammas=c.gammas, circular=c.circular, T_flange=T.reshape(N, K, n_t, 4, 4), tilts=tilts)
     return c
 
 
@@ -349,10 +394,10 @@ def smooth_angles_raw(g: np.ndarray, pass_index: np.ndarray, sigma_rows: float) 
     return out
 
 
-def resolve(robot, cell, toolpath, T_base_scan, R_ref, gamma: np.ndarray, branch: np.ndarray):
-    """IK on the given branch at per-point tool angles: returns (q (N, J), node_cost (N,), reason (N,),
-    limit_joint (N,), T_flange (N, 4, 4))."""
-    T = flange_targets(toolpath, T_base_scan, cell.T_flange_tcp, R_ref, gamma, per_point=True)
+def resolve(robot, cell, toolpath, T_base_scan, R_ref, gamma: np.ndarray, branch: np.ndarray, tilt=None):
+    """IK on the given branch at per-point tool angles (and tilts, (N,) rad, for a tilted cell):
+    returns (q (N, J), node_cost (N,), reason (N,), limit_joint (N,), T_flange (N, 4, 4))."""
+    T = flange_targets(toolpath, T_base_scan, cell.T_flange_tcp, R_ref, gamma, per_point=True, tilts=tilt)
     q, ok = robot.ik_all(T.reshape(-1, 4, 4))
     n = len(gamma)
     idx = np.arange(n)

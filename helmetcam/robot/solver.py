@@ -61,6 +61,15 @@ class JointPlan:
     gamma: np.ndarray        # (N,) tool angle about the tool axis, rad (relative to the transported frame)
     T_flange: np.ndarray     # (N, 4, 4)
     cost: float
+    tilt: np.ndarray = None        # (N,) tool tilt from the normal, rad (constant per pass; None: no tilt)
+    tilt_index: np.ndarray = None  # (N,) its index in ``cell.tilt_angles_rad()``
+    n_ik: int = 0                  # IK branches of the robot (with a tilt)
+
+    def state(self, rows) -> np.ndarray:
+        """The candidate index on the programme's third axis (tilt x IK branch) at ``rows``."""
+        if self.tilt_index is None:
+            return self.branch[rows]
+        return self.tilt_index[rows] * self.n_ik + self.branch[rows]
 
 
 def _failures_from_candidates(robot, cand: F.Candidates, toolpath, rows=None) -> list[dict]:
@@ -201,6 +210,11 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
     branch = np.empty(n, np.int64)
     for p in np.unique(pi_all):               # one branch per pass (constant by construction)
         branch[pi_all == p] = choice.b[pi == p][0]
+    tilt = tilt_index = None
+    n_ik = robot.n_branches
+    if cand.tilts is not None:                # the third axis is tilt x IK branch: split it
+        tilt_index, branch = branch // n_ik, branch % n_ik
+        tilt = cand.tilts[tilt_index]
     g_rows = F.smooth_angles(cand, choice, pi, 0.0)
     g = _spread_angles(g_rows, rows, pi_all, n, cand.circular)
     # per pass: the strongest smoothing of the tool angle that keeps every row feasible
@@ -211,7 +225,7 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
     exact = np.isin(pi_all, np.unique(pi_all[fa.any(axis=(1, 2))])) if fa is not None else np.zeros(n, bool)
     for sig in SMOOTHING_ROWS + (0.0,):
         g_try = F.smooth_angles_raw(g, pi_all, sig)
-        q_t, _, r_t, lj_t, Tf_t = F.resolve(robot, cell, toolpath, T_base_scan, R_ref, g_try, branch)
+        q_t, _, r_t, lj_t, Tf_t = F.resolve(robot, cell, toolpath, T_base_scan, R_ref, g_try, branch, tilt)
         if q is None:
             q, reason, lj, Tf, g_s = q_t, r_t, lj_t, Tf_t, g_try
         for p in np.unique(pi_all[pending]):
@@ -230,7 +244,8 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
                        "reason": F.REASONS[int(reason[i])] + (f" ({robot.joint_names[lj[i]]})" if reason[i] == 2 else "")}
                       for i in bad[:MAX_FAILURES]]
     q = F.unwind(robot, q, pi_all, cell.joint_margin_rad)
-    return JointPlan(q=q, branch=branch, gamma=g_s, T_flange=Tf, cost=choice.cost), []
+    return JointPlan(q=q, branch=branch, gamma=g_s, T_flange=Tf, cost=choice.cost, tilt=tilt,
+                     tilt_index=tilt_index, n_ik=n_ik), []
 
 
 def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, scene, cache: dict | None = None):
@@ -249,13 +264,13 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
     off_part = ~((kind[:-1] == CONTACT) & (kind[1:] == CONTACT) & (np.diff(pi) == 0))
     grid, _ = cell.tool_angles_rad()
     n = len(toolpath)
-    forbid = np.zeros((n, len(grid), robot.n_branches), bool)
+    forbid = np.zeros((n, len(grid), robot.n_branches * len(cell.tilt_angles_rad())), bool)
 
     def around(i, w, k):
-        """Forbid tool angle k (None: every angle) on the plan's branch at rows i-w..i+w of i's pass."""
+        """Forbid tool angle k (None: every angle) on the plan's branch (and tilt) at rows i-w..i+w of i's pass."""
         js = np.arange(max(0, i - w), min(n, i + w + 1))
         js = js[pi[js] == pi[i]]
-        forbid[js, slice(None) if k is None else k, plan.branch[js]] = True
+        forbid[js, slice(None) if k is None else k, plan.state(js)] = True
 
     for attempt in range(COLLISION_TRIES):
         # the motion as timed: rows plus the points off the part (transitions, reconfigurations)
@@ -498,10 +513,19 @@ def feasibility_summary(robot, cell, toolpath, plan: JointPlan, config, scene) -
             "min_elbow_singularity_deg": float(np.rad2deg(np.arcsin(np.clip(sing[:, 1].min(), 0, 1)))),
             "min_shoulder_distance_m": float(sing[:, 2].min()),
             "tool_angle_deg": {"min": float(np.rad2deg(plan.gamma.min())), "max": float(np.rad2deg(plan.gamma.max()))},
+            **({} if plan.tilt is None else {"tilt_deg": tilt_summary(plan.tilt, pi)}),
             "collision_checked": scene is not None, "collision_margin_m": cell.collision_margin_m,
             "checks": ["reach", "joint limits", "wrist/elbow/shoulder singularity", "collision part/table",
                        "no joint jump inside passes",
                        "one branch per pass"]}
+
+
+def tilt_summary(tilt_rad: np.ndarray, pass_index: np.ndarray) -> dict:
+    """The chosen tool tilt: min, max and per pass (pass -> degrees; constant inside a pass)."""
+    passes, first = np.unique(pass_index, return_index=True)
+    deg = np.rad2deg(tilt_rad)
+    return {"min": float(deg.min()), "max": float(deg.max()),
+            "per_pass": {str(int(p)): round(float(deg[i]), 6) for p, i in zip(passes, first)}}
 
 
 def timing_summary(robot, timing, toolpath, speed, t_rows, feed, off) -> dict:
