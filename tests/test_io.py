@@ -284,3 +284,15 @@ def test_bad_e57_is_a_one_line_input_error(tmp_path, rng, case, match):
     with pytest.raises(InputError, match=match) as info:
         load_scan(path)
     assert "\n" not in str(info.value)
+
+
+def test_bad_e57_on_the_command_line_exits_2_and_writes_nothing(tmp_path, capsys):
+    from helmetcam.cli import main
+    import pye57
+    bad = tmp_path / "empty.e57"
+    pye57.E57(str(bad), mode="w").close()
+    out = tmp_path / "out"
+    assert main(["repair", str(bad), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "no scans" in err[-1] and err[-1].startswith("helmetcam: error:")
+    assert not out.exists()

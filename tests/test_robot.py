@@ -302,3 +302,14 @@ def test_tilt_0_0_is_todays_result(small_path):
     np.testing.assert_array_equal(a.trajectory.t_s, b.trajectory.t_s)
     np.testing.assert_array_equal(a.trajectory.T_flange_tcp, b.trajectory.T_flange_tcp)
     assert "tilt_deg" not in b.summary["feasibility"] and "tilt_deg" not in b.summary["cell"]
+
+
+def test_bad_tilt_on_the_command_line_exits_2_and_writes_nothing(tmp_path, repo_dir, capsys):
+    from helmetcam.cli import main
+    cell = tmp_path / "cell.toml"
+    cell.write_text("[process]\ntilt_deg = [15, 5]\n")
+    out = tmp_path / "out"
+    assert main(["run", str(repo_dir / "samples" / "demo_helmet.ply"), "-o", str(out), "--cell", str(cell)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "tilt_deg" in err[-1] and err[-1].startswith("helmetcam: error:")
+    assert not out.exists()
