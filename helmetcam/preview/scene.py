@@ -190,7 +190,8 @@ def load_output(out_dir, max_raw_points: int = MAX_RAW_POINTS, progress: Progres
     frame = "robot base" if T is not None else "scan"
     T = np.eye(4) if T is None else T
     data = OutputData(out, report, T, frame)
-    Ttcp = _matrix(cell.get("T_flange_tcp"), "T_flange_tcp")
+    # the disc is drawn at its centre: a tilted cell's TCP is the disc's edge (T_flange_disc: the centre)
+    Ttcp = _matrix(cell.get("T_flange_disc", cell.get("T_flange_tcp")), "T_flange_tcp")
     if Ttcp is not None:
         data.T_flange_tcp = Ttcp
 
