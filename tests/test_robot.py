@@ -313,3 +313,31 @@ def test_bad_tilt_on_the_command_line_exits_2_and_writes_nothing(tmp_path, repo_
     err = capsys.readouterr().err.strip().splitlines()
     assert "tilt_deg" in err[-1] and err[-1].startswith("helmetcam: error:")
     assert not out.exists()
+
+
+def test_programs_of_a_tilted_run_write_the_tilted_poses(small_path):
+    """The post-processors take the targets from the joints: positions on the path, the tool axis
+    at the chosen tilt from the normal; KRL and its round trip (read back, FK of the joints) agree."""
+    from dataclasses import replace
+    from postprocessors.base import PostJob
+    from postprocessors.registry import load
+    from postprocessors.roundtrip import round_trip
+    cell = replace(_placed("kuka_kr16_2", small_path), tilt_min_rad=np.deg2rad(10), tilt_max_rad=np.deg2rad(10))
+    res = solve(small_path, cell)
+    job = PostJob.from_stages(small_path, res.trajectory, res.summary["cell"])
+    T_bs = res.trajectory.T_base_scan
+    z_n = -small_path.normals @ T_bs[:3, :3].T
+    ang = np.degrees(np.arccos(np.clip(np.sum(job.T_base_tcp[:, :3, 2] * z_n, axis=1), -1, 1)))
+    np.testing.assert_allclose(ang, 10.0, atol=1e-5)
+    np.testing.assert_allclose(job.T_base_tcp[:, :3, 3], small_path.positions_m @ T_bs[:3, :3].T + T_bs[:3, 3],
+                               atol=1e-9)
+    np.testing.assert_allclose(job.T_flange_tcp, cell.T_flange_tcp)
+    post = load("kuka_krl")
+    pf = post.render(job)
+    rt = round_trip(post, job, pf, robot=cell.robot, fk_all=True)
+    assert rt.ok, rt.problems
+    # the tool written is the disc's edge: TCP 62.5 mm further along the flange axis than the centre
+    assert "Z 282.5000" in pf.files[pf.main]
+    # a trajectory whose axis leaves the tilt range is refused
+    with pytest.raises(InputError, match="tool axis"):
+        PostJob.from_stages(small_path, res.trajectory, dict(res.summary["cell"], tilt_deg=[0.0, 5.0]))
