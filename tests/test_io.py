@@ -296,3 +296,16 @@ def test_bad_e57_on_the_command_line_exits_2_and_writes_nothing(tmp_path, capsys
     err = capsys.readouterr().err.strip().splitlines()
     assert "no scans" in err[-1] and err[-1].startswith("helmetcam: error:")
     assert not out.exists()
+
+
+def test_e57_points_flagged_invalid_are_dropped(tmp_path, rng):
+    import pye57
+    p = rng.uniform(-0.1, 0.1, (400, 3))
+    invalid = (rng.random(400) < 0.25).astype(np.int8)
+    path = tmp_path / "inv.e57"
+    w = pye57.E57(str(path), mode="w")
+    w.write_scan_raw({"cartesianX": p[:, 0], "cartesianY": p[:, 1], "cartesianZ": p[:, 2],
+                      "cartesianInvalidState": invalid})
+    w.close()
+    s = load_scan(path)
+    np.testing.assert_allclose(s.cloud.points_m, p[invalid == 0], atol=2e-6)
