@@ -113,3 +113,27 @@ def test_brodie_scan_and_its_truth_round_trip(tmp_path):
     bad = surf.inaccessible(part[:3000], 0.0625)
     np.testing.assert_array_equal(bad, s.surface.inaccessible(part[:3000], 0.0625))
     assert 0.2 < bad.mean() < 0.9
+
+
+@pytest.mark.slow
+def test_brodie_scan_repairs_and_plans_onto_its_true_surface(tmp_path):
+    """`helmetcam synth brodie` then `repair` and `plan`: passes cover the brim and the fillet, the
+    planned contact points lie on the exact surface, and the truth marks the corner as out of reach
+    for the 125 mm disc (what the accessibility stage must leave out)."""
+    from helmetcam.cli import main
+    from helmetcam.io import read_toolpath_csv
+    scan = tmp_path / "scan.ply"
+    assert main(["synth", "brodie", "--seed", "2", "--points", "80000", "-o", str(scan), "-q"]) == 0
+    assert main(["repair", str(scan), "-o", str(tmp_path / "rep"), "-q"]) == 0
+    assert main(["plan", str(tmp_path / "rep"), "-o", str(tmp_path / "rep"), "--line-width-mm", "8", "-q"]) == 0
+    tp = read_toolpath_csv(tmp_path / "rep" / "toolpath.csv")
+    _, surf = load_truth(scan)
+    c = tp.kind == 0
+    d = surf.distance(tp.positions_m[c])
+    assert np.percentile(d, 99) < 0.3e-3
+    local = (tp.positions_m[c] - surf.T_frame_shape[:3, 3]) @ surf.T_frame_shape[:3, :3]
+    pieces = np.bincount(surf.shape.piece(np.hypot(local[:, 0], local[:, 1])), minlength=4)
+    assert (pieces > 20).all(), pieces
+    out = surf.inaccessible(tp.positions_m[c], 0.0625)
+    assert 0.3 < out.mean() < 0.9
+    assert surf.inaccessible(tp.positions_m[c], 0.0625, tilt_rad=(0.0, np.deg2rad(15))).mean() < 0.1
