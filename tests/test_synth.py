@@ -92,3 +92,48 @@ def test_impossible_requests_are_input_errors():
         simulate(SynthOptions(shape="teapot"))
     with pytest.raises(InputError):
         simulate(SynthOptions(shape="hemisphere", n_markers=400, marker_min_mm=9, marker_max_mm=10))
+
+
+def test_brodie_scan_and_its_truth_round_trip(tmp_path):
+    """The brimmed shell: points on the exact surface, the truth file rebuilds it (with its
+    accessibility ground truth) and the scanner sees the brim and the fillet (normals facing up)."""
+    s = simulate(SynthOptions(shape="brodie", seed=3, n_points=30_000, n_markers=6))
+    write_scan(s, tmp_path / "scan.ply")
+    truth, surf = load_truth(tmp_path / "scan.ply")
+    assert truth["shape_params"]["kind"] == "brim" and surf.shape == s.surface.shape
+    part = s.points_m[s.labels == LABELS["part"]]
+    assert np.percentile(surf.distance(part) * 1e3, 99.9) < 0.25
+    # in the shape frame: the whole profile is scanned, the brim and the fillet included
+    local = (part - surf.T_frame_shape[:3, 3]) @ surf.T_frame_shape[:3, :3]
+    pieces = np.bincount(surf.shape.piece(np.hypot(local[:, 0], local[:, 1])), minlength=4)
+    assert (pieces > 100).all(), pieces
+    ext_mm = (part.max(0) - part.min(0)) * 1e3
+    assert 300 < ext_mm[0] < 340 and 60 < ext_mm[2] < 80
+    # the rebuilt truth gives the same unreachable region as the simulated one, in the scan frame
+    bad = surf.inaccessible(part[:3000], 0.0625)
+    np.testing.assert_array_equal(bad, s.surface.inaccessible(part[:3000], 0.0625))
+    assert 0.2 < bad.mean() < 0.9
+
+
+@pytest.mark.slow
+def test_brodie_scan_repairs_and_plans_onto_its_true_surface(tmp_path):
+    """`helmetcam synth brodie` then `repair` and `plan`: passes cover the brim and the fillet, the
+    planned contact points lie on the exact surface, and the truth marks the corner as out of reach
+    for the 125 mm disc (what the accessibility stage must leave out)."""
+    from helmetcam.cli import main
+    from helmetcam.io import read_toolpath_csv
+    scan = tmp_path / "scan.ply"
+    assert main(["synth", "brodie", "--seed", "2", "--points", "80000", "-o", str(scan), "-q"]) == 0
+    assert main(["repair", str(scan), "-o", str(tmp_path / "rep"), "-q"]) == 0
+    assert main(["plan", str(tmp_path / "rep"), "-o", str(tmp_path / "rep"), "--line-width-mm", "8", "-q"]) == 0
+    tp = read_toolpath_csv(tmp_path / "rep" / "toolpath.csv")
+    _, surf = load_truth(scan)
+    c = tp.kind == 0
+    d = surf.distance(tp.positions_m[c])
+    assert np.percentile(d, 99) < 0.3e-3
+    local = (tp.positions_m[c] - surf.T_frame_shape[:3, 3]) @ surf.T_frame_shape[:3, :3]
+    pieces = np.bincount(surf.shape.piece(np.hypot(local[:, 0], local[:, 1])), minlength=4)
+    assert (pieces > 20).all(), pieces
+    out = surf.inaccessible(tp.positions_m[c], 0.0625)
+    assert 0.3 < out.mean() < 0.9
+    assert surf.inaccessible(tp.positions_m[c], 0.0625, tilt_rad=(0.0, np.deg2rad(15))).mean() < 0.1
