@@ -187,7 +187,7 @@ def plan_command(args, progress: Progress) -> dict:
     stale = [rel for rel in ROBOT_FILES if (Path(args.output) / rel).exists()]
     report.update({"version": __version__, "units": "mm", "plan": result.summary})
     report.setdefault("input", input_summary(src, loaded))
-    with staged_output(args.output, remove=ROBOT_FILES) as tmp:
+    with staged_output(args.output, remove=ROBOT_FILES + ACCESS_FILES) as tmp:
         write_surface_ply(tmp / "surface.ply", surface)
         atomic_write_text(tmp / "toolpath.csv", toolpath_csv_text(result.toolpath))
         report["stages"] = {**report.get("stages", {}), **progress.times_s, "total": time.perf_counter() - t0}
@@ -201,6 +201,7 @@ def plan_command(args, progress: Progress) -> dict:
 
 
 ROBOT_KEYS = ("feasibility", "timing", "cell", "programs", "robots", "force", "removal")  # report.json keys of the robot stage
+ACCESS_FILES = ("excluded.csv", "inaccessible.ply")   # the access stage's files (of the path they were made for)
 ROBOT_FILES = ("programs", "trajectory.csv", "report_joints.png", "robots",  # its files in OUT
                "removal.ply", "report_removal.png")
 
@@ -227,13 +228,16 @@ def run_command(args, progress: Progress) -> dict:
     loaded = load_input(args, progress)
     rep = run_repair(loaded, args, progress)
     surface, planned = run_plan(rep.cloud, None, args, progress)
+    from .access import access_stage
+    with stage("access", progress):         # inaccessible contact rows left out (helmetcam.access)
+        planned, access = access_stage(surface, planned, cells[0], args)
     from .robot.force import check_ramp
     tp = planned.toolpath
     for cell in cells:                          # each robot's ramp must fit the passes (nothing written yet)
         if cell.force is not None and cell.force.active:
             check_ramp(cell.force, tp.positions_m, tp.kind, tp.pass_index)
     report = {"version": __version__, "input": input_summary(args.scan, loaded), "units": "mm",
-              "repair": rep.summary, "plan": planned.summary}
+              "repair": rep.summary, "plan": planned.summary, "accessibility": access.summary()}
     several = len(cells) > 1
     results, programs = [], {}
     for cell, names in zip(cells, post_sets):
@@ -242,7 +246,7 @@ def run_command(args, progress: Progress) -> dict:
         except StageError as exc:
             if not isinstance(exc.error, InfeasibleError):
                 raise
-            _write_infeasible(args, report, rep, surface, planned, cell, exc.error, progress, t0)
+            _write_infeasible(args, report, rep, surface, planned, cell, exc.error, progress, t0, access)
             raise
         job = PostJob.from_stages(planned.toolpath, robot.trajectory, robot.summary.get("cell", {}))
         programs.update(render_posts(names, job, progress))
@@ -259,8 +263,8 @@ def run_command(args, progress: Progress) -> dict:
                                            "posts": names, "trajectory": f"robots/{c.robot.name}/trajectory.csv"}
                             for c, names, r, _ in results}
     with staged_output(args.output, replace_dirs=tuple(f"programs/{n}" for n in programs),
-                       remove=_stale_pages(args) + (() if several else ("robots",))) as tmp:
-        _write_repair_and_plan(tmp, rep, surface, planned, force_n)
+                       remove=_stale_pages(args) + (() if several else ("robots",)) + ACCESS_FILES) as tmp:
+        _write_repair_and_plan(tmp, rep, surface, planned, force_n, access)
         atomic_write_text(tmp / "trajectory.csv", trajectory_csv_text(first.trajectory, force_n))
         if several:
             for c, _, r, j in results:
@@ -321,26 +325,29 @@ def _write_pages(args, progress: Progress) -> None:
             write_static_html(args.output, args.html, progress=progress)
 
 
-def _write_repair_and_plan(tmp: Path, rep, surface, planned, force_n=None) -> None:
+def _write_repair_and_plan(tmp: Path, rep, surface, planned, force_n=None, access=None) -> None:
     """The repair's clouds, the surface and the tool path of a run (with the contact force per row
-    when the run grinds under force control), into the staging folder."""
+    when the run grinds under force control), into the staging folder; with the ``access`` stage's
+    AccessStep, its files (excluded.csv, inaccessible.ply)."""
     write_cloud_ply(tmp / "cloud_repaired.ply", rep.cloud)
     write_cloud_ply(tmp / "hole_fill.ply", rep.filled)
     if len(rep.removed):
         write_cloud_ply(tmp / "removed.ply", rep.removed, colors=rep.removed_colors())
     write_surface_ply(tmp / "surface.ply", surface)
     atomic_write_text(tmp / "toolpath.csv", toolpath_csv_text(planned.toolpath, force_n))
+    if access is not None:
+        access.write(tmp)
 
 
 def _write_infeasible(args, report: dict, rep, surface, planned, cell, exc: InfeasibleError,
-                      progress: Progress, t0: float) -> None:
+                      progress: Progress, t0: float, access=None) -> None:
     """An infeasible run's OUT: the repair and the plan, report.json with the failures, and no
     programs or trajectory (an earlier run's are removed: they belong to another path)."""
     report["feasibility"] = {"feasible": False, "message": str(exc), "failures": list(exc.failures),
                              "n_failures_listed": len(exc.failures)}
     report["cell"] = exc.cell or cell.summary()         # the placement the failures were found at
-    with staged_output(args.output, remove=ROBOT_FILES + _stale_pages(args)) as tmp:
-        _write_repair_and_plan(tmp, rep, surface, planned)
+    with staged_output(args.output, remove=ROBOT_FILES + _stale_pages(args) + ACCESS_FILES) as tmp:
+        _write_repair_and_plan(tmp, rep, surface, planned, access=access)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
         atomic_write_text(tmp / "report.json", json_text(report))
     progress.say(f"wrote {args.output}/ without programs (the path is infeasible): report.json lists the "
