@@ -1,0 +1,154 @@
+"""Tool accessibility (helmetcam.access) on parts with known answers: a plate with a step, concave
+cylinders just tighter / looser than the flat disc allows, a pit where the disc fits but the
+grinder body does not, a hemisphere, and the tool-path rows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from helmetcam import access as A
+from helmetcam.robot.cell import default_tool
+from helmetcam.types import CONTACT, TRANSITION, Surface, ToolPath
+
+MM = 1e-3
+TOOL = default_tool()                 # 125 mm disc, body 25 mm behind the face
+R = TOOL.disc_radius_m
+
+
+def grid_surface(x, y, z_of) -> Surface:
+    """A height field z = z_of(X, Y) on the grid x (nx,) by y (ny,), metres; normals up."""
+    import trimesh
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    V = np.stack([X.ravel(), Y.ravel(), z_of(X, Y).ravel()], axis=1)
+    nx, ny = len(x), len(y)
+    i = np.arange(nx - 1)[:, None] * ny + np.arange(ny - 1)[None, :]
+    a, b, c, d = i.ravel(), i.ravel() + ny, i.ravel() + ny + 1, i.ravel() + 1
+    F = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    tm = trimesh.Trimesh(V, F, process=False)
+    N = np.array(tm.vertex_normals)
+    N[N[:, 2] < 0] *= -1
+    return Surface(V, F, N)
+
+
+def test_step_plate_gouges_within_a_disc_radius_of_the_wall():
+    # lower plate z = 0 for x < 0, upper plate 30 mm higher for x > 0 (a steep 1-cell wall)
+    x = np.arange(-200, 200.1, 2.0) * MM
+    y = np.arange(-60, 60.1, 3.0) * MM
+    s = grid_surface(x, y, lambda X, Y: np.where(X > 0, 0.030, 0.0))
+    acc = A.accessibility(s, TOOL)
+    P = s.vertices_m
+    low = (P[:, 2] < 1e-6) & (np.abs(P[:, 1]) < 0.03)
+    near = low & (P[:, 0] > -R + 3 * MM) & (P[:, 0] < -4 * MM)
+    far = low & (P[:, 0] < -R - 8 * MM)
+    assert near.sum() > 100 and far.sum() > 100
+    assert (acc.reason[near] == A.Reason.GOUGE).all()
+    assert acc.ok[far].all()
+    # the upper plate, its edge included (the disc overhangs it: not a gouge), is accessible
+    up = (P[:, 0] > 4 * MM) & (np.abs(P[:, 1]) < 0.03)
+    assert acc.ok[up].all()
+    # one region of gouge between the wall and a disc radius from it, listed with its size
+    big = acc.regions[0]
+    assert big.reason == A.Reason.GOUGE
+    assert -R - 6 * MM < big.bbox_min_m[0] < -R + 4 * MM and big.bbox_max_m[0] < 3 * MM
+    width_m = big.bbox_max_m[0] - big.bbox_min_m[0]
+    assert big.area_m2 == pytest.approx((width_m + 0.030) * 0.120, rel=0.1)     # the floor strip and the wall
+    summary = acc.summary()
+    assert summary["regions"][0]["reason"] == "gouge"
+    assert summary["regions"][0]["area_mm2"] == pytest.approx(big.area_m2 * 1e6, rel=1e-3)
+    assert 0 < summary["accessible_share"] < 1
+
+
+def cylinder_inside(radius_m: float) -> Surface:
+    """The inside of a cylinder of the given radius, axis along y, 120 x 200 mm patch at its bottom
+    (concave seen along the outward normal, which points to the axis)."""
+    half = 0.12 / radius_m / 2 * 3                      # +-180 mm of arc
+    t = np.linspace(-half, half, 181)
+    y = np.arange(-100, 100.1, 2.5) * MM
+    T, Y = np.meshgrid(t, y, indexing="ij")
+    V = np.stack([radius_m * np.sin(T), Y, radius_m * (1 - np.cos(T))], axis=-1).reshape(-1, 3)
+    N = np.stack([-np.sin(T), np.zeros_like(T), np.cos(T)], axis=-1).reshape(-1, 3)
+    ny = len(y)
+    i = (np.arange(len(t) - 1)[:, None] * ny + np.arange(ny - 1)[None, :]).ravel()
+    F = np.concatenate([np.stack([i, i + ny, i + ny + 1], 1), np.stack([i, i + ny + 1, i + 1], 1)])
+    return Surface(V, F, N)
+
+
+def test_concave_cylinder_flat_disc_limit():
+    # a flat disc of radius R on a concave cylinder of radius rho sinks its edge by
+    # rho - sqrt(rho^2 - R^2); more than the tolerance is a gouge
+    tol = 1.0 * MM
+    centre = lambda s: np.linalg.norm(s.vertices_m[:, :2], axis=1) < 0.02   # noqa: E731
+    tight = cylinder_inside(1.0)          # sag 1.96 mm at the disc edge
+    loose = cylinder_inside(4.0)          # sag 0.49 mm
+    a_tight = A.accessibility(tight, TOOL, gouge_tol_m=tol)
+    a_loose = A.accessibility(loose, TOOL, gouge_tol_m=tol)
+    assert (a_tight.reason[centre(tight)] == A.Reason.GOUGE).all()
+    assert a_loose.ok[centre(loose)].all()
+    # a tilted disc with its edge in contact rises from the point: 5 degrees clear the tight one
+    a_tilt = A.accessibility(tight, TOOL, gouge_tol_m=tol, tilt_min_rad=0.0, tilt_max_rad=np.radians(10))
+    c = centre(tight)
+    assert a_tilt.ok[c].all()
+    assert np.all(a_tilt.tilt_rad[c] > 0)
+
+
+def test_pit_where_the_disc_fits_but_the_body_does_not():
+    # a round pit 200 mm across: the disc fits at its centre; 60 mm deep the motor (25 mm behind the
+    # face, reaching 255 mm sideways) hits the rim at every tool angle, 10 mm deep it clears it
+    x = np.arange(-330, 330.1, 5.0) * MM
+    for depth, expect in ((0.060, A.Reason.BODY), (0.010, A.Reason.OK)):
+        s = grid_surface(x, x, lambda X, Y: np.where(np.hypot(X, Y) < 0.100, 0.0, depth))
+        acc = A.accessibility(s, TOOL)
+        P = s.vertices_m
+        r = np.hypot(P[:, 0], P[:, 1])
+        mid = r < 0.100 - R - 5 * MM
+        assert mid.sum() > 20
+        assert (acc.reason[mid] == expect).all(), (depth, np.bincount(acc.reason[mid]))
+        ring = (r > 0.100 - R + 5 * MM) & (r < 0.100 - 8 * MM)   # the wall inside the disc: gouge
+        assert (acc.reason[ring] == A.Reason.GOUGE).all()
+        outside = r > 0.100 + 10 * MM
+        assert acc.ok[outside & (np.abs(P[:, 0]) < 0.3) & (np.abs(P[:, 1]) < 0.3)].mean() > 0.99
+
+
+def test_hemisphere_is_accessible_everywhere_rim_included():
+    import trimesh
+    tm = trimesh.creation.icosphere(subdivisions=5, radius=0.100)
+    keep = tm.vertices[tm.faces].min(axis=1)[:, 2] >= -1e-9
+    tm.update_faces(keep)
+    tm.remove_unreferenced_vertices()
+    s = Surface(np.array(tm.vertices), np.array(tm.faces), np.array(tm.vertex_normals))
+    acc = A.accessibility(s, TOOL, tilt_min_rad=0.0, tilt_max_rad=np.radians(15))
+    assert acc.ok.all()
+    assert acc.regions == ()
+    assert acc.accessible_share == 1.0
+    assert np.all(acc.tilt_rad == 0.0)       # the smallest tilt is tried first and works
+
+
+def test_sampled_answer_matches_the_test_of_every_vertex():
+    x = np.arange(-150, 150.1, 1.5) * MM
+    s = grid_surface(x, x[:60], lambda X, Y: np.where(X > 0.02, 0.03, 0.0) + 0.2 * X * X)
+    acc = A.accessibility(s, TOOL)
+    part = A._Part(s)
+    ok, free, _ = A._evaluate(part, TOOL, s.vertices_m, s.vertex_normals, [0.0], 8, np.arange(12) * np.pi / 6,
+                              0.005, A.GOUGE_TOL_M, A.body_floor_m(TOOL), A._disc_offsets())
+    assert np.mean(ok != acc.ok) < 0.005
+
+
+def test_toolpath_rows_take_their_nearest_vertex():
+    x = np.arange(-200, 200.1, 2.0) * MM
+    s = grid_surface(x, x[:50], lambda X, Y: np.where(X > 0, 0.030, 0.0))
+    acc = A.accessibility(s, TOOL)
+    px = np.array([-150.0, -30.0, -20.0, 50.0, 100.0]) * MM
+    P = np.stack([px, np.full(5, -0.1), np.where(px > 0, 0.030, 0.0)], axis=1)
+    kind = np.array([CONTACT, CONTACT, TRANSITION, CONTACT, CONTACT], np.int8)
+    tp = ToolPath(P, np.tile([0, 0, 1.0], (5, 1)), np.tile([1.0, 0, 0], (5, 1)), np.zeros(5, np.int32), kind)
+    rows = A.toolpath_access(acc, s, tp)
+    assert rows.keep.tolist() == [True, False, True, True, True]
+    assert rows.reason.tolist() == [0, A.Reason.GOUGE, 0, 0, 0]
+    assert rows.vertex[2] == -1 and (rows.vertex[[0, 1, 3, 4]] >= 0).all()
+
+
+def test_bad_tilt_range_is_refused():
+    s = grid_surface(np.arange(0, 0.05, 0.01), np.arange(0, 0.05, 0.01), lambda X, Y: 0 * X)
+    with pytest.raises(ValueError):
+        A.accessibility(s, TOOL, tilt_min_rad=0.3, tilt_max_rad=0.1)
