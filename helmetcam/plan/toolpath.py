@@ -245,17 +245,19 @@ def _leads(passes, feeds, lead_m: float):
 def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_along: str,
              z_axis: np.ndarray, feed_mps: float, mq: MeshQuery | None = None, n_check: int = 8,
              retract_span_m: float = RETRACT_SPAN_M, retract_clearance_m: float = 0.02,
-             retract_step_m: float = 0.05, retract_away_m: float = 0.05, lead_m: float = LEAD_M) -> ToolPath:
+             retract_step_m: float = 0.05, retract_away_m: float = 0.05, lead_m: float = LEAD_M,
+             feeds: list | None = None) -> ToolPath:
     """One ToolPath from oriented passes (P (K, 3), N (K, 3)) in execution order (same frame).
 
     z_axis: (3,) unit "up" of the frame (the shell's axis, rim towards crown).  Transitions longer
     than ``retract_span_m`` become retracts over the part (see the module docstring).  lead_m:
-    the lead-in / lead-out rows along the pass tangent (0: none).
+    the lead-in / lead-out rows along the pass tangent (0: none).  feeds: the passes' unit feed
+    directions (K, 3) when already known (a clipped path keeps its own), else ``feeds_along``.
     """
     if not passes:
         z = np.zeros((0, 3))
         return ToolPath(z, z, z, np.zeros(0, np.int32), np.zeros(0, np.int8), feed_mps)
-    feeds = feeds_along(passes)
+    feeds = feeds_along(passes) if feeds is None else [np.asarray(F, np.float64) for F in feeds]
     T = len(passes) - 1
     trans = [None] * T
     # lead-in / lead-out rows: each pass's tangent line beyond its ends, with its end postures
