@@ -26,15 +26,18 @@ class InfeasibleError(HelmetcamError):
 
     failures: list of dicts ``{"pass": int, "index": int, "row": int, "reason": str}`` (may be empty).
     cell: the cell summary of the try that failed (robot, the placement ``T_base_scan`` it was
-    checked at, the tool), or None.
+    checked at, the tool), or None.  all_failures: every failing point found (``failures`` lists
+    the first ones, for the report), same dicts; ``failures`` when not given.
     """
 
     exit_code = 3
 
-    def __init__(self, message: str, failures: list | None = None, cell: dict | None = None):
+    def __init__(self, message: str, failures: list | None = None, cell: dict | None = None,
+                 all_failures: list | None = None):
         super().__init__(message)
         self.failures = list(failures or [])
         self.cell = cell
+        self.all_failures = list(all_failures) if all_failures is not None else self.failures
 
 
 class StageError(HelmetcamError):

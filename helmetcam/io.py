@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import io
 import json
 import os
 import shutil
@@ -228,15 +229,34 @@ def toolpath_csv_text(path: ToolPath, force_n=None) -> str:
     force_n: (N,) contact force per row, N (force-controlled runs): written as a last column
     ``force_n`` (0 on transitions); None: no such column."""
     idx = path.index_in_pass()
-    pos = path.positions_m / MM
     lines = [",".join(TOOLPATH_HEADER + (["force_n"] if force_n is not None else []))]
     for i in range(len(path)):
-        x, y, z = pos[i]
-        nx, ny, nz = path.normals[i]
-        fx, fy, fz = path.feeds[i]
-        lines.append(f"{path.pass_index[i]},{idx[i]},{KIND_NAMES[path.kind[i]]},"
-                     f"{x:.6f},{y:.6f},{z:.6f},{nx:.9f},{ny:.9f},{nz:.9f},{fx:.9f},{fy:.9f},{fz:.9f}"
-                     + (f",{force_n[i]:.3f}" if force_n is not None else ""))
+        lines.append(_toolpath_row(path, idx, i) + (f",{force_n[i]:.3f}" if force_n is not None else ""))
+    return "\n".join(lines) + "\n"
+
+
+def _toolpath_row(path: ToolPath, idx: np.ndarray, i: int) -> str:
+    """Row i of ``toolpath.csv`` (idx: the path's ``index_in_pass``)."""
+    x, y, z = path.positions_m[i] / MM
+    nx, ny, nz = path.normals[i]
+    fx, fy, fz = path.feeds[i]
+    return (f"{path.pass_index[i]},{idx[i]},{KIND_NAMES[path.kind[i]]},"
+            f"{x:.6f},{y:.6f},{z:.6f},{nx:.9f},{ny:.9f},{nz:.9f},{fx:.9f},{fy:.9f},{fz:.9f}")
+
+
+def excluded_csv_text(planned: ToolPath, rows, reasons) -> str:
+    """The text of ``excluded.csv``: the rows ``rows`` (E,) of the planned path left out of the
+    programs, as in ``toolpath.csv`` (pass and index of the planned path), plus a last column
+    ``reason`` (quoted where it has a comma)."""
+    idx = planned.index_in_pass()
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    lines = [",".join(TOOLPATH_HEADER + ["reason"])]
+    for r, why in zip(rows, reasons):
+        buf.seek(0)
+        buf.truncate()
+        w.writerow([str(why)])
+        lines.append(_toolpath_row(planned, idx, int(r)) + "," + buf.getvalue().rstrip("\n"))
     return "\n".join(lines) + "\n"
 
 

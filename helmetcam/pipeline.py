@@ -31,7 +31,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import HelmetcamError, InfeasibleError, InputError, StageError
-from .io import (LoadedScan, atomic_write_text, json_text, load_scan, read_report,
+from .io import (LoadedScan, atomic_write_text, excluded_csv_text, json_text, load_scan, read_report,
                  staged_output, toolpath_csv_text, trajectory_csv_text, write_cloud_ply, write_surface_ply)
 from .progress import Progress
 
@@ -200,9 +200,9 @@ def plan_command(args, progress: Progress) -> dict:
     return report
 
 
-ROBOT_KEYS = ("feasibility", "timing", "cell", "programs", "robots", "force", "removal")  # report.json keys of the robot stage
+ROBOT_KEYS = ("feasibility", "timing", "cell", "programs", "robots", "force", "removal", "excluded")  # report.json keys of the robot stage
 ROBOT_FILES = ("programs", "trajectory.csv", "report_joints.png", "robots",  # its files in OUT
-               "removal.ply", "report_removal.png")
+               "removal.ply", "report_removal.png", "excluded.csv")
 
 
 def run_command(args, progress: Progress) -> dict:
@@ -218,6 +218,7 @@ def run_command(args, progress: Progress) -> dict:
     from postprocessors.pairing import check_force_posts, check_posts_for_robot, force_summary, pair_posts
     t0 = time.perf_counter()
     check_arguments(args)                   # signs and order of the lengths, before any file is read
+    check_min_coverage(args)
     cells = load_cells_early(args)          # bad robot/cell/post names fail before the long work
     post_sets = pair_posts(args.post, [c.robot for c in cells])
     for cell, names in zip(cells, post_sets):
@@ -235,16 +236,17 @@ def run_command(args, progress: Progress) -> dict:
     report = {"version": __version__, "input": input_summary(args.scan, loaded), "units": "mm",
               "repair": rep.summary, "plan": planned.summary}
     several = len(cells) > 1
-    results, programs = [], {}
-    for cell, names in zip(cells, post_sets):
-        try:
-            robot = run_robot(planned.toolpath, cell, progress, f"robot.{cell.robot.name}" if several else "robot")
-        except StageError as exc:
-            if not isinstance(exc.error, InfeasibleError):
-                raise
-            _write_infeasible(args, report, rep, surface, planned, cell, exc.error, progress, t0)
+    try:
+        part = run_partial(surface, planned, cells, args, progress)
+    except StageError as exc:
+        if not isinstance(exc.error, InfeasibleError):
             raise
-        job = PostJob.from_stages(planned.toolpath, robot.trajectory, robot.summary.get("cell", {}))
+        _write_infeasible(args, report, rep, surface, planned, cells[0], exc.error, progress, t0)
+        raise
+    tp = part.toolpath                          # the programmed rows (all planned ones when none is left out)
+    results, programs = [], {}
+    for cell, names, robot in zip(cells, post_sets, part.results):
+        job = PostJob.from_stages(tp, robot.trajectory, robot.summary.get("cell", {}))
         programs.update(render_posts(names, job, progress))
         results.append((cell, names, robot, job))
     first, first_job = results[0][2], results[0][3]    # (the first robot's are the top-level results)
@@ -253,27 +255,62 @@ def run_command(args, progress: Progress) -> dict:
                    "cell": first.summary.get("cell", {})})
     if force_n is not None:
         report["force"] = force_summary(first_job)
+    report["excluded"] = part.summary()
     if several:
         report["robots"] = {c.robot.name: {"feasibility": r.summary.get("feasibility", {}),
                                            "timing": r.summary.get("timing", {}), "cell": r.summary.get("cell", {}),
                                            "posts": names, "trajectory": f"robots/{c.robot.name}/trajectory.csv"}
                             for c, names, r, _ in results}
     with staged_output(args.output, replace_dirs=tuple(f"programs/{n}" for n in programs),
-                       remove=_stale_pages(args) + (() if several else ("robots",))) as tmp:
-        _write_repair_and_plan(tmp, rep, surface, planned, force_n)
+                       remove=_stale_pages(args) + (() if several else ("robots",))
+                       + (() if len(part.excluded_rows) else ("excluded.csv",))) as tmp:
+        _write_repair_and_plan(tmp, rep, surface, tp, force_n)
+        if len(part.excluded_rows):
+            atomic_write_text(tmp / "excluded.csv", excluded_csv_text(planned.toolpath, part.excluded_rows,
+                                                                      part.excluded_reason))
         atomic_write_text(tmp / "trajectory.csv", trajectory_csv_text(first.trajectory, force_n))
         if several:
             for c, _, r, j in results:
                 atomic_write_text(tmp / "robots" / c.robot.name / "trajectory.csv",
                                   trajectory_csv_text(r.trajectory, _force_rows(j)))
-        run_removal(tmp, surface, planned.toolpath, first.trajectory, report, args, progress)
+        run_removal(tmp, surface, tp, first.trajectory, report, args, progress)
         report["programs"] = write_programs(tmp, programs)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
         atomic_write_text(tmp / "report.json", json_text(report))
     progress.say(f"wrote {args.output}/ (programs: " + "; ".join(
         f"{c.robot.name}: {', '.join(names)}" for c, names, _, _ in results) + ")")
+    if len(part.excluded_rows):
+        ex = report["excluded"]
+        print(f"warning: {100 * ex['share']:.1f}% of the planned contact points left out ({ex['rows']} rows: "
+              + ", ".join(f"{k} {v}" for k, v in ex["per_reason"].items())
+              + f"); {100 * ex['ground_share']:.1f}% is ground; see {args.output}/excluded.csv", file=progress.stream)
     _write_pages(args, progress)
     return report
+
+
+def run_partial(surface, planned, cells, args, progress: Progress):
+    """The robot stage of every cell on the planned path, leaving out what a robot cannot run
+    (``helmetcam.robot.partial``; ``--strict``: nothing, ``--min-coverage``: the least ground share),
+    the pieces re-joined by ``plan.clip``.  Returns ``partial.Partial``."""
+    import functools
+
+    from .plan.clip import MIN_PIECE_M, clip_toolpath
+    from .plan.options import plan_options
+    from .robot.partial import solve_partial
+    ramps = [c.force.ramp_m for c in cells if c.force is not None and c.force.active]
+    clip = functools.partial(clip_toolpath, surface=surface, opts=plan_options(args),
+                             min_length_m=max([MIN_PIECE_M] + [r + 1e-3 for r in ramps]))
+    return solve_partial(planned.toolpath, cells, clip, lambda tp, cell, name: run_robot(tp, cell, progress, name),
+                         progress, strict=getattr(args, "strict", False),
+                         min_share=getattr(args, "min_coverage", 90.0) / 100.0)
+
+
+def check_min_coverage(args) -> None:
+    """``--min-coverage`` must be a percentage in (0, 100]."""
+    import math
+    v = getattr(args, "min_coverage", None)
+    if v is not None and not (math.isfinite(v) and 0 < v <= 100):
+        raise InputError(f"--min-coverage {v:g}: must be a percentage in (0, 100] (e.g. 90)")
 
 
 def _force_rows(job):
@@ -321,15 +358,15 @@ def _write_pages(args, progress: Progress) -> None:
             write_static_html(args.output, args.html, progress=progress)
 
 
-def _write_repair_and_plan(tmp: Path, rep, surface, planned, force_n=None) -> None:
-    """The repair's clouds, the surface and the tool path of a run (with the contact force per row
-    when the run grinds under force control), into the staging folder."""
+def _write_repair_and_plan(tmp: Path, rep, surface, toolpath, force_n=None) -> None:
+    """The repair's clouds, the surface and the tool path of a run (the programmed rows; with the
+    contact force per row when the run grinds under force control), into the staging folder."""
     write_cloud_ply(tmp / "cloud_repaired.ply", rep.cloud)
     write_cloud_ply(tmp / "hole_fill.ply", rep.filled)
     if len(rep.removed):
         write_cloud_ply(tmp / "removed.ply", rep.removed, colors=rep.removed_colors())
     write_surface_ply(tmp / "surface.ply", surface)
-    atomic_write_text(tmp / "toolpath.csv", toolpath_csv_text(planned.toolpath, force_n))
+    atomic_write_text(tmp / "toolpath.csv", toolpath_csv_text(toolpath, force_n))
 
 
 def _write_infeasible(args, report: dict, rep, surface, planned, cell, exc: InfeasibleError,
@@ -340,7 +377,7 @@ def _write_infeasible(args, report: dict, rep, surface, planned, cell, exc: Infe
                              "n_failures_listed": len(exc.failures)}
     report["cell"] = exc.cell or cell.summary()         # the placement the failures were found at
     with staged_output(args.output, remove=ROBOT_FILES + _stale_pages(args)) as tmp:
-        _write_repair_and_plan(tmp, rep, surface, planned)
+        _write_repair_and_plan(tmp, rep, surface, planned.toolpath)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
         atomic_write_text(tmp / "report.json", json_text(report))
     progress.say(f"wrote {args.output}/ without programs (the path is infeasible): report.json lists the "

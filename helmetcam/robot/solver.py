@@ -68,7 +68,7 @@ def _failures_from_candidates(robot, cand: F.Candidates, toolpath, rows=None) ->
     feasible = np.isfinite(cand.node_cost).any(axis=(1, 2))
     bad = np.flatnonzero(~feasible) if rows is None else rows
     out = []
-    for i in bad[:MAX_FAILURES]:
+    for i in bad:
         codes = cand.reason[i].ravel()
         codes = codes[codes > 0]
         if len(codes) == 0:
@@ -228,12 +228,41 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
         ip = toolpath.index_in_pass()
         return None, [{"pass": int(pi_all[i]), "index": int(ip[i]), "row": int(i),
                        "reason": F.REASONS[int(reason[i])] + (f" ({robot.joint_names[lj[i]]})" if reason[i] == 2 else "")}
-                      for i in bad[:MAX_FAILURES]]
+                      for i in bad]
     q = F.unwind(robot, q, pi_all, cell.joint_margin_rad)
     return JointPlan(q=q, branch=branch, gamma=g_s, T_flange=Tf, cost=choice.cost), []
 
 
-def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, scene, cache: dict | None = None):
+LIMIT_TRIES = 2             # re-plans avoiding the branches whose joints wind past their range
+
+
+def limit_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, cache: dict | None = None):
+    """Joint limits after unwinding (``limit_failures``: a joint with more than one turn of range,
+    e.g. KUKA A1 at +-185 deg, can be inside its range at every row and still not fit one pass
+    in one turn), re-planned around: the plan's branch is forbidden at the failing rows (every tool
+    angle; one branch per pass, so the pass takes another) and the path planned again, up to
+    ``LIMIT_TRIES`` times.  Returns (plan or None, failures, forbid (N, K, B) bool or None, for the
+    re-plans after it)."""
+    failures = limit_failures(robot, cell, plan.q, toolpath)
+    forbid = None
+    for _ in range(LIMIT_TRIES):
+        if not failures:
+            break
+        if forbid is None:
+            grid, _ = cell.tool_angles_rad()
+            forbid = np.zeros((len(toolpath), len(grid), robot.n_branches), bool)
+        rows = np.array([f["row"] for f in failures], np.int64)
+        forbid[rows, :, plan.branch[rows]] = True
+        plan2, fails2 = plan_joints(robot, cell, toolpath, T_base_scan, forbid=forbid, R_ref=R_ref, cache=cache)
+        if plan2 is None:
+            break
+        plan = plan2
+        failures = limit_failures(robot, cell, plan.q, toolpath)
+    return plan, failures, forbid
+
+
+def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, scene, cache: dict | None = None,
+                        forbid=None):
     """Check the motion of ``plan`` (rows and transition points) for collisions and joint jumps
     inside passes (``jump_failures``) and re-plan around them.
 
@@ -241,7 +270,8 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
     and the colliding ones are forbidden; after that the postures used where the motion still
     collides (between rows, e.g. a reconfiguration at a pass start) are forbidden, and before the
     last try the whole branch around those rows.  Returns (plan, failures); failures name the
-    colliding rows when ``COLLISION_TRIES`` plans all collide.  ``cache``: see ``plan_joints``.
+    colliding rows when ``COLLISION_TRIES`` plans all collide.  ``cache``: see ``plan_joints``;
+    ``forbid``: postures already forbidden (``limit_free_plan``), kept in the re-plans.
     """
     from . import collision as CO
     kind, pi = np.asarray(toolpath.kind), np.asarray(toolpath.pass_index)
@@ -249,7 +279,7 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
     off_part = ~((kind[:-1] == CONTACT) & (kind[1:] == CONTACT) & (np.diff(pi) == 0))
     grid, _ = cell.tool_angles_rad()
     n = len(toolpath)
-    forbid = np.zeros((n, len(grid), robot.n_branches), bool)
+    forbid = np.zeros((n, len(grid), robot.n_branches), bool) if forbid is None else np.array(forbid, bool)
 
     def around(i, w, k):
         """Forbid tool angle k (None: every angle) on the plan's branch at rows i-w..i+w of i's pass."""
@@ -274,7 +304,7 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
             why.setdefault(f["row"] + 1, f["reason"])
         hit_rows = np.array(sorted(why), dtype=np.int64)
         failures = [{"pass": int(pi[i]), "index": int(ip[i]), "row": int(i), "reason": why[int(i)]}
-                    for i in hit_rows[:MAX_FAILURES]]
+                    for i in hit_rows]
         if attempt == COLLISION_TRIES - 1:
             break
         if attempt == 0:
@@ -325,7 +355,7 @@ def limit_failures(robot, cell, q, toolpath) -> list[dict]:
     ip = toolpath.index_in_pass()
     return [{"pass": int(toolpath.pass_index[i]), "index": int(ip[i]), "row": int(i),
              "reason": f"joint limit ({robot.joint_names[int(np.argmax(bad[i]))]} winds past its range)"}
-            for i in rows[:MAX_FAILURES]]
+            for i in rows]
 
 
 def jump_failures(q, toolpath) -> list[dict]:
@@ -339,7 +369,7 @@ def jump_failures(q, toolpath) -> list[dict]:
     ip = toolpath.index_in_pass()
     return [{"pass": int(pi[i]), "index": int(ip[i]), "row": int(i),
              "reason": f"joint jump inside the pass ({np.rad2deg(step[i]):.0f} deg to the next point)"}
-            for i in rows[:MAX_FAILURES]]
+            for i in rows]
 
 
 def _approach_row(robot, cell, T_flange, q_ref, branch, lift_m, normal_base):
@@ -356,6 +386,48 @@ def _approach_row(robot, cell, T_flange, q_ref, branch, lift_m, normal_base):
     if (q < lo).any() or (q > hi).any():
         return None
     return q
+
+
+LIFT_SCALES = (1.0, 0.5, 0.25)   # approach / retract lifts tried: the cell's, then shorter ones
+
+
+def checked_lift(robot, cell, plan: JointPlan, row: int, lift_m: float, normal_base, scene):
+    """The approach (row 0) or retract (last row) move: the flange lifted along the surface normal
+    ``normal_base`` (3,) (base frame) by the cell's ``lift_m``, or a shorter lift (``LIFT_SCALES``)
+    where that one collides, on the plan's branch at ``row``.  The straight TCP line between the
+    row and the lifted pose (the points the timing and the programs use: ``waypoints.transition_points``)
+    and the lifted pose itself are checked against the part and the table (``collision.check``).
+
+    Returns (q_lifted (J,) rad or None, lift used (m; 0 without a lift), failure or None): no
+    lifted pose within reach and the joint limits gives (None, 0.0, None) (the program then starts
+    or ends at the row, as without a lift); a lift that collides at every length gives a failure
+    {"row", "reason"} naming the colliding pair."""
+    from . import collision as CO
+    from .waypoints import transition_points
+    if not lift_m > 0:
+        return None, 0.0, None
+    hit = None
+    for scale in LIFT_SCALES:
+        qx = _approach_row(robot, cell, plan.T_flange[row], plan.q[row], int(plan.branch[row]), scale * lift_m,
+                           normal_base)
+        if qx is None:
+            continue
+        if scene is None:
+            return qx, scale * lift_m, None
+        pair = np.stack([plan.q[row], qx])
+        Tf = np.asarray(robot.fk(pair)).reshape(-1, 4, 4)
+        b = np.full(2, int(plan.branch[row]))
+        _, f, qm = transition_points(robot, Tf, pair, b, np.ones(1, bool), cell.joint_margin_rad)
+        qc, _ = CO.rows_to_check(np.vstack([pair[0], qm[np.argsort(f)], pair[1]]))
+        hits = CO.check(scene, qc, max_hits=1)
+        if not hits:
+            return qx, scale * lift_m, None
+        hit = hits[0][1]
+    if hit is None:
+        return None, 0.0, None
+    what = "approach" if row == 0 else "retract"
+    return None, 0.0, {"row": int(row), "reason": f"{what} move off the part: {hit} (lifts of "
+                                                   f"{', '.join(f'{s * lift_m * 1e3:g}' for s in LIFT_SCALES)} mm tried)"}
 
 
 def solve(toolpath, cell, progress=None) -> RobotResult:
@@ -407,28 +479,40 @@ def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info) -> RobotRes
     with progress.stage("robot.ik"):
         replans: dict = {}                  # IK candidates kept across the re-plans below
         plan, failures = plan_joints(robot, cell, toolpath, T_base_scan, R_ref=R_ref, cache=replans)
-    if plan is not None:
-        failures = limit_failures(robot, cell, plan.q, toolpath)
+        forbid = None
+        if plan is not None:
+            plan, failures, forbid = limit_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan, cache=replans)
     scene = None
     if plan is not None and not failures:
         with progress.stage("robot.collision"):
             src = contact if contact.any() else np.ones(len(contact), bool)
             scene = CO.build_scene(robot, cell, P_base[src], N_base[src], table_z)
-            plan, failures = collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan, scene, cache=replans)
+            plan, failures = collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan, scene, cache=replans,
+                                                 forbid=forbid)
+        if plan is not None and not failures:
+            failures = limit_failures(robot, cell, plan.q, toolpath)
     if plan is None or failures:
         first = failures[:3]
         desc = "; ".join(f"pass {f['pass']} point {f['index']}: {f['reason']}" for f in first)
         more = f" (+{len(failures) - 3} more)" if len(failures) > 3 else ""
         where = "automatic placement" if placement_info.get("automatic") else "the given placement"
         raise InfeasibleError(f"path not feasible on {robot.name} with {where}: {desc}{more}; "
-                              "move the part (cell [placement]) or change the tool/robot", failures,
-                              cell=dict(cell.summary(), T_base_scan=T_base_scan.tolist(), placement=placement_info))
-    # --- approach and retract rows (timed, not part of the output rows)
+                              "move the part (cell [placement]) or change the tool/robot", failures[:MAX_FAILURES],
+                              cell=dict(cell.summary(), T_base_scan=T_base_scan.tolist(), placement=placement_info),
+                              all_failures=failures)
+    # --- approach and retract rows (timed, not part of the output rows), collision-checked
     q = plan.q
-    qa = _approach_row(robot, cell, plan.T_flange[0], q[0], int(plan.branch[0]), cell.approach_m, N_base[0]) \
-        if cell.approach_m > 0 else None
-    qr = _approach_row(robot, cell, plan.T_flange[-1], q[-1], int(plan.branch[-1]), cell.retract_m, N_base[-1]) \
-        if cell.retract_m > 0 else None
+    ends = [checked_lift(robot, cell, plan, row, lift, N_base[row], scene)
+            for row, lift in ((0, cell.approach_m), (len(q) - 1, cell.retract_m))]
+    bad = [f for _, _, f in ends if f is not None]
+    if bad:
+        ip = toolpath.index_in_pass()
+        failures = [dict(f, **{"pass": int(toolpath.pass_index[f["row"]]), "index": int(ip[f["row"]])}) for f in bad]
+        raise InfeasibleError(f"path not feasible on {robot.name}: " + "; ".join(
+            f"pass {f['pass']} point {f['index']}: {f['reason']}" for f in failures)
+            + "; move the part (cell [placement]) or change the tool/robot", failures,
+            cell=dict(cell.summary(), T_base_scan=T_base_scan.tolist(), placement=placement_info))
+    (qa, approach_used, _), (qr, retract_used, _) = ends
     q_all = np.vstack([x for x in (qa[None] if qa is not None else None, q, qr[None] if qr is not None else None)
                        if x is not None])
     off = 1 if qa is not None else 0
@@ -476,7 +560,8 @@ def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info) -> RobotRes
     summary = {"feasibility": feasibility_summary(robot, cell, toolpath, plan, config, scene),
                "timing": timing_summary(robot, timing, toolpath, speed, t_rows, feed, off),
                "cell": dict(cell.summary(), T_base_scan=T_base_scan.tolist(), feed_mps=feed,
-                            table_top_z_m=table_z, placement=placement_info)}
+                            table_top_z_m=table_z, placement=placement_info,
+                            approach_m=approach_used, retract_m=retract_used)}
     progress.say(f"robot {robot.name}: feasible, {toolpath.n_passes} passes, cycle {timing.duration_s:.1f} s "
                  f"(grinding at {feed * 1000:.0f} mm/s)")
     return RobotResult(trajectory=traj, summary=summary, timing=timing, row_index=rows)
@@ -500,6 +585,7 @@ def feasibility_summary(robot, cell, toolpath, plan: JointPlan, config, scene) -
             "tool_angle_deg": {"min": float(np.rad2deg(plan.gamma.min())), "max": float(np.rad2deg(plan.gamma.max()))},
             "collision_checked": scene is not None, "collision_margin_m": cell.collision_margin_m,
             "checks": ["reach", "joint limits", "wrist/elbow/shoulder singularity", "collision part/table",
+                       "approach/retract collision part/table",
                        "no joint jump inside passes",
                        "one branch per pass"]}
 

@@ -1,0 +1,222 @@
+"""Partial programs: leave out the points the robot cannot run, re-solve, and say what was left out.
+
+``solve_partial(toolpath, cells, clip, solve_one, ...) -> Partial``.  When the robot stage
+(``solver.solve``) finds planned points infeasible (reach, joint limits, singularities, the arm
+or the grinder body hitting the part or the table, the approach or retract), those contact rows
+and ``NEIGHBOUR_ROWS`` either side of them in their pass are left out (so that the pieces stay
+runnable: the lead-in / lead-out of a new piece end lies on ground the robot could reach), the
+planned path is clipped (``helmetcam.plan.clip``: the pieces become passes with the planner's
+transitions) and solved again, until every robot runs it.  A failing row next to rows already left
+out (a piece end that fails again) takes a wider neighbourhood (``WIDEN``).  A failure on a
+transition row is put on the nearest contact row of its pass.
+
+Several robots share one programmed path: the rows any robot leaves out are left out for all
+(each robot's trajectory is then row for row with the one toolpath.csv; the reason names the robot).
+
+The ground share is contact rows kept / contact rows planned; at the planner's uniform step and
+line width every contact row stands for the same area (step x line width), so it is the share of
+the planned area that is ground.  Below ``min_share`` (``--min-coverage``), or when the rounds run
+out, the run is infeasible (``InfeasibleError``, exit 3) with the failures on the rows of the
+planned path.  ``strict``: the first infeasible point fails the run, as without partial programs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InfeasibleError, StageError
+
+NEIGHBOUR_ROWS = 3        # contact rows left out either side of a failing one (6 mm at a 2 mm step; the
+                          # lead-in / lead-out of the new piece end is 4.5 mm long)
+WIDEN = 3                 # a failing row within 2 x NEIGHBOUR_ROWS of rows already left out: WIDEN x as many
+                          # (WIDEN^2 the next time its pass fails so, up to WIDEN^3)
+MAX_ROUNDS_PER_ROBOT = 12  # re-solves per robot before the run is given up as infeasible
+CATEGORIES = (("grinder body", "grinder body hits the part"), ("approach move", "approach/retract collision"),
+              ("retract move", "approach/retract collision"), ("collision", "collision"),
+              ("out of reach", "out of reach"), ("joint limit", "joint limit"), ("singularity", "singularity"),
+              ("joint jump", "joint jump"), ("branch", "no single branch per pass"),
+              ("too short", "piece too short"))
+
+
+@dataclass(frozen=True, eq=False)
+class Partial:
+    """toolpath: the programmed path (the planned one when nothing is left out).
+    results: one ``RobotResult`` per cell, each on ``toolpath``.
+    excluded_rows: (E,) int64 rows of the planned path left out; excluded_reason: (E,) str.
+    n_planned: contact rows planned; rounds: solves run (all robots)."""
+
+    toolpath: object
+    results: list
+    excluded_rows: np.ndarray
+    excluded_reason: np.ndarray
+    n_planned: int
+    rounds: int
+
+    @property
+    def ground_share(self) -> float:
+        """Contact rows programmed / contact rows planned (the area share; module docstring)."""
+        return 1.0 - len(self.excluded_rows) / self.n_planned if self.n_planned else 1.0
+
+    def summary(self) -> dict:
+        """report.json ``excluded``: rows, share left out, ground share, rows per reason category."""
+        per = {}
+        for r in self.excluded_reason:
+            c = category(str(r))
+            per[c] = per.get(c, 0) + 1
+        return {"rows": int(len(self.excluded_rows)), "contact_rows_planned": int(self.n_planned),
+                "share": 1.0 - self.ground_share, "ground_share": self.ground_share,
+                "per_reason": dict(sorted(per.items(), key=lambda kv: -kv[1])), "rounds": int(self.rounds),
+                "file": "excluded.csv" if len(self.excluded_rows) else None,
+                "rule": "contact rows the robot cannot run, with their neighbours; shared by all robots"}
+
+
+def category(reason: str) -> str:
+    """The short category of a failure reason (for the per-reason counts)."""
+    low = reason.lower()
+    for key, name in CATEGORIES:
+        if key in low:
+            return name
+    return "other"
+
+
+def _infeasible(exc):
+    """The InfeasibleError inside a stage error, or None."""
+    inner = exc.error if isinstance(exc, StageError) else exc
+    return inner if isinstance(inner, InfeasibleError) else None
+
+
+def _planned_rows(failures, tp, source_row) -> tuple[np.ndarray, list[str]]:
+    """Failures (rows of the path ``tp`` solved) on contact rows of the planned path: a failing
+    transition row goes to the nearest contact row of its pass.  Returns (rows (F,), reasons)."""
+    pi = np.asarray(tp.pass_index)
+    contact = tp.is_contact
+    rows, why = [], []
+    for f in failures:
+        r = int(f["row"])
+        if not 0 <= r < len(tp):
+            continue
+        if not contact[r]:
+            same = np.flatnonzero(contact & (pi == pi[r]))
+            if len(same) == 0:
+                continue
+            r = int(same[np.argmin(np.abs(same - r))])
+        rows.append(int(source_row[r]))
+        why.append(str(f["reason"]))
+    return np.array(rows, np.int64), why
+
+
+def _widen(planned, drop, reason, rows, why, label, again_count):
+    """Mark ``rows`` (planned contact rows) and their neighbours in the same pass in ``drop`` /
+    ``reason`` (in place).  A row next to rows already left out (a piece end failing again) takes
+    ``WIDEN`` times as many neighbours, and again as many each further time its pass fails so
+    (``again_count``: planned pass -> times, updated).  Returns how many rows were newly marked."""
+    pi = np.asarray(planned.pass_index)
+    contact = planned.is_contact
+    n = len(planned)
+    before = int(drop.sum())
+    grown = set()
+    for r, w in zip(rows, why):
+        lo, hi = max(0, r - 2 * NEIGHBOUR_ROWS), min(n, r + 2 * NEIGHBOUR_ROWS + 1)
+        near = np.arange(lo, hi)
+        p = int(pi[r])
+        again = bool((drop[near] & (pi[near] == p)).any())
+        if again and p not in grown:
+            again_count[p] = again_count.get(p, 0) + 1
+            grown.add(p)
+        k = NEIGHBOUR_ROWS * (WIDEN ** min(again_count.get(p, 0), 3) if again else 1)
+        js = np.arange(max(0, r - k), min(n, r + k + 1))
+        js = js[(pi[js] == pi[r]) & contact[js] & ~drop[js]]
+        drop[js] = True
+        reason[js] = f"{label}{w}"
+    return int(drop.sum()) - before
+
+
+def solve_partial(planned, cells, clip, solve_one, progress, strict: bool = False, min_share: float = 0.9):
+    """Solve ``planned`` (a ToolPath, scan frame) on every cell, leaving out what they cannot run.
+
+    clip(toolpath, drop (N,) bool, reason (N,) str) -> ``plan.clip.Clipped`` (the plan's surface and
+    options bound); solve_one(toolpath, cell, name) -> RobotResult (raises a StageError or an
+    InfeasibleError).  min_share: lowest ground share accepted (0..1].  Returns ``Partial``; raises
+    the InfeasibleError (failures on the planned rows) when the share falls below ``min_share``, the
+    rounds run out, or (``strict``) at the first infeasible point.  See the module docstring."""
+    n = len(planned)
+    n_planned = int(planned.is_contact.sum())
+    drop = np.zeros(n, bool)
+    reason = np.full(n, "", dtype=object)
+    tp, source, clipped = planned, np.arange(n, dtype=np.int64), None
+    cells = list(cells)
+    placed = [None] * len(cells)                    # placement info of a cell fixed after its first failure
+    several = len(cells) > 1
+    rounds = 0
+    again_count: dict = {}
+    while True:
+        results, failed = [], None
+        for i, cell in enumerate(cells):
+            name = f"robot.{cell.robot.name}" if several else "robot"
+            rounds += 1
+            try:
+                res = solve_one(tp, cell, name)
+            except (StageError, InfeasibleError) as exc:
+                inf = _infeasible(exc)
+                if inf is None or strict:
+                    raise
+                failed = (i, cell, exc, inf)
+                break
+            if placed[i] is not None:
+                res.summary["cell"]["placement"] = placed[i]
+            results.append(res)
+        if failed is None:
+            break
+        i, cell, exc, inf = failed
+        if placed[i] is None and cell.T_base_scan is None and inf.cell and inf.cell.get("T_base_scan"):
+            # an automatic placement: keep the one the failures were found at for the next rounds
+            placed[i] = dict(inf.cell.get("placement") or {}, kept_for_partial_program=True)
+            cells[i] = cell.with_placement(np.asarray(inf.cell["T_base_scan"], np.float64))
+        rows, why = _planned_rows(inf.all_failures, tp, source)
+        label = f"{cell.robot.name}: " if several else ""
+        added = _widen(planned, drop, reason, rows, why, label, again_count)
+        planned_failures = _on_planned(inf.failures, tp, source, planned)
+        share = 0.0
+        if added and rounds < MAX_ROUNDS_PER_ROBOT * len(cells):
+            clipped = clip(planned, drop, reason)
+            share = clipped.kept_share
+            if share >= min_share and len(clipped.toolpath):
+                cats = {}
+                for w in why:
+                    cats[category(w)] = cats.get(category(w), 0) + 1
+                progress.say(f"{cell.robot.name}: {len(rows)} infeasible point(s) ("
+                             + ", ".join(f"{k} {v}" for k, v in cats.items())
+                             + f" in {len(np.unique(planned.pass_index[rows]))} planned passes): leaving out "
+                             f"{added} more contact rows, solving again ({100 * share:.1f}% of the contact rows left)")
+                tp, source = clipped.toolpath, clipped.source_row
+                continue
+            why_stop = (f"the robot can run {100 * share:.1f}% of the planned contact points, less than "
+                        f"--min-coverage {100 * min_share:g}%")
+        else:
+            why_stop = "leaving out the failing points did not make the path feasible"
+        cell_info = dict(inf.cell or {})
+        if placed[i] is not None:
+            cell_info["placement"] = placed[i]
+        err = InfeasibleError(f"{inf} [partial program: {why_stop}]", planned_failures, cell=cell_info or None,
+                              all_failures=planned_failures)
+        raise (StageError(exc.stage, err) if isinstance(exc, StageError) else err) from exc
+    if clipped is None:
+        ex, er = np.zeros(0, np.int64), np.zeros(0, dtype=object)
+    else:
+        ex, er = clipped.excluded_rows, np.asarray(clipped.excluded_reason, dtype=object)
+    return Partial(tp, results, ex, er, n_planned, rounds)
+
+
+def _on_planned(failures, tp, source, planned) -> list[dict]:
+    """Failure dicts with row, pass and index of the planned path (a transition row of a clipped
+    path: the nearest contact row of its pass), one per planned row."""
+    rows, why = _planned_rows(failures, tp, source)
+    ip = planned.index_in_pass()
+    out, seen = [], set()
+    for r, w in zip(rows, why):
+        if int(r) not in seen:
+            seen.add(int(r))
+            out.append({"pass": int(planned.pass_index[r]), "index": int(ip[r]), "row": int(r), "reason": w})
+    return out
