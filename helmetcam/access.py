@@ -489,58 +489,51 @@ ROW_REASONS = {Reason.GOUGE: "accessibility (gouge)", Reason.BODY: "accessibilit
 class AccessStep:
     """The ``access`` stage of a run.
 
-    accessibility: the per-vertex test.  toolpath: the path to give the robot (the planned one
-    clipped to the accessible rows, with new transitions; the planned one when nothing is left
-    out).  excluded_rows: (E,) int64 planned contact rows left out, ascending; excluded_reason:
-    (E,) str (``ROW_REASONS``, or the clip's reason for a piece too short to keep).
-    planned: the planned tool path (the rows ``excluded_rows`` index)."""
+    accessibility: the per-vertex test.  planned: the planned tool path.  toolpath: the path to
+    give the robot (``planned`` clipped to the accessible contact rows, with new transitions; the
+    planned one itself when nothing is left out).  source_row: (N_new,) int64 row of ``planned``
+    of every row of ``toolpath`` (-1 for re-made transitions).  excluded_rows: (E,) int64 planned
+    contact rows left out, ascending; excluded_reason: (E,) str (``ROW_REASONS``, or the clip's
+    reason for a piece too short to keep)."""
 
     accessibility: Accessibility
-    toolpath: ToolPath
     planned: ToolPath
+    toolpath: ToolPath
+    source_row: np.ndarray
     excluded_rows: np.ndarray
     excluded_reason: np.ndarray
 
     def summary(self) -> dict:
-        """report.json ``accessibility``: the test's summary and the rows left out."""
+        """report.json ``accessibility``: the test's summary and the planned rows left out."""
         out = self.accessibility.summary()
         n = int((np.asarray(self.planned.kind) == CONTACT).sum())
         reasons, counts = np.unique(self.excluded_reason.astype(str), return_counts=True)
         out["rows"] = {"planned": n, "left_out": int(len(self.excluded_rows)),
-                       "by_reason": {str(r): int(c) for r, c in zip(reasons, counts)}}
+                       "per_reason": {str(r): int(c) for r, c in zip(reasons, counts)}}
         return out
 
+    def excluded(self, rows, reasons) -> tuple[np.ndarray, np.ndarray]:
+        """The rows left out here together with ``rows`` (E2,) of ``toolpath`` left out later (by
+        the robot stage) with their ``reasons``: (rows of ``planned`` ascending, their reasons)."""
+        later = self.source_row[np.asarray(rows, np.int64)]
+        r = np.concatenate([self.excluded_rows, later]).astype(np.int64)
+        why = np.concatenate([self.excluded_reason.astype(object), np.asarray(reasons, dtype=object)])
+        order = np.argsort(r, kind="stable")
+        return r[order], why[order]
+
     def write(self, folder) -> None:
-        """OUT/inaccessible.ply (inaccessible vertices coloured by reason, scan frame, mm) when
-        some surface is inaccessible; OUT/excluded.csv (rows left out) when rows were left out."""
+        """OUT/inaccessible.ply: the inaccessible vertices, coloured by reason (``REASON_COLORS``),
+        with their normals (scan frame, mm); not written when everything is accessible."""
         from pathlib import Path
-        from .io import atomic_write_bytes, atomic_write_text, ply_bytes
-        folder = Path(folder)
+        from .io import atomic_write_bytes, ply_bytes
         acc = self.accessibility
-        if len(self.excluded_rows):
-            atomic_write_text(folder / "excluded.csv", excluded_csv_text(self.planned, self.excluded_rows,
-                                                                         self.excluded_reason))
         bad = np.flatnonzero(~acc.ok)
         if len(bad) and acc.points_m is not None:
-            atomic_write_bytes(folder / "inaccessible.ply", ply_bytes(
+            atomic_write_bytes(Path(folder) / "inaccessible.ply", ply_bytes(
                 acc.points_m[bad], acc.normals[bad], colors=REASON_COLORS[acc.reason[bad]]))
 
 
-REASON_COLORS = np.array([[170, 170, 170], [230, 20, 20], [20, 60, 230]], np.uint8)   # ok, gouge, body
-
-
-def excluded_csv_text(toolpath: ToolPath, rows: np.ndarray, reason: np.ndarray) -> str:
-    """``excluded.csv``: the toolpath.csv columns of the planned ``rows`` (their pass and index in
-    the planned path) plus ``reason``."""
-    from .io import TOOLPATH_HEADER
-    idx = toolpath.index_in_pass()
-    pos, nor, fee = toolpath.positions_m / MM, toolpath.normals, toolpath.feeds
-    lines = [",".join(TOOLPATH_HEADER + ["reason"])]
-    for i, why in zip(np.asarray(rows, np.int64), reason):
-        lines.append(f"{toolpath.pass_index[i]},{idx[i]},contact,{pos[i, 0]:.6f},{pos[i, 1]:.6f},{pos[i, 2]:.6f},"
-                     f"{nor[i, 0]:.9f},{nor[i, 1]:.9f},{nor[i, 2]:.9f},{fee[i, 0]:.9f},{fee[i, 1]:.9f},{fee[i, 2]:.9f},"
-                     f"{why}")
-    return "\n".join(lines) + "\n"
+REASON_COLORS = np.array([[170, 170, 170], [230, 20, 20], [20, 60, 230]], np.uint8)   # ok, gouge (red), body (blue)
 
 
 def run_access(surface: Surface, toolpath: ToolPath, cell, opts=None) -> AccessStep:
@@ -553,25 +546,33 @@ def run_access(surface: Surface, toolpath: ToolPath, cell, opts=None) -> AccessS
     rows = toolpath_access(acc, surface, toolpath)
     drop = ~rows.keep
     if not drop.any():
-        return AccessStep(acc, toolpath, toolpath, np.zeros(0, np.int64), np.zeros(0, str))
+        return AccessStep(acc, toolpath, toolpath, np.arange(len(toolpath), dtype=np.int64),
+                          np.zeros(0, np.int64), np.zeros(0, object))
     contact = np.asarray(toolpath.kind) == CONTACT
     if drop[contact].all():
-        share = {ROW_REASONS[r]: float(np.mean(rows.reason[contact] == r)) for r in (Reason.GOUGE, Reason.BODY)}
-        raise InfeasibleError(f"no planned point is accessible for the {cell.tool.name} "
-                              f"(disc radius {cell.tool.disc_radius_m / MM:g} mm): "
+        share = {r.label: float(np.mean(rows.reason[contact] == r)) for r in (Reason.GOUGE, Reason.BODY)}
+        raise InfeasibleError(f"no planned point is accessible for the {cell.tool.name} (disc radius "
+                              f"{cell.tool.disc_radius_m / MM:g} mm): "
                               + ", ".join(f"{k} {v:.0%}" for k, v in share.items() if v > 0)
                               + "; use a smaller disc or allow a tool tilt ([process] tilt_deg)")
     from .plan.clip import clip_toolpath
     why = np.array([ROW_REASONS.get(Reason(int(r)), "") for r in rows.reason], dtype=object)
     clipped = clip_toolpath(toolpath, drop, why, surface=surface, opts=opts)
-    return AccessStep(acc, clipped.toolpath, toolpath, clipped.excluded_rows,
+    return AccessStep(acc, toolpath, clipped.toolpath, clipped.source_row, clipped.excluded_rows,
                       np.asarray(clipped.excluded_reason, dtype=object))
 
 
-def access_stage(surface: Surface, planned, cell, args):
+def access_stage(surface: Surface, planned, cell, args, progress=None):
     """``run_access`` for the pipeline: (the PlanResult with the clipped tool path, AccessStep).
-    args: the run's namespace (the plan options for the new transitions)."""
+    args: the run's namespace (the plan options for the new transitions); progress: where the
+    warning about the rows left out goes."""
     from dataclasses import replace
     from .plan.options import plan_options
     step = run_access(surface, planned.toolpath, cell, plan_options(args))
+    if len(step.excluded_rows) and progress is not None:
+        sm = step.accessibility.summary()
+        print(f"warning: {100 * (1 - sm['accessible_share']):.1f}% of the surface is not accessible for the "
+              f"{cell.tool.name} ({', '.join(f'{k} {v:.0f} mm^2' for k, v in sm['inaccessible_area_mm2'].items() if v)}"
+              f"); {len(step.excluded_rows)} planned contact rows left out (report.json accessibility)",
+              file=progress.stream)
     return (planned if step.toolpath is planned.toolpath else replace(planned, toolpath=step.toolpath)), step
