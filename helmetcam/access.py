@@ -3,39 +3,41 @@
 For every surface vertex p (outward normal n) the tool is put on the part in a few poses (below)
 and two things are checked:
 
-* **gouge** (``Reason.GOUGE``): the disc is a flat cylinder of radius R (``Tool.disc_radius_m``)
-  from its contact face up to the lowest point of the grinder body (h_b, from
-  ``robot.feasibility.tool_body_points``: the body clearance plus the spindle).  No other
-  surface may lie in that cylinder more than ``gouge_tol_m`` above the face.  This is what a flat
+* **gouge** (``Reason.GOUGE``): no other surface may lie above the disc's face (radius R,
+  ``Tool.disc_radius_m``) by more than ``gouge_tol_m`` within its radius.  This is what a flat
   disc cannot do on concave curvature tighter than R^2 / (2 tol) (the surface rises into the disc
-  at its edge) and next to a steep wall.  It is tested with rays (open3d ``RaycastingScene``):
-  from ``DISC_RINGS`` rings of points on the face, lifted by the tolerance, along the tool axis
-  back out of the part, up to h_b; any hit is a gouge.  A disc that overhangs the part's rim casts
-  its rays into the void: that is not a gouge.
+  at its edge) and next to a steep wall or step (whose wall the scan may not even hold: the
+  surface above it counts).  It is tested with rays (open3d ``RaycastingScene``) from
+  ``DISC_RINGS`` rings of points on the face, lifted by the tolerance, along the face normal out
+  of the part; any hit is a gouge.  A disc that overhangs the part's rim casts those rays into the
+  void: that is not a gouge.
 * **body** (``Reason.BODY``): the grinder body (motor and spindle cylinders of the cell's tool,
   the robot stage's own model) must stay ``margin_m`` clear of the part for at least one rotation
-  about the tool axis (the cell's ``tool_angles_rad()``, free for the robot), with the robot
-  stage's clearance (``robot.feasibility.tool_clearance`` against ``PartProximity`` of the
-  surface).  A pose whose plane has no part higher than h_b - margin above it (support function
-  of the part's convex hull) needs no rotation test.
+  about the tool axis (the cell's ``tool_angles_rad()``, free for the robot), measured as the
+  robot stage does (``robot.feasibility.tool_clearance`` against ``PartProximity`` of the
+  surface, one vertex per 2 mm).  A pose with no part higher above its face than the body's
+  lowest point minus the margin (support function of the part's convex hull) needs no test.
 
-**Tilt model.**  Tilt 0: the disc lies flat, its face centre on p, tool axis = -n (the planner's
-TCP).  Tilt alpha > 0: the disc's edge is in contact at p and the tool axis is tilted by alpha
-from the normal, about a tangent axis: for a tangent direction d the face centre (TCP) is
-c = p + R (cos alpha d + sin alpha n) and the face normal a = cos alpha n - sin alpha d, so the
-disc rises from p at alpha and covers the d side.  ``TILT_AZIMUTHS`` directions d are tried
-(the direction of the tilt, like the rotation about the tool axis, is a freedom of the pose).
-A point is accessible when one pose (tilt sample, direction) is free of gouge and of body contact;
-tilts are ``n_tilt`` samples from tilt_min_rad to tilt_max_rad, tried from the smallest up, and
-only the points still failing try the next pose.  The reason of an inaccessible point is GOUGE
-when every pose gouges, else BODY.
+**Tilt model** (as the robot stage's, ``robot.feasibility``).  Tilt 0: the disc lies flat, its
+face centre on p, tool axis -n (the planner's TCP).  Tilt alpha > 0: the disc's edge is in
+contact at p and the tool axis is tilted by alpha from the normal towards the tool frame's x:
+for the tangent direction d of that x the face centre is c = p + R (cos alpha d + sin alpha n)
+and the face normal a = cos alpha n - sin alpha d, so the disc rises from p at alpha and lies on
+the d side.  The directions d tried are the cell's tool angles; each also fixes the rotation of
+the grinder body about the axis.  A point is accessible when one pose is free of gouge and of
+body contact; the tilts are ``n_tilt`` samples from tilt_min_rad to tilt_max_rad, tried from
+the smallest up, and only the points still failing try the next pose.  The reason of an
+inaccessible point is GOUGE when every pose gouges, else BODY.
 
 The frame of the tool angles is arbitrary per vertex (the robot's depends on the feed), so a
 tool-angle range narrower than a full turn is tested as its span, not at its absolute angles.
 
+The test runs on one vertex per ``SAMPLE_VOXEL_M`` voxel first; every vertex takes its nearest
+sample's answer when its 4 nearest samples agree and is tested itself where they do not.
+
 ``accessibility(surface, tool, ...) -> Accessibility`` (per-vertex ok and reason, the connected
 inaccessible regions); ``toolpath_access(acc, toolpath) -> RowAccess`` (contact rows on an
-inaccessible vertex: nearest vertex); ``access_step`` is the pipeline's ``access`` stage.
+inaccessible vertex: nearest vertex); ``access_stage`` is the pipeline's ``access`` stage.
 """
 
 from __future__ import annotations
@@ -51,7 +53,6 @@ MM = 1e-3
 GOUGE_TOL_M = 0.5 * MM           # surface this far into the disc (above its face) is a gouge
 DISC_RINGS = ((0.5, 8), (1.0, 16))   # (radius / R, points) of the ray origins on the disc face
 TILT_SAMPLES = 3                 # tilts tried in [tilt_min, tilt_max]
-TILT_AZIMUTHS = 8                # directions of a tilt > 0
 PART_VOXEL_M = 2 * MM            # the part's points for the body clearance: one per voxel
 HULL_VOXEL_M = 4 * MM            # the body pre-test's convex hull: one vertex per voxel
 SUPPORT_DIRECTIONS = 512        # directions whose hull maximiser is tabled (start of each walk)
@@ -293,16 +294,18 @@ class _Part:
         return hit.numpy().reshape(n, S)
 
 
-def _poses(p: np.ndarray, n: np.ndarray, R: float, tilt: float, azimuth: float) -> tuple[np.ndarray, np.ndarray]:
-    """Face centre c (n, 3) and face normal a (n, 3) of the disc at contact points p with normals
-    n, for one tilt (rad) and tilt direction (azimuth in the vertex's tangent basis, rad)."""
+def _poses(p: np.ndarray, n: np.ndarray, R: float, tilt: float, azimuth: float):
+    """The disc at contact points p (n, 3) with normals n for one tilt (rad) and tilt direction
+    (azimuth in the vertex's tangent basis, rad): face centre c (n, 3), face normal a (n, 3) and
+    the disc frame's x (n, 3) (towards the tilt, in the face; None for tilt 0, where the rotation
+    about the axis is free)."""
     if tilt == 0.0:
-        return p, n
+        return p, n, None
     e1, e2 = _tangent_basis(n)
     d = np.cos(azimuth) * e1 + np.sin(azimuth) * e2
     c = p + R * (np.cos(tilt) * d + np.sin(tilt) * n)
     a = np.cos(tilt) * n - np.sin(tilt) * d
-    return c, a
+    return c, a, np.cos(tilt) * d + np.sin(tilt) * n
 
 
 def _gouge_free(part: _Part, c: np.ndarray, a: np.ndarray, R: float, tol: float, offsets: np.ndarray) -> np.ndarray:
@@ -318,8 +321,9 @@ def _gouge_free(part: _Part, c: np.ndarray, a: np.ndarray, R: float, tol: float,
 
 
 def _body_free(part: _Part, tool, c: np.ndarray, a: np.ndarray, gammas: np.ndarray, margin: float,
-               h_b: float) -> np.ndarray:
-    """(n,) bool: some rotation gamma about the tool axis keeps the body ``margin`` off the part."""
+               h_b: float, x: np.ndarray | None = None) -> np.ndarray:
+    """(n,) bool: some rotation gamma about the tool axis keeps the body ``margin`` off the part;
+    with the disc frame's x (n, 3) given (a tilted disc), that one frame only."""
     from .robot.feasibility import _rot_z, tool_clearance
     out = part.height_above(c, a) < h_b - margin          # nothing high enough to reach the body
     todo = np.flatnonzero(~out)
@@ -327,7 +331,10 @@ def _body_free(part: _Part, tool, c: np.ndarray, a: np.ndarray, gammas: np.ndarr
         return out
     T_tcp_flange = np.linalg.inv(tool.T_flange_tcp)
     z = -a[todo]
-    x, _ = _tangent_basis(z)
+    if x is None:
+        x, _ = _tangent_basis(z)
+    else:
+        x, gammas = x[todo], np.zeros(1)
     R0 = np.stack([x, np.cross(z, x), z], axis=2)          # (n, 3, 3) columns x, y, z of the TCP frame
     T = np.zeros((len(todo), 4, 4))
     T[:, :3, 3] = c[todo]
@@ -352,24 +359,28 @@ def _spread_order(k: int) -> list[int]:
     return order + [i for i in range(k) if i not in order]
 
 
-def _evaluate(part: _Part, tool, P: np.ndarray, N: np.ndarray, tilts, n_azimuth: int, gammas, margin: float,
+def _evaluate(part: _Part, tool, P: np.ndarray, N: np.ndarray, tilts, gammas, margin: float,
               tol: float, h_b: float, offsets: np.ndarray):
     """Per contact point (n, 3) with normals N: (ok (n,) bool, some pose gouge-free (n,) bool,
-    smallest working tilt (n,) rad or NaN), trying the poses from the smallest tilt up."""
+    smallest working tilt (n,) rad or NaN), trying the poses from the smallest tilt up.  A tilt
+    leans towards the tool frame's x: its direction is the tool angle, which then also sets the
+    grinder body's rotation (as in the robot stage)."""
     R = tool.disc_radius_m
+    g = np.asarray(gammas, np.float64)
     n = len(P)
     ok, free, tilt_used = np.zeros(n, bool), np.zeros(n, bool), np.full(n, np.nan)
     for tilt in tilts:
-        for az in ([0.0] if tilt == 0.0 else np.arange(n_azimuth) * (2 * np.pi / n_azimuth)):
+        for az in ([0.0] if tilt == 0.0 else g[_spread_order(len(g))]):
             todo = np.flatnonzero(~ok)
             if len(todo) == 0:
                 return ok, free, tilt_used
-            c, a = _poses(P[todo], N[todo], R, float(tilt), float(az))
-            g = _gouge_free(part, c, a, R, tol, offsets)
-            free[todo[g]] = True
-            sel = np.flatnonzero(g)
+            c, a, x = _poses(P[todo], N[todo], R, float(tilt), float(az))
+            gf = _gouge_free(part, c, a, R, tol, offsets)
+            free[todo[gf]] = True
+            sel = np.flatnonzero(gf)
             if len(sel):
-                good = todo[sel[_body_free(part, tool, c[sel], a[sel], gammas, margin, h_b)]]
+                good = todo[sel[_body_free(part, tool, c[sel], a[sel], g, margin, h_b,
+                                           None if x is None else x[sel])]]
                 ok[good] = True
                 tilt_used[good] = tilt
     return ok, free, tilt_used
@@ -378,7 +389,7 @@ def _evaluate(part: _Part, tool, P: np.ndarray, N: np.ndarray, tilts, n_azimuth:
 # ----------------------------------------------------------------------------- the test
 def accessibility(surface: Surface, tool, tool_angles_rad=None, tilt_min_rad: float = 0.0,
                   tilt_max_rad: float = 0.0, margin_m: float = 0.005, gouge_tol_m: float = GOUGE_TOL_M,
-                  n_tilt: int = TILT_SAMPLES, n_azimuth: int = TILT_AZIMUTHS) -> Accessibility:
+                  n_tilt: int = TILT_SAMPLES) -> Accessibility:
     """Which vertices of ``surface`` (scan frame, m) the disc of ``tool`` (robot.cell.Tool) can
     grind (module docstring).  tool_angles_rad: (K,) rotations about the tool axis tried for the
     body (default: every 30 degrees of a full turn); margin_m: the body's clearance (the cell's
@@ -397,8 +408,7 @@ def accessibility(surface: Surface, tool, tool_angles_rad=None, tilt_min_rad: fl
     tilts = [float(tilt_min_rad)] if tilt_max_rad - tilt_min_rad < 1e-9 else \
         [float(t) for t in np.linspace(tilt_min_rad, tilt_max_rad, max(2, n_tilt))]
     def evaluate(idx):
-        return _evaluate(part, tool, P[idx], N[idx], tilts, n_azimuth, tool_angles_rad, margin_m, gouge_tol_m, h_b,
-                         offsets)
+        return _evaluate(part, tool, P[idx], N[idx], tilts, tool_angles_rad, margin_m, gouge_tol_m, h_b, offsets)
 
     # one vertex per voxel first; a vertex takes its nearest sample's answer when its samples
     # around it agree, and is tested itself where they do not (the edges of the regions)

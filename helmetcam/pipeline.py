@@ -342,7 +342,7 @@ def removal_command(args, progress: Progress) -> dict:
 
 
 REPORT_PAGES = ("report.html", "report_step_linewidth.png", "report_hole_fill.png", "report_joints.png",
-                "report_stages.png", "report_removal.png")
+                "report_stages.png", "report_removal.png", "report_accessibility.png")
 
 
 def _stale_pages(args) -> tuple[str, ...]:

@@ -129,7 +129,7 @@ def test_sampled_answer_matches_the_test_of_every_vertex():
     s = grid_surface(x, x[:60], lambda X, Y: np.where(X > 0.02, 0.03, 0.0) + 0.2 * X * X)
     acc = A.accessibility(s, TOOL)
     part = A._Part(s)
-    ok, free, _ = A._evaluate(part, TOOL, s.vertices_m, s.vertex_normals, [0.0], 8, np.arange(12) * np.pi / 6,
+    ok, free, _ = A._evaluate(part, TOOL, s.vertices_m, s.vertex_normals, [0.0], np.arange(12) * np.pi / 6,
                               0.005, A.GOUGE_TOL_M, A.body_floor_m(TOOL), A._disc_offsets())
     assert np.mean(ok != acc.ok) < 0.005
 

@@ -15,6 +15,9 @@ Plots (matplotlib, Agg canvas, no pyplot state), each only when its inputs exist
 * ``report_stages.png`` - wall time of each stage (report.json ``stages``).
 * ``report_removal.png`` - the removal map (removal.ply): depth / nominal seen from above the
   work frame, and its histogram over the surface at least d_w/2 from the rim.
+* ``report_accessibility.png`` - the surface left out for the tool (inaccessible.ply, red gouge,
+  blue body) over the surface, seen from above the work frame; report.html lists the largest
+  regions (report.json ``accessibility``).
 """
 
 from __future__ import annotations
@@ -287,6 +290,55 @@ def plot_removal(removal_ply: Path, report: dict, path: Path) -> dict:
                                     "below_0_5x", "times")}
 
 
+MAX_PLOT_POINTS = 40_000       # surface points drawn under the left-out ones (subsampled)
+
+
+def plot_accessibility(out: Path, report: dict, path: Path) -> dict:
+    """Top view (the plan's work frame) of the surface (grey) and the inaccessible vertices of
+    inaccessible.ply in their reason's colour; returns the key numbers of report.json
+    ``accessibility`` (share, area per reason, regions)."""
+    from .scene import _read_ply_colors
+    acc = report.get("accessibility") or {}
+    T = np.array((report.get("plan") or {}).get("T_scan_work") or np.eye(4), np.float64)
+    V = read_surface_ply(out / "surface.ply").vertices_m
+    if len(V) > MAX_PLOT_POINTS:
+        V = V[np.random.default_rng(0).choice(len(V), MAX_PLOT_POINTS, replace=False)]
+    bad = read_cloud_ply(out / "inaccessible.ply").points_m
+    rgb = _read_ply_colors(out / "inaccessible.ply")
+    rgb = np.tile([230, 20, 20], (len(bad), 1)) if rgb is None or len(rgb) != len(bad) else rgb
+    W, B = ((X - T[:3, 3]) @ T[:3, :3] / MM for X in (V, bad))
+    fig = _figure(7.5, 6)
+    ax = fig.subplots()
+    ax.scatter(W[:, 0], W[:, 1], s=0.3, c=[(0.75, 0.75, 0.75)], linewidths=0, rasterized=True)
+    ax.scatter(B[:, 0], B[:, 1], s=1.0, c=rgb / 255.0, linewidths=0, rasterized=True)
+    ax.set_aspect("equal")
+    ax.set_xlabel("work x [mm]")
+    ax.set_ylabel("work y [mm]")
+    share = acc.get("accessible_share")
+    by = acc.get("inaccessible_area_mm2") or {}
+    ax.set_title(f"left out for the tool: {100 * (1 - share) if isinstance(share, (int, float)) else float('nan'):.2f}% "
+                 f"of the surface (red gouge {by.get('gouge', 0):.0f} mm^2, blue body {by.get('body', 0):.0f} mm^2)",
+                 fontsize=10)
+    fig.tight_layout()
+    _save(fig, path)
+    return {"accessible_share": share, "inaccessible_area_mm2": by, "regions": acc.get("regions") or [],
+            "n_regions": acc.get("n_regions", 0), "tilt_deg": acc.get("tilt_deg")}
+
+
+def _regions_table(regions: list, limit: int = 10) -> str:
+    """The largest left-out regions as an HTML table (reason, area, vertices, bounding box)."""
+    rows = "".join(f"<tr><td>{_html.escape(str(r.get('reason')))}</td><td>{r.get('area_mm2', 0):.1f}</td>"
+                   f"<td>{r.get('n_vertices', 0)}</td><td>{_html.escape(_fmt_box(r))}</td></tr>"
+                   for r in regions[:limit])
+    return ("<table><tr><th>reason</th><th>area [mm^2]</th><th>vertices</th><th>bounding box [mm] (scan frame)</th></tr>"
+            f"{rows}</table>")
+
+
+def _fmt_box(r: dict) -> str:
+    lo, hi = r.get("bbox_min_mm") or [], r.get("bbox_max_mm") or []
+    return " .. ".join("(" + ", ".join(f"{v:.1f}" for v in b) + ")" for b in (lo, hi))
+
+
 def _joint_kinds(robot, n: int) -> list[bool]:
     """True for a prismatic joint (metres), from the pinocchio model when there is one."""
     try:
@@ -423,6 +475,10 @@ def report_html(out: Path, report: dict, numbers: dict, plots: list[tuple[str, P
         key.append(("removal (surface >= d_w/2 from the rim)",
                     f"{100 * rm['within_10pct']:.2f}% within +-10% of nominal, {100 * rm['above_1_5x']:.2f}% above 1.5x, "
                     f"{100 * rm['below_0_5x']:.2f}% below 0.5x ({rm.get('times')})"))
+    ac = numbers.get("accessibility") or {}
+    if isinstance(ac.get("accessible_share"), (int, float)):
+        key.append(("accessible for the tool", f"{100 * ac['accessible_share']:.2f}% of the surface "
+                    f"({ac.get('n_regions', 0)} regions left out, tilt {ac.get('tilt_deg')} deg)"))
     h = numbers.get("hole_fill") or {}
     if h:
         key.append(("hole fill", f"{h['n']} points; mean |d| {h['mean_abs_mm']:.4f} mm, max {h['max_abs_mm']:.4f} mm "
@@ -457,12 +513,14 @@ def report_html(out: Path, report: dict, numbers: dict, plots: list[tuple[str, P
             links.append(f'<a href="programs/{_html.escape(post)}/{_html.escape(info["main"])}">{_html.escape(post)}: '
                          f'{_html.escape(info["main"])}</a>')
     sections = []
-    for title in ("repair", "plan", "feasibility", "timing", "cell", "removal"):
+    for title in ("repair", "plan", "accessibility", "feasibility", "timing", "cell", "removal"):
         rows = _flat(report.get(title) or {})
         if rows:
             sections.append(f"<details><summary>{title}</summary>{_table(rows)}</details>")
     figs = "".join(f'<figure><a href="{p.name}"><img src="{p.name}" alt="{_html.escape(t)}"></a>'
                    f"<figcaption>{_html.escape(t)}</figcaption></figure>" for t, p in plots)
+    if ac.get("regions"):
+        figs += f"<h3>Regions left out for the tool (largest first)</h3>{_regions_table(ac['regions'])}"
     missing = "".join(f"<li><b>{_html.escape(k)}</b>: {_html.escape(v)}</li>" for k, v in notes.items())
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>helmetcam report: {_html.escape(out.name)}</title>
@@ -564,6 +622,14 @@ def write_report(out_dir, progress: Progress = QUIET, robot_loader=None) -> list
             plots.append(("material removal: depth map and histogram (depth / nominal)", p))
     else:
         notes["removal"] = "no removal.ply (`helmetcam removal OUT` makes it)"
+
+    if (out / "inaccessible.ply").is_file() and (out / "surface.ply").is_file():
+        with progress.stage("report.accessibility"):
+            p = out / "report_accessibility.png"
+            numbers["accessibility"] = plot_accessibility(out, report, p)
+            plots.append(("surface left out for the tool (red: the disc would gouge, blue: the grinder body hits)", p))
+    elif report.get("accessibility"):
+        numbers["accessibility"] = report["accessibility"]
 
     stages = report.get("stages") or {}
     if any(k != "total" for k in stages):

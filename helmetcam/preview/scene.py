@@ -11,6 +11,7 @@ removed         removed.ply                                         its own colo
 hole_fill       hole_fill.ply                                       green points
 surface         surface.ply                                         steel-blue mesh
 removal         removal.ply (hidden at start)                       surface coloured by depth / nominal
+inaccessible    inaccessible.ply (the access stage of a run)        red (gouge) / blue (body) points
 passes          toolpath.csv contact rows, one line per pass        ``PASS_COLORS`` by pass
 contact_frames  toolpath.csv, a subsample of contact points        RGB triads (x feed, z tool)
 transitions     toolpath.csv transition moves                       thin grey lines
@@ -46,7 +47,7 @@ from ..io import MM, TrajectoryTable, load_scan, read_cloud_ply, read_report, re
 from ..progress import QUIET, Progress
 from ..types import CONTACT, TRANSITION, Surface, ToolPath
 
-LAYERS = ("scan_raw", "cloud_repaired", "removed", "hole_fill", "surface", "removal", "passes", "contact_frames",
+LAYERS = ("scan_raw", "cloud_repaired", "removed", "hole_fill", "surface", "removal", "inaccessible", "passes", "contact_frames",
           "transitions", "infeasible", "workpiece", "robot_base", "table", "robot")
 # distinctive, saturated pass colours (RGB 0-255): none grey, red, green or orange, so that the
 # scan, the removed (red) and hole-fill (green) points and the robots' paint (KUKA orange, ABB and
@@ -105,6 +106,8 @@ class OutputData:
     removal_rgb: np.ndarray | None = None
     toolpath: ToolPath | None = None
     failed_m: np.ndarray | None = None
+    inaccessible_m: np.ndarray | None = None     # (K, 3) surface left out for the tool (helmetcam.access)
+    inaccessible_rgb: np.ndarray | None = None   # (K, 3) uint8 by reason
     trajectory: TrajectoryTable | None = None
     robot: str | None = None
     T_flange_tcp: np.ndarray = field(default_factory=lambda: np.eye(4))
@@ -258,6 +261,7 @@ def load_output(out_dir, max_raw_points: int = MAX_RAW_POINTS, progress: Progres
         missing["surface"] = "no surface.ply (run `helmetcam plan`)"
 
     _load_removal(data, out, T, missing)
+    _load_inaccessible(data, out, T, missing)
 
     p = out / "toolpath.csv"
     if p.is_file():
@@ -313,6 +317,25 @@ def removal_colors(ratio: np.ndarray) -> np.ndarray:
     blue, white, red = np.array([40.0, 60, 220]), np.array([245.0, 245, 245]), np.array([220.0, 20, 20])
     rgb = np.where(r <= 1, blue + r * (white - blue), white + (r - 1) * (red - white))
     return np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
+
+
+def _load_inaccessible(data: OutputData, out: Path, T: np.ndarray, missing: dict) -> None:
+    """inaccessible.ply: its points lifted off the surface along their normals, its colours."""
+    p = out / "inaccessible.ply"
+    if not p.is_file():
+        missing["inaccessible"] = ("no inaccessible.ply (all of the surface is accessible for the tool)"
+                                   if "accessibility" in data.report else "no inaccessible.ply (run `helmetcam run`)")
+        return
+    try:
+        c = read_cloud_ply(p)
+    except InputError as exc:
+        missing["inaccessible"] = str(exc)
+        return
+    pts = c.points_m if c.normals is None else c.points_m + LINE_LIFT_M * c.normals
+    data.inaccessible_m = _transform_points(T, pts)
+    rgb = _read_ply_colors(p)
+    data.inaccessible_rgb = rgb if rgb is not None and len(rgb) == len(pts) else \
+        np.tile(np.array(RED, np.uint8), (len(pts), 1))
 
 
 def _load_removal(data: OutputData, out: Path, T: np.ndarray, missing: dict) -> None:
@@ -537,6 +560,9 @@ def draw_scene(vis, data: OutputData, include_robot: bool = True, progress: Prog
                                    mg.MeshLambertMaterial(vertexColors=True, side=2))
         root["removal"].set_property("visible", False)       # the tree toggles it on (it covers the surface)
         done("removal", len(rm.faces))
+    if data.inaccessible_m is not None:
+        _points(root["inaccessible"], data.inaccessible_m, data.inaccessible_rgb, 1.3 * point_m)
+        done("inaccessible", len(data.inaccessible_m))
     if data.toolpath is not None:
         _draw_toolpath(root, data.toolpath, diag, s, done)
     if data.toolpath is not None and data.force_n is not None and data.force_n.any():
