@@ -152,3 +152,72 @@ def test_bad_tilt_range_is_refused():
     s = grid_surface(np.arange(0, 0.05, 0.01), np.arange(0, 0.05, 0.01), lambda X, Y: 0 * X)
     with pytest.raises(ValueError):
         A.accessibility(s, TOOL, tilt_min_rad=0.3, tilt_max_rad=0.1)
+
+
+@pytest.fixture(scope="module")
+def step_plate():
+    x = np.arange(-200, 200.1, 2.0) * MM
+    y = np.arange(-60, 60.1, 3.0) * MM
+    return grid_surface(x, y, lambda X, Y: np.where(X > 0, 0.030, 0.0))
+
+
+def _passes_across_the_floor() -> ToolPath:
+    """Three passes along +x on the lower floor of the step plate, to 5 mm before the wall."""
+    xs = np.arange(-190, -5, 2.0) * MM
+    P = np.concatenate([np.stack([xs, np.full(len(xs), yy), np.zeros(len(xs))], 1) for yy in (-0.02, 0.0, 0.02)])
+    n = len(P)
+    return ToolPath(P, np.tile([0, 0, 1.0], (n, 1)), np.tile([1.0, 0, 0], (n, 1)),
+                    np.repeat(np.arange(3), len(xs)).astype(np.int32), np.zeros(n, np.int8))
+
+
+def test_run_access_leaves_out_the_rows_near_the_wall(step_plate):
+    from helmetcam.robot.cell import load_cell
+    cell = load_cell(None)
+    tp = _passes_across_the_floor()
+    step = A.run_access(step_plate, tp, cell)
+    kept = step.toolpath.positions_m[step.toolpath.kind == CONTACT]
+    assert len(kept) > 0 and kept[:, 0].max() < -R + 3 * MM           # nothing within a disc radius of the wall
+    gone = tp.positions_m[step.excluded_rows]
+    assert gone[:, 0].min() > -R - 6 * MM                             # ... and nothing farther left out
+    assert set(step.excluded_reason) <= {"accessibility (gouge)", "piece too short"}
+    assert np.sum(step.excluded_reason == "accessibility (gouge)") > 0.9 * len(step.excluded_rows)
+    # every planned contact row is either programmed (source_row) or excluded, never both
+    src = step.source_row[step.toolpath.kind == CONTACT]
+    assert np.array_equal(tp.positions_m[src], kept)
+    assert not np.intersect1d(src, step.excluded_rows).size
+    assert len(src) + len(step.excluded_rows) == len(tp)
+    # rows the robot leaves out later map back to planned rows
+    rows, why = step.excluded([int(np.flatnonzero(step.toolpath.kind == CONTACT)[0])], ["reach"])
+    assert len(rows) == len(step.excluded_rows) + 1 and "reach" in set(why) and np.all(np.diff(rows) > 0)
+    summary = step.summary()
+    assert summary["rows"]["left_out"] == len(step.excluded_rows) and summary["rows"]["planned"] == len(tp)
+
+
+def test_nothing_accessible_is_infeasible(step_plate):
+    from helmetcam.errors import InfeasibleError
+    from helmetcam.robot.cell import load_cell
+    tp = _passes_across_the_floor()
+    near = tp.positions_m[:, 0] > -0.03
+    sub = ToolPath(tp.positions_m[near], tp.normals[near], tp.feeds[near], tp.pass_index[near], tp.kind[near])
+    with pytest.raises(InfeasibleError, match="gouge 100%"):
+        A.run_access(step_plate, sub, load_cell(None))
+
+
+def test_inaccessible_ply_preview_layer_and_report(step_plate, tmp_path):
+    import json
+    from helmetcam.io import write_surface_ply
+    from helmetcam.preview.report import write_report
+    from helmetcam.preview.scene import load_output
+    acc = A.accessibility(step_plate, TOOL)
+    step = A.AccessStep(acc, _passes_across_the_floor(), _passes_across_the_floor(), np.zeros(0, np.int64),
+                        np.zeros(0, np.int64), np.zeros(0, object))
+    step.write(tmp_path)
+    write_surface_ply(tmp_path / "surface.ply", step_plate)
+    (tmp_path / "report.json").write_text(json.dumps({"accessibility": step.summary()}))
+    data = load_output(tmp_path)
+    assert len(data.inaccessible_m) == int((~acc.ok).sum())
+    assert (data.inaccessible_rgb == A.REASON_COLORS[A.Reason.GOUGE]).all()
+    files = write_report(tmp_path)
+    assert tmp_path / "report_accessibility.png" in files
+    page = (tmp_path / "report.html").read_text()
+    assert "Regions left out for the tool" in page and "gouge" in page
