@@ -322,9 +322,9 @@ def removal_colors(ratio: np.ndarray) -> np.ndarray:
 def _load_inaccessible(data: OutputData, out: Path, T: np.ndarray, missing: dict) -> None:
     """inaccessible.ply: its points lifted off the surface along their normals, its colours."""
     p = out / "inaccessible.ply"
-    if not p.is_file():
-        missing["inaccessible"] = ("no inaccessible.ply (all of the surface is accessible for the tool)"
-                                   if "accessibility" in data.report else "no inaccessible.ply (run `helmetcam run`)")
+    if not p.is_file():                  # (none when all is accessible: only a missing file is noted)
+        if ((data.report.get("accessibility") or {}).get("accessible_share") or 1.0) < 1.0:
+            missing["inaccessible"] = "no inaccessible.ply, though report.json accessibility lists regions"
         return
     try:
         c = read_cloud_ply(p)
