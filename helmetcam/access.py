@@ -197,11 +197,15 @@ class _Support:
 
     def __init__(self, X: np.ndarray):
         from scipy.spatial import ConvexHull
+        self.brute = False
         try:
             hull = ConvexHull(X)
-        except Exception:              # noqa: BLE001 (flat or tiny input: every point, no walk)
-            self.X, self.adj, self.table = X, np.arange(len(X))[:, None], None
-            return
+        except Exception:              # noqa: BLE001 (flat input: a joggled hull has the same vertices)
+            try:
+                hull = ConvexHull(X, qhull_options="QJ")
+            except Exception:          # noqa: BLE001 (fewer than 4 points: every point, no walk)
+                self.X, self.adj, self.table, self.brute = X, None, None, True
+                return
         ids = hull.vertices
         remap = np.full(len(X), -1, np.int64)
         remap[ids] = np.arange(len(ids))
@@ -219,6 +223,8 @@ class _Support:
     def __call__(self, a: np.ndarray) -> np.ndarray:
         """(n,) h(a) for directions a (n, 3)."""
         X, adj = self.X, self.adj
+        if self.brute:
+            return (a @ X.T).max(axis=1) if len(X) else np.full(len(a), -np.inf)
         if self.table is None:               # the maximiser for a fixed set of directions: walks start there
             from scipy.spatial import cKDTree
             D = _sphere_directions(SUPPORT_DIRECTIONS)

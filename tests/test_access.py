@@ -148,6 +148,16 @@ def test_toolpath_rows_take_their_nearest_vertex():
     assert rows.vertex[2] == -1 and (rows.vertex[[0, 1, 3, 4]] >= 0).all()
 
 
+def test_flat_plate_is_accessible_everywhere():
+    # a flat part: the body pre-test's hull is degenerate (joggled); everything is accessible
+    x = np.arange(-150, 150.1, 3.0) * MM
+    s = grid_surface(x, x, lambda X, Y: 0 * X)
+    acc = A.accessibility(s, TOOL)
+    assert acc.ok.all() and acc.accessible_share == 1.0
+    h = A._Part(s).support(np.tile([0, 0, 1.0], (5, 1)))
+    assert np.allclose(h, 0.0, atol=1e-9)
+
+
 def test_bad_tilt_range_is_refused():
     s = grid_surface(np.arange(0, 0.05, 0.01), np.arange(0, 0.05, 0.01), lambda X, Y: 0 * X)
     with pytest.raises(ValueError):
