@@ -272,7 +272,6 @@ class _Part:
 
     def __init__(self, surface: Surface):
         import open3d as o3d
-        from scipy.spatial import cKDTree
         from .robot.feasibility import PartProximity
         V = surface.vertices_m
         self.scene = o3d.t.geometry.RaycastingScene()
@@ -280,10 +279,8 @@ class _Part:
                                  o3d.core.Tensor(surface.faces.astype(np.uint32)))
         sub = _voxel_subset(V, PART_VOXEL_M)
         self.proximity = PartProximity(V[sub], surface.vertex_normals[sub])
-        hs = _voxel_subset(V, HULL_VOXEL_M)
-        self.support = _Support(V[hs])
-        d, _ = cKDTree(V[hs]).query(V)
-        self.hull_slack_m = float(d.max()) if len(d) else 0.0    # every vertex is this close to a sample
+        self.support = _Support(V[_voxel_subset(V, HULL_VOXEL_M)])
+        self.hull_slack_m = np.sqrt(3) * HULL_VOXEL_M      # every vertex is this close to its voxel's sample
 
     def height_above(self, p: np.ndarray, a: np.ndarray) -> np.ndarray:
         """(n,) upper bound of max_x (x - p) . a over the part (m), per plane (p, a) (n, 3)."""
