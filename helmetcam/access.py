@@ -410,6 +410,7 @@ def accessibility(surface: Surface, tool, tool_angles_rad=None, tilt_min_rad: fl
     offsets = _disc_offsets()
     tilts = [float(tilt_min_rad)] if tilt_max_rad - tilt_min_rad < 1e-9 else \
         [float(t) for t in np.linspace(tilt_min_rad, tilt_max_rad, max(2, n_tilt))]
+
     def evaluate(idx):
         return _evaluate(part, tool, P[idx], N[idx], tilts, tool_angles_rad, margin_m, gouge_tol_m, h_b, offsets)
 
