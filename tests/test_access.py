@@ -231,3 +231,31 @@ def test_inaccessible_ply_preview_layer_and_report(step_plate, tmp_path):
     assert tmp_path / "report_accessibility.png" in files
     page = (tmp_path / "report.html").read_text()
     assert "Regions left out for the tool" in page and "gouge" in page
+
+
+def test_brimmed_helmet_matches_the_exact_region_out_of_reach():
+    # the synthetic brimmed shell (helmetcam.shapes_brim, with the synth's concave case) knows the
+    # exact region a disc cannot reach without gouging (its meridian-plane test, disc only)
+    brim = pytest.importorskip("helmetcam.shapes_brim")
+    import trimesh
+    sh = brim.BRIM_SHAPES["brodie"]
+    r = sh.rim_radius_m * np.sqrt(np.linspace(0, 1, 121)[1:])          # rings, denser outwards
+    phi = np.linspace(-np.pi, np.pi, 240, endpoint=False)
+    Rr, Ph = np.meshgrid(r, phi, indexing="ij")
+    V = np.r_[[[0.0, 0.0, float(sh.height(np.zeros(1))[0])]],
+              np.stack([Rr * np.cos(Ph), Rr * np.sin(Ph), sh.height(Rr.ravel()).reshape(Rr.shape)], -1).reshape(-1, 3)]
+    k = len(phi)
+    ring = lambda i: 1 + i * k + (np.arange(k) % k)                     # noqa: E731
+    F = [np.stack([np.zeros(k, int), ring(0), np.roll(ring(0), -1)], 1)]
+    for i in range(len(r) - 1):
+        a, b = ring(i), ring(i + 1)
+        F += [np.stack([a, b, np.roll(b, -1)], 1), np.stack([a, np.roll(b, -1), np.roll(a, -1)], 1)]
+    tm = trimesh.Trimesh(V, np.concatenate(F), process=False)
+    if tm.face_normals[:, 2].mean() < 0:
+        tm.invert()
+    s = Surface(np.array(tm.vertices), np.array(tm.faces), np.array(tm.vertex_normals))
+    for tilt in (0.0, np.radians(15)):
+        acc = A.accessibility(s, TOOL, tilt_min_rad=0.0, tilt_max_rad=tilt)
+        truth = sh.inaccessible(s.vertices_m, R, (0.0, tilt), gouge_tol_m=A.GOUGE_TOL_M)
+        assert 0.02 < truth.mean() < 0.9
+        assert np.mean(acc.ok == ~truth) > 0.97, (tilt, np.mean(acc.ok == ~truth))
