@@ -227,6 +227,12 @@ def test_inaccessible_ply_preview_layer_and_report(step_plate, tmp_path):
     data = load_output(tmp_path)
     assert len(data.inaccessible_m) == int((~acc.ok).sum())
     assert (data.inaccessible_rgb == A.REASON_COLORS[A.Reason.GOUGE]).all()
+    from helmetcam.preview.scene import draw_scene
+    from helmetcam.preview.window import RecordingWindow, import_meshcat
+    window = RecordingWindow()
+    drawn = draw_scene(import_meshcat().Visualizer(window=window), data)
+    assert "inaccessible" in drawn.layers and drawn.counts["inaccessible"] == int((~acc.ok).sum())
+    assert window.last("set_object", "/meshcat/inaccessible") is not None
     files = write_report(tmp_path)
     assert tmp_path / "report_accessibility.png" in files
     page = (tmp_path / "report.html").read_text()
