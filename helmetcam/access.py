@@ -392,11 +392,12 @@ def _evaluate(part: _Part, tool, P: np.ndarray, N: np.ndarray, tilts, gammas, ma
 # ----------------------------------------------------------------------------- the test
 def accessibility(surface: Surface, tool, tool_angles_rad=None, tilt_min_rad: float = 0.0,
                   tilt_max_rad: float = 0.0, margin_m: float = 0.005, gouge_tol_m: float = GOUGE_TOL_M,
-                  n_tilt: int = TILT_SAMPLES) -> Accessibility:
+                  n_tilt: int = TILT_SAMPLES, tilts_rad=None) -> Accessibility:
     """Which vertices of ``surface`` (scan frame, m) the disc of ``tool`` (robot.cell.Tool) can
     grind (module docstring).  tool_angles_rad: (K,) rotations about the tool axis tried for the
     body (default: every 30 degrees of a full turn); margin_m: the body's clearance (the cell's
-    ``collision_margin_m``); tilt range in radians, 0 <= min <= max < pi/2."""
+    ``collision_margin_m``); tilt range in radians, 0 <= min <= max < pi/2, sampled at ``n_tilt``
+    tilts, or at the tilts ``tilts_rad`` (within the range) when given."""
     import time
     t0 = time.perf_counter()
     if not 0 <= tilt_min_rad <= tilt_max_rad < np.pi / 2:
@@ -408,8 +409,12 @@ def accessibility(surface: Surface, tool, tool_angles_rad=None, tilt_min_rad: fl
     R, h_b = tool.disc_radius_m, body_floor_m(tool)
     part = _Part(surface)
     offsets = _disc_offsets()
-    tilts = [float(tilt_min_rad)] if tilt_max_rad - tilt_min_rad < 1e-9 else \
-        [float(t) for t in np.linspace(tilt_min_rad, tilt_max_rad, max(2, n_tilt))]
+    if tilts_rad is not None:
+        tilts = sorted({float(np.clip(t, tilt_min_rad, tilt_max_rad)) for t in np.atleast_1d(tilts_rad)})
+    elif tilt_max_rad - tilt_min_rad < 1e-9:
+        tilts = [float(tilt_min_rad)]
+    else:
+        tilts = [float(t) for t in np.linspace(tilt_min_rad, tilt_max_rad, max(2, n_tilt))]
 
     def evaluate(idx):
         return _evaluate(part, tool, P[idx], N[idx], tilts, tool_angles_rad, margin_m, gouge_tol_m, h_b, offsets)
@@ -488,11 +493,15 @@ def toolpath_access(acc: Accessibility, surface: Surface, toolpath: ToolPath) ->
 def cell_accessibility(surface: Surface, cell, tilt_min_rad: float | None = None,
                        tilt_max_rad: float | None = None) -> Accessibility:
     """``accessibility`` with the cell's tool, tool angles, collision margin and tilt range
-    (``tilt_min_rad`` / ``tilt_max_rad`` attributes when the cell has them, else 0)."""
+    (``tilt_min_rad`` / ``tilt_max_rad`` attributes when the cell has them, else 0; the tilts of
+    its ``tilt_angles_rad()`` grid, the robot stage's, when it has one and the range is its own)."""
     angles, _ = cell.tool_angles_rad()
     lo = getattr(cell, "tilt_min_rad", 0.0) if tilt_min_rad is None else tilt_min_rad
     hi = getattr(cell, "tilt_max_rad", 0.0) if tilt_max_rad is None else tilt_max_rad
-    return accessibility(surface, cell.tool, angles, float(lo), float(hi), margin_m=cell.collision_margin_m)
+    grid = cell.tilt_angles_rad() if hasattr(cell, "tilt_angles_rad") and tilt_min_rad is None \
+        and tilt_max_rad is None else None
+    return accessibility(surface, cell.tool, angles, float(lo), float(hi), margin_m=cell.collision_margin_m,
+                         tilts_rad=grid)
 
 
 # ----------------------------------------------------------------------------- the pipeline stage

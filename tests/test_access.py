@@ -265,3 +265,24 @@ def test_brimmed_helmet_matches_the_exact_region_out_of_reach():
         truth = sh.inaccessible(s.vertices_m, R, (0.0, tilt), gouge_tol_m=A.GOUGE_TOL_M)
         assert 0.02 < truth.mean() < 0.9
         assert np.mean(acc.ok == ~truth) > 0.97, (tilt, np.mean(acc.ok == ~truth))
+
+
+def test_the_cells_tilt_grid_is_used():
+    from dataclasses import dataclass
+
+    @dataclass
+    class TiltedCell:                    # a cell with a tilt range and the robot stage's tilt grid
+        tool: object = TOOL
+        collision_margin_m: float = 0.005
+        tilt_min_rad: float = 0.0
+        tilt_max_rad: float = np.radians(10)
+
+        def tool_angles_rad(self):
+            return np.arange(12) * (np.pi / 6), True
+
+        def tilt_angles_rad(self):
+            return np.radians([0.0, 4.0, 10.0])
+
+    acc = A.cell_accessibility(cylinder_inside(1.0), TiltedCell())
+    used = np.unique(acc.tilt_rad[np.isfinite(acc.tilt_rad)])
+    assert set(np.round(np.degrees(used), 6)) <= {0.0, 4.0, 10.0} and 4.0 in np.round(np.degrees(used), 6)
