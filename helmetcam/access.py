@@ -25,8 +25,8 @@ for the tangent direction d of that x the face centre is c = p + R (cos alpha d 
 and the face normal a = cos alpha n - sin alpha d, so the disc rises from p at alpha and lies on
 the d side.  The directions d tried are the cell's tool angles; each also fixes the rotation of
 the grinder body about the axis.  A point is accessible when one pose is free of gouge and of
-body contact; the tilts are ``n_tilt`` samples from tilt_min_rad to tilt_max_rad, tried from
-the smallest up, and only the points still failing try the next pose.  The reason of an
+body contact; the tilts (``n_tilt`` samples from tilt_min_rad to tilt_max_rad, or the cell's
+grid ``tilt_angles_rad()``) are tried from the smallest up, and only the points still failing try the next pose.  The reason of an
 inaccessible point is GOUGE when every pose gouges, else BODY.
 
 The frame of the tool angles is arbitrary per vertex (the robot's depends on the feed), so a
