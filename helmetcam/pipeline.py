@@ -108,10 +108,10 @@ def load_cells_early(args) -> list:
     return cells_from_args(args)
 
 
-def run_robot(toolpath, cell, progress: Progress, name: str = "robot"):
+def run_robot(toolpath, cell, progress: Progress, name: str = "robot", part=None):
     from .robot import solve
     with stage(name, progress):
-        return solve(toolpath, cell, progress)
+        return solve(toolpath, cell, progress, part=part)
 
 
 def render_posts(names: list[str], job, progress: Progress) -> dict:
@@ -300,7 +300,9 @@ def run_partial(surface, planned, cells, args, progress: Progress):
     ramps = [c.force.ramp_m for c in cells if c.force is not None and c.force.active]
     clip = functools.partial(clip_toolpath, surface=surface, opts=plan_options(args),
                              min_length_m=max([MIN_PIECE_M] + [r + 1e-3 for r in ramps]))
-    return solve_partial(planned.toolpath, cells, clip, lambda tp, cell, name: run_robot(tp, cell, progress, name),
+    tp = planned.toolpath
+    part = (tp.positions_m[tp.is_contact], tp.normals[tp.is_contact])   # the whole part stays an obstacle
+    return solve_partial(tp, cells, clip, lambda path, cell, name: run_robot(path, cell, progress, name, part),
                          progress, strict=getattr(args, "strict", False),
                          min_share=getattr(args, "min_coverage", 90.0) / 100.0)
 

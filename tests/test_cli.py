@@ -65,7 +65,10 @@ def test_console_script_exit_code(tmp_path):
                                          (["--feed-mm-s", "0"], "--feed-mm-s"),
                                          (["--voxel-mm", "-2"], "--voxel-mm"),
                                          (["--robot", "nope"], "unknown robot"),
-                                         (["--post", "nope"], "unknown post-processor")])
+                                         (["--post", "nope"], "unknown post-processor"),
+                                         (["--min-coverage", "0"], "--min-coverage"),
+                                         (["--min-coverage", "100.5"], "--min-coverage"),
+                                         (["--min-coverage", "nan"], "--min-coverage")])
 def test_cheap_argument_checks_come_before_the_scan_is_read(tmp_path, capsys, extra, word):
     # the scan does not exist: the argument error must be what stops the run
     rc = main(["run", str(tmp_path / "missing.ply"), "-o", str(tmp_path / "out"), *extra])

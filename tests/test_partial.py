@@ -76,7 +76,7 @@ def test_leaves_out_the_refused_rows_and_their_neighbours(planned):
     assert sum(s["per_reason"].values()) == s["rows"] and s["per_reason"]["out of reach"] >= len(bad)
 
 
-def test_transition_failures_go_to_their_pass_start(planned):
+def test_transition_failures_go_to_the_nearest_contact_row(planned):
     surf, opts, tp, clip = planned
     res = solve_partial(tp, [_cell()], clip, _refusing(0.09, transition=True), QUIET, min_share=0.5)
     assert (res.toolpath.positions_m[res.toolpath.is_contact, 0] <= 0.09).all()

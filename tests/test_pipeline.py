@@ -142,3 +142,81 @@ def test_force_programs_beside_the_plain_ones(finished_run, tmp_path):
         assert word in text
         assert rep["programs"][f"{post}_force"]["files"]
     assert {p: p.read_text() for p in plain} == plain
+
+
+# ----------------------------------------------------------------------------- partial programs
+@pytest.fixture(scope="module")
+def partial_run(tmp_path_factory, repo_dir):
+    """A hemisphere placed so far from the KUKA that its far flank is out of reach: a partial program."""
+    from helmetcam.synth import SynthOptions, simulate, write_scan
+    d = tmp_path_factory.mktemp("partial")
+    scan = d / "hemi.ply"
+    write_scan(simulate(SynthOptions(shape="hemisphere", seed=1, n_points=40_000)), scan)
+    cell = d / "far.toml"
+    cell.write_text((repo_dir / "samples" / "cell.toml").read_text()
+                    + '\n[placement]\nxyz_mm = [1450, 0, 630]\nrpy_deg = [0, 0, 0]\n')
+    out = d / "OUT"
+    code = main(["run", str(scan), "-o", str(out), "--cell", str(cell), "--robot", "kuka_kr16_2", "--post", "kuka_krl",
+                 "-q", "--no-report"])
+    return scan, cell, out, code
+
+
+def test_partial_program_leaves_out_the_unreachable_rows(partial_run, capsys):
+    from helmetcam.robot.models import load_robot
+    from postprocessors.base import job_from_output
+    from postprocessors.registry import load
+    from postprocessors.roundtrip import round_trip
+    scan, cell, out, code = partial_run
+    assert code == 0
+    rep = json.loads((out / "report.json").read_text())
+    ex = rep["excluded"]
+    tp = read_toolpath_csv(out / "toolpath.csv")
+    tr = read_trajectory_csv(out / "trajectory.csv")
+    assert len(tp) == len(tr.t_s) and np.array_equal(tp.pass_index, tr.pass_index)
+    with (out / "excluded.csv").open() as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == TOOLPATH_HEADER + ["reason"] and len(rows) - 1 == ex["rows"] > 0
+    # programmed + left out = planned, at the planned share; the far flank (+x) is what went
+    n_prog = int(tp.is_contact.sum())
+    assert n_prog + ex["rows"] == rep["plan"]["contact_points"] == ex["contact_rows_planned"]
+    assert ex["ground_share"] == pytest.approx(n_prog / rep["plan"]["contact_points"]) and ex["ground_share"] >= 0.9
+    assert ex["per_reason"]["out of reach"] > 0 and sum(ex["per_reason"].values()) == ex["rows"]
+    left = np.array([[float(v) for v in r[3:6]] for r in rows[1:]]) * 1e-3
+    assert all(r[2] == "contact" and r[-1] for r in rows[1:])
+    assert np.median(left[:, 0]) > np.median(tp.positions_m[tp.is_contact, 0]) + 0.05
+    # no programmed contact point is a left-out one
+    from scipy.spatial import cKDTree
+    assert cKDTree(left).query(tp.positions_m[tp.is_contact])[0].min() > 1e-7
+    # the written programs belong to the programmed rows: they pass the round trip against OUT's job
+    from helmetcam.types import ProgramFiles
+    entry = rep["programs"]["kuka_krl"]
+    pf = ProgramFiles({n: (out / "programs" / "kuka_krl" / n).read_text() for n in entry["files"]}, "kuka_krl",
+                      entry["main"])
+    rt = round_trip(load("kuka_krl"), job_from_output(out), pf, robot=load_robot("kuka_kr16_2"), fk_all=True)
+    assert rt.ok and rt.n_points == len(tp), rt.problems
+
+
+def test_strict_and_min_coverage_make_the_partial_run_infeasible(partial_run, tmp_path, capsys):
+    import shutil
+    scan, cell, out, _ = partial_run
+    out2 = tmp_path / "OUT"
+    shutil.copytree(out, out2)
+    common = ["run", str(scan), "-o", str(out2), "--cell", str(cell), "--robot", "kuka_kr16_2", "--post", "kuka_krl",
+              "-q", "--no-report"]
+    assert main(common + ["--strict"]) == 3
+    assert not (out2 / "excluded.csv").exists() and not (out2 / "programs").exists()
+    rep = json.loads((out2 / "report.json").read_text())
+    assert rep["feasibility"]["feasible"] is False and "excluded" not in rep
+    assert main(common + ["--min-coverage", "99.5"]) == 3
+    err = capsys.readouterr().err
+    assert "--min-coverage 99.5%" in err
+    tp = read_toolpath_csv(out2 / "toolpath.csv")          # the planned path, failures on its rows
+    fails = json.loads((out2 / "report.json").read_text())["feasibility"]["failures"]
+    assert fails and all(f["pass"] == tp.pass_index[f["row"]] and "reach" in f["reason"] for f in fails)
+
+
+def test_demo_run_leaves_nothing_out(finished_run):
+    _, out = finished_run
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["excluded"]["rows"] == 0 and rep["excluded"]["ground_share"] == 1.0
+    assert not (out / "excluded.csv").exists()

@@ -216,3 +216,36 @@ def test_compiled_choice_is_the_cheapest_chain_by_brute_force():
     best = min(itertools.product(itertools.product(range(K), range(B)), repeat=N), key=cost)
     assert [tuple(s) for s in zip(choice.k, choice.b)] == list(best)
     assert choice.cost == pytest.approx(cost(best), rel=1e-6)
+
+
+def test_approach_and_retract_moves_are_collision_checked(small_path):
+    # the lift off the first point along its normal, checked with the collision scene: clear in the
+    # plain cell; with a plate across the lift line every lift length collides and the move is a failure
+    from helmetcam.robot import collision as CO
+    from helmetcam.robot.solver import LIFT_SCALES, checked_lift, plan_joints
+    cell = _placed("kuka_kr16_2", small_path)
+    robot, T = cell.robot, cell.T_base_scan
+    plan, fails = plan_joints(robot, cell, small_path, T)
+    assert plan is not None and not fails
+    c = small_path.is_contact
+    P = small_path.positions_m @ T[:3, :3].T + T[:3, 3]
+    N = small_path.normals @ T[:3, :3].T
+    table_z = float(P[c, 2].min()) - 0.35
+    scene = CO.build_scene(robot, cell, P[c], N[c], table_z)
+    for row in (0, len(small_path) - 1):
+        q, lift, fail = checked_lift(robot, cell, plan, row, 0.02, N[row], scene)
+        assert fail is None and lift == pytest.approx(0.02)
+        tcp = (np.asarray(robot.fk(np.stack([plan.q[row], q]))).reshape(-1, 4, 4) @ cell.T_flange_tcp)[:, :3, 3]
+        np.testing.assert_allclose(tcp[1] - tcp[0], 0.02 * N[row], atol=1e-6)
+    u = np.cross(N[0], [1.0, 0, 0] if abs(N[0][0]) < 0.9 else [0, 1.0, 0])
+    u /= np.linalg.norm(u)
+    v = np.cross(N[0], u)
+    g = np.linspace(-0.12, 0.12, 25)
+    r2 = g[:, None] ** 2 + g[None, :] ** 2                   # a shallow cap (radius 0.3 m) over the point
+    plate = P[0] + (0.06 - r2 / 0.6)[:, :, None] * N[0] + g[:, None, None] * u + g[None, :, None] * v
+    plate = plate.reshape(-1, 3)
+    blocked = CO.build_scene(robot, cell, plate, np.tile(N[0], (len(plate), 1)), table_z)
+    q, lift, fail = checked_lift(robot, cell, plan, 0, 0.02, N[0], blocked)
+    assert q is None and lift == 0.0 and fail["row"] == 0
+    assert fail["reason"].startswith("approach move off the part: collision") and len(LIFT_SCALES) == 3
+    assert checked_lift(robot, cell, plan, 0, 0.0, N[0], blocked) == (None, 0.0, None)   # no lift: no move

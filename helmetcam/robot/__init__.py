@@ -7,10 +7,10 @@ Light on import: the heavy parts (pinocchio, toppra, coal) load inside the funct
 from __future__ import annotations
 
 
-def solve(toolpath, cell, progress=None):
-    """Joint trajectory for a tool path in a cell; see ``helmetcam.robot.solve``."""
+def solve(toolpath, cell, progress=None, part=None):
+    """Joint trajectory for a tool path in a cell; see ``helmetcam.robot.solver.solve``."""
     from .solver import solve as _solve
-    return _solve(toolpath, cell, progress)
+    return _solve(toolpath, cell, progress, part=part)
 
 
 def __getattr__(name):

@@ -6,9 +6,12 @@ or the grinder body hitting the part or the table, the approach or retract), tho
 and ``NEIGHBOUR_ROWS`` either side of them in their pass are left out (so that the pieces stay
 runnable: the lead-in / lead-out of a new piece end lies on ground the robot could reach), the
 planned path is clipped (``helmetcam.plan.clip``: the pieces become passes with the planner's
-transitions) and solved again, until every robot runs it.  A failing row next to rows already left
-out (a piece end that fails again) takes a wider neighbourhood (``WIDEN``).  A failure on a
-transition row is put on the nearest contact row of its pass.
+transitions) and solved again, until every robot runs it.  A row that fails next to rows left out
+before (a piece end failing again) takes a wider neighbourhood (``WIDEN`` times its pass's last,
+up to ``WIDEN``^3: 81 rows either side).
+A failure on a transition row (a lift, a retract over the part, the approach) is put on the
+nearer of the contact rows on either side of it (the end of the pass it leaves, the start of the
+next).
 
 Several robots share one programmed path: the rows any robot leaves out are left out for all
 (each robot's trajectory is then row for row with the one toolpath.csv; the reason names the robot).
@@ -30,14 +33,13 @@ from ..errors import InfeasibleError, StageError
 
 NEIGHBOUR_ROWS = 3        # contact rows left out either side of a failing one (6 mm at a 2 mm step; the
                           # lead-in / lead-out of the new piece end is 4.5 mm long)
-WIDEN = 3                 # a failing row within 2 x NEIGHBOUR_ROWS of rows already left out: WIDEN x as many
-                          # (WIDEN^2 the next time its pass fails so, up to WIDEN^3)
-MAX_ROUNDS_PER_ROBOT = 12  # re-solves per robot before the run is given up as infeasible
+WIDEN = 3                 # a piece end failing again: WIDEN x as many (WIDEN^2 the next time ...)
+MAX_ROUNDS_PER_ROBOT = 16  # re-solves per robot before the run is given up as infeasible
 CATEGORIES = (("grinder body", "grinder body hits the part"), ("approach move", "approach/retract collision"),
-              ("retract move", "approach/retract collision"), ("collision", "collision"),
+              ("retract move", "approach/retract collision"), ("single ik branch", "no single branch per pass"),
+              ("collision", "collision"),
               ("out of reach", "out of reach"), ("joint limit", "joint limit"), ("singularity", "singularity"),
-              ("joint jump", "joint jump"), ("branch", "no single branch per pass"),
-              ("too short", "piece too short"))
+              ("joint jump", "joint jump"), ("too short", "piece too short"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,43 +91,48 @@ def _infeasible(exc):
 
 def _planned_rows(failures, tp, source_row) -> tuple[np.ndarray, list[str]]:
     """Failures (rows of the path ``tp`` solved) on contact rows of the planned path: a failing
-    transition row goes to the nearest contact row of its pass.  Returns (rows (F,), reasons)."""
-    pi = np.asarray(tp.pass_index)
-    contact = tp.is_contact
+    transition row goes to the nearer (in space) of the contact rows before and after it (the end
+    of the pass it leaves, the start of the one it leads to).  Returns (rows (F,), reasons)."""
+    contact = np.flatnonzero(tp.is_contact)
+    P = tp.positions_m
     rows, why = [], []
+    if len(contact) == 0:
+        return np.array(rows, np.int64), why
     for f in failures:
         r = int(f["row"])
         if not 0 <= r < len(tp):
             continue
-        if not contact[r]:
-            same = np.flatnonzero(contact & (pi == pi[r]))
-            if len(same) == 0:
-                continue
-            r = int(same[np.argmin(np.abs(same - r))])
+        if not tp.is_contact[r]:
+            k = np.searchsorted(contact, r)
+            near = [contact[j] for j in (k - 1, k) if 0 <= j < len(contact)]
+            r = int(min(near, key=lambda c: float(np.linalg.norm(P[c] - P[r]))))
         rows.append(int(source_row[r]))
         why.append(str(f["reason"]))
     return np.array(rows, np.int64), why
 
 
-def _widen(planned, drop, reason, rows, why, label, again_count):
+def _widen(planned, drop, reason, rows, why, label, fail_count):
     """Mark ``rows`` (planned contact rows) and their neighbours in the same pass in ``drop`` /
-    ``reason`` (in place).  A row next to rows already left out (a piece end failing again) takes
-    ``WIDEN`` times as many neighbours, and again as many each further time its pass fails so
-    (``again_count``: planned pass -> times, updated).  Returns how many rows were newly marked."""
+    ``reason`` (in place): ``NEIGHBOUR_ROWS`` either side, or, for a row within the last
+    neighbourhood of rows already left out in its pass (a piece end failing again), ``WIDEN`` times
+    as many as that pass's last (up to ``WIDEN``^3; ``fail_count``: planned pass -> times widened,
+    updated once per round).  Returns how many rows were newly marked."""
     pi = np.asarray(planned.pass_index)
     contact = planned.is_contact
     n = len(planned)
     before = int(drop.sum())
+    left = drop.copy()                              # the rows left out before this round
     grown = set()
     for r, w in zip(rows, why):
-        lo, hi = max(0, r - 2 * NEIGHBOUR_ROWS), min(n, r + 2 * NEIGHBOUR_ROWS + 1)
-        near = np.arange(lo, hi)
         p = int(pi[r])
-        again = bool((drop[near] & (pi[near] == p)).any())
-        if again and p not in grown:
-            again_count[p] = again_count.get(p, 0) + 1
+        c = fail_count.get(p, 0)
+        reach = NEIGHBOUR_ROWS * WIDEN ** c + 1
+        near = np.arange(max(0, r - reach), min(n, r + reach + 1))
+        again = bool((left[near] & (pi[near] == p)).any())
+        if again and p not in grown and c < 3:
+            fail_count[p] = c = c + 1
             grown.add(p)
-        k = NEIGHBOUR_ROWS * (WIDEN ** min(again_count.get(p, 0), 3) if again else 1)
+        k = NEIGHBOUR_ROWS * WIDEN ** c if again else NEIGHBOUR_ROWS
         js = np.arange(max(0, r - k), min(n, r + k + 1))
         js = js[(pi[js] == pi[r]) & contact[js] & ~drop[js]]
         drop[js] = True
@@ -150,7 +157,7 @@ def solve_partial(planned, cells, clip, solve_one, progress, strict: bool = Fals
     placed = [None] * len(cells)                    # placement info of a cell fixed after its first failure
     several = len(cells) > 1
     rounds = 0
-    again_count: dict = {}
+    fail_count: dict = {}
     while True:
         results, failed = [], None
         for i, cell in enumerate(cells):
@@ -176,7 +183,7 @@ def solve_partial(planned, cells, clip, solve_one, progress, strict: bool = Fals
             cells[i] = cell.with_placement(np.asarray(inf.cell["T_base_scan"], np.float64))
         rows, why = _planned_rows(inf.all_failures, tp, source)
         label = f"{cell.robot.name}: " if several else ""
-        added = _widen(planned, drop, reason, rows, why, label, again_count)
+        added = _widen(planned, drop, reason, rows, why, label, fail_count)
         planned_failures = _on_planned(inf.failures, tp, source, planned)
         share = 0.0
         if added and rounds < MAX_ROUNDS_PER_ROBOT * len(cells):

@@ -124,6 +124,31 @@ def _subpath(toolpath, rows):
                     toolpath.pass_index[rows], toolpath.kind[rows], toolpath.feed_mps)
 
 
+def chain_end(cand: F.Candidates, pass_index: np.ndarray, forbid, fail: int) -> int:
+    """The row (of the candidates' rows) where the pass the dynamic programme failed on (the pass of
+    row ``fail``, ``feasibility.choose``) loses its last chain: one branch, the tool angle moving
+    at most one step per row, through feasible (and not forbidden) candidates from the pass start.
+    That is where the pass must be split (or left out).  pass_index: (n,) of the candidates' rows;
+    forbid: (n, K, B) bool or None."""
+    p = pass_index[fail]
+    idx = np.flatnonzero(pass_index == p)
+    ok = np.isfinite(cand.node_cost[idx])
+    if forbid is not None:
+        ok &= ~forbid[idx]
+    reach = ok[0].copy()
+    for j in range(1, len(idx)):
+        if not reach.any():
+            return int(idx[j - 1])
+        grow = reach.copy()
+        if cand.circular:
+            grow |= np.roll(reach, 1, axis=0) | np.roll(reach, -1, axis=0)
+        else:
+            grow[1:] |= reach[:-1]
+            grow[:-1] |= reach[1:]
+        reach = grow & ok[j]
+    return int(idx[-1])
+
+
 def forbid_array(forbid, n: int, gammas: np.ndarray, n_branches: int) -> np.ndarray | None:
     """Forbidden postures as an (n, K, B) bool array over rows x tool angles ``gammas`` (K,) x
     branches, from such an array (returned as is) or from a dict {row: {(branch, gamma or None)}}
@@ -145,7 +170,8 @@ def forbid_array(forbid, n: int, gammas: np.ndarray, n_branches: int) -> np.ndar
 
 
 def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: float = 3.0,
-                R_ref=None, decimate: int | None = None, cache: dict | None = None) -> tuple[JointPlan | None, list[dict]]:
+                R_ref=None, decimate: int | None = None, cache: dict | None = None,
+                part=None) -> tuple[JointPlan | None, list[dict]]:
     """IK + branch/angle choice over the whole path.  Returns (plan, failures); plan None when infeasible.
 
     The dynamic programme runs on every ``decimate``-th row (auto: ~3000 rows); the chosen tool
@@ -156,7 +182,8 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
     {row: {(branch, gamma or None)}} (gamma None: the whole branch at that row; else the candidate
     tool angle gamma, rad; see ``forbid_array``).  ``cache``: a dict kept by the caller across re-plans
     of the same path and placement; the IK candidates of the rows the programme sees (which do not
-    depend on ``forbid``) are computed once per ``decimate`` and kept there.
+    depend on ``forbid``) are computed once per ``decimate`` and kept there.  ``part``: the
+    ``feasibility.PartProximity`` the grinder body is checked against (default: the path's contact rows).
     """
     if R_ref is None:
         R_ref = F.reference_rotations(toolpath)
@@ -175,7 +202,8 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
             elbow_singularity_rad=cell.elbow_singularity_rad + 2 * DEG)
         contact = np.asarray(toolpath.kind) == CONTACT
         src = contact if contact.any() else np.ones(n, bool)
-        part = F.PartProximity(toolpath.positions_m[src], toolpath.normals[src])
+        if part is None:
+            part = F.PartProximity(toolpath.positions_m[src], toolpath.normals[src])
         cand = F.candidates(robot, sub, dp_cell, T_base_scan, R_ref=R_ref[rows], part=part)
         if cache is not None:
             cache[("candidates", decimate)] = (rows, sub, cand)
@@ -193,8 +221,7 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
     fb = fa[rows] if fa is not None else None
     choice, fail = F.choose(robot, cand, pi, forbid=fb)
     if choice is None:
-        i = min(max(fail, 0) + 1, len(rows) - 1)
-        r = int(rows[i])
+        r = int(rows[chain_end(cand, pi, fb, max(fail, 0))])
         return None, [{"pass": int(pi_all[r]), "index": int(toolpath.index_in_pass()[r]), "row": r,
                        "reason": "no single IK branch and tool angle reach the whole pass (a flip or "
                                  "collision-free posture is missing)"}]
@@ -223,7 +250,8 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
             break
     if (reason > 0).any():
         if decimate > 1:
-            return plan_joints(robot, cell, toolpath, T_base_scan, fa, sigma_rows, R_ref, decimate=1, cache=cache)
+            return plan_joints(robot, cell, toolpath, T_base_scan, fa, sigma_rows, R_ref, decimate=1, cache=cache,
+                               part=part)
         bad = np.flatnonzero(reason > 0)
         ip = toolpath.index_in_pass()
         return None, [{"pass": int(pi_all[i]), "index": int(ip[i]), "row": int(i),
@@ -236,7 +264,8 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
 LIMIT_TRIES = 2             # re-plans avoiding the branches whose joints wind past their range
 
 
-def limit_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, cache: dict | None = None):
+def limit_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, cache: dict | None = None,
+                    part=None):
     """Joint limits after unwinding (``limit_failures``: a joint with more than one turn of range,
     e.g. KUKA A1 at +-185 deg, can be inside its range at every row and still not fit one pass
     in one turn), re-planned around: the plan's branch is forbidden at the failing rows (every tool
@@ -253,7 +282,7 @@ def limit_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, 
             forbid = np.zeros((len(toolpath), len(grid), robot.n_branches), bool)
         rows = np.array([f["row"] for f in failures], np.int64)
         forbid[rows, :, plan.branch[rows]] = True
-        plan2, fails2 = plan_joints(robot, cell, toolpath, T_base_scan, forbid=forbid, R_ref=R_ref, cache=cache)
+        plan2, _ = plan_joints(robot, cell, toolpath, T_base_scan, forbid=forbid, R_ref=R_ref, cache=cache, part=part)
         if plan2 is None:
             break
         plan = plan2
@@ -262,7 +291,7 @@ def limit_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, 
 
 
 def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, scene, cache: dict | None = None,
-                        forbid=None):
+                        forbid=None, part=None):
     """Check the motion of ``plan`` (rows and transition points) for collisions and joint jumps
     inside passes (``jump_failures``) and re-plan around them.
 
@@ -271,7 +300,8 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
     collides (between rows, e.g. a reconfiguration at a pass start) are forbidden, and before the
     last try the whole branch around those rows.  Returns (plan, failures); failures name the
     colliding rows when ``COLLISION_TRIES`` plans all collide.  ``cache``: see ``plan_joints``;
-    ``forbid``: postures already forbidden (``limit_free_plan``), kept in the re-plans.
+    ``forbid``: postures already forbidden (``limit_free_plan``), kept in the re-plans; ``part``: as
+    in ``plan_joints``.
     """
     from . import collision as CO
     kind, pi = np.asarray(toolpath.kind), np.asarray(toolpath.pass_index)
@@ -313,7 +343,7 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
             around(int(i), 2, int(np.argmin(np.abs(F._wrap(grid - plan.gamma[i])))))
             if attempt == COLLISION_TRIES - 2:
                 around(int(i), 6, None)
-        plan2, _ = plan_joints(robot, cell, toolpath, T_base_scan, forbid=forbid, R_ref=R_ref, cache=cache)
+        plan2, _ = plan_joints(robot, cell, toolpath, T_base_scan, forbid=forbid, R_ref=R_ref, cache=cache, part=part)
         if plan2 is None:
             break
         plan = plan2
@@ -430,8 +460,13 @@ def checked_lift(robot, cell, plan: JointPlan, row: int, lift_m: float, normal_b
                                                    f"{', '.join(f'{s * lift_m * 1e3:g}' for s in LIFT_SCALES)} mm tried)"}
 
 
-def solve(toolpath, cell, progress=None) -> RobotResult:
+def solve(toolpath, cell, progress=None, part=None) -> RobotResult:
     """Joint trajectory for ``toolpath`` (scan frame, metres) in ``cell``.
+
+    part: (points (M, 3), outward normals (M, 3)) of the whole part, scan frame, metres, for the
+    collision checks (part shell, grinder body) and the table height; default the path's contact
+    rows.  A path that grinds only some of the part (a partial program) passes the planned contact
+    rows, so the surface it leaves out is still an obstacle.
 
     Raises InfeasibleError (with failures [{"pass", "index", "row", "reason"}]) when the path
     cannot be run, InputError for an empty or malformed tool path.
@@ -453,19 +488,19 @@ def solve(toolpath, cell, progress=None) -> RobotResult:
         first_error = None
         for T_base_scan, info in ranked[:3]:
             try:
-                res = _solve_at(toolpath, cell.with_placement(T_base_scan), progress, R_ref, feed, info)
+                res = _solve_at(toolpath, cell.with_placement(T_base_scan), progress, R_ref, feed, info, part)
             except InfeasibleError as exc:
                 first_error = first_error or exc
                 continue
             res.summary["timing"]["solve_s"] = time.perf_counter() - t_start
             return res
         raise first_error
-    res = _solve_at(toolpath, cell, progress, R_ref, feed, placement_info)
+    res = _solve_at(toolpath, cell, progress, R_ref, feed, placement_info, part)
     res.summary["timing"]["solve_s"] = time.perf_counter() - t_start
     return res
 
 
-def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info) -> RobotResult:
+def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info, part=None) -> RobotResult:
     """Solve with the placement of ``cell`` (T_base_scan set)."""
     from . import collision as CO
     from . import timing as TM
@@ -474,21 +509,27 @@ def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info) -> RobotRes
     contact = np.asarray(toolpath.kind) == CONTACT
     P_base = toolpath.positions_m @ T_base_scan[:3, :3].T + T_base_scan[:3, 3]
     N_base = toolpath.normals @ T_base_scan[:3, :3].T
+    if part is None:                        # the part: the path's contact rows, else the whole given part
+        src = contact if contact.any() else np.ones(len(contact), bool)
+        part = (toolpath.positions_m[src], toolpath.normals[src])
+    part_P, part_N = (np.asarray(a, np.float64) for a in part)
+    part_base = part_P @ T_base_scan[:3, :3].T + T_base_scan[:3, 3]
+    prox = F.PartProximity(part_P, part_N)
     table_z = cell.table_top_z_m if cell.table_top_z_m is not None else \
-        float(P_base[contact].min(axis=0)[2] if contact.any() else P_base[:, 2].min()) - cell.table_clearance_m
+        float(part_base[:, 2].min()) - cell.table_clearance_m
     with progress.stage("robot.ik"):
         replans: dict = {}                  # IK candidates kept across the re-plans below
-        plan, failures = plan_joints(robot, cell, toolpath, T_base_scan, R_ref=R_ref, cache=replans)
+        plan, failures = plan_joints(robot, cell, toolpath, T_base_scan, R_ref=R_ref, cache=replans, part=prox)
         forbid = None
         if plan is not None:
-            plan, failures, forbid = limit_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan, cache=replans)
+            plan, failures, forbid = limit_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan, cache=replans,
+                                                     part=prox)
     scene = None
     if plan is not None and not failures:
         with progress.stage("robot.collision"):
-            src = contact if contact.any() else np.ones(len(contact), bool)
-            scene = CO.build_scene(robot, cell, P_base[src], N_base[src], table_z)
+            scene = CO.build_scene(robot, cell, part_base, part_N @ T_base_scan[:3, :3].T, table_z)
             plan, failures = collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan, scene, cache=replans,
-                                                 forbid=forbid)
+                                                 forbid=forbid, part=prox)
         if plan is not None and not failures:
             failures = limit_failures(robot, cell, plan.q, toolpath)
     if plan is None or failures:
