@@ -241,7 +241,7 @@ def run_command(args, progress: Progress) -> dict:
               "repair": rep.summary, "plan": planned.summary, "accessibility": access.summary()}
     several = len(cells) > 1
     try:
-        part = run_partial(surface, accessible, cells, args, progress)
+        part = run_partial(surface, planned, cells, args, progress, path=accessible.toolpath)
     except StageError as exc:
         if not isinstance(exc.error, InfeasibleError):
             raise
@@ -292,8 +292,9 @@ def run_command(args, progress: Progress) -> dict:
     return report
 
 
-def run_partial(surface, planned, cells, args, progress: Progress):
-    """The robot stage of every cell on the planned path, leaving out what a robot cannot run
+def run_partial(surface, planned, cells, args, progress: Progress, path=None):
+    """The robot stage of every cell on the planned path (or on ``path``, the accessible part of it:
+    the whole planned part stays the obstacle), leaving out what a robot cannot run
     (``helmetcam.robot.partial``; ``--strict``: nothing, ``--min-coverage``: the least ground share),
     the pieces re-joined by ``plan.clip``.  Returns ``partial.Partial``."""
     import functools
@@ -306,7 +307,8 @@ def run_partial(surface, planned, cells, args, progress: Progress):
                              min_length_m=max([MIN_PIECE_M] + [r + 1e-3 for r in ramps]))
     tp = planned.toolpath
     part = (tp.positions_m[tp.is_contact], tp.normals[tp.is_contact])   # the whole part stays an obstacle
-    return solve_partial(tp, cells, clip, lambda path, cell, name: run_robot(path, cell, progress, name, part),
+    return solve_partial(tp if path is None else path, cells, clip,
+                         lambda path, cell, name: run_robot(path, cell, progress, name, part),
                          progress, strict=getattr(args, "strict", False),
                          min_share=getattr(args, "min_coverage", 90.0) / 100.0)
 
