@@ -219,4 +219,11 @@ def test_demo_run_leaves_nothing_out(finished_run):
     _, out = finished_run
     rep = json.loads((out / "report.json").read_text())
     assert rep["excluded"]["rows"] == 0 and rep["excluded"]["ground_share"] == 1.0
-    assert not (out / "excluded.csv").exists()
+    # the robot leaves nothing out; without a tool tilt the flat 125 mm disc cannot lie on the band
+    # above the flared skirt (helmetcam.access): only those rows may be in excluded.csv
+    left = rep["accessibility"]["rows"]["left_out"]
+    assert (out / "excluded.csv").exists() == (left > 0)
+    if left:
+        import csv
+        reasons = {r["reason"] for r in csv.DictReader((out / "excluded.csv").open())}
+        assert reasons <= {"accessibility (gouge)", "accessibility (body)", "piece too short"}
