@@ -31,7 +31,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import HelmetcamError, InfeasibleError, InputError, StageError
-from .io import (LoadedScan, atomic_write_text, json_text, load_scan, read_report,
+from .io import (LoadedScan, atomic_write_text, excluded_csv_text, json_text, load_scan, read_report,
                  staged_output, toolpath_csv_text, trajectory_csv_text, write_cloud_ply, write_surface_ply)
 from .progress import Progress
 
@@ -108,10 +108,10 @@ def load_cells_early(args) -> list:
     return cells_from_args(args)
 
 
-def run_robot(toolpath, cell, progress: Progress, name: str = "robot"):
+def run_robot(toolpath, cell, progress: Progress, name: str = "robot", part=None):
     from .robot import solve
     with stage(name, progress):
-        return solve(toolpath, cell, progress)
+        return solve(toolpath, cell, progress, part=part)
 
 
 def render_posts(names: list[str], job, progress: Progress) -> dict:
@@ -187,7 +187,7 @@ def plan_command(args, progress: Progress) -> dict:
     stale = [rel for rel in ROBOT_FILES if (Path(args.output) / rel).exists()]
     report.update({"version": __version__, "units": "mm", "plan": result.summary})
     report.setdefault("input", input_summary(src, loaded))
-    with staged_output(args.output, remove=ROBOT_FILES) as tmp:
+    with staged_output(args.output, remove=ROBOT_FILES + ACCESS_FILES) as tmp:
         write_surface_ply(tmp / "surface.ply", surface)
         atomic_write_text(tmp / "toolpath.csv", toolpath_csv_text(result.toolpath))
         report["stages"] = {**report.get("stages", {}), **progress.times_s, "total": time.perf_counter() - t0}
@@ -200,9 +200,10 @@ def plan_command(args, progress: Progress) -> dict:
     return report
 
 
-ROBOT_KEYS = ("feasibility", "timing", "cell", "programs", "robots", "force", "removal")  # report.json keys of the robot stage
+ROBOT_KEYS = ("feasibility", "timing", "cell", "programs", "robots", "force", "removal", "excluded")  # report.json keys of the robot stage
+ACCESS_FILES = ("inaccessible.ply",)    # the access stage's file (of the surface and tool it was made for)
 ROBOT_FILES = ("programs", "trajectory.csv", "report_joints.png", "robots",  # its files in OUT
-               "removal.ply", "report_removal.png")
+               "removal.ply", "report_removal.png", "excluded.csv")
 
 
 def run_command(args, progress: Progress) -> dict:
@@ -218,6 +219,7 @@ def run_command(args, progress: Progress) -> dict:
     from postprocessors.pairing import check_force_posts, check_posts_for_robot, force_summary, pair_posts
     t0 = time.perf_counter()
     check_arguments(args)                   # signs and order of the lengths, before any file is read
+    check_min_coverage(args)
     cells = load_cells_early(args)          # bad robot/cell/post names fail before the long work
     post_sets = pair_posts(args.post, [c.robot for c in cells])
     for cell, names in zip(cells, post_sets):
@@ -227,25 +229,28 @@ def run_command(args, progress: Progress) -> dict:
     loaded = load_input(args, progress)
     rep = run_repair(loaded, args, progress)
     surface, planned = run_plan(rep.cloud, None, args, progress)
+    from .access import access_stage
+    with stage("access", progress):         # inaccessible contact rows left out (helmetcam.access)
+        accessible, access = access_stage(surface, planned, cells[0], args, progress)
     from .robot.force import check_ramp
-    tp = planned.toolpath
+    tp = accessible.toolpath
     for cell in cells:                          # each robot's ramp must fit the passes (nothing written yet)
         if cell.force is not None and cell.force.active:
             check_ramp(cell.force, tp.positions_m, tp.kind, tp.pass_index)
     report = {"version": __version__, "input": input_summary(args.scan, loaded), "units": "mm",
-              "repair": rep.summary, "plan": planned.summary}
+              "repair": rep.summary, "plan": planned.summary, "accessibility": access.summary()}
     several = len(cells) > 1
-    results, programs = [], {}
-    for cell, names in zip(cells, post_sets):
-        try:
-            robot = run_robot(planned.toolpath, cell, progress, f"robot.{cell.robot.name}" if several else "robot")
-        except StageError as exc:
-            if not isinstance(exc.error, InfeasibleError):
-                raise
-            _write_infeasible(args, report, rep, surface, planned, cell, exc.error, progress, t0)
+    try:
+        part = run_partial(surface, planned, cells, args, progress, path=accessible.toolpath)
+    except StageError as exc:
+        if not isinstance(exc.error, InfeasibleError):
             raise
-        job = PostJob.from_stages(planned.toolpath, robot.trajectory, robot.summary.get("cell", {}),
-                                  robot_model=cell.robot)
+        _write_infeasible(args, report, rep, surface, accessible, cells[0], exc.error, progress, t0, access)
+        raise
+    tp = part.toolpath                          # the programmed rows (all planned ones when none is left out)
+    results, programs = [], {}
+    for cell, names, robot in zip(cells, post_sets, part.results):
+        job = PostJob.from_stages(tp, robot.trajectory, robot.summary.get("cell", {}), robot_model=cell.robot)
         programs.update(render_posts(names, job, progress))
         results.append((cell, names, robot, job))
     first, first_job = results[0][2], results[0][3]    # (the first robot's are the top-level results)
@@ -254,30 +259,69 @@ def run_command(args, progress: Progress) -> dict:
                    "cell": first.summary.get("cell", {})})
     if force_n is not None:
         report["force"] = force_summary(first_job)
+    report["excluded"] = part.summary()
+    ex_rows, ex_reason = access.excluded(part.excluded_rows, part.excluded_reason)   # rows of the planned path
     if several:
         report["robots"] = {c.robot.name: {"feasibility": r.summary.get("feasibility", {}),
                                            "timing": r.summary.get("timing", {}), "cell": r.summary.get("cell", {}),
                                            "posts": names, "trajectory": f"robots/{c.robot.name}/trajectory.csv"}
                             for c, names, r, _ in results}
     with staged_output(args.output, replace_dirs=tuple(f"programs/{n}" for n in programs),
-                       remove=_stale_pages(args) + (() if several else ("robots",))) as tmp:
-        _write_repair_and_plan(tmp, rep, surface, planned, force_n)
+                       remove=_stale_pages(args) + (() if several else ("robots",)) + ACCESS_FILES
+                       + (() if len(ex_rows) else ("excluded.csv",))) as tmp:
+        _write_repair_and_plan(tmp, rep, surface, tp, force_n, access)
+        if len(ex_rows):
+            atomic_write_text(tmp / "excluded.csv", excluded_csv_text(planned.toolpath, ex_rows, ex_reason))
         atomic_write_text(tmp / "trajectory.csv", trajectory_csv_text(first.trajectory, force_n))
         if several:
             for c, _, r, j in results:
                 atomic_write_text(tmp / "robots" / c.robot.name / "trajectory.csv",
                                   trajectory_csv_text(r.trajectory, _force_rows(j)))
-        removal = run_removal(tmp, surface, planned.toolpath, first.trajectory, report, args, progress)
+        removal = run_removal(tmp, surface, tp, first.trajectory, report, args, progress)
         report["programs"] = write_programs(tmp, programs)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
         atomic_write_text(tmp / "report.json", json_text(report))
     progress.say(f"wrote {args.output}/ (programs: " + "; ".join(
         f"{c.robot.name}: {', '.join(names)}" for c, names, _, _ in results) + ")")
+    if len(part.excluded_rows):
+        ex = report["excluded"]
+        print(f"warning: {100 * ex['share']:.1f}% of the planned contact points left out ({ex['rows']} rows: "
+              + ", ".join(f"{k} {v}" for k, v in ex["per_reason"].items())
+              + f"); {100 * ex['ground_share']:.1f}% is ground; see {args.output}/excluded.csv", file=progress.stream)
     from .preview.report import ReportInputs
-    _write_pages(args, progress, ReportInputs(toolpath=planned.toolpath, trajectory=first.trajectory,
-                                              surface=surface, hole_fill_m=rep.filled.points_m,
-                                              removal=removal, robot=results[0][0].robot))
+    _write_pages(args, progress, ReportInputs(toolpath=tp, trajectory=first.trajectory, surface=surface,
+                                              hole_fill_m=rep.filled.points_m, removal=removal,
+                                              robot=results[0][0].robot))
     return report
+
+
+def run_partial(surface, planned, cells, args, progress: Progress, path=None):
+    """The robot stage of every cell on the planned path (or on ``path``, the accessible part of it:
+    the whole planned part stays the obstacle), leaving out what a robot cannot run
+    (``helmetcam.robot.partial``; ``--strict``: nothing, ``--min-coverage``: the least ground share),
+    the pieces re-joined by ``plan.clip``.  Returns ``partial.Partial``."""
+    import functools
+
+    from .plan.clip import MIN_PIECE_M, clip_toolpath
+    from .plan.options import plan_options
+    from .robot.partial import solve_partial
+    ramps = [c.force.ramp_m for c in cells if c.force is not None and c.force.active]
+    clip = functools.partial(clip_toolpath, surface=surface, opts=plan_options(args),
+                             min_length_m=max([MIN_PIECE_M] + [r + 1e-3 for r in ramps]))
+    tp = planned.toolpath
+    part = (tp.positions_m[tp.is_contact], tp.normals[tp.is_contact])   # the whole part stays an obstacle
+    return solve_partial(tp if path is None else path, cells, clip,
+                         lambda path, cell, name: run_robot(path, cell, progress, name, part),
+                         progress, strict=getattr(args, "strict", False),
+                         min_share=getattr(args, "min_coverage", 90.0) / 100.0)
+
+
+def check_min_coverage(args) -> None:
+    """``--min-coverage`` must be a percentage in (0, 100]."""
+    import math
+    v = getattr(args, "min_coverage", None)
+    if v is not None and not (math.isfinite(v) and 0 < v <= 100):
+        raise InputError(f"--min-coverage {v:g}: must be a percentage in (0, 100] (e.g. 90)")
 
 
 def _force_rows(job):
@@ -306,7 +350,7 @@ def removal_command(args, progress: Progress) -> dict:
 
 
 REPORT_PAGES = ("report.html", "report_step_linewidth.png", "report_hole_fill.png", "report_joints.png",
-                "report_stages.png", "report_removal.png")
+                "report_stages.png", "report_removal.png", "report_accessibility.png")
 
 
 def _stale_pages(args) -> tuple[str, ...]:
@@ -328,26 +372,29 @@ def _write_pages(args, progress: Progress, inputs=None) -> None:
             write_static_html(args.output, args.html, progress=progress)
 
 
-def _write_repair_and_plan(tmp: Path, rep, surface, planned, force_n=None) -> None:
-    """The repair's clouds, the surface and the tool path of a run (with the contact force per row
-    when the run grinds under force control), into the staging folder."""
+def _write_repair_and_plan(tmp: Path, rep, surface, toolpath, force_n=None, access=None) -> None:
+    """The repair's clouds, the surface and the tool path of a run (the programmed rows; with the
+    contact force per row when the run grinds under force control), into the staging folder; with
+    the ``access`` stage's AccessStep, its inaccessible.ply."""
     write_cloud_ply(tmp / "cloud_repaired.ply", rep.cloud)
     write_cloud_ply(tmp / "hole_fill.ply", rep.filled)
     if len(rep.removed):
         write_cloud_ply(tmp / "removed.ply", rep.removed, colors=rep.removed_colors())
     write_surface_ply(tmp / "surface.ply", surface)
-    atomic_write_text(tmp / "toolpath.csv", toolpath_csv_text(planned.toolpath, force_n))
+    atomic_write_text(tmp / "toolpath.csv", toolpath_csv_text(toolpath, force_n))
+    if access is not None:
+        access.write(tmp)
 
 
 def _write_infeasible(args, report: dict, rep, surface, planned, cell, exc: InfeasibleError,
-                      progress: Progress, t0: float) -> None:
+                      progress: Progress, t0: float, access=None) -> None:
     """An infeasible run's OUT: the repair and the plan, report.json with the failures, and no
     programs or trajectory (an earlier run's are removed: they belong to another path)."""
     report["feasibility"] = {"feasible": False, "message": str(exc), "failures": list(exc.failures),
                              "n_failures_listed": len(exc.failures)}
     report["cell"] = exc.cell or cell.summary()         # the placement the failures were found at
-    with staged_output(args.output, remove=ROBOT_FILES + _stale_pages(args)) as tmp:
-        _write_repair_and_plan(tmp, rep, surface, planned)
+    with staged_output(args.output, remove=ROBOT_FILES + _stale_pages(args) + ACCESS_FILES) as tmp:
+        _write_repair_and_plan(tmp, rep, surface, planned.toolpath, access=access)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
         atomic_write_text(tmp / "report.json", json_text(report))
     progress.say(f"wrote {args.output}/ without programs (the path is infeasible): report.json lists the "
