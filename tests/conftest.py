@@ -79,3 +79,17 @@ def plane_mq():
             N = trimesh.Trimesh(V, F, process=False).vertex_normals
         return MeshQuery(V, F, N)
     return make
+
+
+@pytest.fixture(scope="session")
+def sparse_hemisphere_plan():
+    """(true surface, Surface, PlanOptions, ToolPath): the exact hemisphere (80 x 240 mesh) planned at
+    2 mm / 10 mm, for the tests that clip a planned path."""
+    from helmetcam.plan import make_surface, plan
+    from helmetcam.plan.options import PlanOptions
+    from helmetcam.shapes import true_surface
+    ts = true_surface("hemisphere")
+    V, F = ts.mesh(80, 240)
+    opts = PlanOptions(step_m=2e-3, line_width_m=10e-3)
+    surf = make_surface(None, (V, F), opts, None)
+    return ts, surf, opts, plan(surf, opts).toolpath

@@ -6,23 +6,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from helmetcam.plan import make_surface, plan
 from helmetcam.plan.clip import MIN_PIECE_ROWS, SHORT_CODE, SHORT_REASON, clip_toolpath, pieces
-from helmetcam.plan.options import PlanOptions
 from helmetcam.plan.toolpath import LEAD_ROWS
-from helmetcam.shapes import true_surface
 from helmetcam.types import CONTACT
 
 MM = 1e-3
 
 
 @pytest.fixture(scope="module")
-def hemi_plan():
-    ts = true_surface("hemisphere")
-    V, F = ts.mesh(80, 240)
-    opts = PlanOptions(step_m=2 * MM, line_width_m=10 * MM)
-    surf = make_surface(None, (V, F), opts, None)
-    return ts, surf, opts, plan(surf, opts).toolpath
+def hemi_plan(sparse_hemisphere_plan):
+    return sparse_hemisphere_plan
 
 
 def _band_drop(tp, lo_m, hi_m):

@@ -10,23 +10,15 @@ import numpy as np
 import pytest
 
 from helmetcam.errors import InfeasibleError, StageError
-from helmetcam.plan import make_surface, plan
 from helmetcam.plan.clip import clip_toolpath
-from helmetcam.plan.options import PlanOptions
 from helmetcam.progress import QUIET
 from helmetcam.robot.partial import NEIGHBOUR_ROWS, category, solve_partial
-from helmetcam.shapes import true_surface
 
-MM = 1e-3
 
 
 @pytest.fixture(scope="module")
-def planned():
-    ts = true_surface("hemisphere")
-    V, F = ts.mesh(80, 240)
-    opts = PlanOptions(step_m=2 * MM, line_width_m=10 * MM)
-    surf = make_surface(None, (V, F), opts, None)
-    tp = plan(surf, opts).toolpath
+def planned(sparse_hemisphere_plan):
+    _, surf, opts, tp = sparse_hemisphere_plan
     return surf, opts, tp, functools.partial(clip_toolpath, surface=surf, opts=opts)
 
 
