@@ -7,7 +7,8 @@ and ``NEIGHBOUR_ROWS`` either side of them in their pass are left out (so that t
 runnable: the lead-in / lead-out of a new piece end lies on ground the robot could reach), the
 planned path is clipped (``helmetcam.plan.clip``: the pieces become passes with the planner's
 transitions) and solved again, until every robot runs it.  A row that fails next to rows left out
-before (a piece end failing again) takes a wider neighbourhood (``WIDEN`` times its pass's last,
+before, or within ``AGAIN_M`` of an earlier round's failure (a piece end or a transition failing
+again), takes a wider neighbourhood (``WIDEN`` times its pass's last,
 up to ``WIDEN``^3: 81 rows either side).
 A failure on a transition row (a lift, a retract over the part, the approach) is put on the
 nearer of the contact rows on either side of it (the end of the pass it leaves, the start of the
@@ -34,6 +35,7 @@ from ..errors import InfeasibleError, StageError
 NEIGHBOUR_ROWS = 3        # contact rows left out either side of a failing one (6 mm at a 2 mm step; the
                           # lead-in / lead-out of the new piece end is 4.5 mm long)
 WIDEN = 3                 # a piece end failing again: WIDEN x as many (WIDEN^2 the next time ...)
+AGAIN_M = 0.01            # a failure this near an earlier round's: the same place failing again
 MAX_ROUNDS_PER_ROBOT = 16  # re-solves per robot before the run is given up as infeasible
 CATEGORIES = (("grinder body", "grinder body hits the part"), ("approach move", "approach/retract collision"),
               ("retract move", "approach/retract collision"), ("single ik branch", "no single branch per pass"),
@@ -89,6 +91,12 @@ def _infeasible(exc):
     return inner if isinstance(inner, InfeasibleError) else None
 
 
+def _failing_points(failures, tp) -> np.ndarray:
+    """(F, 3) positions (scan frame) of the failing rows of the path ``tp``."""
+    r = np.array([int(f["row"]) for f in failures if 0 <= int(f["row"]) < len(tp)], np.int64)
+    return tp.positions_m[r] if len(r) else np.zeros((0, 3))
+
+
 def _planned_rows(failures, tp, source_row) -> tuple[np.ndarray, list[str]]:
     """Failures (rows of the path ``tp`` solved) on contact rows of the planned path: a failing
     transition row goes to the nearer (in space) of the contact rows before and after it (the end
@@ -111,24 +119,27 @@ def _planned_rows(failures, tp, source_row) -> tuple[np.ndarray, list[str]]:
     return np.array(rows, np.int64), why
 
 
-def _widen(planned, drop, reason, rows, why, label, fail_count):
+def _widen(planned, drop, reason, rows, why, label, fail_count, repeated=None):
     """Mark ``rows`` (planned contact rows) and their neighbours in the same pass in ``drop`` /
     ``reason`` (in place): ``NEIGHBOUR_ROWS`` either side, or, for a row within the last
     neighbourhood of rows already left out in its pass (a piece end failing again), ``WIDEN`` times
     as many as that pass's last (up to ``WIDEN``^3; ``fail_count``: planned pass -> times widened,
-    updated once per round).  Returns how many rows were newly marked."""
+    updated once per round).  ``repeated``: (F,) bool, the failures found where an earlier round's
+    were (within ``AGAIN_M``: a transition or a pass end failing again), widened the same way.
+    Returns how many rows were newly marked."""
     pi = np.asarray(planned.pass_index)
     contact = planned.is_contact
     n = len(planned)
     before = int(drop.sum())
     left = drop.copy()                              # the rows left out before this round
     grown = set()
-    for r, w in zip(rows, why):
+    repeated = np.zeros(len(rows), bool) if repeated is None else repeated
+    for r, w, rep in zip(rows, why, repeated):
         p = int(pi[r])
         c = fail_count.get(p, 0)
         reach = NEIGHBOUR_ROWS * WIDEN ** c + 1
         near = np.arange(max(0, r - reach), min(n, r + reach + 1))
-        again = bool((left[near] & (pi[near] == p)).any())
+        again = bool(rep) or bool((left[near] & (pi[near] == p)).any())
         if again and p not in grown and c < 3:
             fail_count[p] = c = c + 1
             grown.add(p)
@@ -158,6 +169,7 @@ def solve_partial(planned, cells, clip, solve_one, progress, strict: bool = Fals
     several = len(cells) > 1
     rounds = 0
     fail_count: dict = {}
+    seen: list = []                                 # positions of the failures of the rounds so far
     while True:
         results, failed = [], None
         for i, cell in enumerate(cells):
@@ -182,8 +194,14 @@ def solve_partial(planned, cells, clip, solve_one, progress, strict: bool = Fals
             placed[i] = dict(inf.cell.get("placement") or {}, kept_for_partial_program=True)
             cells[i] = cell.with_placement(np.asarray(inf.cell["T_base_scan"], np.float64))
         rows, why = _planned_rows(inf.all_failures, tp, source)
+        here = _failing_points(inf.all_failures, tp)
+        repeated = np.zeros(len(rows), bool)
+        if len(seen) and len(here) == len(rows):
+            from scipy.spatial import cKDTree
+            repeated = cKDTree(np.vstack(seen)).query(here, distance_upper_bound=AGAIN_M)[0] <= AGAIN_M
+        seen.append(here)
         label = f"{cell.robot.name}: " if several else ""
-        added = _widen(planned, drop, reason, rows, why, label, fail_count)
+        added = _widen(planned, drop, reason, rows, why, label, fail_count, repeated)
         planned_failures = _on_planned(inf.failures, tp, source, planned)
         share = 0.0
         if added and rounds < MAX_ROUNDS_PER_ROBOT * len(cells):
