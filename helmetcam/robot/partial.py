@@ -36,7 +36,7 @@ NEIGHBOUR_ROWS = 3        # contact rows left out either side of a failing one (
                           # lead-in / lead-out of the new piece end is 4.5 mm long)
 WIDEN = 3                 # a piece end failing again: WIDEN x as many (WIDEN^2 the next time ...)
 AGAIN_M = 0.01            # a failure this near an earlier round's: the same place failing again
-MAX_ROUNDS_PER_ROBOT = 16  # re-solves per robot before the run is given up as infeasible
+MAX_ROUNDS_PER_ROBOT = 24  # re-solves per robot before the run is given up as infeasible
 CATEGORIES = (("grinder body", "grinder body hits the part"), ("approach move", "approach/retract collision"),
               ("retract move", "approach/retract collision"), ("single ik branch", "no single branch per pass"),
               ("collision", "collision"),
