@@ -213,6 +213,10 @@ def run_command(args, progress: Progress) -> dict:
     the top-level ones (OUT/trajectory.csv, report.json ``cell``, ``timing``, ``feasibility``), each
     robot's are in OUT/robots/<robot>/trajectory.csv and report.json ``robots.<robot>``, and each
     post-processor's programs (for the robot of its brand) in OUT/programs/<post>/.
+
+    Points a robot cannot run are left out (``run_partial``; one programmed path for all robots):
+    OUT/toolpath.csv and the trajectories hold the programmed rows, OUT/excluded.csv the left-out
+    ones, report.json ``excluded`` the summary; a warning line gives the share.
     """
     from postprocessors.base import PostJob
     from postprocessors.pairing import check_force_posts, check_posts_for_robot, force_summary, pair_posts
