@@ -11,7 +11,7 @@ Stage interfaces (each a plain function returning new data):
 
 * ``helmetcam.repair.repair(cloud, RepairOptions, progress) -> RepairResult``
 * ``helmetcam.plan.make_surface(cloud, mesh | None, PlanOptions, progress) -> Surface``
-* ``helmetcam.plan.plan(surface, PlanOptions, progress) -> PlanResult``
+* ``helmetcam.plan.prepare_planner(surface, PlanOptions) -> PlanContext``, ``ctx.plan(PlanOptions, progress) -> PlanResult``
 * ``helmetcam.robot.solve(toolpath, Cell, progress) -> RobotResult``
 * ``postprocessors.registry.load(name).render(PostJob) -> ProgramFiles``
 
@@ -90,15 +90,14 @@ def run_repair(loaded: LoadedScan, args, progress: Progress):
 
 
 def run_plan(cloud, mesh, args, progress: Progress):
-    from .plan import make_surface, plan
+    from .plan import make_surface, prepare_planner
     from .plan.options import plan_options
     opts = plan_options(args)
     with stage("surface", progress):
         surface = make_surface(cloud, mesh, opts, progress)
-    with stage("plan", progress):
-        result = plan(surface, opts, progress)
-    from .plan import forkjoin
-    forkjoin.stop()                       # (the planner's worker process is not needed after this plan)
+        planner = prepare_planner(surface, opts)
+    with planner, stage("plan", progress):
+        result = planner.plan(opts, progress)
     return surface, result
 
 

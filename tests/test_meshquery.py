@@ -76,8 +76,8 @@ def test_non_manifold_edges_have_no_neighbour_and_bad_input_says_so():
 @pytest.fixture(scope="module", params=["hemisphere", "stahlhelm"])
 def planner_mesh(request):
     from helmetcam.bench.plan import _surface
-    from helmetcam.plan.prepared import cached
-    return cached(_surface(request.param)[1]).mq
+    from helmetcam.plan.prepared import prepare
+    return prepare(_surface(request.param)[1]).mq
 
 
 def _planner_queries(mq, n, rng, d_lo=1e-3, d_hi=15e-3):

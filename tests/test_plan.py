@@ -285,24 +285,28 @@ def holed():
     return ts, make_surface(None, (V, F[keep]), PlanOptions(), None), hole_c
 
 
-def test_surface_preparation_is_cached_and_plain_surfaces_still_plan(hemi):
-    from helmetcam.plan.prepared import cached
+def test_a_planner_context_plans_again_as_a_one_shot_plan_does_and_then_closes(hemi):
+    from helmetcam.plan import prepare_planner
     ts, surf = hemi
-    assert cached(surf) is not None
-    r = plan(surf, PlanOptions(line_width_m=12 * MM))
-    assert r.summary["surface_prepared_cached"] is True
+    opts = PlanOptions(line_width_m=12 * MM)
+    with prepare_planner(surf, opts) as ctx:
+        r1, r2 = ctx.plan(opts), ctx.plan(opts)
+        assert r1.summary["surface_prepared_cached"] is False and r2.summary["surface_prepared_cached"] is True
+        assert r1.summary["surface_prepared_s"] > 0
+    assert ctx.worker is None
+    with pytest.raises(RuntimeError, match="closed"):
+        ctx.plan(opts)
     plain = Surface(surf.vertices_m.copy(), surf.faces.copy(), surf.vertex_normals.copy())
-    assert cached(plain) is None
-    r2 = plan(plain, PlanOptions(line_width_m=12 * MM))
-    assert r2.summary["surface_prepared_cached"] is False
-    assert np.allclose(r2.toolpath.positions_m, r.toolpath.positions_m, atol=1e-9)
+    r3 = plan(plain, opts)
+    for tp in (r2.toolpath, r3.toolpath):
+        assert np.allclose(tp.positions_m, r1.toolpath.positions_m, atol=1e-9)
 
 
 def test_boundary_normals_at_a_jagged_hole_match_the_true_normals(holed):
-    from helmetcam.plan.prepared import cached
+    from helmetcam.plan.prepared import prepare
     from helmetcam.plan.pose import apply, rotate
     ts, surf, hole_c = holed
-    prep = cached(surf)
+    prep = prepare(surf)
     T_scan_work = prep.pose.T_scan_work
     V = apply(T_scan_work, prep.mq.vertices)
     N = rotate(T_scan_work, prep.mq.vertex_normals)
@@ -457,11 +461,13 @@ def test_plan_pauses_the_garbage_collector_and_restores_its_state(monkeypatch):
     import gc
     from helmetcam.plan import planner
     seen = []
-    monkeypatch.setattr(planner, "_plan", lambda s, o, p: seen.append(gc.isenabled()) or "planned")
+    monkeypatch.setattr(planner.PlanContext, "_plan", lambda s, o, p: seen.append(gc.isenabled()) or "planned")
+    ctx = planner.PlanContext.__new__(planner.PlanContext)          # (no surface needed)
+    ctx._closed = False
     for enabled in (True, False):
         (gc.enable if enabled else gc.disable)()
         try:
-            assert planner.plan(None, PlanOptions()) == "planned"
+            assert ctx.plan(PlanOptions()) == "planned"
             assert gc.isenabled() is enabled
         finally:
             gc.enable()

@@ -13,7 +13,7 @@ death it reports ``KilledWorker``: that job is recorded as failed (status ``kill
 others go on.
 
 Worker set-up: one thread per worker (a run is one job at a time per process).  The planner's own
-worker process (``plan/forkjoin.py``) is turned off inside batch workers
+worker process (``plan/worker.py``) is turned off inside batch workers
 (``HELMETCAM_PLAN_PROCESSES=1``, see README 'Batches'): with a job on every core, a second planning
 process per job only adds forks and waits.
 """

@@ -54,7 +54,6 @@ def run(args, progress: Progress) -> dict:
     from ..batch.jobs import build_jobs
     from ..batch.worker import run_job
     from ..cli import main as cli_main
-    from ..plan import forkjoin
     base = Path(args.out) / "batch"
     quick = bool(getattr(args, "quick", False))
     scans = _scans(base / "scans", quick, int(args.seed or 0), progress)
@@ -70,7 +69,6 @@ def run(args, progress: Progress) -> dict:
     for spec in specs:
         seq[spec.id] = run_job(spec, plan_processes=None)
         progress.say(f"[bench.batch]   {spec.id}: {seq[spec.id]['status']} {seq[spec.id]['total_s']:.1f} s")
-    forkjoin.stop()
     t_seq = time.perf_counter() - t0
 
     batch_out = base / "batch"

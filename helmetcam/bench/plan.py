@@ -125,7 +125,7 @@ def _orientation_fraction_error(tp) -> float:
 def run(args, progress) -> dict:
     import matplotlib
     matplotlib.use("Agg")
-    from ..plan import plan
+    from ..plan import prepare_planner
     from ..plan.options import PlanOptions
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -139,26 +139,28 @@ def run(args, progress) -> dict:
     for name in shapes:
         with progress.stage(f"bench.plan.{name}"):
             ts, surf = _surface(name)
+            ctx = prepare_planner(surf, base)
             samples = ts.sample(20_000 if quick else 60_000, rng)[0]
             if not warmed:                                   # start-up (library and compiled-kernel loads) not timed
-                plan(surf, base)
+                ctx.plan(base)
                 warmed = True
             # the planning time: the fastest of TIME_REPEATS plans (a shared machine's load only
             # ever adds to a run's time), the median beside it; half of them before the baselines
             # and half after (some 10 s apart: the load of a shared host comes in spells)
-            runs = _timed(surf, base, TIME_REPEATS // 2)
+            runs = _timed(ctx, base, TIME_REPEATS // 2)
             res = {}
             for planner in ("section", "geodesic", "bspline"):
                 opts = PlanOptions(planner=planner)
-                r = plan(surf, opts)
+                r = ctx.plan(opts)
                 res[planner] = evaluate(ts, r, opts, samples)
             runs.append((res["bspline"]["time_s"], res["bspline"]["cpu_s"]))
-            runs += _timed(surf, base, TIME_REPEATS - len(runs))
+            runs += _timed(ctx, base, TIME_REPEATS - len(runs))
             res["bspline"]["time_s"], res["bspline"]["cpu_s"] = min(runs)
             res["bspline"]["time_median_s"] = float(np.median([t for t, _ in runs]))
             for dw in (10.0, 15.0):
                 opts = PlanOptions(line_width_m=dw * MM)
-                res[f"bspline_lw{dw:g}"] = evaluate(ts, plan(surf, opts), opts, samples)
+                res[f"bspline_lw{dw:g}"] = evaluate(ts, ctx.plan(opts), opts, samples)
+            ctx.close()
             results["shapes"][name] = res
         _print_paper_table(name, res)
     # targets: worst case over the shapes
@@ -220,10 +222,9 @@ def run(args, progress) -> dict:
     return finish("plan", out_dir, checks, results, quiet=getattr(args, "json", False))
 
 
-def _timed(surf, opts, k: int) -> list[tuple[float, float]]:
-    """(wall, CPU) seconds inside ``plan`` of k plans of the surface."""
-    from ..plan import plan
-    return [(s["planning_time_s"], s["planning_cpu_s"]) for s in (plan(surf, opts).summary for _ in range(k))]
+def _timed(ctx, opts, k: int) -> list[tuple[float, float]]:
+    """(wall, CPU) seconds inside ``PlanContext.plan`` of k plans of its surface."""
+    return [(s["planning_time_s"], s["planning_cpu_s"]) for s in (ctx.plan(opts).summary for _ in range(k))]
 
 
 def _print_paper_table(name: str, res: dict) -> None:
@@ -232,7 +233,7 @@ def _print_paper_table(name: str, res: dict) -> None:
             ("running time (s)", lambda r: r["time_s"], 2)]
     b = res["bspline"]
     print(f"paper TABLE 2 on {name} (step 2 mm, line width 5 mm); paper values in brackets; surface preparation "
-          f"{b['prepare_s']:.3f} s (in make_surface, cached: {b['prepared_cached']}, not counted); "
+          f"{b['prepare_s']:.3f} s (in prepare_planner, not counted); "
           f"bspline fill passes {b['fill_passes']} ({b['fill_contacts']} of {b['contacts']} contacts); running time = "
           f"wall clock inside plan (bspline: best of {TIME_REPEATS}, median {b['time_median_s']:.3f} s; CPU of the "
           f"process {b['cpu_s']:.3f} s, load {_load()})")
@@ -256,7 +257,7 @@ def _sweep(quick: bool, rng, out_dir: Path) -> dict:
     hemisphere and m1 (hemisphere only with --quick), bspline and section planners."""
     import matplotlib.pyplot as plt
 
-    from ..plan import plan
+    from ..plan import prepare_planner
     from ..plan.options import PlanOptions
     shapes = ("hemisphere",) if quick else ("hemisphere", "m1")
     widths = (1, 3, 5, 7, 10, 15) if quick else tuple(range(1, 16))
@@ -264,21 +265,23 @@ def _sweep(quick: bool, rng, out_dir: Path) -> dict:
     out = {"line_width": {}, "step": {}}
     for name in shapes:
         ts, surf = _surface(name)
+        ctx = prepare_planner(surf)
         lw_rows, st_rows = [], []
         for dw in widths:
             d = min(2.0, float(dw))
             opts = PlanOptions(step_m=d * MM, line_width_m=dw * MM)
-            e = evaluate(ts, plan(surf, opts), opts)
+            e = evaluate(ts, ctx.plan(opts), opts)
             lw_rows.append({"line_width_mm": dw, "step_mm": d, "lw_max_dev_mm": e["lw_max_dev_mm"],
                             "lw_mean_mm": e["lw_mean_mm"], "step_max_dev_mm": e["step"]["max_dev_mm"],
                             "time_s": e["time_s"], "passes": e["passes"]})
         for d in steps:
             dw = max(5.0, float(d))
             opts = PlanOptions(step_m=d * MM, line_width_m=dw * MM)
-            e = evaluate(ts, plan(surf, opts), opts)
+            e = evaluate(ts, ctx.plan(opts), opts)
             st_rows.append({"step_mm": d, "line_width_mm": dw, "step_max_dev_mm": e["step"]["max_dev_mm"],
                             "step_max_dev_in_pass_mm": e["step"]["max_dev_in_pass_mm"],
                             "lw_max_dev_mm": e["lw_max_dev_mm"], "time_s": e["time_s"]})
+        ctx.close()
         out["line_width"][name] = lw_rows
         out["step"][name] = st_rows
         print(f"sweep on {name} (bspline): line width")

@@ -137,7 +137,7 @@ def _scan_surface(name: str, seed: int, quick: bool):
 
 
 def run(args, progress) -> dict:
-    from ..plan import forkjoin, plan
+    from ..plan import plan
     from ..plan.options import PlanOptions
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -151,7 +151,6 @@ def run(args, progress) -> dict:
     def case(shape, route, planner, d_w_mm, ts, surf, samples, removal_surface=None, robots=()):
         opts = PlanOptions(planner=planner, line_width_m=d_w_mm * MM)
         r = plan(surf, opts)
-        forkjoin.stop()
         timed = {}
         for rb in robots:
             with progress.stage(f"bench.removal.robot.{rb}"):

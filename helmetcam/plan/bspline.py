@@ -99,16 +99,16 @@ class Grown:
 
 
 def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, shards: int,
-                tolerance_m: float, max_passes: int = 5000, chains: list | None = None, cover=None) -> Grown:
+                tolerance_m: float, max_passes: int = 5000, chains: list | None = None, cover=None,
+                worker=None) -> Grown:
     """All passes of the bspline planner: the seeds, then the passes of every region, offset
     round after round (``_grow``).  The regions grow independently, so two groups of them (the
-    two sides of E1) grow at once, one in a worker process (``forkjoin.pair``); the result does
-    not depend on it.
+    two sides of E1) grow at once, one in the worker process ``worker`` (a ``worker.PlanWorker``
+    of mq; None: one after the other here); the result does not depend on it.
     Each pass records its region, offset count k and the pass it was offset from.  cover: None,
     or a picklable function of (mq, list of (K_i, 3) polylines) returning a bool mask whose OR over
     several lists is that of their union (``fill.covered``): each group applies it to its own
     passes."""
-    from . import forkjoin
     xc, yc = 0.5 * extent_m[0], 0.5 * extent_m[1]
     passes: list[Pass] = []
     regions = regions_for(shards)
@@ -143,7 +143,11 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
     ga = [i for i, r in enumerate(regions) if r.side > 0]
     gb = [i for i, r in enumerate(regions) if r.side < 0]
     job = (passes, regions, current, sigma, xc, yc, step_m, d_w, tolerance_m, n0 + (max_passes - n0) // 2, cover)
-    (new_a, mask_a), (new_b, mask_b) = forkjoin.pair(lambda: _group(mq, ga, True, *job), _group, (gb, False, *job), mq)
+    group_a = lambda: _group(mq, ga, True, *job)                                        # noqa: E731
+    if worker is None:
+        (new_a, mask_a), (new_b, mask_b) = group_a(), _group(mq, gb, False, *job)
+    else:
+        (new_a, mask_a), (new_b, mask_b) = worker.pair(group_a, _group, (gb, False, *job))
     new_a, new_b = _unpacked(new_a), _unpacked(new_b)
     shift = len(new_a)                                       # b's passes follow a's
     for p in new_b:
@@ -156,7 +160,7 @@ def _group(mq, ris, with_seeds, passes, regions, current, sigma, xc, yc, step_m,
            cover):
     """One process group's work: the passes of the regions ``ris`` (``_grow``) and, with a cover,
     its mask of their samples (and of the seeds', ``with_seeds``).  Returns (new passes
-    ``_packed``, mask or None).  Module level, so that ``forkjoin.pair`` can send it to its worker."""
+    ``_packed``, mask or None).  Module level, so that ``PlanWorker.pair`` can send it to its worker."""
     new = _grow(mq, list(passes), regions, ris, current, sigma, xc, yc, step_m, d_w, tolerance_m, max_passes)
     mask = None if cover is None else cover(mq, [p.points for p in (passes if with_seeds else []) + new])
     return _packed(new), mask

@@ -88,9 +88,29 @@ def _project_all(M, P, hint, outside_ratio, outside_min_m, max_d, trust_m):
     return Q, Nq, face, dist, outside
 
 
+BACKENDS = ("compiled", "reference")
+
+
+def mesh_query(vertices_m: np.ndarray, faces: np.ndarray, vertex_normals: np.ndarray, backend: str | None = None):
+    """The closest-point queries of a mesh: ``MeshQuery`` (backend "compiled", the default) or
+    ``reference.ReferenceMeshQuery`` ("reference": open3d's RaycastingScene and scipy's cKDTree,
+    slower); None: the environment's ``HELMETCAM_PLAN_BACKEND``, else compiled."""
+    import os
+    name = backend or os.environ.get("HELMETCAM_PLAN_BACKEND", "") or "compiled"
+    if name not in BACKENDS:
+        from ..errors import InputError
+        raise InputError(f"HELMETCAM_PLAN_BACKEND={name!r}: use one of {', '.join(BACKENDS)}")
+    if name == "reference":
+        from .reference import ReferenceMeshQuery
+        return ReferenceMeshQuery(vertices_m, faces, vertex_normals)
+    return MeshQuery(vertices_m, faces, vertex_normals)
+
+
 class MeshQuery:
     """Closest-point queries on a mesh.  vertices (V, 3) metres, faces (F, 3), normals (V, 3).
     ``box_m``: (lo (3,), hi (3,)) the box of the vertices in faces."""
+
+    backend = "compiled"
 
     def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, vertex_normals: np.ndarray):
         self.vertices = np.asarray(vertices_m, np.float64)

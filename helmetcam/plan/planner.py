@@ -1,11 +1,15 @@
-"""``plan(surface, opts, progress) -> PlanResult``: pose normalisation, the chosen planner
-(bspline, section or geodesic), fill passes (bspline), posture and transitions, statistics;
-output in the scan frame.
+"""The planner's stage: ``prepare_planner(surface, opts) -> PlanContext``, then
+``ctx.plan(opts) -> PlanResult``: the chosen planner (bspline, section or geodesic), fill passes
+(bspline), posture and transitions, statistics; output in the scan frame.
 
-The surface-only work (pose, work-frame mesh, boundary normals, closest-point index, section with
-E1) comes from ``prepared``: done by ``make_surface`` and cached on the Surface object, or here on
-the first call for a Surface made elsewhere (``summary["surface_prepared_cached"]`` says which;
-``planning_time_s`` then includes it)."""
+``PlanContext`` owns what a plan needs of the surface and keeps it for the plans to come: the
+surface-only work (``prepared.prepare``: pose, work-frame mesh, boundary normals, closest-point
+queries, section with E1), the fill's sample grids (built for the line width of the options it was
+prepared with, cached in the queries for others), the compiled kernels (``warmup.warm``) and the
+planner's worker process (``worker.PlanWorker``, bspline planner).  It is a context manager;
+``close()`` ends the worker.  ``plan(surface, opts)`` is the one-shot form: a context for one plan
+(its preparation is reported in ``summary["surface_prepared_s"]``, not in the planning time).
+"""
 
 from __future__ import annotations
 
@@ -53,13 +57,10 @@ def check_options(opts: PlanOptions) -> None:
                          "use a step no larger than the line width")
 
 
-def check_inputs(surface: Surface, opts: PlanOptions, prepared=None) -> float:
-    """Raise InputError for bad options or an unusable surface; returns the part size (m).
-    ``prepared``: the surface's ``prepared.Prepared`` (made here, not cached, when None)."""
+def check_inputs(opts: PlanOptions, prepared) -> float:
+    """Raise InputError for bad options or options that do not fit the surface (its
+    ``prepared.Prepared``); returns the part size (m)."""
     check_options(opts)
-    if prepared is None:
-        from .prepared import prepare
-        prepared = prepare(surface, store=False)
     size = prepared.size_m
     if opts.line_width_m > size or opts.step_m > size:
         raise InputError(f"step {opts.step_m / MM:g} mm / line width {opts.line_width_m / MM:g} mm is larger than "
@@ -67,93 +68,155 @@ def check_inputs(surface: Surface, opts: PlanOptions, prepared=None) -> float:
     return size
 
 
+class PlanContext:
+    """The planner's state for one surface (see the module docstring).  ``prepared``: the
+    ``prepared.Prepared``; ``worker``: the ``worker.PlanWorker`` (None until a bspline plan needs
+    it, or after ``close``)."""
+
+    def __init__(self, surface: Surface, opts: PlanOptions | None = None, backend: str | None = None):
+        from .prepared import prepare
+        from .warmup import warm
+        if opts is not None:
+            check_options(opts)
+        t0 = time.perf_counter()
+        self.surface = surface
+        self.prepared = prepare(surface, backend)
+        self.backend = self.prepared.mq.backend
+        self.worker = None
+        self._closed = False
+        self._plans = 0
+        warm(self.prepared.mq)                             # the kernels, before the worker forks
+        if opts is not None and opts.planner == "bspline":
+            lw = opts.line_width_m
+            if opts.fill and np.isfinite(lw) and 0 < lw <= self.prepared.size_m:
+                from .fill import covered                  # the fill's sample grid for this line width
+                covered(self.prepared.mq, [], lw, area_m2=self.prepared.area_m2)
+            self._start_worker()
+        self.prepare_s = time.perf_counter() - t0
+
+    def _start_worker(self):
+        from .worker import PlanWorker
+        if self.worker is None:
+            self.worker = PlanWorker(self.prepared.mq)
+        return self.worker
+
+    def __enter__(self) -> "PlanContext":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """End the worker process; the context plans no more."""
+        self._closed = True
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None
+
+    def plan(self, opts: PlanOptions, progress=None) -> PlanResult:
+        """Plan grinding passes on the surface (scan frame, metres).  Python's cyclic garbage
+        collector is paused meanwhile: a plan makes some 10^5 short-lived objects and no cycles, and
+        a collection in the middle of it costs 1-3 ms."""
+        if self._closed:
+            raise RuntimeError("this PlanContext is closed; make a new one with prepare_planner")
+        enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return self._plan(opts, progress)
+        finally:
+            if enabled:
+                gc.enable()
+
+    def _plan(self, opts: PlanOptions, progress) -> PlanResult:
+        from .toolpath import assemble, orient
+        from . import metrics
+
+        progress = progress or QUIET
+        prep = self.prepared
+        worker = self._start_worker() if opts.planner == "bspline" else None
+        t0 = time.perf_counter()
+        c0 = _cpu_s(worker)
+        check_inputs(opts, prep)
+        pose, mq = prep.pose, prep.mq
+        t_mesh = time.perf_counter()
+        fills = []
+        if opts.planner == "bspline":
+            from .bspline import plan_passes
+            cover = None
+            if opts.fill:                                 # each group marks the samples its passes cover
+                from .fill import covered                 # (the sample grid: made by the context, or by each group)
+                cover = functools.partial(covered, d_w=opts.line_width_m, area_m2=prep.area_m2)
+            grown = plan_passes(mq, pose.extent_m, opts.step_m, opts.line_width_m, opts.shards, opts.step_tolerance_m,
+                                chains=prep.e1_chains, cover=cover, worker=worker)
+            passes = grown.passes
+            if opts.fill:
+                from .fill import fill_passes
+                fills = fill_passes(mq, passes, opts.step_m, opts.line_width_m, opts.step_tolerance_m,
+                                    region=max(p.region for p in passes) + 1 if passes else 0, area_m2=prep.area_m2,
+                                    covered_mask=grown.covered)
+                passes += fills
+        elif opts.planner == "section":
+            from .section import plan_passes
+            passes = plan_passes(mq, pose.extent_m, opts.step_m, opts.line_width_m)
+        else:
+            from .geodesic import plan_passes
+            passes = plan_passes(mq, pose.extent_m, opts.step_m, opts.line_width_m)
+        passes = [p for p in passes if len(p.points) >= 2]
+        if not passes:
+            raise InputError("no pass fits on the surface; use a smaller line width or step, or check the mesh")
+        t_passes = time.perf_counter()
+        # execution order: by region (already in sweep order), then by offset index
+        order = _execution_order(passes)
+        oriented, _ = orient([(passes[i].points, passes[i].normals) for i in order], opts.order, np.array([0, 1.0, 0]))
+        tp_work = assemble(oriented, opts.lift_m, opts.lift_along, np.array([0, 0, 1.0]), opts.feed_mps, mq)
+        toolpath = tp_work.transformed(pose.T_scan_work, "scan")
+        planning_time = time.perf_counter() - t0
+        planning_cpu = _cpu_s(worker) - c0                 # CPU (with the worker's): less load-dependent
+        pos_of = {old: new for new, old in enumerate(order)}
+        refs = tuple(tuple(sorted(pos_of[j] for j in (passes[i].neighbours or (passes[i].ref,)) if j in pos_of))
+                     for i in order)
+        P = [p for p, _ in oriented]
+        st = metrics.step_stats(P, opts.step_m)
+        lw = metrics.line_width_stats(P, opts.line_width_m)
+        summary = {"planner": opts.planner, "passes": toolpath.n_passes,
+                   "contact_points": int(toolpath.is_contact.sum()),
+                   "transition_points": int((~toolpath.is_contact).sum()),
+                   "step_mm": opts.step_m / MM, "line_width_mm": opts.line_width_m / MM,
+                   "feed_mm_s": opts.feed_mps / MM,
+                   "step": st, "line_width": lw, "planning_time_s": planning_time, "planning_cpu_s": planning_cpu,
+                   "surface_prepared_s": self.prepare_s, "surface_prepared_cached": self._plans > 0,
+                   "backend": self.backend,
+                   "planning_parts_s": {"pose_and_index": t_mesh - t0, "passes": t_passes - t_mesh,
+                                        "posture_and_transitions": t0 + planning_time - t_passes},
+                   "fill_passes": len(fills), "fill_contact_points": int(sum(len(p.points) for p in fills)),
+                   "shards": opts.shards, "order": opts.order, "lift_mm": opts.lift_m / MM,
+                   "lift_along": opts.lift_along,
+                   "T_scan_work": pose.T_scan_work.tolist(), "work_extent_mm": (pose.extent_m / MM).tolist()}
+        self._plans += 1
+        progress.say(f"planned {summary['passes']} passes, {summary['contact_points']} contact points "
+                     f"({opts.planner}, {planning_time:.3f} s)")
+        return PlanResult(toolpath, summary, refs)
+
+
+def prepare_planner(surface: Surface, opts: PlanOptions | None = None, backend: str | None = None) -> PlanContext:
+    """The ``PlanContext`` of the surface (scan frame, metres), prepared for plans with ``opts``
+    (its line width's sample grid and, for the bspline planner, the worker process; None: neither
+    until a plan needs it).  backend: "compiled" or "reference" closest-point queries (None:
+    ``HELMETCAM_PLAN_BACKEND``, else compiled).  Raises InputError for bad options or an unusable
+    surface."""
+    return PlanContext(surface, opts, backend)
+
+
 def plan(surface: Surface, opts: PlanOptions, progress=None) -> PlanResult:
-    """Plan grinding passes on the surface (scan frame, metres).  See the module docstring.
-    Python's cyclic garbage collector is paused meanwhile: a plan makes some 10^5 short-lived
-    objects and no cycles, and a collection in the middle of it costs 1-3 ms."""
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        return _plan(surface, opts, progress)
-    finally:
-        if enabled:
-            gc.enable()
+    """One plan of the surface: ``prepare_planner`` then ``PlanContext.plan``, the context closed
+    after it."""
+    with prepare_planner(surface, opts) as ctx:
+        return ctx.plan(opts, progress)
 
 
-def _plan(surface: Surface, opts: PlanOptions, progress) -> PlanResult:
-    from .prepared import cached, prepare
-    from .toolpath import assemble, orient
-    from . import metrics
-
-    progress = progress or QUIET
-    t0, c0 = time.perf_counter(), _cpu_s()
-    prep = cached(surface)
-    from_cache = prep is not None
-    if prep is None:                                  # a Surface not made by make_surface
-        check_options(opts)
-        prep = prepare(surface)                       # (its time is reported as surface_prepared_s)
-    check_inputs(surface, opts, prep)
-    pose, mq = prep.pose, prep.mq
-    t_mesh = time.perf_counter()
-    fills = []
-    if opts.planner == "bspline":
-        from .bspline import plan_passes
-        cover = None
-        if opts.fill:                                 # each group marks the samples its passes cover
-            from .fill import covered                 # (the sample grid: made by prepare, or by each group)
-            cover = functools.partial(covered, d_w=opts.line_width_m, area_m2=prep.area_m2)
-        grown = plan_passes(mq, pose.extent_m, opts.step_m, opts.line_width_m, opts.shards, opts.step_tolerance_m,
-                            chains=prep.e1_chains, cover=cover)
-        passes = grown.passes
-        if opts.fill:
-            from .fill import fill_passes
-            fills = fill_passes(mq, passes, opts.step_m, opts.line_width_m, opts.step_tolerance_m,
-                                region=max(p.region for p in passes) + 1 if passes else 0, area_m2=prep.area_m2,
-                                covered_mask=grown.covered)
-            passes += fills
-    elif opts.planner == "section":
-        from .section import plan_passes
-        passes = plan_passes(mq, pose.extent_m, opts.step_m, opts.line_width_m)
-    else:
-        from .geodesic import plan_passes
-        passes = plan_passes(mq, pose.extent_m, opts.step_m, opts.line_width_m)
-    passes = [p for p in passes if len(p.points) >= 2]
-    if not passes:
-        raise InputError("no pass fits on the surface; use a smaller line width or step, or check the mesh")
-    t_passes = time.perf_counter()
-    # execution order: by region (already in sweep order), then by offset index
-    order = _execution_order(passes)
-    oriented, _ = orient([(passes[i].points, passes[i].normals) for i in order], opts.order, np.array([0, 1.0, 0]))
-    tp_work = assemble(oriented, opts.lift_m, opts.lift_along, np.array([0, 0, 1.0]), opts.feed_mps, mq)
-    toolpath = tp_work.transformed(pose.T_scan_work, "scan")
-    planning_time = time.perf_counter() - t0
-    planning_cpu = _cpu_s() - c0                       # CPU (with the worker's): less load-dependent
-    pos_of = {old: new for new, old in enumerate(order)}
-    refs = tuple(tuple(sorted(pos_of[j] for j in (passes[i].neighbours or (passes[i].ref,)) if j in pos_of))
-                 for i in order)
-    P = [p for p, _ in oriented]
-    st = metrics.step_stats(P, opts.step_m)
-    lw = metrics.line_width_stats(P, opts.line_width_m)
-    summary = {"planner": opts.planner, "passes": toolpath.n_passes,
-               "contact_points": int(toolpath.is_contact.sum()),
-               "transition_points": int((~toolpath.is_contact).sum()),
-               "step_mm": opts.step_m / MM, "line_width_mm": opts.line_width_m / MM, "feed_mm_s": opts.feed_mps / MM,
-               "step": st, "line_width": lw, "planning_time_s": planning_time, "planning_cpu_s": planning_cpu,
-               "surface_prepared_s": prep.prepare_s, "surface_prepared_cached": from_cache,
-               "planning_parts_s": {"pose_and_index": t_mesh - t0, "passes": t_passes - t_mesh,
-                                    "posture_and_transitions": t0 + planning_time - t_passes},
-               "fill_passes": len(fills), "fill_contact_points": int(sum(len(p.points) for p in fills)),
-               "shards": opts.shards, "order": opts.order, "lift_mm": opts.lift_m / MM, "lift_along": opts.lift_along,
-               "T_scan_work": pose.T_scan_work.tolist(), "work_extent_mm": (pose.extent_m / MM).tolist()}
-    progress.say(f"planned {summary['passes']} passes, {summary['contact_points']} contact points "
-                 f"({opts.planner}, {planning_time:.3f} s)")
-    return PlanResult(toolpath, summary, refs)
-
-
-def _cpu_s() -> float:
-    """CPU seconds of this process and of the planner's worker process (``forkjoin``)."""
-    from . import forkjoin
-    return time.process_time() + forkjoin.child_cpu_s()
+def _cpu_s(worker) -> float:
+    """CPU seconds of this process and of the planner's worker process's jobs."""
+    return time.process_time() + (worker.cpu_s if worker is not None else 0.0)
 
 
 def _execution_order(passes) -> list[int]:

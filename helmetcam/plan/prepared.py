@@ -1,18 +1,11 @@
-"""Work that depends on the surface only, done once when the surface is made (and cached).
+"""Work that depends on the surface only: done once per ``planner.PlanContext``.
 
 ``prepare(surface) -> Prepared``: input checks that need the mesh (size, area), pose
 normalisation (paper III-A), the mesh in the work frame, vertex normals with better boundary
-normals, the closest-point index (``meshquery``: a triangle grid and the walk's adjacency), the
-planner's compiled kernels loaded from numba's cache (``kernels.warm``) and its modules imported
-(so the first plan's time is the planning, not scipy's imports), and the section of the
-mesh with E1 (the seed's source, paper III-C-1).  None of it depends on the step, the line
-width or the planner, so ``helmetcam.plan.make_surface`` calls ``prepare`` and ``plan`` finds
-the result in a cache keyed on the Surface object (``cached``); a Surface made elsewhere is
-prepared on its first ``plan`` call (and that time is then reported as ``prepare_s``).  For the
-surface it caches with the bspline planner's options, ``prepare`` also builds the fill's sample
-grid for their line width (``fill.covered``; other line widths get theirs on their first plan)
-and then forks the planner's worker process (``forkjoin.start``), which holds all of it in memory
-for the plans to come; the worker ends when the Surface is freed (or another surface's starts).
+normals, the closest-point queries (``meshquery.mesh_query``: the compiled triangle grid and walk,
+or the reference backend), and the section of the mesh with E1 (the seed's source, paper III-C-1).
+None of it depends on the step, the line width or the planner.  ``planner.prepare_planner`` calls
+it and owns the result (with the sample grids, the kernel warm-up and the worker process).
 
 Boundary normals: a boundary vertex's face-average normal belongs to a point inside the surface,
 and an extrapolated one is off where the boundary is jagged (a cut-out crossing the mesh grid).
@@ -25,10 +18,7 @@ deg, stahlhelm 1.43 -> 0.10 deg, m1 0.17 -> 0.24 deg (k = 20: 0.16 / 0.14 / 0.45
 
 from __future__ import annotations
 
-import importlib
-import sys
 import time
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,7 +29,8 @@ from ..types import Surface
 
 @dataclass(frozen=True)
 class Prepared:
-    """pose: ``pose.Pose``; mq: ``MeshQuery`` in the work frame (normals refined);
+    """pose: ``pose.Pose``; mq: the closest-point queries in the work frame (normals refined;
+    ``meshquery.MeshQuery`` or ``reference.ReferenceMeshQuery``);
     size_m: second-largest box extent (m); area_m2; e1_chains: section of the work-frame mesh
     with E1 (x = x_c), list of (K, 3); prepare_s: time spent preparing (s)."""
 
@@ -51,24 +42,11 @@ class Prepared:
     prepare_s: float
 
 
-_CACHE: dict[int, tuple] = {}
-_PLAN_MODULES = (".bspline", ".fill", ".metrics", ".planner", ".toolpath")
-
-
-def cached(surface: Surface) -> Prepared | None:
-    """The Prepared of this very Surface object if ``prepare`` ran on it, else None."""
-    hit = _CACHE.get(id(surface))
-    if hit is not None and hit[0]() is surface:
-        return hit[1]
-    return None
-
-
-def prepare(surface: Surface, store: bool = True, opts=None) -> Prepared:
-    """Prepare (and by default cache) the surface-only part of planning.  Raises InputError for an
-    empty or degenerate surface.  With ``store`` and ``opts`` (the ``PlanOptions`` the surface was
-    made with) of the bspline planner: the sample grid for its line width (with fill) and the
-    worker process (see the module docstring)."""
-    from .meshquery import MeshQuery
+def prepare(surface: Surface, backend: str | None = None) -> Prepared:
+    """The surface-only part of planning (see the module docstring); backend: the closest-point
+    backend (``meshquery.mesh_query``; None: ``HELMETCAM_PLAN_BACKEND`` or the compiled one).
+    Raises InputError for an empty or degenerate surface."""
+    from .meshquery import mesh_query
     from .polyline import plane_section
     from .pose import apply, normalise_pose, rotate
     t0 = time.perf_counter()
@@ -93,38 +71,10 @@ def prepare(surface: Surface, store: bool = True, opts=None) -> Prepared:
     Nw = rotate(pose.T_work_scan, np.asarray(surface.vertex_normals, np.float64))
     if len(rim):
         Nw = refine_boundary_normals(Vw, F, Nw, rim)
-    mq = MeshQuery(Vw, F, Nw)
-    from .kernels import warm
-    warm(mq)                                                      # loads (or compiles) the planner's kernels
-    for name in _PLAN_MODULES:                                    # and imports what plan() uses (scipy's
-        importlib.import_module(name, __package__)                # interpolate alone takes 0.2 s the first time)
+    mq = mesh_query(Vw, F, Nw, backend)
     xc = 0.5 * pose.extent_m[0]
     chains = plane_section(Vw, F, np.array([xc, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]))
-    p = Prepared(pose, mq, size, area, chains, time.perf_counter() - t0)
-    if store:
-        key = id(surface)
-        try:
-            ref = weakref.ref(surface, lambda _r, k=key, m=id(mq): _gone(k, m))
-        except TypeError:
-            return p
-        _CACHE[key] = (ref, p)
-        if opts is not None and opts.planner == "bspline":      # (the other planners need neither)
-            lw = opts.line_width_m
-            if opts.fill and np.isfinite(lw) and 0 < lw <= size:
-                from .fill import covered
-                covered(mq, [], lw, area_m2=area)
-            from . import forkjoin
-            forkjoin.start(mq)
-    return p
-
-
-def _gone(key: int, mq_id: int) -> None:
-    """A cached Surface was freed: drop its Prepared and end the worker holding its mesh (at
-    interpreter exit, ``forkjoin``'s own exit handler has ended it already)."""
-    _CACHE.pop(key, None)
-    if not sys.is_finalizing():
-        from . import forkjoin
-        forkjoin.stop_for(mq_id)
+    return Prepared(pose, mq, size, area, chains, time.perf_counter() - t0)
 
 
 def boundary_edges(F: np.ndarray, n: int) -> np.ndarray:
