@@ -18,6 +18,7 @@ joints with more than one turn of range are unwound (2 pi shifts) along the path
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import IntEnum
 
 import numpy as np
 
@@ -97,15 +98,28 @@ class Candidates:
 
     q: np.ndarray
     node_cost: np.ndarray
-    reason: np.ndarray          # (N, K, B) int8: 0 ok, 1 reach, 2 limit, 3 wrist, 4 elbow, 5 shoulder
+    reason: np.ndarray          # (N, K, B) int8: a ``Failure`` (0 ok, 1 reach, 2 limit, 3 wrist, 4 elbow, 5 shoulder)
     limit_joint: np.ndarray     # (N, K, B) int8 joint index violating a limit (or -1)
     gammas: np.ndarray
     circular: bool
     T_flange: np.ndarray        # (N, K, 4, 4)
 
 
-REASONS = {1: "out of reach", 2: "joint limit", 3: "wrist singularity", 4: "elbow singularity",
-           5: "shoulder singularity", 6: "collision"}
+class Failure(IntEnum):
+    """Why an IK candidate is infeasible (``Candidates.reason``, stored as int8; 0: feasible)."""
+
+    OK = 0
+    OUT_OF_REACH = 1
+    JOINT_LIMIT = 2
+    WRIST_SINGULARITY = 3
+    ELBOW_SINGULARITY = 4
+    SHOULDER_SINGULARITY = 5
+    COLLISION = 6
+
+
+REASONS = {Failure.OUT_OF_REACH: "out of reach", Failure.JOINT_LIMIT: "joint limit",
+           Failure.WRIST_SINGULARITY: "wrist singularity", Failure.ELBOW_SINGULARITY: "elbow singularity",
+           Failure.SHOULDER_SINGULARITY: "shoulder singularity", Failure.COLLISION: "collision"}
 
 
 class PartProximity:
@@ -188,7 +202,7 @@ def candidates(robot, toolpath, cell, T_base_scan, gammas=None, circular=None, R
         if ok_nk.any():
             clear[ok_nk] = tool_clearance(np.linalg.inv(T_base_scan) @ T[ok_nk], cell.tool, part, lim) < lim
         hit = clear[:, :, None] & (c.reason == 0)
-        c.reason[hit] = 6
+        c.reason[hit] = Failure.COLLISION
         c.node_cost[hit] = np.inf
     return c
 
@@ -246,7 +260,8 @@ def evaluate(robot, cell, q, ok, T, gammas, circular) -> Candidates:
     elbow_bad = sing[..., 1] < np.sin(cell.elbow_singularity_rad)
     sh_bad = sing[..., 2] < cell.shoulder_singularity_m
     reason = np.zeros(ok.shape, np.int8)
-    for code, bad in ((5, sh_bad), (4, elbow_bad), (3, wrist_bad), (2, lim_bad), (1, ~ok)):
+    for code, bad in ((Failure.SHOULDER_SINGULARITY, sh_bad), (Failure.ELBOW_SINGULARITY, elbow_bad),
+                      (Failure.WRIST_SINGULARITY, wrist_bad), (Failure.JOINT_LIMIT, lim_bad), (Failure.OUT_OF_REACH, ~ok)):
         reason[bad] = code
     soft = np.clip(1 - dist / SOFT_LIMIT_RAD, 0, None)
     soft[~np.isfinite(soft)] = 0

@@ -75,13 +75,13 @@ def _failures_from_candidates(robot, cand: F.Candidates, toolpath, rows=None) ->
             continue
         # the grinder body is checked only on postures the arm reaches: when some were dropped
         # for it, that is what failed (the other postures' most common reason after it)
-        hit = (codes == 6).any()
-        rest = codes[codes != 6]
+        hit = (codes == F.Failure.COLLISION).any()
+        rest = codes[codes != F.Failure.COLLISION]
         why = "the grinder body hits the part in every posture the robot can take there" if hit else ""
         if len(rest):
             code = np.bincount(rest).argmax()
             other = F.REASONS[int(code)]
-            if code == 2:
+            if code == F.Failure.JOINT_LIMIT:
                 lj = cand.limit_joint[i].ravel()
                 lj = lj[lj >= 0]
                 if len(lj):
@@ -227,7 +227,7 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
         bad = np.flatnonzero(reason > 0)
         ip = toolpath.index_in_pass()
         return None, [{"pass": int(pi_all[i]), "index": int(ip[i]), "row": int(i),
-                       "reason": F.REASONS[int(reason[i])] + (f" ({robot.joint_names[lj[i]]})" if reason[i] == 2 else "")}
+                       "reason": F.REASONS[int(reason[i])] + (f" ({robot.joint_names[lj[i]]})" if reason[i] == F.Failure.JOINT_LIMIT else "")}
                       for i in bad[:MAX_FAILURES]]
     q = F.unwind(robot, q, pi_all, cell.joint_margin_rad)
     return JointPlan(q=q, branch=branch, gamma=g_s, T_flange=Tf, cost=choice.cost), []
