@@ -1,4 +1,5 @@
-"""Exact nearest-segment queries (``cellgrid.SegmentGrid`` and ``polyline.PolylineSet``) against brute force."""
+"""Exact nearest-segment queries (``cellgrid.SegmentGrid`` and ``polyline.PolylineSet``) against the
+reference backend (``plan.reference``: scipy's cKDTree, open3d), itself checked against brute force."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import pytest
 
 from helmetcam.plan.polyline import PolylineSet
 from helmetcam.plan.cellgrid import _SPLIT_N, SegmentGrid
+from helmetcam.plan.reference import ReferenceMeshQuery, ReferencePoints, ReferenceSegments
 
 
 def _brute(A, B, G, X, g):
@@ -38,7 +40,7 @@ def test_nearest_segment_is_exact_for_any_cell_size(segs, cell_m):
     G = np.concatenate([np.full(max(len(w) - 1, 1), g) for w, g in zip(walks, groups)])
     X = rng.uniform(-0.01, 0.07, (3000, 3))
     g = rng.integers(0, 3, len(X))
-    d, F = _brute(A, B, G, X, g)
+    d, F, _, _ = ReferenceSegments(A, B, G).query(X, g)
     f = ps.query(X, groups=g)
     assert np.allclose(f.distance, d, rtol=0, atol=1e-12)
     assert np.allclose(f.foot, F, rtol=0, atol=1e-9)
@@ -46,6 +48,29 @@ def test_nearest_segment_is_exact_for_any_cell_size(segs, cell_m):
     P = ps.points
     nxt = np.where(ps.last[f.seg], f.seg, f.seg + 1)
     assert np.allclose(P[f.seg] + f.t[:, None] * (P[nxt] - P[f.seg]), f.foot, atol=1e-12)
+
+
+def _segments_of(walks, groups):
+    A = np.concatenate([w[:-1] if len(w) > 1 else w for w in walks])
+    B = np.concatenate([w[1:] if len(w) > 1 else w for w in walks])
+    G = np.concatenate([np.full(max(len(w) - 1, 1), g) for w, g in zip(walks, groups)])
+    return A, B, G
+
+
+def test_the_reference_segments_match_brute_force(segs):
+    rng, walks, groups = segs
+    A, B, G = _segments_of(walks, groups)
+    X = rng.uniform(-0.01, 0.07, (2000, 3))
+    g = rng.integers(-1, 4, len(X))                                  # (groups -1 and 3 have no segment)
+    d, F = _brute(A, B, G, X, g)
+    rd, rF, rs, rt = ReferenceSegments(A, B, G).query(X, g)
+    np.testing.assert_allclose(rd, d, rtol=0, atol=1e-15)
+    has = np.isfinite(d)
+    assert np.allclose(rF[has], F[has], atol=1e-15) and np.all(rs[~has] == -1) and np.all(G[rs[has]] == g[has])
+    np.testing.assert_allclose(A[rs[has]] + rt[has, None] * (B - A)[rs[has]], rF[has], atol=1e-15)
+    lim = 3e-3
+    near = ReferenceSegments(A, B, G).query(X, g, max_m=lim)[0]
+    assert np.array_equal(np.isfinite(near), d <= lim)
 
 
 def test_search_radius_and_any_within(segs):
@@ -99,8 +124,10 @@ def test_points_near_polylines_match_brute_force(segs):
     dots = [w for w in walks if len(w) == 1]
     d, _ = _brute(np.concatenate([A] + dots), np.concatenate([B] + dots), np.zeros(len(A) + len(dots), int),
                   S, np.zeros(len(S), int))
+    ref = ReferencePoints(S).near(walks, lim)
+    assert np.array_equal(ref, d <= lim) and 0 < ref.sum() < len(S)     # the oracle, against brute force
     for cell in (lim, 3 * lim):
-        assert np.array_equal(PointGrid(S, cell).near(walks, lim), d <= lim)
+        assert np.array_equal(PointGrid(S, cell).near(walks, lim), ref)
 
 
 def test_closest_points_on_triangles_match_brute_force():
@@ -127,6 +154,10 @@ def test_closest_points_on_triangles_match_brute_force():
         t = np.clip(np.einsum("nfk,fk->nf", X[:, None] - A[None], B - A) / np.sum((B - A) ** 2, axis=1), 0, 1)
         best = np.minimum(best, np.linalg.norm(X[:, None] - (A[None] + t[..., None] * (B - A)[None]), axis=2))
     np.testing.assert_allclose(d, best.min(axis=1), atol=1e-14, rtol=0)
+    rf, rw, rd = ReferenceMeshQuery(V, F, np.tile([0, 0, 1.0], (60, 1))).closest(X)   # the reference backend
+    np.testing.assert_allclose(rd, best.min(axis=1), atol=1e-14, rtol=0)
+    np.testing.assert_allclose(d, rd, atol=1e-15, rtol=0)
+    np.testing.assert_allclose(np.einsum("nk,nkj->nj", rw, V[F[rf]]), P, atol=1e-12)
     np.testing.assert_allclose(np.einsum("nk,nkj->nj", w, V[F[f]]), P, atol=1e-15)
     np.testing.assert_allclose(np.linalg.norm(X - P, axis=1), d, atol=1e-15)
     assert np.all(w >= -1e-12) and np.allclose(w.sum(axis=1), 1.0)

@@ -116,6 +116,58 @@ def test_walk_agrees_with_the_exact_search_and_open3d(planner_mesh):
     assert np.all(np.abs(exact_d - d_o3d) < 1e-6) and np.all(exact_d <= d_o3d + 1e-7)
 
 
+def test_projections_match_the_reference_backend(planner_mesh):
+    """The compiled queries against open3d's RaycastingScene + cKDTree (``plan.reference``): the
+    same closest points, normals and outside flags, with and without a walk's hint face."""
+    from helmetcam.plan.reference import ReferenceMeshQuery
+    mq = planner_mesh
+    ref = ReferenceMeshQuery(mq.vertices, mq.faces, mq.vertex_normals)
+    X, src = _planner_queries(mq, 4000, np.random.default_rng(5), d_lo=0.0, d_hi=25e-3)
+    want = ref.project(X)
+    np.testing.assert_allclose(want.residual_m, np.linalg.norm(X - want.points, axis=1), atol=1e-15)
+    for hint in (None, src):
+        r = mq.project(X, hint_face=hint)
+        gap = r.residual_m - want.residual_m
+        assert np.all(gap >= -1e-15)                                # the reference is the global minimum
+        same = np.linalg.norm(r.points - want.points, axis=1) < 1e-9
+        if hint is None:
+            assert np.all(np.abs(gap) < 1e-15) and same.mean() > 0.999
+        else:
+            assert np.all(gap < 1e-6) and same.mean() > 0.99        # (a walk's local minimum, see above)
+        np.testing.assert_allclose(r.normals[same], want.normals[same], atol=1e-9)
+        assert np.mean(r.outside[same] == want.outside[same]) > 0.999
+    far = ref.project(X + 0.2 * mq.vertex_normals[mq.faces[src, 0]], max_m=0.05)
+    assert np.all(far.face == -1) and np.all(np.isinf(far.residual_m)) and far.outside.all()
+
+
+def test_the_backend_is_chosen_by_the_environment_and_the_reference_plans(monkeypatch):
+    from helmetcam.errors import InputError
+    from helmetcam.plan import make_surface, prepare_planner
+    from helmetcam.plan.options import PlanOptions
+    from helmetcam.shapes import true_surface
+    ts = true_surface("pasgt")
+    surf = make_surface(None, ts.mesh(60, 180), PlanOptions(), None)
+    results = {}
+    for backend in ("compiled", "reference"):
+        monkeypatch.setenv("HELMETCAM_PLAN_BACKEND", backend)
+        for planner in ("bspline", "section"):
+            opts = PlanOptions(planner=planner, line_width_m=8e-3)
+            with prepare_planner(surf, opts) as ctx:
+                assert ctx.backend == backend
+                r = ctx.plan(opts)
+            assert r.summary["backend"] == backend
+            c = r.toolpath.positions_m[r.toolpath.is_contact]
+            assert ts.distance(c).max() < 0.2e-3                    # on the part (a 60 x 180 mesh)
+            results[backend, planner] = r
+    for planner in ("bspline", "section"):
+        a, b = results["compiled", planner].toolpath, results["reference", planner].toolpath
+        assert abs(a.n_passes - b.n_passes) <= 0.05 * a.n_passes
+        assert abs(int(a.is_contact.sum()) - int(b.is_contact.sum())) <= 0.05 * a.is_contact.sum()
+    monkeypatch.setenv("HELMETCAM_PLAN_BACKEND", "fast")
+    with pytest.raises(InputError, match="HELMETCAM_PLAN_BACKEND"):
+        prepare_planner(surf)
+
+
 def test_beyond_the_rim_is_outside_at_the_rim(planner_mesh):
     mq = planner_mesh
     F, V, w = mq.faces, mq.vertices, mq.walk
