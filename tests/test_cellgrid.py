@@ -180,16 +180,16 @@ def test_polyline_grid_checks_its_lengths_and_matches_the_list_form():
 
 
 def test_nearest_among_accepted_segments_matches_brute_force(segs):
-    """``_nearest`` with an accept mask answers as the grid of the accepted segments alone would
+    """``nearest_item`` with an accept mask answers as the grid of the accepted segments alone would
     (the planner's end trims measure to the neighbours without their extensions that way)."""
-    from helmetcam.plan.cellgrid import _SEG, _nearest
+    from helmetcam.plan.cellgrid import SEGMENT, nearest_item
     from helmetcam.plan.jit import njit
 
     @njit
     def query(G, X, g, accept):
         out = np.empty(len(X))
         for i in range(len(X)):
-            out[i] = _nearest(_SEG, G, X[i, 0], X[i, 1], X[i, 2], g[i], np.inf, False, accept)[0]
+            out[i] = nearest_item(SEGMENT, G, X[i, 0], X[i, 1], X[i, 2], g[i], np.inf, False, accept).distance
         return out
     rng, walks, groups = segs
     A = np.concatenate([w[:-1] if len(w) > 1 else w for w in walks])

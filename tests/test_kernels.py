@@ -38,7 +38,7 @@ def test_offset_correct_moves_points_onto_the_mesh_at_the_line_width(plane_mq):
     """Points near a plane z = 0, their neighbouring pass the line y = 0: after the Newton steps
     every point lies on the plane at distance d_w from the line, with its foot; a point whose
     group holds no polyline is only projected."""
-    from helmetcam.plan.kernels import offset_correct
+    from helmetcam.plan.kernels import NewtonSettings, offset_correct
     from helmetcam.plan.meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO
     from helmetcam.plan.polyline import PolylineSet
     mq = plane_mq()
@@ -48,9 +48,10 @@ def test_offset_correct_moves_points_onto_the_mesh_at_the_line_width(plane_mq):
     P = np.column_stack((rng.uniform(-0.03, 0.03, 300), rng.uniform(3 * MM, 7 * MM, 300), rng.uniform(-1, 1, 300) * MM))
     groups = np.zeros(300, np.int64)
     groups[-5:] = 1                                                     # no polyline in group 1
-    Xc, N, outside, dist, foot, item, t, first = offset_correct(
-        mq.kernel_data, ref.grid.kernel_data, np.ascontiguousarray(P), groups, 5 * MM, 1e-9, 3, OUTSIDE_RATIO,
-        OUTSIDE_MIN_M, 0.0, np.full((len(P), 2), -1, np.int64))
+    c = offset_correct(mq.kernel_data, ref.grid.kernel_data, np.ascontiguousarray(P), groups,
+                       NewtonSettings(5 * MM, 1e-9, 3, OUTSIDE_RATIO, OUTSIDE_MIN_M, 0.0),
+                       np.full((len(P), 2), -1, np.int64))
+    Xc, outside, dist, foot, item = c.points, c.outside, c.distance, c.foot, c.item
     np.testing.assert_allclose(Xc[:, 2], 0.0, atol=1e-15)
     np.testing.assert_allclose(np.abs(Xc[:-5, 1]), 5 * MM, atol=1e-9)
     np.testing.assert_allclose(dist[:-5], 5 * MM, atol=1e-9)
@@ -58,7 +59,7 @@ def test_offset_correct_moves_points_onto_the_mesh_at_the_line_width(plane_mq):
     assert np.all(item[:-5] >= 0) and np.all(item[-5:] == -1)
     np.testing.assert_allclose(Xc[-5:, :2], P[-5:, :2], atol=1e-15)       # projected only
     assert np.all(np.isinf(dist[-5:])) and not outside.any()
-    np.testing.assert_allclose(first[:, :2], P[:, :2], atol=1e-15)
+    np.testing.assert_allclose(c.first[:, :2], P[:, :2], atol=1e-15)
 
 
 def test_finalize_many_gives_equal_chords_at_the_line_width_and_trims_what_leaves_the_mesh(plane_mq):
@@ -168,9 +169,10 @@ def test_offset_sources_extend_each_pass_on_the_mesh_up_to_its_edge(plane_mq):
     B = np.column_stack((np.zeros(21), np.arange(0.01, 0.0501, step), np.zeros(21)))    # ends at the edge
     P = np.concatenate([A, B])
     N = np.tile([0, 0, 1.0], (len(P), 1))
-    S, Nz, Ny, Nx, X0, lens, heads = offset_sources(mq.kernel_data, P, N, np.array([0, 21, 42], np.int64),
-                                             np.array([1.0, -1.0]), ext, step, d_w, 0.5e-3, OUTSIDE_RATIO,
-                                             OUTSIDE_MIN_M)
+    src = offset_sources(mq.kernel_data, P, N, np.array([0, 21, 42], np.int64), np.array([1.0, -1.0]), ext, step,
+                         d_w, 0.5e-3, OUTSIDE_RATIO, OUTSIDE_MIN_M)
+    S, Nz, Ny, Nx, X0, lens, heads = (src.points, src.normals, src.tangents, src.directions, src.guesses, src.lens,
+                                      src.heads)
     m = int(np.ceil(ext / step))                                       # 5 extension points an end
     assert list(lens) == [21 + 2 * m, 21 + m]                          # B: none beyond y = 0.05
     assert list(heads) == [m, m]
@@ -191,6 +193,7 @@ def test_offset_candidates_work_out_only_the_rows_asked_for(plane_mq):
     """Candidates from a straight pass on the plane z = 0 with every third row asked for: those
     rows come out as with all rows asked for (on the mesh at d_w from the pass, valid), the others
     keep their first guess and are not valid, with no rim point and no foot."""
+    from helmetcam.plan.kernels import NewtonSettings
     from helmetcam.plan.meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO
     from helmetcam.plan.polyline import PolylineSet
     from helmetcam.plan.roundkernels import near_rows, offset_candidates
@@ -203,8 +206,8 @@ def test_offset_candidates_work_out_only_the_rows_asked_for(plane_mq):
     g = np.zeros(21, np.int64)
 
     def run(compute):
-        return offset_candidates(mq.kernel_data, ref.grid.kernel_data, ref.segment_start, ref.first, ref.last,
-                                 X0, g, Nx, d_w, 1e-7, 3, OUTSIDE_RATIO, OUTSIDE_MIN_M, 0.1 * d_w, compute)
+        return offset_candidates(mq.kernel_data, ref.kernel_data, X0, g, Nx,
+                                 NewtonSettings(d_w, 1e-7, 3, OUTSIDE_RATIO, OUTSIDE_MIN_M, 0.1 * d_w), compute)
     X_all, valid_all, _, src_all = run(np.ones(21, np.bool_))
     ask = np.arange(21) % 3 == 0
     X, valid, rim, src = run(ask)
@@ -253,7 +256,7 @@ def test_kernels_use_fast_math_that_keeps_inf_and_nan():
     from helmetcam.plan.jit import FASTMATH
     assert {"nnan", "ninf", "fast"}.isdisjoint(FASTMATH)
     for fn in (kernels.offset_correct, roundkernels.offset_candidates, roundkernels.finalize_many,
-               meshwalk._walk_one, cellgrid._nearest):
+               meshwalk.walk_one, cellgrid.nearest_item):
         flags = fn.targetoptions["fastmath"]
         assert set(FASTMATH) <= set(getattr(flags, "flags", flags)) and "nnan" not in str(flags)
     X = np.column_stack((np.arange(5) * MM, np.zeros(5), np.zeros(5)))
@@ -269,7 +272,7 @@ def test_per_point_helpers_compile_without_reference_counting():
     from helmetcam.plan import cellgrid, jit, kernels, meshquery, meshwalk
     if not jit._has_nrt_option():
         pytest.skip("this numba has no _nrt option: the leaves keep the counting (slower, the same results)")
-    for f in (meshwalk._walk_one, meshquery.project_one, cellgrid._nearest, cellgrid._closest_on_triangle,
+    for f in (meshwalk.walk_one, meshquery.project_one, cellgrid.nearest_item, cellgrid.closest_on_triangle,
               kernels._foot, kernels.foot_at_end):
         assert f.targetoptions.get("_nrt") is False, f.py_func.__name__
     assert "_nrt" not in cellgrid._query.targetoptions             # an allocating kernel keeps it

@@ -479,13 +479,13 @@ def test_transition_rotations_match_scipy():
     of it) agree with scipy's Rotation, near no turn and near a half turn too."""
     from scipy.spatial.transform import Rotation
 
-    from helmetcam.plan.toolpath import _relative_rotvecs, _turned
+    from helmetcam.plan.toolpath import relative_rotvecs, turned
     A, B = Rotation.random(300, random_state=1), Rotation.random(300, random_state=2)
     few = A[:5]
     near = [few * Rotation.from_rotvec(np.tile(v, (5, 1))) for v in ([1e-9, 0, 0], [0, np.pi - 1e-7, 0], [0, 0, 0])]
     R0, R1 = Rotation.concatenate([A] + [few] * 3), Rotation.concatenate([B] + near)
-    rv = _relative_rotvecs(R0.as_matrix(), R1.as_matrix())
+    rv = relative_rotvecs(R0.as_matrix(), R1.as_matrix())
     np.testing.assert_allclose(rv, (R0.inv() * R1).as_rotvec(), atol=1e-12)
     for s in (1 / 3, 2 / 3, 1.0):
-        got = _turned(R0.as_matrix(), rv, np.full(len(rv), s))
+        got = turned(R0.as_matrix(), rv, np.full(len(rv), s))
         np.testing.assert_allclose(got, (R0 * Rotation.from_rotvec(s * rv)).as_matrix(), atol=1e-12)

@@ -20,6 +20,7 @@ import numpy as np
 from scipy.interpolate import splev, splprep
 
 from .growing import GrowingIndex
+from .kernels import NewtonSettings
 from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, MeshQuery
 from .passes import Pass, finalize_flat, finalize_many
 from .polyline import PolylineSet, arc_length, plane_section, split_rows
@@ -142,12 +143,13 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
     # the worker process (max_passes: shared by the two groups)
     ga = [i for i, r in enumerate(regions) if r.side > 0]
     gb = [i for i, r in enumerate(regions) if r.side < 0]
-    job = (passes, regions, current, sigma, xc, yc, step_m, d_w, tolerance_m, n0 + (max_passes - n0) // 2, cover)
-    group_a = lambda: _group(mq, ga, True, *job)                                        # noqa: E731
+    growth = Growth(passes, regions, current, sigma, xc, yc, step_m, d_w, tolerance_m, n0 + (max_passes - n0) // 2,
+                    cover)
+    job_a, job_b = GroupJob(tuple(ga), True, growth), GroupJob(tuple(gb), False, growth)
     if worker is None:
-        (new_a, mask_a), (new_b, mask_b) = group_a(), _group(mq, gb, False, *job)
+        (new_a, mask_a), (new_b, mask_b) = grow_group(mq, job_a), grow_group(mq, job_b)
     else:
-        (new_a, mask_a), (new_b, mask_b) = worker.pair(group_a, _group, (gb, False, *job))
+        (new_a, mask_a), (new_b, mask_b) = worker.pair(lambda: grow_group(mq, job_a), grow_group, (job_b,))
     new_a, new_b = _unpacked(new_a), _unpacked(new_b)
     shift = len(new_a)                                       # b's passes follow a's
     for p in new_b:
@@ -156,13 +158,43 @@ def plan_passes(mq: MeshQuery, extent_m: np.ndarray, step_m: float, d_w: float, 
     return Grown(passes + new_a + new_b, None if cover is None else mask_a | mask_b)
 
 
-def _group(mq, ris, with_seeds, passes, regions, current, sigma, xc, yc, step_m, d_w, tolerance_m, max_passes,
-           cover):
-    """One process group's work: the passes of the regions ``ris`` (``_grow``) and, with a cover,
-    its mask of their samples (and of the seeds', ``with_seeds``).  Returns (new passes
+@dataclass(frozen=True)
+class Growth:
+    """What the regions grow from (``plan_passes``): the passes so far (the seeds), the regions,
+    each region's current front ``current[ri]`` (pass ids) and offset sign ``sigma[ri]``, the
+    work frame's centre (xc, yc) m, the step, line width and step tolerance (m), the pass budget of
+    one group and the cover (see ``plan_passes``)."""
+
+    passes: list
+    regions: list
+    current: dict
+    sigma: dict
+    xc: float
+    yc: float
+    step_m: float
+    d_w: float
+    tolerance_m: float
+    max_passes: int
+    cover: object
+
+
+@dataclass(frozen=True)
+class GroupJob:
+    """One process group's share of a ``Growth``: the regions ``ris`` (indices into its regions)
+    and whether its cover mask takes in the seeds (``with_seeds``)."""
+
+    ris: tuple
+    with_seeds: bool
+    growth: Growth
+
+
+def grow_group(mq, job: GroupJob):
+    """One process group's work: the passes of the regions ``job.ris`` (``_grow``) and, with a
+    cover, its mask of their samples (and of the seeds', ``job.with_seeds``).  Returns (new passes
     ``_packed``, mask or None).  Module level, so that ``PlanWorker.pair`` can send it to its worker."""
-    new = _grow(mq, list(passes), regions, ris, current, sigma, xc, yc, step_m, d_w, tolerance_m, max_passes)
-    mask = None if cover is None else cover(mq, [p.points for p in (passes if with_seeds else []) + new])
+    g = job.growth
+    new = _grow(mq, list(g.passes), g, job.ris)
+    mask = None if g.cover is None else g.cover(mq, [p.points for p in (g.passes if job.with_seeds else []) + new])
     return _packed(new), mask
 
 
@@ -184,12 +216,14 @@ def _unpacked(packed: tuple) -> list[Pass]:
             for e, k, m, nb in zip(ends, lens, meta, nbrs)]
 
 
-def _grow(mq, passes: list[Pass], regions: list[Region], ris, current, sigma, xc, yc, step_m, d_w,
-          tolerance_m, max_passes) -> list[Pass]:
-    """The offset passes of the regions ``ris`` (indices into ``regions``), grown from their
-    seeds ``current[ri]`` (pass ids in ``passes``, the seeds) with offset sign ``sigma[ri]``;
-    ``passes`` is extended here, and its new passes are returned (their ref / neighbours index
-    into the extended list)."""
+def _grow(mq, passes: list[Pass], growth: Growth, ris) -> list[Pass]:
+    """The offset passes of the regions ``ris`` (indices into ``growth.regions``), grown from their
+    seeds ``growth.current[ri]`` (pass ids in ``passes``, the seeds) with offset sign
+    ``growth.sigma[ri]``; ``passes`` (a copy of ``growth.passes``) is extended here, and its new
+    passes are returned (their ref / neighbours index into the extended list)."""
+    regions, current, sigma = growth.regions, growth.current, growth.sigma
+    xc, yc, step_m, d_w = growth.xc, growth.yc, growth.step_m, growth.d_w
+    tolerance_m, max_passes = growth.tolerance_m, growth.max_passes
     n0 = len(passes)
     # fronts: (region, sigma, pass ids, shadow); forward fronts first, then the shadow phase:
     # offsets backwards from every pass into ground no pass has reached (behind a hole, where the
@@ -271,8 +305,9 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     p_starts = np.concatenate(([0], np.cumsum([len(passes[o[2]].points) for o in owner])))
     # each pass with its extensions (d_w + 2 steps at both ends, following the surface, stopped at
     # its boundary by the paper's 0.5 mm rule), its tangents n_y and offset directions n_x
-    S, Nz, Ny, Nx, X0, lens, heads = offset_sources(mq.kernel_data, P_all, N_all, p_starts, sig, d_w + 2 * step_m,
-                                                    step_m, d_w, 0.5e-3, OUTSIDE_RATIO, OUTSIDE_MIN_M)
+    src = offset_sources(mq.kernel_data, P_all, N_all, p_starts, sig, d_w + 2 * step_m, step_m, d_w, 0.5e-3,
+                         OUTSIDE_RATIO, OUTSIDE_MIN_M)
+    S, Ny, Nx, X0, lens, heads = src.points, src.tangents, src.directions, src.guesses, src.lens, src.heads
     starts = np.concatenate(([0], np.cumsum(lens)))
     grp = np.array([o[0] for o in owner], np.int64)            # the region of each source
     G = np.repeat(grp, lens)
@@ -287,9 +322,9 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
         compute = near_rows(~older.near(X0, G, 0.5 * d_w), starts, SHADOW_MARGIN)
         if not compute.any():
             return []
-    X, valid, rim, src_point = offset_candidates(mq.kernel_data, ref.grid.kernel_data, ref.segment_start, ref.first,
-                                                 ref.last, X0, G, Nx, d_w, OFFSET_TOL_M, 3, OUTSIDE_RATIO,
-                                                 OUTSIDE_MIN_M, FIRST_TRUST * d_w, compute)
+    newton = NewtonSettings(float(d_w), OFFSET_TOL_M, 3, OUTSIDE_RATIO, OUTSIDE_MIN_M, FIRST_TRUST * d_w)
+    cand = offset_candidates(mq.kernel_data, ref.kernel_data, X0, G, Nx, newton, compute)
+    X, valid, rim, src_point = cand.points, cand.valid, cand.rim, cand.source_point
     clear_of_older = ~older.near(X, G, older.lim_m, ask=valid) if older is not None else np.ones(len(X), bool)
     # (only the valid ones are looked at, and only they matter)
     # error points (order test), overlaps, the region and the rim: the runs of each source, and the

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import functools
 import os
+from collections import namedtuple
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -27,7 +28,20 @@ import numpy as np
 from .jit import njit
 
 _EMPTY = np.int64(-1)
-_SEG, _TRI = 0, 1                   # item kinds
+SEGMENT, TRIANGLE = 0, 1            # item kinds
+
+GridData = namedtuple("GridData", "C lo dims t_key t_start t_count items EC Eden Ecen group_n h")
+GridData.__doc__ = """What the kernels take of a grid (``_Grid.kernel_data``): the items C (S, k, 3) (a segment:
+start, direction; a triangle: corners), the grid's origin lo (3,) and dims (3,) cells of h m, the
+hash table of cells (keys, start and count of their entries), the entries' items, their copies of
+C and den and their bounding spheres (centre, radius), and the items per group."""
+Nearest = namedtuple("Nearest", "distance item p1 p2")
+Nearest.__doc__ = """``nearest_item``'s answer: distance (m, inf where none), item (-1 where none), p1, p2 (t of a
+segment and 0, or the area coordinates w1, w2 of a triangle's closest point)."""
+TriangleFoot = namedtuple("TriangleFoot", "d2 w1 w2 kind which")
+TriangleFoot.__doc__ = """``on_triangle``'s answer: squared distance d2 (m^2), the area coordinates (w1, w2) of the closest
+point (w0 = 1 - w1 - w2), where it lies (kind INSIDE, AT_VERTEX or ON_EDGE) and which corner
+(AT_VERTEX) or edge (ON_EDGE, from that corner to the next)."""
 _SPLIT_N = 20_000                   # queries above this many points run in two threads
 _POINT_CELLS = 1 << 22               # at most this many cells in a PointGrid (32 MB of starts)
 _HUGE_BYTES = 4 << 20               # numpy asks for huge pages for arrays from this size
@@ -52,7 +66,7 @@ def _lookup(t_key, key, mask):
 
 
 @njit(leaf=True)
-def _gap(q, a, h):
+def cell_gap(q, a, h):
     """Squared distance from the coordinate q to the interval [a, a + h]."""
     d = a - q if q < a else (q - a - h if q > a + h else 0.0)
     return d * d
@@ -217,22 +231,21 @@ def _on_segment(C, den, s, px, py, pz):
     return rx * rx + ry * ry + rz * rz, t
 
 
-INSIDE, AT_VERTEX, ON_EDGE = 0, 1, 2     # where on a triangle its closest point lies (``_on_triangle``)
+INSIDE, AT_VERTEX, ON_EDGE = 0, 1, 2     # where on a triangle its closest point lies (``on_triangle``)
 
 
 @njit(leaf=True)
-def _on_triangle(T, f, px, py, pz):
-    """Squared distance from p to triangle f (corners T[f], (3, 3)), the area coordinates (w1, w2)
-    of its closest point (w0 = 1 - w1 - w2) and where that point lies: (d2, w1, w2, kind, which),
-    kind INSIDE, AT_VERTEX (corner ``which``) or ON_EDGE (from corner ``which`` to the next);
-    Ericson's region test; a face with coincident corners is treated as its edges."""
-    return _closest_on_triangle(T[f, 0, 0], T[f, 0, 1], T[f, 0, 2], T[f, 1, 0], T[f, 1, 1], T[f, 1, 2],
+def on_triangle(T, f, px, py, pz):
+    """The closest point of triangle f (corners T[f], (3, 3)) to p: a ``TriangleFoot`` (squared
+    distance, area coordinates, where it lies); Ericson's region test; a face with coincident
+    corners is treated as its edges."""
+    return closest_on_triangle(T[f, 0, 0], T[f, 0, 1], T[f, 0, 2], T[f, 1, 0], T[f, 1, 1], T[f, 1, 2],
                                 T[f, 2, 0], T[f, 2, 1], T[f, 2, 2], px, py, pz)
 
 
 @njit(leaf=True)
-def _closest_on_triangle(ax, ay, az, bx, by, bz, cx, cy, cz, px, py, pz):
-    """``_on_triangle`` of the triangle with corners a, b, c (float64 arithmetic)."""
+def closest_on_triangle(ax, ay, az, bx, by, bz, cx, cy, cz, px, py, pz):
+    """``on_triangle`` of the triangle with corners a, b, c (float64 arithmetic)."""
     abx, aby, abz = bx - ax, by - ay, bz - az
     acx, acy, acz = cx - ax, cy - ay, cz - az
     apx, apy, apz = px - ax, py - ay, pz - az
@@ -269,27 +282,27 @@ def _closest_on_triangle(ax, ay, az, bx, by, bz, cx, cy, cz, px, py, pz):
     qx = ax + w1 * abx + w2 * acx - px
     qy = ay + w1 * aby + w2 * acy - py
     qz = az + w1 * abz + w2 * acz - pz
-    return qx * qx + qy * qy + qz * qz, w1, w2, kind, which
+    return TriangleFoot(qx * qx + qy * qy + qz * qz, w1, w2, kind, which)
 
 
 @njit(leaf=True)
 def _item_d2(kind, EC, Eden, e, q0, q1, q2):
     """Squared distance from q to grid entry e (a segment or a triangle, by ``kind``) and its
     parameters (t, 0 for a segment; w1, w2 for a triangle)."""
-    if kind == _SEG:
+    if kind == SEGMENT:
         d2, t = _on_segment(EC, Eden, e, q0, q1, q2)
         return d2, t, 0.0
-    d2, w1, w2, _, _ = _on_triangle(EC, e, q0, q1, q2)
-    return d2, w1, w2
+    foot = on_triangle(EC, e, q0, q1, q2)
+    return foot.d2, foot.w1, foot.w2
 
 
 @njit(leaf=True)
-def _nearest(kind, G, q0, q1, q2, g, max_d, any_within, accept=None):
+def nearest_item(kind, G, q0, q1, q2, g, max_d, any_within, accept=None):
     """Nearest item (segment or triangle, by ``kind``) of group g to the point q within max_d
     (inf: no bound); with any_within, the first item found within max_d instead.  G: the grid
-    (``_Grid.kernel_data``); accept: None, or (n items,) bool, only those items count.  Returns
-    (distance, inf where none; item, -1 where none; p1, p2: t of a segment, or (w1, w2) of a
-    triangle)."""
+    (``GridData``); accept: None, or (n items,) bool, only those items count.  Returns a
+    ``Nearest`` (distance, inf where none; item, -1 where none; p1, p2: t of a segment and 0, or
+    (w1, w2) of a triangle)."""
     C, lo, dims, t_key, t_start, t_count, items, EC, Eden, Ecen, group_n, h = G
     nx, ny, nz = dims[0], dims[1], dims[2]
     mask = np.int64(len(t_key) - 1)
@@ -298,7 +311,7 @@ def _nearest(kind, G, q0, q1, q2, g, max_d, any_within, accept=None):
     b1 = 0.0
     b2 = 0.0
     if g < 0 or g >= len(group_n) or group_n[g] == 0:     # no item of this group
-        return np.inf, -1, 0.0, 0.0
+        return Nearest(np.inf, -1, 0.0, 0.0)
     c0 = np.int64(np.floor((q0 - lo[0]) / h))
     c1 = np.int64(np.floor((q1 - lo[1]) / h))
     c2 = np.int64(np.floor((q2 - lo[2]) / h))
@@ -325,7 +338,7 @@ def _nearest(kind, G, q0, q1, q2, g, max_d, any_within, accept=None):
                     best2, bs, b1, b2 = d2, items[e_min], p1, p2
                     best = np.sqrt(best2)
                     if any_within and d2 <= max_d * max_d:
-                        return best, bs, b1, b2
+                        return Nearest(best, bs, b1, b2)
     found = False
     r = r0
     while r <= r_max and not found:
@@ -338,11 +351,11 @@ def _nearest(kind, G, q0, q1, q2, g, max_d, any_within, accept=None):
             if found:
                 break
             ex = ix == c0 - r or ix == c0 + r
-            dx = _gap(q0, lo[0] + ix * h, h)
+            dx = cell_gap(q0, lo[0] + ix * h, h)
             for iy in range(y0, y1 + 1):
                 if found:
                     break
-                dxy = dx + _gap(q1, lo[1] + iy * h, h)
+                dxy = dx + cell_gap(q1, lo[1] + iy * h, h)
                 if dxy >= best2:
                     continue
                 if ex or iy == c1 - r or iy == c1 + r:      # a face of the shell: all of z
@@ -350,7 +363,7 @@ def _nearest(kind, G, q0, q1, q2, g, max_d, any_within, accept=None):
                 else:                                       # inside it: its two z ends
                     z_a, z_b, z_step = c2 - r, c2 + r, 2 * r
                 for iz in range(z_a, z_b + 1, z_step):
-                    if iz < 0 or iz >= nz or dxy + _gap(q2, lo[2] + iz * h, h) >= best2:
+                    if iz < 0 or iz >= nz or dxy + cell_gap(q2, lo[2] + iz * h, h) >= best2:
                         continue                            # outside, or no closer than the best
                     slot = _lookup(t_key, ((g * nx + ix) * ny + iy) * nz + iz, mask)
                     if slot < 0:
@@ -377,27 +390,28 @@ def _nearest(kind, G, q0, q1, q2, g, max_d, any_within, accept=None):
         r += 1
     best = np.sqrt(best2)
     if bs < 0 or best > max_d:
-        return np.inf, -1, 0.0, 0.0
-    return best, bs, b1, b2
+        return Nearest(np.inf, -1, 0.0, 0.0)
+    return Nearest(best, bs, b1, b2)
 
 
 @njit
 def _query(kind, X, qg, G, max_d, any_within):
-    """``_nearest`` of every X[n] (N, 3) in group qg[n] (-1: none).  Returns (distance (N,), inf
+    """``nearest_item`` of every X[n] (N, 3) in group qg[n] (-1: none).  Returns (distance (N,), inf
     where none; foot (N, 3), X where none; item (N,), -1 where none; parameters (N, 2))."""
     N = X.shape[0]
-    C = G[0]
+    C = G.C
     dist = np.full(N, np.inf)
     foot = X.copy()
     item = np.full(N, -1, np.int64)
     par = np.zeros((N, 2))
     for n in range(N):
-        d, s, p1, p2 = _nearest(kind, G, X[n, 0], X[n, 1], X[n, 2], qg[n], max_d, any_within)
+        hit = nearest_item(kind, G, X[n, 0], X[n, 1], X[n, 2], qg[n], max_d, any_within)
+        d, s, p1, p2 = hit.distance, hit.item, hit.p1, hit.p2
         if s < 0:
             continue
         dist[n], item[n], par[n, 0], par[n, 1] = d, s, p1, p2
         for k in range(3):
-            if kind == _SEG:
+            if kind == SEGMENT:
                 foot[n, k] = C[s, 0, k] + p1 * C[s, 1, k]
             else:
                 foot[n, k] = C[s, 0, k] + p1 * (C[s, 1, k] - C[s, 0, k]) + p2 * (C[s, 2, k] - C[s, 0, k])
@@ -439,9 +453,9 @@ def _points_near(Q, start, count, lo, h, dims, A, B, lim):
 
 class _Grid:
     """Items C of one kind in a grid of cells of ``h`` m (built by the subclasses).
-    ``kernel_data``: the tuple the kernels take (C, lo, dims, hash table, entries, h)."""
+    ``kernel_data``: the ``GridData`` the kernels take."""
 
-    kind = _SEG
+    kind = SEGMENT
 
     def _set(self, C, table):
         # large arrays made by the kernels are copied into numpy's memory, which asks the kernel
@@ -449,7 +463,7 @@ class _Grid:
         # 290k-face mesh)
         table = tuple(np.array(a) if isinstance(a, np.ndarray) and a.nbytes >= _HUGE_BYTES else a for a in table)
         self.C, self.h = C, float(table[-1])
-        self.kernel_data = (C, *table)
+        self.kernel_data = GridData(C, *table)
 
     def _query(self, X, groups, max_m: float, any_within: bool):
         X = np.ascontiguousarray(np.asarray(X, np.float64).reshape(-1, 3))
@@ -469,7 +483,7 @@ class SegmentGrid(_Grid):
     ``cell_m`` (best about the distance the queries are answered at; grown where the segments are
     long against it)."""
 
-    kind = _SEG
+    kind = SEGMENT
 
     def __init__(self, A: np.ndarray, B: np.ndarray, groups: np.ndarray, cell_m: float):
         C, den, bmin, bmax = _segments(np.ascontiguousarray(A, np.float64), np.ascontiguousarray(B, np.float64))
@@ -556,7 +570,7 @@ class TriangleGrid(_Grid):
     """The triangles of a mesh: vertices (V, 3) m, faces (F, 3), in cells of ``cell_m`` (default
     twice the median edge length)."""
 
-    kind = _TRI
+    kind = TRIANGLE
 
     def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, cell_m: float | None = None):
         C = np.ascontiguousarray(np.asarray(vertices_m, np.float64)[np.asarray(faces, np.int64)])

@@ -11,11 +11,32 @@ hundred small numpy operations.  Lengths in metres.
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 
-from .cellgrid import _SEG, _nearest
+from .cellgrid import SEGMENT, nearest_item
 from .jit import njit
 from .meshquery import project_one
+
+NEWTON_MIN_GRADIENT2 = 0.04
+"""The smallest squared length the Newton steps of ``offset_correct`` divide by (dimensionless).
+A step moves a point along the surface gradient g of its distance d to the neighbouring pass by
+(d - d_w) / |g|^2, and |g| <= 1 (the distance's spatial gradient is a unit vector; g is its
+tangential part).  Where |g| is small the neighbour's foot lies nearly along the surface normal
+(a pass end folding under the point, a tight fold of the shell) and the full step would throw the
+point far off; the clamp |g|^2 >= 0.04 (|g| >= 0.2) limits a step to 5 |d - d_w|, and the next
+iterations (or the run's validity test) take it from there.  On the bench shapes |g| stays above
+0.95 at every valid candidate, so the clamp changes no result there."""
+
+NewtonSettings = namedtuple("NewtonSettings", "d_w tol max_iterations outside_ratio outside_min_m first_trust_m")
+NewtonSettings.__doc__ = """How ``offset_correct`` brings points to the line width: d_w (m) from the polylines, within tol
+(m), at most max_iterations Newton steps; the projections' outside test (``meshquery.project_one``:
+outside_ratio, outside_min_m m) and the first projection's trust radius first_trust_m (m)."""
+Corrected = namedtuple("Corrected", "points normals outside distance foot item t first")
+Corrected.__doc__ = """``offset_correct``'s answer: points (N, 3) on the mesh, their normals (N, 3), outside (N,) bool,
+distance (N,) m to the polylines (inf where the group has none), foot (N, 3) and segment item (N,)
+(-1 where none) and its parameter t (N,), and the first projection (N, 3) of each point."""
 
 
 @njit
@@ -217,7 +238,7 @@ def feet_at_ends(seg_start, first, last, item, t):
 
 @njit(leaf=True)
 def _foot(C, s, t):
-    """The point at parameter t on segment s of a ``cellgrid`` segment set C."""
+    """The point at parameter t on segment s of a ``cellgrid`` segment set C (``GridData.C``)."""
     return C[s, 0, 0] + t * C[s, 1, 0], C[s, 0, 1] + t * C[s, 1, 1], C[s, 0, 2] + t * C[s, 1, 2]
 
 
@@ -240,23 +261,24 @@ def _seed_bound(C, seeds, i, qx, qy, qz):
 
 
 @njit
-def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, outside_min_m, first_trust_m,
-                   seeds):
-    """Move every point X0[i] (N, 3) over the mesh M (``MeshQuery.kernel_data``) until its
-    distance to the polylines G (a ``cellgrid.SegmentGrid``'s kernel data, group groups[i]) is
-    within tol of d_w: projected onto the mesh, then Newton steps on the exact Euclidean distance
-    along its surface gradient (at most max_iterations; a good first guess takes none), each step
+def offset_correct(M, G, X0, groups, newton, seeds):
+    """Move every point X0[i] (N, 3) over the mesh M (``meshquery.MeshData``) until its
+    distance to the polylines G (a ``cellgrid.SegmentGrid``'s ``GridData``, group groups[i]) is
+    within newton.tol of newton.d_w (a ``NewtonSettings``): projected onto the mesh, then Newton
+    steps on the exact Euclidean distance along its surface gradient (at most
+    newton.max_iterations, the gradient clamped at ``NEWTON_MIN_GRADIENT2``; a good first guess
+    takes none), each step
     projected (a walk from the current face, without the look round concave creases).  The first
     projection walks from the previous point's face (the points come in pass order; not from a
     point farther than d_w) and takes the walk's answer within first_trust_m of the surface
     (``meshquery.project_one``; a local minimum farther out is as good a start for the Newton
     steps).  seeds: (N, k) int64, segments of G in
     each point's group near it (-1: none; its source's, for an offset candidate), which bound the
-    nearest-segment searches (``_seed_bound``).  Returns (points (N, 3), normals (N, 3), outside
-    (N,), distance (N,), inf where the group has no polyline; foot (N, 3), segment item (N,), -1
-    where none; t (N,), first projection (N, 3))."""
+    nearest-segment searches (``_seed_bound``).  Returns a ``Corrected``."""
+    d_w, tol, max_iterations = newton.d_w, newton.tol, newton.max_iterations
+    outside_ratio, outside_min_m, first_trust_m = newton.outside_ratio, newton.outside_min_m, newton.first_trust_m
     N = X0.shape[0]
-    C = G[0]
+    C = G.C
     X, Nn, first, foot = np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 3))
     outside = np.empty(N, np.bool_)
     dist, tt = np.empty(N), np.empty(N)
@@ -266,10 +288,12 @@ def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, ou
         if i > 0 and ((X0[i, 0] - X0[i - 1, 0]) ** 2 + (X0[i, 1] - X0[i - 1, 1]) ** 2
                       + (X0[i, 2] - X0[i - 1, 2]) ** 2) > d_w * d_w:
             f = -1                                      # the previous point is not close by (another pass)
-        qx, qy, qz, nx, ny, nz, f, _, out = project_one(M, X0[i, 0], X0[i, 1], X0[i, 2], f, outside_ratio,
-                                                        outside_min_m, np.inf, first_trust_m, first_trust_m <= 0.0)
+        p = project_one(M, X0[i, 0], X0[i, 1], X0[i, 2], f, outside_ratio, outside_min_m, np.inf, first_trust_m,
+                        first_trust_m <= 0.0)
+        qx, qy, qz, nx, ny, nz, f, out = p.x, p.y, p.z, p.nx, p.ny, p.nz, p.face, p.outside
         first[i, 0], first[i, 1], first[i, 2] = qx, qy, qz
-        d, s, t, _ = _nearest(_SEG, G, qx, qy, qz, groups[i], _seed_bound(C, seeds, i, qx, qy, qz), False)
+        hit = nearest_item(SEGMENT, G, qx, qy, qz, groups[i], _seed_bound(C, seeds, i, qx, qy, qz), False)
+        d, s, t = hit.distance, hit.item, hit.p1
         it = 0
         while not out and s >= 0 and abs(d - d_w) >= tol and it < max_iterations:
             fx, fy, fz = _foot(C, s, t)
@@ -278,11 +302,13 @@ def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, ou
             ux, uy, uz = ux / un, uy / un, uz / un
             un = ux * nx + uy * ny + uz * nz                    # surface gradient of the distance
             gx, gy, gz = ux - un * nx, uy - un * ny, uz - un * nz
-            k = (d - d_w) / max(gx * gx + gy * gy + gz * gz, 0.04)
-            qx, qy, qz, nx, ny, nz, f, _, o2 = project_one(M, qx - k * gx, qy - k * gy, qz - k * gz, f,
-                                                           outside_ratio, outside_min_m, np.inf, 0.0, False)
-            out = out or o2
-            d, s, t, _ = _nearest(_SEG, G, qx, qy, qz, groups[i], _seed_bound(C, seeds, i, qx, qy, qz), False)
+            k = (d - d_w) / max(gx * gx + gy * gy + gz * gz, NEWTON_MIN_GRADIENT2)
+            p = project_one(M, qx - k * gx, qy - k * gy, qz - k * gz, f, outside_ratio, outside_min_m, np.inf, 0.0,
+                            False)
+            qx, qy, qz, nx, ny, nz, f = p.x, p.y, p.z, p.nx, p.ny, p.nz, p.face
+            out = out or p.outside
+            hit = nearest_item(SEGMENT, G, qx, qy, qz, groups[i], _seed_bound(C, seeds, i, qx, qy, qz), False)
+            d, s, t = hit.distance, hit.item, hit.p1
             it += 1
         X[i, 0], X[i, 1], X[i, 2], Nn[i, 0], Nn[i, 1], Nn[i, 2] = qx, qy, qz, nx, ny, nz
         outside[i], dist[i], seg[i], tt[i] = out, d, s, t
@@ -290,7 +316,7 @@ def offset_correct(M, G, X0, groups, d_w, tol, max_iterations, outside_ratio, ou
             foot[i, 0], foot[i, 1], foot[i, 2] = _foot(C, s, t)
         else:
             foot[i, 0], foot[i, 1], foot[i, 2] = qx, qy, qz
-    return X, Nn, outside, dist, foot, seg, tt, first
+    return Corrected(X, Nn, outside, dist, foot, seg, tt, first)
 
 
 @njit(leaf=True)
@@ -305,10 +331,11 @@ def newton_move(G, x0, x1, x2, g, d_w):
 def _newton_move(G, x0, x1, x2, g, d_w, bound):
     """``newton_move`` with the nearest-segment search bounded by ``bound`` (m; at least the
     distance, as ``_seed_bound`` gives); also returns the nearest segment (-1: none)."""
-    d, s, t, _ = _nearest(_SEG, G, x0, x1, x2, g, bound, False)
+    hit = nearest_item(SEGMENT, G, x0, x1, x2, g, bound, False)
+    d, s, t = hit.distance, hit.item, hit.p1
     if s < 0:
         return x0, x1, x2, s
-    fx, fy, fz = _foot(G[0], s, t)
+    fx, fy, fz = _foot(G.C, s, t)
     ux, uy, uz = x0 - fx, x1 - fy, x2 - fz
     k = (d - d_w) / max(np.sqrt(ux * ux + uy * uy + uz * uz), 1e-15)
     return x0 - k * ux, x1 - k * uy, x2 - k * uz, s
@@ -326,7 +353,7 @@ def newton_step(M, G, X, groups, d_w, outside_ratio, outside_min_m):
     (N, 3), normals (N, 3))."""
     N = X.shape[0]
     P, Nn = np.empty((N, 3)), np.empty((N, 3))
-    C = G[0]
+    C = G.C
     seed = np.full((1, 1), -1, np.int64)
     f = -1
     for i in range(N):
@@ -334,7 +361,7 @@ def newton_step(M, G, X, groups, d_w, outside_ratio, outside_min_m):
             seed[0, 0] = -1
         x0, x1, x2, seed[0, 0] = _newton_move(G, X[i, 0], X[i, 1], X[i, 2], groups[i], d_w,
                                               _seed_bound(C, seed, 0, X[i, 0], X[i, 1], X[i, 2]))
-        P[i, 0], P[i, 1], P[i, 2], Nn[i, 0], Nn[i, 1], Nn[i, 2], f, _, _ = project_one(
-            M, x0, x1, x2, f, outside_ratio, outside_min_m, np.inf, 0.0, False)   # from the previous point's face
+        p = project_one(M, x0, x1, x2, f, outside_ratio, outside_min_m, np.inf, 0.0, False)   # from the previous face
+        P[i, 0], P[i, 1], P[i, 2], Nn[i, 0], Nn[i, 1], Nn[i, 2], f = p.x, p.y, p.z, p.nx, p.ny, p.nz, p.face
     return P, Nn
 

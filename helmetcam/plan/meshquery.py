@@ -11,13 +11,15 @@ walk ends inside the mesh within a tenth of an edge length of the surface.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
 
-from .cellgrid import _TRI, PointGrid, TriangleGrid, _nearest
+from .cellgrid import TRIANGLE, PointGrid, TriangleGrid, nearest_item
 from .jit import njit
-from .meshwalk import MeshWalk, _walk_one
+from .meshwalk import MeshWalk, walk_one
 
 
 @dataclass(frozen=True)
@@ -33,13 +35,22 @@ class Projection:
     outside: np.ndarray
 
 
+MeshData = namedtuple("MeshData", "walk grid corner_normals")
+MeshData.__doc__ = """What the kernels take of a mesh (``MeshQuery.kernel_data``): the walk's ``meshwalk.WalkData``,
+the triangle grid's ``cellgrid.GridData`` and the vertex normals at the faces' corners (F, 3, 3)."""
+PointProjection = namedtuple("PointProjection", "x y z nx ny nz face distance outside")
+PointProjection.__doc__ = """``project_one``'s answer: the closest point (x, y, z) m, the unit interpolated normal
+(nx, ny, nz), the face, the distance (m) and whether the query lies beyond the mesh boundary."""
+ProjectedPoints = namedtuple("ProjectedPoints", "points normals face residual_m outside")
+ProjectedPoints.__doc__ = """``project_all``'s answer: the fields of ``Projection`` as arrays."""
+
 _WALK_TRUST = 0.1 ** 2      # a walk's minimum is taken within 0.1 median edge lengths of the mesh
 OUTSIDE_RATIO, OUTSIDE_MIN_M = 0.3, 2e-5    # ``project``'s test for a query beyond the boundary
 
 
 @njit(leaf=True)
 def project_one(M, px, py, pz, hint, outside_ratio, outside_min_m, max_d, trust_m, creases):
-    """The projection of the point p onto the mesh M (``MeshQuery.kernel_data``): the exact search,
+    """The projection of the point p onto the mesh M (``MeshData``): the exact search,
     or, with a ``hint`` face (-1: none) of a point close by, a walk from there when it ends
     inside the mesh within 0.1 median edge lengths of the surface (a point that close to a
     shell has its foot among the faces the walk looked at), or within trust_m where that is
@@ -47,20 +58,22 @@ def project_one(M, px, py, pz, hint, outside_ratio, outside_min_m, max_d, trust_
     which its Newton steps correct).  creases: the walk looks round concave creases next to its
     face (``meshwalk``); a caller whose queries lie within micrometres of the mesh does without
     (a foot on a crease's other face would lie as close, within a fraction of a micrometre).
-    Returns scalars (no arrays: this
-    runs tens of thousands of times a plan) (qx, qy, qz closest point, nx, ny, nz unit
-    interpolated normal, face, distance, outside); with no face within max_d: (p, 0, -1, inf,
-    True), found without searching farther."""
-    W, G, FN = M
+    Returns a ``PointProjection`` of
+    scalars (no arrays: this runs tens of thousands of times a plan); with no face within max_d:
+    (p, 0, -1, inf, True), found without searching farther."""
+    W, G, FN = M.walk, M.grid, M.corner_normals
     good = False
+    f, w1, w2 = -1, 0.0, 0.0
     if hint >= 0:                                        # a walk from the face of a point close by
-        f, w1, w2, d2, good = _walk_one(W, px, py, pz, hint, 32, creases)
-        good = good and d2 <= max(_WALK_TRUST * W[9] * W[9], trust_m * trust_m)
+        end = walk_one(W, px, py, pz, hint, 32, creases)
+        f, w1, w2 = end.face, end.w1, end.w2
+        good = end.good and end.d2 <= max(_WALK_TRUST * W.median_edge_m * W.median_edge_m, trust_m * trust_m)
     if not good:
-        _, f, w1, w2 = _nearest(_TRI, G, px, py, pz, 0, max_d, False)
+        hit = nearest_item(TRIANGLE, G, px, py, pz, 0, max_d, False)
+        f, w1, w2 = hit.item, hit.p1, hit.p2
         if f < 0:
-            return px, py, pz, 0.0, 0.0, 0.0, -1, np.inf, True
-    T = W[0]
+            return PointProjection(px, py, pz, 0.0, 0.0, 0.0, -1, np.inf, True)
+    T = W.corners
     w0 = 1.0 - w1 - w2
     qx = w0 * T[f, 0, 0] + w1 * T[f, 1, 0] + w2 * T[f, 2, 0]
     qy = w0 * T[f, 0, 1] + w1 * T[f, 1, 1] + w2 * T[f, 2, 1]
@@ -74,18 +87,21 @@ def project_one(M, px, py, pz, hint, outside_ratio, outside_min_m, max_d, trust_
     d = np.sqrt(rx * rx + ry * ry + rz * rz)
     rn = rx * nx + ry * ny + rz * nz
     outside = max(d * d - rn * rn, 0.0) > (outside_ratio * d) ** 2 and d > outside_min_m
-    return qx, qy, qz, nx, ny, nz, f, d, outside
+    return PointProjection(qx, qy, qz, nx, ny, nz, f, d, outside)
 
 
 @njit
-def _project_all(M, P, hint, outside_ratio, outside_min_m, max_d, trust_m):
+def project_all(M, P, hint, outside_ratio, outside_min_m, max_d, trust_m):
+    """``project_one`` of every point P (N, 3) from its hint face hint (N,): ``ProjectedPoints``."""
     N = P.shape[0]
     Q, Nq = np.empty((N, 3)), np.empty((N, 3))
     face, dist, outside = np.empty(N, np.int64), np.empty(N), np.empty(N, np.bool_)
     for i in range(N):
-        Q[i, 0], Q[i, 1], Q[i, 2], Nq[i, 0], Nq[i, 1], Nq[i, 2], face[i], dist[i], outside[i] = project_one(
-            M, P[i, 0], P[i, 1], P[i, 2], hint[i], outside_ratio, outside_min_m, max_d, trust_m, trust_m <= 0.0)
-    return Q, Nq, face, dist, outside
+        p = project_one(M, P[i, 0], P[i, 1], P[i, 2], hint[i], outside_ratio, outside_min_m, max_d, trust_m,
+                        trust_m <= 0.0)
+        Q[i, 0], Q[i, 1], Q[i, 2], Nq[i, 0], Nq[i, 1], Nq[i, 2] = p.x, p.y, p.z, p.nx, p.ny, p.nz
+        face[i], dist[i], outside[i] = p.face, p.distance, p.outside
+    return ProjectedPoints(Q, Nq, face, dist, outside)
 
 
 BACKENDS = ("compiled", "reference")
@@ -106,30 +122,30 @@ def mesh_query(vertices_m: np.ndarray, faces: np.ndarray, vertex_normals: np.nda
     return MeshQuery(vertices_m, faces, vertex_normals)
 
 
-class MeshQuery:
-    """Closest-point queries on a mesh.  vertices (V, 3) metres, faces (F, 3), normals (V, 3).
-    ``box_m``: (lo (3,), hi (3,)) the box of the vertices in faces."""
-
-    backend = "compiled"
+class MeshSamples(ABC):
+    """What both query backends keep of a mesh: vertices (V, 3) metres, faces (F, 3), vertex
+    normals (V, 3) and at the faces' corners (F, 3, 3); ``samples``, the surface samples for
+    coverage checks (vertices in a face, then face centroids); ``box_m``: (lo (3,), hi (3,)) the
+    box of the vertices in faces.  A subclass gives ``points_index(P, cell_m)``, the index of a
+    sample set that answers ``near(polylines, lim_m)``."""
 
     def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, vertex_normals: np.ndarray):
         self.vertices = np.asarray(vertices_m, np.float64)
         self.faces = np.asarray(faces, np.int64)
+        if not len(self.faces):
+            raise ValueError("a MeshQuery needs at least one face")
         self.vertex_normals = np.asarray(vertex_normals, np.float64)
         self.corner_normals = np.ascontiguousarray(self.vertex_normals[self.faces])   # (F, 3, 3)
         used = np.zeros(len(self.vertices), bool)
         used[self.faces.ravel()] = True
-        # surface samples (vertices in a face, then face centroids), for coverage checks
         self.samples = np.concatenate([self.vertices[used], self.vertices[self.faces].mean(axis=1)])
+        self.box_m = (self.vertices[used].min(axis=0), self.vertices[used].max(axis=0))
         self._thinned: dict[int, np.ndarray] = {}
         self._sample_grids: dict[tuple, object] = {}
-        if not len(self.faces):
-            raise ValueError("a MeshQuery needs at least one face")
-        self.box_m = (self.vertices[used].min(axis=0), self.vertices[used].max(axis=0))
-        edge = float(np.median(np.linalg.norm(self.vertices[self.faces[:, 1]] - self.vertices[self.faces[:, 0]], axis=1)))
-        self.grid = TriangleGrid(self.vertices, self.faces, 2.0 * edge if edge > 0 else None)
-        self.walk = MeshWalk(self.vertices, self.faces, self.grid.C, median_edge_m=edge)
-        self.kernel_data = (self.walk.kernel_data, self.grid.kernel_data, self.corner_normals)
+
+    @abstractmethod
+    def points_index(self, P: np.ndarray, cell_m: float):
+        """An index of the points P (N, 3) m with ``near(polylines, lim_m) -> (N,) bool``."""
 
     def thinned_samples(self, n: int) -> np.ndarray:
         """About n (at least 1, at most all) of ``samples``, evenly spread over their order,
@@ -140,11 +156,29 @@ class MeshQuery:
         return self._thinned[n]
 
     def sample_grid(self, n: int, cell_m: float):
-        """``cellgrid.PointGrid`` of ``thinned_samples(n)`` in cells of cell_m; cached per (n, cell)."""
+        """``points_index`` of ``thinned_samples(n)`` in cells of cell_m; cached per (n, cell)."""
         key = (int(min(len(self.samples), max(n, 1))), float(cell_m))
         if key not in self._sample_grids:
-            self._sample_grids[key] = PointGrid(self.thinned_samples(key[0]), cell_m)
+            self._sample_grids[key] = self.points_index(self.thinned_samples(key[0]), cell_m)
         return self._sample_grids[key]
+
+
+class MeshQuery(MeshSamples):
+    """Closest-point queries on a mesh, compiled (``MeshSamples`` for the data kept);
+    ``kernel_data``: the ``MeshData`` the kernels take."""
+
+    backend = "compiled"
+
+    def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, vertex_normals: np.ndarray):
+        super().__init__(vertices_m, faces, vertex_normals)
+        edge = float(np.median(np.linalg.norm(self.vertices[self.faces[:, 1]] - self.vertices[self.faces[:, 0]], axis=1)))
+        self.grid = TriangleGrid(self.vertices, self.faces, 2.0 * edge if edge > 0 else None)
+        self.walk = MeshWalk(self.vertices, self.faces, self.grid.C, median_edge_m=edge)
+        self.kernel_data = MeshData(self.walk.kernel_data, self.grid.kernel_data, self.corner_normals)
+
+    def points_index(self, P: np.ndarray, cell_m: float):
+        """``cellgrid.PointGrid`` of P in cells of cell_m."""
+        return PointGrid(P, cell_m)
 
     def project(self, points: np.ndarray, outside_ratio: float = OUTSIDE_RATIO, outside_min_m: float = OUTSIDE_MIN_M,
                 hint_face: np.ndarray | None = None, max_m: float = np.inf, trust_m: float = 0.0) -> Projection:
@@ -160,5 +194,5 @@ class MeshQuery:
         hint = np.full(len(pts), -1, np.int64) if hint_face is None else np.asarray(hint_face, np.int64).reshape(-1)
         if len(hint) != len(pts) or (len(hint) and (hint.min() < -1 or hint.max() >= len(self.faces))):
             raise ValueError(f"hint_face: give one face in -1..{len(self.faces) - 1} per point")
-        return Projection(*_project_all(self.kernel_data, pts, hint, float(outside_ratio), float(outside_min_m),
+        return Projection(*project_all(self.kernel_data, pts, hint, float(outside_ratio), float(outside_min_m),
                                         float(max_m), float(trust_m)))

@@ -2,12 +2,12 @@
 of ``meshquery.project_one`` for the planner's Newton iterates.
 
 A Newton iterate lies within micrometres of the mesh, next to the previous iterate, whose face is
-known.  ``_walk_one`` starts at that hint face (or, when the hint is -1 or its closest point is
+known.  ``walk_one`` starts at that hint face (or, when the hint is -1 or its closest point is
 more than a grid cell away, at the face stored for the query's cell of a coarse grid: cells of
 two median edge lengths, a face of the vertex nearest the cell centre, if that one is closer)
 and walks:
 
-* the closest point q on the current triangle (``cellgrid._on_triangle``, Ericson's region test);
+* the closest point q on the current triangle (``cellgrid.on_triangle``, Ericson's region test);
 * q on an edge: move to the face across it if its closest point is strictly closer;  q on a
   vertex: move to the closest of the faces around the vertex if strictly closer;  q inside the
   face and within twice the query's distance of an edge: the same over the faces around its
@@ -28,10 +28,20 @@ local minimum will do), and otherwise runs the exact search (``cellgrid.Triangle
 """
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 
-from .cellgrid import AT_VERTEX, INSIDE, ON_EDGE, _closest_on_triangle, _on_triangle
+from .cellgrid import AT_VERTEX, INSIDE, ON_EDGE, closest_on_triangle, on_triangle
 from .jit import njit
+
+WalkData = namedtuple("WalkData", "corners records records_int vertex_face_start vertex_faces on_boundary grid "
+                                  "grid_origin_m grid_cell_m median_edge_m records_origin_m")
+WalkData.__doc__ = """What the walk takes of a mesh (``MeshWalk.kernel_data``; see ``MeshWalk`` for the fields)."""
+WalkEnd = namedtuple("WalkEnd", "face w1 w2 d2 good")
+WalkEnd.__doc__ = """``walk_one``'s answer: the face and area coordinates (w0 = 1 - w1 - w2) of the closest point
+found, its squared distance (m^2), and whether the walk vouches for it (face -1: the query lies
+outside the walk's grid)."""
 
 
 @njit(leaf=True)
@@ -54,9 +64,9 @@ def _corners(R, f):
 
 @njit(leaf=True)
 def _on_record(R, f, px, py, pz):
-    """``cellgrid._on_triangle`` of face f of the records R (its float32 corners)."""
+    """``cellgrid.on_triangle`` of face f of the records R (its float32 corners)."""
     ax, ay, az, bx, by, bz, cx, cy, cz = _corners(R, f)
-    return _closest_on_triangle(ax, ay, az, bx, by, bz, cx, cy, cz, px, py, pz)
+    return closest_on_triangle(ax, ay, az, bx, by, bz, cx, cy, cz, px, py, pz)
 
 
 @njit(leaf=True)
@@ -78,19 +88,19 @@ def _edge_clearance2(R, f, w1, w2):
 
 
 @njit(leaf=True)
-def _walk_one(W, px, py, pz, f, max_steps, creases):
+def walk_one(W, px, py, pz, f, max_steps, creases):
     """Walk the query p from face f (-1: from its grid face).  W: ``MeshWalk.kernel_data``.
     creases: look round the corners of a face whose foot lies near an edge (see the module
     docstring; False for a caller that can do with any local minimum).
-    Returns (face, w1, w2, d2, good): the face and the area coordinates (w0 = 1 - w1 - w2) of the
-    closest point found, its squared distance, and whether the walk vouches for it (face -1: the
-    query lies outside the grid).  The walk steps on the float32 face records (one cache line a
+    Returns a ``WalkEnd``.  The walk steps on the float32 face records (one cache line a
     face); the answer is the exact (float64) closest point on the face it ends on."""
-    T, R, RI, vf_start, vf_faces, on_boundary, grid, lo, h, _, org = W
+    T, R, RI, vf_start, vf_faces, on_boundary = W.corners, W.records, W.records_int, W.vertex_face_start, \
+        W.vertex_faces, W.on_boundary
+    grid, lo, h, org = W.grid, W.grid_origin_m, W.grid_cell_m, W.records_origin_m
     if f < 0:                                                 # no hint: the grid's face
         f = _grid_face(grid, lo, h, px, py, pz)
         if f < 0:                                             # far from the mesh: not vouched for
-            return -1, 0.0, 0.0, np.inf, False
+            return WalkEnd(-1, 0.0, 0.0, np.inf, False)
     sx, sy, sz = px - org[0], py - org[1], pz - org[2]        # the query in the records' frame
     d2, w1, w2, kind, which = _on_record(R, f, sx, sy, sz)
     g = -1 if kind == INSIDE or d2 <= h * h else _grid_face(grid, lo, h, px, py, pz)
@@ -137,8 +147,8 @@ def _walk_one(W, px, py, pz, f, max_steps, creases):
             break
         f, kind, which, w1, w2, d2 = best, bk, bw, b1, b2, bd2
         n_steps += 1
-    d2, w1, w2, _, _ = _on_triangle(T, f, px, py, pz)        # the exact answer on that face
-    return f, w1, w2, d2, good
+    foot = on_triangle(T, f, px, py, pz)                     # the exact answer on that face
+    return WalkEnd(f, foot.w1, foot.w2, foot.d2, good)
 
 
 class MeshWalk:
@@ -150,7 +160,7 @@ class MeshWalk:
     as CSR (``vertex_face_start`` (V+1,), ``vertex_faces``); ``on_boundary`` (V,) bool, the vertex
     is on such an edge; the start ``grid``; ``median_edge_m``; ``records`` (F, 16) float32, the
     walk's face records (corners relative to ``records_origin_m``, the centre of the mesh's box);
-    ``kernel_data``, the tuple ``_walk_one`` takes."""
+    ``kernel_data``, the ``WalkData`` ``walk_one`` takes."""
 
     def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, corners: np.ndarray | None = None,
                  cell_edges: float = 2.0, median_edge_m: float | None = None):
@@ -192,9 +202,9 @@ class MeshWalk:
         rec_i[:, 9:12] = self.neighbour
         rec_i[:, 12:15] = F
         self.records = rec
-        self.kernel_data = (self.corners, rec, rec_i, self.vertex_face_start, self.vertex_faces,
-                            self.on_boundary, self.grid, self.grid_origin_m, self.grid_cell_m, self.median_edge_m,
-                            self.records_origin_m)
+        self.kernel_data = WalkData(self.corners, rec, rec_i, self.vertex_face_start, self.vertex_faces,
+                                    self.on_boundary, self.grid, self.grid_origin_m, self.grid_cell_m,
+                                    self.median_edge_m, self.records_origin_m)
 
     def _build_grid(self, cell_edges: float):
         """``grid`` (nx, ny, nz) int32: per cell of size ``grid_cell_m`` (m, ``cell_edges`` median edge

@@ -7,6 +7,7 @@ All lengths metres; polylines are (N, 3) float64 arrays of points in order.
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
@@ -161,6 +162,12 @@ class Feet:
     at_end: np.ndarray
 
 
+PolylineData = namedtuple("PolylineData", "grid segment_start first last")
+PolylineData.__doc__ = """What the kernels take of a ``PolylineSet`` (``PolylineSet.kernel_data``): its segment grid
+(``cellgrid.GridData``), the first point of each segment (S,) and the first / last point flags
+(N,)."""
+
+
 class PolylineSet:
     """Exact Euclidean distance from points to a set of polylines (the neighbouring pass).
 
@@ -200,6 +207,10 @@ class PolylineSet:
         # segment s starts at point segment_start[s] (to the next point of its polyline), or is a
         # one-point polyline
         self.grid, self.first, self.last, self.segment_start = SegmentGrid.of_polylines(points, lens, gr, cell_m)
+
+    @property
+    def kernel_data(self) -> PolylineData:
+        return PolylineData(self.grid.kernel_data, self.segment_start, self.first, self.last)
 
     def query(self, X: np.ndarray, groups: np.ndarray | None = None, max_m: float = np.inf) -> Feet:
         """Closest points on the polylines to X (N, 3), exact.  With groups, (N,) group of each

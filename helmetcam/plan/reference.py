@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, Projection
+from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, MeshSamples, Projection
 
 F32_SLACK_M = 1e-6          # open3d answers in float32: its distance is an upper bound within this
 
@@ -69,25 +69,16 @@ def closest_on_triangles(T: np.ndarray, P: np.ndarray):
     return np.sum((Q - P) ** 2, axis=1), w
 
 
-class ReferenceMeshQuery:
-    """Closest-point queries on a mesh with open3d and scipy (see the module docstring):
-    vertices (V, 3) m, faces (F, 3), vertex normals (V, 3)."""
+class ReferenceMeshQuery(MeshSamples):
+    """Closest-point queries on a mesh with open3d and scipy (see the module docstring;
+    ``meshquery.MeshSamples`` for the data kept)."""
 
     backend = "reference"
 
     def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, vertex_normals: np.ndarray):
         import open3d as o3d
         from scipy.spatial import cKDTree
-        self.vertices = np.asarray(vertices_m, np.float64)
-        self.faces = np.asarray(faces, np.int64)
-        if not len(self.faces):
-            raise ValueError("a MeshQuery needs at least one face")
-        self.vertex_normals = np.asarray(vertex_normals, np.float64)
-        self.corner_normals = np.ascontiguousarray(self.vertex_normals[self.faces])
-        used = np.zeros(len(self.vertices), bool)
-        used[self.faces.ravel()] = True
-        self.samples = np.concatenate([self.vertices[used], self.vertices[self.faces].mean(axis=1)])
-        self.box_m = (self.vertices[used].min(axis=0), self.vertices[used].max(axis=0))
+        super().__init__(vertices_m, faces, vertex_normals)
         self.corners = np.ascontiguousarray(self.vertices[self.faces])
         lo, hi = self.corners.min(axis=1), self.corners.max(axis=1)
         self._centre = 0.5 * (lo + hi)
@@ -97,8 +88,6 @@ class ReferenceMeshQuery:
         self._scene = o3d.t.geometry.RaycastingScene()
         self._scene.add_triangles(o3d.core.Tensor((self.vertices - self._origin).astype(np.float32)),
                                   o3d.core.Tensor(self.faces.astype(np.uint32)))
-        self._thinned: dict[int, np.ndarray] = {}
-        self._sample_grids: dict[tuple, object] = {}
         self._compiled = None
 
     @property
@@ -110,19 +99,9 @@ class ReferenceMeshQuery:
             self._compiled = MeshQuery(self.vertices, self.faces, self.vertex_normals)
         return self._compiled.kernel_data
 
-    def thinned_samples(self, n: int) -> np.ndarray:
-        """As ``MeshQuery.thinned_samples``."""
-        n = int(min(len(self.samples), max(n, 1)))
-        if n not in self._thinned:
-            self._thinned[n] = self.samples[(np.arange(n) * (len(self.samples) / n)).astype(np.int64)]
-        return self._thinned[n]
-
-    def sample_grid(self, n: int, cell_m: float):
-        """``ReferencePoints`` of ``thinned_samples(n)`` (cell_m is not used); cached per n."""
-        key = (int(min(len(self.samples), max(n, 1))), float(cell_m))
-        if key not in self._sample_grids:
-            self._sample_grids[key] = ReferencePoints(self.thinned_samples(key[0]))
-        return self._sample_grids[key]
+    def points_index(self, P: np.ndarray, cell_m: float):
+        """``ReferencePoints`` of P (cell_m is not used)."""
+        return ReferencePoints(P)
 
     def closest(self, points: np.ndarray):
         """Exact closest points of (N, 3) points: (face (N,) int64, area coordinates (N, 3),

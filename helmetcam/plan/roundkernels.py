@@ -20,10 +20,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cellgrid import _SEG, _gap, _nearest
+from collections import namedtuple
+
+from .cellgrid import SEGMENT, cell_gap, nearest_item
 from .jit import njit
 from .kernels import clip_runs, foot_at_end, newton_move, newton_step, offset_correct, step_many
-from .meshquery import _project_all, project_one
+from .meshquery import project_all, project_one
+
+OffsetSources = namedtuple("OffsetSources", "points normals tangents directions guesses lens heads")
+OffsetSources.__doc__ = """``offset_sources``'s answer: the sources (S, 3) (each pass with its extensions), their normals
+n_z, tangents n_y, offset directions n_x and first guesses (S, 3 each), the source lengths (n,)
+and head extension lengths (n,) (the pass's own points are points[a_i + heads[i]:][:K_i])."""
+OffsetCandidates = namedtuple("OffsetCandidates", "points valid rim source_point")
+OffsetCandidates.__doc__ = """``offset_candidates``'s answer: points (N, 3), valid (N,) bool, rim (N, 3) (the first
+projection of a guess off the mesh, NaN elsewhere) and source_point (N,) (the first point of the
+segment of the foot, -1 at an end or where not computed)."""
 from .polyline import tangents
 
 
@@ -42,13 +53,13 @@ def _extension(M, P, Np, e, o, m, step, off_m, outside_ratio, outside_min_m, S, 
     f = -1
     for j in range(1, m + 1):
         r = step * np.float64(j)
-        qx, qy, qz, nx, ny, nz, f, d, out = project_one(M, P[e, 0] + r * (tx / ln), P[e, 1] + r * (ty / ln),
-                                                        P[e, 2] + r * (tz / ln), f, outside_ratio, outside_min_m,
-                                                        off_m, off_m, False)
-        if out or d > off_m:
+        p = project_one(M, P[e, 0] + r * (tx / ln), P[e, 1] + r * (ty / ln), P[e, 2] + r * (tz / ln), f,
+                        outside_ratio, outside_min_m, off_m, off_m, False)
+        f = p.face
+        if p.outside or p.distance > off_m:
             break
-        S[b + n, 0], S[b + n, 1], S[b + n, 2] = qx, qy, qz
-        Nz[b + n, 0], Nz[b + n, 1], Nz[b + n, 2] = nx, ny, nz
+        S[b + n, 0], S[b + n, 1], S[b + n, 2] = p.x, p.y, p.z
+        Nz[b + n, 0], Nz[b + n, 1], Nz[b + n, 2] = p.nx, p.ny, p.nz
         n += 1
     if reverse:
         S[b:b + n] = S[b:b + n][::-1].copy()
@@ -62,9 +73,7 @@ def offset_sources(M, P_all, N_all, starts, sigma, ext_m, step, d_w, off_m, outs
     P_all[starts[i]:starts[i + 1]] (K_i >= 2 points, normals N_all): each pass with straight
     tangent extensions at both ends (``_extension``: every ``step`` over ``ext_m``, on the mesh);
     then the tangents n_y (as ``polyline.gradients``), the offset directions n_x = sigma_i
-    (n_y x n_z) and the first guesses p' = p + d_w n_x (III-C-2).  Returns (sources (S, 3),
-    normals n_z (S, 3), n_y (S, 3), n_x (S, 3), first guesses (S, 3), source lengths (n,), head
-    extension lengths (n,): the pass's own points are S[a_i + heads[i]:][:K_i])."""
+    (n_y x n_z) and the first guesses p' = p + d_w n_x (III-C-2).  Returns ``OffsetSources``."""
     n = len(starts) - 1
     m = max(1, np.int64(np.ceil(ext_m / step)))
     S, Nz = np.empty((starts[n] + 2 * m * n, 3)), np.empty((starts[n] + 2 * m * n, 3))
@@ -93,7 +102,7 @@ def offset_sources(M, P_all, N_all, starts, sigma, ext_m, step, d_w, off_m, outs
         a = b
     S, Nz = S[:a], Nz[:a]
     Ny, Nx, X0 = offset_directions(S, Nz, np.concatenate((np.zeros(1, np.int64), np.cumsum(lens))), sigma, d_w)
-    return S, Nz, Ny, Nx, X0, lens, heads
+    return OffsetSources(S, Nz, Ny, Nx, X0, lens, heads)
 
 
 @njit
@@ -119,16 +128,14 @@ def offset_directions(S, Nz, starts, sigma, d_w):
 
 
 @njit
-def offset_candidates(M, G, seg_start, first, last, X0, groups, Nx, d_w, tol, max_iterations, outside_ratio,
-                      outside_min_m, first_trust_m, compute):
+def offset_candidates(M, ref, X0, groups, Nx, newton, compute):
     """The offset candidates of a round from their first guesses X0 (N, 3): ``kernels.offset_correct``
-    against the neighbouring passes (G: the grid of a ``PolylineSet``, with its segment_start,
-    first and last; groups (N,)), then which of them are valid: on the mesh, at d_w within 1 % (and
+    (settings ``newton``, a ``kernels.NewtonSettings``) against the neighbouring passes (``ref``, a
+    ``polyline.PolylineData``; groups (N,)), then which of them are valid: on the mesh, at d_w within 1 % (and
     10 um), on the side of the offset direction Nx (N, 3) (more than d_w / 2 along it from the
     foot) and with a foot inside its polyline (not at an end).  compute (N,) bool: the rows to
-    work out; the others keep their guess and are not valid.  Returns (points (N, 3), valid (N,),
-    rim (N, 3): the first projection of a guess off the mesh, NaN elsewhere; src_point (N,): the
-    first point of the segment of the foot, -1 at an end or where not computed)."""
+    work out; the others keep their guess and are not valid.  Returns ``OffsetCandidates``."""
+    seg_start, first, last, d_w = ref.segment_start, ref.first, ref.last, newton.d_w
     N = X0.shape[0]
     rows = np.flatnonzero(compute)
     n = rows.shape[0]
@@ -143,9 +150,8 @@ def offset_candidates(M, G, seg_start, first, last, X0, groups, Nx, d_w, tol, ma
         seeds[k, 0] = seg_at[i]
         if i > 0 and not first[i]:
             seeds[k, 1] = seg_at[i - 1]
-    Xc, _, outside, dist, foot, item, t, firstp = offset_correct(M, G, X0[rows], groups[rows], d_w, tol,
-                                                                  max_iterations, outside_ratio, outside_min_m,
-                                                                  first_trust_m, seeds)
+    c = offset_correct(M, ref.grid, X0[rows], groups[rows], newton, seeds)
+    Xc, outside, dist, foot, item, t, firstp = c.points, c.outside, c.distance, c.foot, c.item, c.t, c.first
     X = X0.copy()
     valid = np.zeros(N, np.bool_)
     rim = np.full((N, 3), np.nan)
@@ -161,7 +167,7 @@ def offset_candidates(M, G, seg_start, first, last, X0, groups, Nx, d_w, tol, ma
         valid[i] = (not outside[k]) and abs(dist[k] - d_w) < band and side > 0.5 * d_w and not at_end
         if outside[k]:
             rim[i, 0], rim[i, 1], rim[i, 2] = firstp[k, 0], firstp[k, 1], firstp[k, 2]
-    return X, valid, rim, src
+    return OffsetCandidates(X, valid, rim, src)
 
 
 @njit
@@ -224,8 +230,8 @@ def select_runs(X, valid, Ny, clear, starts, region, side, half, xc, yc, rim, sr
                     for k in range(3):
                         lo[k], hi[k] = min(lo[k], X[e, k]), max(hi[k], X[e, k])
             for i in range(a, b):
-                if not ok[i] or _gap(X[i, 0], lo[0], hi[0] - lo[0]) + _gap(X[i, 1], lo[1], hi[1] - lo[1]) \
-                        + _gap(X[i, 2], lo[2], hi[2] - lo[2]) > lim2:
+                if not ok[i] or cell_gap(X[i, 0], lo[0], hi[0] - lo[0]) + cell_gap(X[i, 1], lo[1], hi[1] - lo[1]) \
+                        + cell_gap(X[i, 2], lo[2], hi[2] - lo[2]) > lim2:
                     continue
                 for e in range(starts[jj], starts[jj + 1]):
                     if kept[e]:
@@ -311,8 +317,8 @@ def _finalize_once(M, G, D_all, starts, cgroup, step, tol, d_w, has_ref, outside
             a += counts[i]
         P, N = newton_step(M, G, X, g, d_w, outside_ratio, outside_min_m)
     else:
-        P, N, _, _, _ = _project_all(M, X, np.full(X.shape[0], -1, np.int64), outside_ratio, outside_min_m,
-                                     np.inf, 0.0)
+        pr = project_all(M, X, np.full(X.shape[0], -1, np.int64), outside_ratio, outside_min_m, np.inf, 0.0)
+        P, N = pr.points, pr.normals
     Ps, Ns = [], []
     a = 0
     for i in range(len(counts)):
@@ -341,8 +347,8 @@ def _ends_at_line_width(M, G, D_all, starts, cgroup, d_w, outside_ratio, outside
             x0, x1, x2 = D[j, 0], D[j, 1], D[j, 2]
             for _ in range(2):
                 x0, x1, x2 = newton_move(G, x0, x1, x2, cgroup[i], d_w)
-                x0, x1, x2, _, _, _, _, _, _ = project_one(M, x0, x1, x2, -1, outside_ratio, outside_min_m, np.inf,
-                                                           0.0, True)
+                p = project_one(M, x0, x1, x2, -1, outside_ratio, outside_min_m, np.inf, 0.0, True)
+                x0, x1, x2 = p.x, p.y, p.z
             D[j, 0], D[j, 1], D[j, 2] = x0, x1, x2
     return D
 
@@ -408,8 +414,8 @@ def finalize_many(M, G, accept, p_seg, p_first, p_last, D_all, starts, cgroup, s
                 for side in range(2):
                     for jj in range(min(3, k)):
                         j = jj if side == 0 else max(k - 3, 0) + jj
-                        d, it, t, _ = _nearest(_SEG, G, P[j, 0], P[j, 1], P[j, 2], cgroup[i], np.inf, False,
-                                               accept)
+                        near = nearest_item(SEGMENT, G, P[j, 0], P[j, 1], P[j, 2], cgroup[i], np.inf, False, accept)
+                        d, it, t = near.distance, near.item, near.p1
                         if foot_at_end(p_seg, p_first, p_last, it, t):
                             continue                    # the foot is a polyline end (or none)
                         if abs(d - d_w) > end_tol:

@@ -125,7 +125,7 @@ def _quat(m, t):
 
 
 @njit
-def _relative_rotvecs(r0, r1):
+def relative_rotvecs(r0, r1):
     """Rotation vectors (T, 3) of r0[t]^T r1[t] (T, 3, 3 each): theta of the move from one tool
     frame to the next, in the first frame (as scipy's ``(R0.inv() * R1).as_rotvec()``)."""
     T = r0.shape[0]
@@ -148,7 +148,7 @@ def _relative_rotvecs(r0, r1):
 
 
 @njit
-def _turned(r0, rv, s):
+def turned(r0, rv, s):
     """The frames r0[t] (T, 3, 3) turned by s[t] (T,) times their rotation vector rv[t] (T, 3),
     about axes in the frame (as scipy's ``R0 * Rotation.from_rotvec(s * rv)``): (T, 3, 3)."""
     T = r0.shape[0]
@@ -226,13 +226,13 @@ def _leads(passes, feeds, lead_m: float):
     Rm = _frames(np.array([N[max(len(N) - 2, 0)] for _, N in passes]), np.array([F[max(len(F) - 2, 0)] for F in feeds]))
     L0 = np.maximum(np.linalg.norm(P1 - P0, axis=1), 1e-9)
     Ln = np.maximum(np.linalg.norm(Pn - Pm, axis=1), 1e-9)
-    back = _relative_rotvecs(R1, R0)                  # the turn per end segment, backwards / onwards
-    on = _relative_rotvecs(Rm, Rn)
+    back = relative_rotvecs(R1, R0)                  # the turn per end segment, backwards / onwards
+    on = relative_rotvecs(Rm, Rn)
     rep = lambda a: np.repeat(a, LEAD_ROWS, axis=0)   # noqa: E731
     frac_in = (np.tile(u, K) / np.repeat(L0, LEAD_ROWS))
     frac_out = (np.tile(u, K) / np.repeat(Ln, LEAD_ROWS))
-    Rin = _turned(rep(R0), rep(back), frac_in).reshape(K, LEAD_ROWS, 3, 3)[:, ::-1]
-    Rout = _turned(rep(Rn), rep(on), frac_out).reshape(K, LEAD_ROWS, 3, 3)
+    Rin = turned(rep(R0), rep(back), frac_in).reshape(K, LEAD_ROWS, 3, 3)[:, ::-1]
+    Rout = turned(rep(Rn), rep(on), frac_out).reshape(K, LEAD_ROWS, 3, 3)
     f0 = R0[:, :, 0]
     fn = Rn[:, :, 0]
     pin = P0[:, None, :] - u[::-1][None, :, None] * f0[:, None, :]
@@ -272,7 +272,7 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
         pA, pB = Pe + lift_m * la, Ps + lift_m * lb
         retract = np.linalg.norm(pB - pA, axis=1) > retract_span_m
         r0, r1 = _frames(Ne, Fe), _frames(Ns, Fs)
-        rv = _relative_rotvecs(r0, r1)                           # theta(alpha, beta, gamma)
+        rv = relative_rotvecs(r0, r1)                           # theta(alpha, beta, gamma)
         # clearance of the straight moves pA -> pB (retracts leave along their own axis instead)
         plain = np.flatnonzero(~retract)
         mids = [[] for _ in range(T)]
@@ -294,8 +294,8 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
                 for j, L in zip(low, lifted):
                     mids[plain[j]] = list(L)
         # orientations at 1/3 and 2/3 of theta (all transitions at once), between them for mids
-        Ra = _turned(r0, rv, np.full(T, 1 / 3))
-        Rb = _turned(r0, rv, np.full(T, 2 / 3))
+        Ra = turned(r0, rv, np.full(T, 1 / 3))
+        Rb = turned(r0, rv, np.full(T, 2 / 3))
         z_safe = (float(np.max(np.concatenate([P for P, _ in passes]) @ z_axis)) + lift_m + retract_away_m
                   + retract_clearance_m)
         ret = np.flatnonzero(retract)
@@ -310,7 +310,7 @@ def assemble(passes: list[tuple[np.ndarray, np.ndarray]], lift_m: float, lift_al
             m = len(mids[t])
             if m:
                 fr = 1 / 3 + np.arange(1, m + 1) / (m + 1) / 3
-                Rm = _turned(np.repeat(r0[t][None], m, 0), np.repeat(rv[t][None], m, 0), fr)
+                Rm = turned(np.repeat(r0[t][None], m, 0), np.repeat(rv[t][None], m, 0), fr)
                 R = np.concatenate([Ra[t][None], Rm, Rb[t][None]])
                 trans[t] = (np.array([pA[t], *mids[t], pB[t]]), -R[:, :, 2], R[:, :, 0])
             else:

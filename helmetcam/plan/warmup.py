@@ -22,7 +22,7 @@ def warm(mq) -> None:
     built here stay small): done by ``planner.prepare_planner`` before it forks its
     worker, so that the worker does not compile them a second time.  Cheap once loaded (well under 1 ms)."""
     from .cellgrid import PointGrid, SegmentGrid
-    from .kernels import clip_runs, offset_correct
+    from .kernels import NewtonSettings, clip_runs, offset_correct
     from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO
     P = np.ascontiguousarray(mq.vertices[mq.faces[0]], np.float64)      # one face's corners: a tiny patch
     h = max(float(np.ptp(P, axis=0).max()), 1e-6)                        # and lengths of its size
@@ -31,22 +31,21 @@ def warm(mq) -> None:
     grid.query(P, g, np.inf, False)
     PointGrid(P, h).near([P], h)
     mq.project(P)
-    offset_correct(mq.kernel_data, grid.kernel_data, P, g, h, 1e-3 * h, 1, OUTSIDE_RATIO, OUTSIDE_MIN_M, 0.0,
-                   np.full((len(P), 2), -1, np.int64))
+    newton = NewtonSettings(h, 1e-3 * h, 1, OUTSIDE_RATIO, OUTSIDE_MIN_M, 0.0)
+    offset_correct(mq.kernel_data, grid.kernel_data, P, g, newton, np.full((len(P), 2), -1, np.int64))
     from .passes import finalize_many as finalize
     from .polyline import PolylineSet
     ref = PolylineSet([P], groups=[0], cell_m=h)
     ref.query(P, groups=np.zeros(len(P), np.int64))
     from .roundkernels import offset_candidates
-    offset_candidates(mq.kernel_data, ref.grid.kernel_data, ref.segment_start, ref.first, ref.last, P, g, P, h,
-                      1e-3 * h, 1, OUTSIDE_RATIO, OUTSIDE_MIN_M, 0.0, np.ones(len(P), np.bool_))
+    offset_candidates(mq.kernel_data, ref.kernel_data, P, g, P, newton, np.ones(len(P), np.bool_))
     finalize([P], h, 1e-2 * h, mq, ref, h, [0], plain=np.r_[False, np.ones(len(P) - 1, bool)])   # (its end trims)
     finalize([P], h, 1e-2 * h, mq)
     from .toolpath import feeds_along, orient
     feeds_along([(P, P)])
-    from .toolpath import _relative_rotvecs, _turned
+    from .toolpath import relative_rotvecs, turned
     I3 = np.tile(np.eye(3), (2, 1, 1))
-    _turned(I3, _relative_rotvecs(I3, I3), np.ones(2))
+    turned(I3, relative_rotvecs(I3, I3), np.ones(2))
     orient([(P, P), (P[::-1], P)], "serpentine", P[0])
     from .fill import components
     components(3, np.array([[0, 2]], np.int64))
