@@ -26,8 +26,9 @@ A step moves a point along the surface gradient g of its distance d to the neigh
 tangential part).  Where |g| is small the neighbour's foot lies nearly along the surface normal
 (a pass end folding under the point, a tight fold of the shell) and the full step would throw the
 point far off; the clamp |g|^2 >= 0.04 (|g| >= 0.2) limits a step to 5 |d - d_w|, and the next
-iterations (or the run's validity test) take it from there.  On the bench shapes |g| stays above
-0.95 at every valid candidate, so the clamp changes no result there."""
+iterations (or the run's validity test) take it from there.  On a smooth part away from the
+pass ends |g|^2 is close to 1 (the foot lies beside the point, in its tangent plane), far from the
+clamp."""
 
 NewtonSettings = namedtuple("NewtonSettings", "d_w tol max_iterations outside_ratio outside_min_m first_trust_m")
 NewtonSettings.__doc__ = """How ``offset_correct`` brings points to the line width: d_w (m) from the polylines, within tol
