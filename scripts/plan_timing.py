@@ -1,8 +1,8 @@
 """Planning time as ``bench plan`` measures it (bspline, default options, 220 x 660 meshes of the
 four bench shapes, one warm-up plan, then K timed plans per shape: summary planning_time_s).
 usage: python scripts/plan_timing.py LABEL K [gc-on]  -> prints one JSON line; gc-on: with the
-planner's garbage-collector switch-off made a no-op.  Run two revisions' code in turn (PYTHONPATH)
-several times, interleaved, and compare the medians."""
+planner's garbage-collector switch-off (where a revision has one) made a no-op.  Run two
+revisions' code in turn (PYTHONPATH) several times, interleaved, and compare the medians."""
 import json, sys, types
 import numpy as np
 label, K = sys.argv[1], int(sys.argv[2])

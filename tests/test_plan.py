@@ -457,23 +457,6 @@ def test_coverage_masks_of_pass_groups_or_to_the_mask_of_all_passes(plane_mq):
     assert 0 < both.sum() < len(S)
 
 
-def test_plan_pauses_the_garbage_collector_and_restores_its_state(monkeypatch):
-    import gc
-    from helmetcam.plan import planner
-    seen = []
-    monkeypatch.setattr(planner.PlanContext, "_plan", lambda s, o, p: seen.append(gc.isenabled()) or "planned")
-    ctx = planner.PlanContext.__new__(planner.PlanContext)          # (no surface needed)
-    ctx._closed = False
-    for enabled in (True, False):
-        (gc.enable if enabled else gc.disable)()
-        try:
-            assert ctx.plan(PlanOptions()) == "planned"
-            assert gc.isenabled() is enabled
-        finally:
-            gc.enable()
-    assert seen == [False, False]
-
-
 def test_transition_rotations_match_scipy():
     """toolpath's compiled frame rotations (theta between two tool frames, frames turned by a part
     of it) agree with scipy's Rotation, near no turn and near a half turn too."""

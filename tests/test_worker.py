@@ -117,3 +117,18 @@ def test_plan_is_the_same_with_and_without_the_worker(monkeypatch, shards):
             for name in ("positions_m", "normals", "feeds", "pass_index", "kind"):
                 assert np.array_equal(getattr(f.toolpath, name), getattr(serial.toolpath, name)), name
             assert f.reference_pass == serial.reference_pass
+
+
+@needs_fork
+def test_a_planner_context_dropped_unclosed_ends_its_worker():
+    import gc
+    V, F = true_surface("hemisphere").mesh(40, 120)
+    surf = make_surface(None, (V, F), PlanOptions(), None)
+    ctx = prepare_planner(surf, PlanOptions(line_width_m=8e-3))
+    pid = ctx.worker.pid
+    assert pid is not None
+    os.kill(pid, 0)                                         # alive
+    del ctx
+    gc.collect()
+    with pytest.raises(ProcessLookupError):                 # ended and reaped
+        os.kill(pid, 0)

@@ -7,15 +7,15 @@ surface-only work (``prepared.prepare``: pose, work-frame mesh, boundary normals
 queries, section with E1), the fill's sample grids (built for the line width of the options it was
 prepared with, cached in the queries for others), the compiled kernels (``warmup.warm``) and the
 planner's worker process (``worker.PlanWorker``, bspline planner).  It is a context manager;
-``close()`` ends the worker.  ``plan(surface, opts)`` is the one-shot form: a context for one plan
+``close()`` ends the worker (so does dropping an unclosed context).  ``plan(surface, opts)`` is the one-shot form: a context for one plan
 (its preparation is reported in ``summary["surface_prepared_s"]``, not in the planning time).
 """
 
 from __future__ import annotations
 
 import functools
-import gc
 import time
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,6 +98,7 @@ class PlanContext:
         from .worker import PlanWorker
         if self.worker is None:
             self.worker = PlanWorker(self.prepared.mq)
+            weakref.finalize(self, self.worker.close)      # (a context dropped unclosed ends it too)
         return self.worker
 
     def __enter__(self) -> "PlanContext":
@@ -114,23 +115,15 @@ class PlanContext:
             self.worker = None
 
     def plan(self, opts: PlanOptions, progress=None) -> PlanResult:
-        """Plan grinding passes on the surface (scan frame, metres).  Python's cyclic garbage
-        collector is paused meanwhile: a plan makes some 10^5 short-lived objects and no cycles, and
-        a collection in the middle of it costs 1-3 ms."""
-        if self._closed:
-            raise RuntimeError("this PlanContext is closed; make a new one with prepare_planner")
-        enabled = gc.isenabled()
-        gc.disable()
-        try:
-            return self._plan(opts, progress)
-        finally:
-            if enabled:
-                gc.enable()
-
-    def _plan(self, opts: PlanOptions, progress) -> PlanResult:
+        """Plan grinding passes on the surface (scan frame, metres).  (The garbage collector stays
+        on: pausing it during a plan, as the planner once did, measured no faster: interleaved
+        same-session runs of the four bench shapes, sum of the median plan times 0.478 s with it
+        on against 0.501 s paused, fastest plans 0.417 against 0.430 s.)"""
         from .toolpath import assemble, orient
         from . import metrics
 
+        if self._closed:
+            raise RuntimeError("this PlanContext is closed; make a new one with prepare_planner")
         progress = progress or QUIET
         prep = self.prepared
         worker = self._start_worker() if opts.planner == "bspline" else None

@@ -24,7 +24,6 @@ daemonic process (multiprocessing starts no children there: a Dask worker),
 
 from __future__ import annotations
 
-import gc
 import os
 import signal
 import sys
@@ -55,16 +54,9 @@ def _pid() -> int:
 
 
 def _run(fn, args):
-    """One job in the worker: (fn(context, *args), CPU seconds), with the cyclic garbage collector
-    paused as ``planner.PlanContext.plan`` does for its part."""
+    """One job in the worker: (fn(context, *args), CPU seconds)."""
     c0 = time.process_time()
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        return fn(_CONTEXT, *args), time.process_time() - c0
-    finally:
-        if enabled:
-            gc.enable()
+    return fn(_CONTEXT, *args), time.process_time() - c0
 
 
 class PlanWorker:
