@@ -285,24 +285,28 @@ def holed():
     return ts, make_surface(None, (V, F[keep]), PlanOptions(), None), hole_c
 
 
-def test_surface_preparation_is_cached_and_plain_surfaces_still_plan(hemi):
-    from helmetcam.plan.prepared import cached
+def test_a_planner_context_plans_again_as_a_one_shot_plan_does_and_then_closes(hemi):
+    from helmetcam.plan import prepare_planner
     ts, surf = hemi
-    assert cached(surf) is not None
-    r = plan(surf, PlanOptions(line_width_m=12 * MM))
-    assert r.summary["surface_prepared_cached"] is True
+    opts = PlanOptions(line_width_m=12 * MM)
+    with prepare_planner(surf, opts) as ctx:
+        r1, r2 = ctx.plan(opts), ctx.plan(opts)
+        assert r1.summary["surface_prepared_cached"] is False and r2.summary["surface_prepared_cached"] is True
+        assert r1.summary["surface_prepared_s"] > 0
+    assert ctx.worker is None
+    with pytest.raises(RuntimeError, match="closed"):
+        ctx.plan(opts)
     plain = Surface(surf.vertices_m.copy(), surf.faces.copy(), surf.vertex_normals.copy())
-    assert cached(plain) is None
-    r2 = plan(plain, PlanOptions(line_width_m=12 * MM))
-    assert r2.summary["surface_prepared_cached"] is False
-    assert np.allclose(r2.toolpath.positions_m, r.toolpath.positions_m, atol=1e-9)
+    r3 = plan(plain, opts)
+    for tp in (r2.toolpath, r3.toolpath):
+        assert np.allclose(tp.positions_m, r1.toolpath.positions_m, atol=1e-9)
 
 
 def test_boundary_normals_at_a_jagged_hole_match_the_true_normals(holed):
-    from helmetcam.plan.prepared import cached
+    from helmetcam.plan.prepared import prepare
     from helmetcam.plan.pose import apply, rotate
     ts, surf, hole_c = holed
-    prep = cached(surf)
+    prep = prepare(surf)
     T_scan_work = prep.pose.T_scan_work
     V = apply(T_scan_work, prep.mq.vertices)
     N = rotate(T_scan_work, prep.mq.vertex_normals)
@@ -453,33 +457,18 @@ def test_coverage_masks_of_pass_groups_or_to_the_mask_of_all_passes(plane_mq):
     assert 0 < both.sum() < len(S)
 
 
-def test_plan_pauses_the_garbage_collector_and_restores_its_state(monkeypatch):
-    import gc
-    from helmetcam.plan import planner
-    seen = []
-    monkeypatch.setattr(planner, "_plan", lambda s, o, p: seen.append(gc.isenabled()) or "planned")
-    for enabled in (True, False):
-        (gc.enable if enabled else gc.disable)()
-        try:
-            assert planner.plan(None, PlanOptions()) == "planned"
-            assert gc.isenabled() is enabled
-        finally:
-            gc.enable()
-    assert seen == [False, False]
-
-
 def test_transition_rotations_match_scipy():
     """toolpath's compiled frame rotations (theta between two tool frames, frames turned by a part
     of it) agree with scipy's Rotation, near no turn and near a half turn too."""
     from scipy.spatial.transform import Rotation
 
-    from helmetcam.plan.toolpath import _relative_rotvecs, _turned
+    from helmetcam.plan.toolpath import relative_rotvecs, turned
     A, B = Rotation.random(300, random_state=1), Rotation.random(300, random_state=2)
     few = A[:5]
     near = [few * Rotation.from_rotvec(np.tile(v, (5, 1))) for v in ([1e-9, 0, 0], [0, np.pi - 1e-7, 0], [0, 0, 0])]
     R0, R1 = Rotation.concatenate([A] + [few] * 3), Rotation.concatenate([B] + near)
-    rv = _relative_rotvecs(R0.as_matrix(), R1.as_matrix())
+    rv = relative_rotvecs(R0.as_matrix(), R1.as_matrix())
     np.testing.assert_allclose(rv, (R0.inv() * R1).as_rotvec(), atol=1e-12)
     for s in (1 / 3, 2 / 3, 1.0):
-        got = _turned(R0.as_matrix(), rv, np.full(len(rv), s))
+        got = turned(R0.as_matrix(), rv, np.full(len(rv), s))
         np.testing.assert_allclose(got, (R0 * Rotation.from_rotvec(s * rv)).as_matrix(), atol=1e-12)
