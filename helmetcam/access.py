@@ -559,10 +559,11 @@ class AccessStep:
 REASON_COLORS = np.array([[170, 170, 170], [230, 20, 20], [20, 60, 230]], np.uint8)   # ok, gouge (red), body (blue)
 
 
-def run_access(surface: Surface, toolpath: ToolPath, cell, opts=None) -> AccessStep:
+def run_access(surface: Surface, toolpath: ToolPath, cell, opts=None, prepared=None) -> AccessStep:
     """The ``access`` stage: the accessibility of ``surface`` for the cell's tool, and the planned
     ``toolpath`` without its inaccessible contact rows (``plan.clip.clip_toolpath``, transitions
-    made again across the gaps with the plan's options ``opts``).  Raises InfeasibleError when no
+    made again across the gaps with the plan's options ``opts``; ``prepared``: the plan's
+    ``plan.prepared.Prepared``, else made from ``surface``).  Raises InfeasibleError when no
     contact row is accessible."""
     from .errors import InfeasibleError
     acc = cell_accessibility(surface, cell)
@@ -580,18 +581,18 @@ def run_access(surface: Surface, toolpath: ToolPath, cell, opts=None) -> AccessS
                               + "; use a smaller disc or allow a tool tilt ([process] tilt_deg)")
     from .plan.clip import clip_toolpath
     why = np.array([ROW_REASONS.get(Reason(int(r)), "") for r in rows.reason], dtype=object)
-    clipped = clip_toolpath(toolpath, drop, why, surface=surface, opts=opts)
+    clipped = clip_toolpath(toolpath, drop, why, surface=surface, prepared=prepared, opts=opts)
     return AccessStep(acc, toolpath, clipped.toolpath, clipped.source_row, clipped.excluded_rows,
                       np.asarray(clipped.excluded_reason, dtype=object))
 
 
-def access_stage(surface: Surface, planned, cell, args, progress=None):
+def access_stage(surface: Surface, planned, cell, args, progress=None, prepared=None):
     """``run_access`` for the pipeline: (the PlanResult with the clipped tool path, AccessStep).
     args: the run's namespace (the plan options for the new transitions); progress: where the
     warning about the rows left out goes."""
     from dataclasses import replace
     from .plan.options import plan_options
-    step = run_access(surface, planned.toolpath, cell, plan_options(args))
+    step = run_access(surface, planned.toolpath, cell, plan_options(args), prepared)
     if len(step.excluded_rows) and progress is not None:
         sm = step.accessibility.summary()
         print(f"warning: {100 * (1 - sm['accessible_share']):.1f}% of the surface is not accessible for the "

@@ -90,6 +90,8 @@ def run_repair(loaded: LoadedScan, args, progress: Progress):
 
 
 def run_plan(cloud, mesh, args, progress: Progress):
+    """surface -> plan: ``(Surface, PlanResult, plan.prepared.Prepared)`` (the last: the plan's
+    work frame and mesh queries, for re-joining a clipped path)."""
     from .plan import make_surface, prepare_planner
     from .plan.options import plan_options
     opts = plan_options(args)
@@ -98,7 +100,7 @@ def run_plan(cloud, mesh, args, progress: Progress):
         planner = prepare_planner(surface, opts)
     with planner, stage("plan", progress):
         result = planner.plan(opts, progress)
-    return surface, result
+    return surface, result, planner.prepared     # (prepared: the plan's queries, for clipping the path)
 
 
 def load_cells_early(args) -> list:
@@ -178,7 +180,7 @@ def plan_command(args, progress: Progress) -> dict:
     t0 = time.perf_counter()
     check_arguments(args)
     loaded, src = _plan_input(args, progress)
-    surface, result = run_plan(loaded.cloud, loaded.mesh, args, progress)
+    surface, result, _ = run_plan(loaded.cloud, loaded.mesh, args, progress)
     report = read_report(args.output) if Path(args.input).resolve() == Path(args.output).resolve() else {}
     # a robot run's results in OUT belong to the old tool path: they go (files and report keys)
     for key in ROBOT_KEYS:
@@ -231,10 +233,10 @@ def run_command(args, progress: Progress) -> dict:
     check_removal_early(args)
     loaded = load_input(args, progress)
     rep = run_repair(loaded, args, progress)
-    surface, planned = run_plan(rep.cloud, None, args, progress)
+    surface, planned, prepared = run_plan(rep.cloud, None, args, progress)
     from .access import access_stage
     with stage("access", progress):         # inaccessible contact rows left out (helmetcam.access)
-        accessible, access = access_stage(surface, planned, cells[0], args, progress)
+        accessible, access = access_stage(surface, planned, cells[0], args, progress, prepared)
     from .robot.force import check_ramp
     tp = accessible.toolpath
     for cell in cells:                          # each robot's ramp must fit the passes (nothing written yet)
@@ -244,7 +246,7 @@ def run_command(args, progress: Progress) -> dict:
               "repair": rep.summary, "plan": planned.summary, "accessibility": access.summary()}
     several = len(cells) > 1
     try:
-        part = run_partial(surface, planned, cells, args, progress, path=accessible.toolpath)
+        part = run_partial(prepared, planned, cells, args, progress, path=accessible.toolpath)
     except StageError as exc:
         if not isinstance(exc.error, InfeasibleError):
             raise
@@ -298,18 +300,19 @@ def run_command(args, progress: Progress) -> dict:
     return report
 
 
-def run_partial(surface, planned, cells, args, progress: Progress, path=None):
+def run_partial(prepared, planned, cells, args, progress: Progress, path=None):
     """The robot stage of every cell on the planned path (or on ``path``, the accessible part of it:
     the whole planned part stays the obstacle), leaving out what a robot cannot run
     (``helmetcam.robot.partial``; ``--strict``: nothing, ``--min-coverage``: the least ground share),
-    the pieces re-joined by ``plan.clip``.  Returns ``partial.Partial``."""
+    the pieces re-joined by ``plan.clip`` with the plan's ``prepared`` queries.  Returns
+    ``partial.Partial``."""
     import functools
 
     from .plan.clip import MIN_PIECE_M, clip_toolpath
     from .plan.options import plan_options
     from .robot.partial import solve_partial
     ramps = [c.force.ramp_m for c in cells if c.force is not None and c.force.active]
-    clip = functools.partial(clip_toolpath, surface=surface, opts=plan_options(args),
+    clip = functools.partial(clip_toolpath, prepared=prepared, opts=plan_options(args),
                              min_length_m=max([MIN_PIECE_M] + [r + 1e-3 for r in ramps]))
     tp = planned.toolpath
     part = (tp.positions_m[tp.is_contact], tp.normals[tp.is_contact])   # the whole part stays an obstacle

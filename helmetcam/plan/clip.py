@@ -67,7 +67,8 @@ def pieces(toolpath: ToolPath, keep: np.ndarray) -> list[np.ndarray]:
     return np.split(c, cut)
 
 
-def clip_toolpath(toolpath: ToolPath, drop, reason, *, surface=None, T_scan_work=None, opts=None, mq=None,
+def clip_toolpath(toolpath: ToolPath, drop, reason, *, surface=None, prepared=None, T_scan_work=None, opts=None,
+                  mq=None,
                   min_rows: int = MIN_PIECE_ROWS, min_length_m: float = MIN_PIECE_M,
                   short_reason=None) -> Clipped:
     """Leave out the contact rows marked in ``drop`` and re-make the transitions (module docstring).
@@ -76,8 +77,9 @@ def clip_toolpath(toolpath: ToolPath, drop, reason, *, surface=None, T_scan_work
     drop:     (N,) bool, rows to leave out (set on transition rows it has no effect: transitions are
               made again).
     reason:   (N,) str or integer codes, the reason of each dropped row (other rows' are unused).
-    surface:  the plan's Surface: its cached ``prepared`` data give the work frame (T_scan_work)
-              and the closest-point index for the clearance check of the transitions.  Without it,
+    prepared: the plan's ``prepared.Prepared`` (``PlanContext.prepared``): its work frame
+              (T_scan_work) and closest-point index for the clearance check of the transitions;
+    surface:  without ``prepared``, the plan's Surface, prepared here (slower).  Without either,
               ``T_scan_work`` (4, 4) (identity when None: +Z of the scan frame is "up") and ``mq``
               (a work-frame ``MeshQuery``, or None: no clearance check).
     opts:     the plan's ``PlanOptions`` (lift_m, lift_along); defaults when None.
@@ -96,10 +98,11 @@ def clip_toolpath(toolpath: ToolPath, drop, reason, *, surface=None, T_scan_work
     if short_reason is None:
         short_reason = SHORT_CODE if integer else SHORT_REASON
     opts = opts or PlanOptions()
-    if surface is not None:
-        from .prepared import cached, prepare
-        prep = cached(surface) or prepare(surface, store=False)
-        T_scan_work, mq = prep.pose.T_scan_work, prep.mq
+    if prepared is None and surface is not None:
+        from .prepared import prepare
+        prepared = prepare(surface)
+    if prepared is not None:
+        T_scan_work, mq = prepared.pose.T_scan_work, prepared.mq
     T_scan_work = np.eye(4) if T_scan_work is None else np.asarray(T_scan_work, np.float64)
     contact = toolpath.is_contact
     runs = pieces(toolpath, ~drop)
