@@ -11,7 +11,8 @@ Stage interfaces (each a plain function returning new data):
 
 * ``helmetcam.repair.repair(cloud, RepairOptions, progress) -> RepairResult``
 * ``helmetcam.plan.make_surface(cloud, mesh | None, PlanOptions, progress) -> Surface``
-* ``helmetcam.plan.prepare_planner(surface, PlanOptions) -> PlanContext``, ``ctx.plan(PlanOptions, progress) -> PlanResult``
+* ``helmetcam.plan.prepare_planner(surface, PlanOptions) -> PlanContext`` (the planner's state, a
+  context manager), ``ctx.plan(PlanOptions, progress) -> PlanResult``
 * ``helmetcam.robot.solve(toolpath, Cell, progress) -> RobotResult``
 * ``postprocessors.registry.load(name).render(PostJob) -> ProgramFiles``
 

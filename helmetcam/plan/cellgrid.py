@@ -39,9 +39,9 @@ Nearest = namedtuple("Nearest", "distance item p1 p2")
 Nearest.__doc__ = """``nearest_item``'s answer: distance (m, inf where none), item (-1 where none), p1, p2 (t of a
 segment and 0, or the area coordinates w1, w2 of a triangle's closest point)."""
 TriangleFoot = namedtuple("TriangleFoot", "d2 w1 w2 kind which")
-TriangleFoot.__doc__ = """``on_triangle``'s answer: squared distance d2 (m^2), the area coordinates (w1, w2) of the closest
-point (w0 = 1 - w1 - w2), where it lies (kind INSIDE, AT_VERTEX or ON_EDGE) and which corner
-(AT_VERTEX) or edge (ON_EDGE, from that corner to the next)."""
+TriangleFoot.__doc__ = """``on_triangle``'s answer: squared distance d2 (m^2), the area coordinates
+(w1, w2) of the closest point (w0 = 1 - w1 - w2), where it lies (kind INSIDE, AT_VERTEX or ON_EDGE)
+and which corner (AT_VERTEX) or edge (ON_EDGE, from that corner to the next)."""
 _SPLIT_N = 20_000                   # queries above this many points run in two threads
 _POINT_CELLS = 1 << 22               # at most this many cells in a PointGrid (32 MB of starts)
 _HUGE_BYTES = 4 << 20               # numpy asks for huge pages for arrays from this size

@@ -31,9 +31,10 @@ pass ends |g|^2 is close to 1 (the foot lies beside the point, in its tangent pl
 clamp."""
 
 NewtonSettings = namedtuple("NewtonSettings", "d_w tol max_iterations outside_ratio outside_min_m first_trust_m")
-NewtonSettings.__doc__ = """How ``offset_correct`` brings points to the line width: d_w (m) from the polylines, within tol
-(m), at most max_iterations Newton steps; the projections' outside test (``meshquery.project_one``:
-outside_ratio, outside_min_m m) and the first projection's trust radius first_trust_m (m)."""
+NewtonSettings.__doc__ = """How ``offset_correct`` brings points to the line width: d_w (m) from the
+polylines, within tol (m), at most max_iterations Newton steps; the projections' outside test
+(``meshquery.project_one``: outside_ratio, outside_min_m m) and the first projection's trust radius
+first_trust_m (m)."""
 Corrected = namedtuple("Corrected", "points normals outside distance foot item t first")
 Corrected.__doc__ = """``offset_correct``'s answer: points (N, 3) on the mesh, their normals (N, 3), outside (N,) bool,
 distance (N,) m to the polylines (inf where the group has none), foot (N, 3) and segment item (N,)

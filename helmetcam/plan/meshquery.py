@@ -171,7 +171,8 @@ class MeshQuery(MeshSamples):
 
     def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, vertex_normals: np.ndarray):
         super().__init__(vertices_m, faces, vertex_normals)
-        edge = float(np.median(np.linalg.norm(self.vertices[self.faces[:, 1]] - self.vertices[self.faces[:, 0]], axis=1)))
+        V, F = self.vertices, self.faces
+        edge = float(np.median(np.linalg.norm(V[F[:, 1]] - V[F[:, 0]], axis=1)))
         self.grid = TriangleGrid(self.vertices, self.faces, 2.0 * edge if edge > 0 else None)
         self.walk = MeshWalk(self.vertices, self.faces, self.grid.C, median_edge_m=edge)
         self.kernel_data = MeshData(self.walk.kernel_data, self.grid.kernel_data, self.corner_normals)

@@ -7,8 +7,9 @@ surface-only work (``prepared.prepare``: pose, work-frame mesh, boundary normals
 queries, section with E1), the fill's sample grids (built for the line width of the options it was
 prepared with, cached in the queries for others), the compiled kernels (``warmup.warm``) and the
 planner's worker process (``worker.PlanWorker``, bspline planner).  It is a context manager;
-``close()`` ends the worker (so does dropping an unclosed context).  ``plan(surface, opts)`` is the one-shot form: a context for one plan
-(its preparation is reported in ``summary["surface_prepared_s"]``, not in the planning time).
+``close()`` ends the worker (so does dropping an unclosed context).  ``plan(surface, opts)`` is
+the one-shot form: a context for one plan (its preparation is reported in
+``summary["surface_prepared_s"]``, not in the planning time).
 """
 
 from __future__ import annotations

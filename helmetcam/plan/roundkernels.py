@@ -28,9 +28,10 @@ from .kernels import clip_runs, foot_at_end, newton_move, newton_step, offset_co
 from .meshquery import project_all, project_one
 
 OffsetSources = namedtuple("OffsetSources", "points normals tangents directions guesses lens heads")
-OffsetSources.__doc__ = """``offset_sources``'s answer: the sources (S, 3) (each pass with its extensions), their normals
-n_z, tangents n_y, offset directions n_x and first guesses (S, 3 each), the source lengths (n,)
-and head extension lengths (n,) (the pass's own points are points[a_i + heads[i]:][:K_i])."""
+OffsetSources.__doc__ = """``offset_sources``'s answer: the sources (S, 3) (each pass with its
+extensions), their normals n_z, tangents n_y, offset directions n_x and first guesses (S, 3 each),
+the source lengths (n,) and head extension lengths (n,) (the pass's own points are
+points[a_i + heads[i]:][:K_i])."""
 OffsetCandidates = namedtuple("OffsetCandidates", "points valid rim source_point")
 OffsetCandidates.__doc__ = """``offset_candidates``'s answer: points (N, 3), valid (N,) bool, rim (N, 3) (the first
 projection of a guess off the mesh, NaN elsewhere) and source_point (N,) (the first point of the

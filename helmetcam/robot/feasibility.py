@@ -261,7 +261,8 @@ def evaluate(robot, cell, q, ok, T, gammas, circular) -> Candidates:
     sh_bad = sing[..., 2] < cell.shoulder_singularity_m
     reason = np.zeros(ok.shape, np.int8)
     for code, bad in ((Failure.SHOULDER_SINGULARITY, sh_bad), (Failure.ELBOW_SINGULARITY, elbow_bad),
-                      (Failure.WRIST_SINGULARITY, wrist_bad), (Failure.JOINT_LIMIT, lim_bad), (Failure.OUT_OF_REACH, ~ok)):
+                      (Failure.WRIST_SINGULARITY, wrist_bad), (Failure.JOINT_LIMIT, lim_bad),
+                      (Failure.OUT_OF_REACH, ~ok)):
         reason[bad] = code
     soft = np.clip(1 - dist / SOFT_LIMIT_RAD, 0, None)
     soft[~np.isfinite(soft)] = 0

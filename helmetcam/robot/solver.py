@@ -227,7 +227,8 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
         bad = np.flatnonzero(reason > 0)
         ip = toolpath.index_in_pass()
         return None, [{"pass": int(pi_all[i]), "index": int(ip[i]), "row": int(i),
-                       "reason": F.REASONS[int(reason[i])] + (f" ({robot.joint_names[lj[i]]})" if reason[i] == F.Failure.JOINT_LIMIT else "")}
+                       "reason": F.REASONS[int(reason[i])]
+                       + (f" ({robot.joint_names[lj[i]]})" if reason[i] == F.Failure.JOINT_LIMIT else "")}
                       for i in bad[:MAX_FAILURES]]
     q = F.unwind(robot, q, pi_all, cell.joint_margin_rad)
     return JointPlan(q=q, branch=branch, gamma=g_s, T_flange=Tf, cost=choice.cost), []
