@@ -375,7 +375,7 @@ def plot_accessibility(out: Path, report: dict, path: Path) -> dict:
     rgb = _read_ply_colors(out / "inaccessible.ply")
     rgb = np.tile([230, 20, 20], (len(bad), 1)) if rgb is None or len(rgb) != len(bad) else rgb
     W, B = ((X - T[:3, 3]) @ T[:3, :3] / MM for X in (V, bad))
-    fig = _figure(7.5, 6)
+    fig = figure(7.5, 6)
     ax = fig.subplots()
     ax.scatter(W[:, 0], W[:, 1], s=0.3, c=[(0.75, 0.75, 0.75)], linewidths=0, rasterized=True)
     ax.scatter(B[:, 0], B[:, 1], s=1.0, c=rgb / 255.0, linewidths=0, rasterized=True)
