@@ -192,7 +192,8 @@ def test_partial_program_leaves_out_the_unreachable_rows(partial_run, capsys):
     entry = rep["programs"]["kuka_krl"]
     pf = ProgramFiles({n: (out / "programs" / "kuka_krl" / n).read_text() for n in entry["files"]}, "kuka_krl",
                       entry["main"])
-    rt = round_trip(load("kuka_krl"), job_from_output(out), pf, robot=load_robot("kuka_kr16_2"), fk_all=True)
+    robot = load_robot("kuka_kr16_2")
+    rt = round_trip(load("kuka_krl"), job_from_output(out, robot), pf, robot=robot, fk_all=True)
     assert rt.ok and rt.n_points == len(tp), rt.problems
 
 

@@ -387,7 +387,7 @@ def plot_accessibility(out: Path, report: dict, path: Path) -> dict:
     ax.set_title(f"left out for the tool: {100 * (1 - share) if isinstance(share, (int, float)) else float('nan'):.2f}% "
                  f"of the surface (red gouge {by.get('gouge', 0):.0f} mm^2, blue body {by.get('body', 0):.0f} mm^2)",
                  fontsize=10)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.12, right=0.97, top=0.93, bottom=0.09)
     _save(fig, path)
     return {"accessible_share": share, "inaccessible_area_mm2": by, "regions": acc.get("regions") or [],
             "n_regions": acc.get("n_regions", 0), "tilt_deg": acc.get("tilt_deg")}
