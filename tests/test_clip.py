@@ -120,3 +120,26 @@ def test_pieces_split_at_dropped_rows_and_pass_ends(hemi_plan):
     assert len(runs) == tp.n_passes + 1
     assert np.array_equal(runs[p], r0[:m]) and np.array_equal(runs[p + 1], r0[m + 1:])
     assert all(np.array_equal(a, b) for a, b in zip(runs[:p], passes[:p]))
+
+
+def test_a_short_pass_the_clip_does_not_touch_stays_whole(hemi_plan):
+    _, surf, opts, tp = hemi_plan
+    counts = np.bincount(tp.pass_index[tp.is_contact])
+    short = int(np.argmin(counts))
+    # a planned pass cut down to two rows (a pass the planner made that short): clip another pass
+    drop = tp.is_contact & (tp.pass_index == short)
+    keep2 = np.flatnonzero(drop)[:2]
+    drop[keep2] = False
+    cut = clip_toolpath(tp, drop, np.where(drop, "reach", ""), surface=surf, opts=opts)
+    assert cut.excluded_reason[np.isin(cut.excluded_rows, keep2)].tolist() == [SHORT_REASON] * 2
+    first = clip_toolpath(tp, drop, np.where(drop, "reach", ""), surface=surf, opts=opts, min_rows=1, min_length_m=0)
+    tp2 = first.toolpath
+    two = int(tp2.pass_index[np.flatnonzero(tp2.is_contact & np.isin(first.source_row, keep2))[0]])
+    assert np.sum(tp2.is_contact & (tp2.pass_index == two)) == 2
+    # on a path that has a two-row pass, a clip elsewhere leaves that pass as it is
+    other = int(np.argmax(np.bincount(tp2.pass_index[tp2.is_contact])))
+    drop2 = tp2.is_contact & (tp2.pass_index == other)
+    drop2[np.flatnonzero(drop2)[len(np.flatnonzero(drop2)) // 2:]] = False
+    c = clip_toolpath(tp2, drop2, np.where(drop2, "reach", ""), surface=surf, opts=opts)
+    assert not np.isin(np.flatnonzero(tp2.is_contact & (tp2.pass_index == two)), c.excluded_rows).any()
+    assert (c.excluded_reason != SHORT_REASON).all()

@@ -7,7 +7,8 @@ grinder body hits the part) marks them in ``drop``; the rest is re-assembled int
 * the kept contact rows of each pass form pieces (runs of consecutive kept rows); each piece
   becomes a pass of its own, in the old execution order, pass_index renumbered 0..P-1;
 * a piece shorter than ``min_rows`` contact rows or ``min_length_m`` along its rows is left out
-  too (reason ``short_reason``): the robot would lift off as soon as it touched down;
+  too (reason ``short_reason``): the robot would lift off as soon as it touched down.  A pass
+  that loses no row stays whole, however short the planner made it;
 * the transitions are made again by the planner's own code (``toolpath.assemble``: lead-in and
   lead-out along each piece's tangent, lift p_A / p_B, the clearance check of the straight move
   against the mesh, retracts over the part for long jumps), in the work frame of the plan, with
@@ -107,7 +108,10 @@ def clip_toolpath(toolpath: ToolPath, drop, reason, *, surface=None, prepared=No
     contact = toolpath.is_contact
     runs = pieces(toolpath, ~drop)
     P = toolpath.positions_m
-    long_enough = [len(r) >= min_rows and float(np.linalg.norm(np.diff(P[r], axis=0), axis=1).sum()) >= min_length_m
+    pi = np.asarray(toolpath.pass_index)
+    whole = np.bincount(pi[contact], minlength=int(pi.max()) + 1 if len(pi) else 0)   # contact rows per pass
+    long_enough = [len(r) == whole[pi[r[0]]]            # an untouched pass stays, however short
+                   or (len(r) >= min_rows and float(np.linalg.norm(np.diff(P[r], axis=0), axis=1).sum()) >= min_length_m)
                    for r in runs]
     kept = [r for r, ok in zip(runs, long_enough) if ok]
     short = np.concatenate([r for r, ok in zip(runs, long_enough) if not ok] or [np.zeros(0, np.int64)])
