@@ -217,14 +217,12 @@ def test_strict_and_min_coverage_make_the_partial_run_infeasible(partial_run, tm
 
 
 def test_demo_run_leaves_nothing_out(finished_run):
+    # the sample cell tilts the disc 5-15 deg (its edge on the path): every point of the demo helmet
+    # is accessible, and every robot runs every planned row
     _, out = finished_run
     rep = json.loads((out / "report.json").read_text())
     assert rep["excluded"]["rows"] == 0 and rep["excluded"]["ground_share"] == 1.0
-    # the robot leaves nothing out; without a tool tilt the flat 125 mm disc cannot lie on the band
-    # above the flared skirt (helmetcam.access): only those rows may be in excluded.csv
-    left = rep["accessibility"]["rows"]["left_out"]
-    assert (out / "excluded.csv").exists() == (left > 0)
-    if left:
-        import csv
-        reasons = {r["reason"] for r in csv.DictReader((out / "excluded.csv").open())}
-        assert reasons <= {"accessibility (gouge)", "accessibility (body)", "piece too short"}
+    assert rep["accessibility"]["rows"]["left_out"] == 0 and rep["accessibility"]["accessible_share"] == 1.0
+    assert not (out / "excluded.csv").exists()
+    for name, r in rep["robots"].items():
+        assert r["feasibility"]["feasible"] and 5 - 1e-9 <= r["feasibility"]["tilt_deg"]["min"], name

@@ -28,8 +28,12 @@ def test_sample_cell_file_parses(repo_dir):
     cell = load_cell(repo_dir / "samples" / "cell.toml")
     assert cell.robot.name == "kuka_kr16_2"
     assert cell.feed_mps == pytest.approx(0.02)
-    np.testing.assert_allclose(cell.T_flange_tcp[:3, 3], [0.06, 0, 0.22])
+    np.testing.assert_allclose(cell.tool.T_flange_tcp[:3, 3], [0.06, 0, 0.22])       # the disc centre
     np.testing.assert_allclose(cell.T_flange_tcp[:3, 2], [1, 0, 0], atol=1e-12)   # disc axis along flange x
+    # the sample cell tilts the disc 5-15 deg: the working TCP is the disc's edge, R further along
+    # the flange axis (the disc frame's -x is the flange's +z)
+    np.testing.assert_allclose(np.rad2deg([cell.tilt_min_rad, cell.tilt_max_rad]), [5, 15])
+    np.testing.assert_allclose(cell.T_flange_tcp[:3, 3], [0.06, 0, 0.22 + cell.tool.disc_radius_m])
     assert cell.T_base_scan is None
     assert load_cell(repo_dir / "samples" / "cell.toml", robot="ur10e").robot.name == "ur10e"
 
