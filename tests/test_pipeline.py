@@ -226,3 +226,15 @@ def test_demo_run_leaves_nothing_out(finished_run):
     assert not (out / "excluded.csv").exists()
     for name, r in rep["robots"].items():
         assert r["feasibility"]["feasible"] and 5 - 1e-9 <= r["feasibility"]["tilt_deg"]["min"], name
+
+
+def test_bench_real_measures_of_the_demo_run(finished_run):
+    # what `helmetcam bench real` measures on a finished run: the programs grind the whole demo
+    # helmet (main surface and all of it) and every program written reads back onto its robot's path
+    from helmetcam.bench.real import measure
+    _, out = finished_run
+    m = measure(out)
+    assert m["ground_main"] > 0.99 and m["ground_all"] > 0.99
+    assert m["left_out_rows"] == {"accessibility": 0, "collision": 0, "short": 0, "reach": 0}
+    assert set(m["round_trip"]) >= {"kuka_krl", "abb_rapid", "ur_script"}
+    assert all(rt["ok"] and rt["pos_mm"] < 0.01 for rt in m["round_trip"].values()), m["round_trip"]

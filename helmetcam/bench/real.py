@@ -82,12 +82,13 @@ def _round_trips(out: Path, report: dict) -> dict:
     from ..robot.models import load_robot
     from ..types import ProgramFiles
     res = {}
-    robot_name = (report.get("cell") or {}).get("robot")
-    robot = load_robot(robot_name) if robot_name else None
-    job = job_from_output(out, robot)
+    owner = {post: name for name, r in (report.get("robots") or {}).items() for post in r.get("posts") or []}
+    top = (report.get("cell") or {}).get("robot")
     for post, info in (report.get("programs") or {}).items():
         if not isinstance(info, dict) or not info.get("main") or post.endswith("_force"):
             continue
+        robot = load_robot(owner.get(post, top))            # the robot whose trajectory the post rendered
+        job = job_from_output(out, robot)
         folder = out / "programs" / post
         files = {str(f.relative_to(folder)): f.read_text() for f in folder.rglob("*") if f.is_file()}
         rt = round_trip(load(post), job, ProgramFiles(files=files, post=post, main=info["main"]), robot=robot)
