@@ -219,6 +219,9 @@ def solve_partial(planned, cells, clip, solve_one, progress, strict: bool = Fals
                 continue
             why_stop = (f"the robot can run {100 * share:.1f}% of the planned contact points, less than "
                         f"--min-coverage {100 * min_share:g}%")
+        elif added:
+            why_stop = (f"still infeasible after {rounds} solves ({MAX_ROUNDS_PER_ROBOT} per robot): the failures "
+                        "keep moving; try another placement (cell [placement])")
         else:
             why_stop = "leaving out the failing points did not make the path feasible"
         cell_info = dict(inf.cell or {})
