@@ -10,8 +10,10 @@ placement, default cell), then measures what the programs grind:
   (``plan.metrics.coverage`` on 60k area-uniform samples of OUT/surface.ply), over the main surface
   (normals within 60 degrees of the work frame's +Z, as ``bench plan`` measures the real scan) and
   over the whole surface;
-* the planned contact points left out, by reason: accessibility (gouge, body), reach or limits
+* the planned contact points (the plan's, before the access stage) left out, by reason:
+  accessibility (gouge, body), reach or limits
   (IK, joint limits, singularities, jumps), collision, pieces too short (OUT/excluded.csv);
+  the runs use the default cell (no tilt, automatic placement);
 * the round trip of every program written (``postprocessors.roundtrip``: each target read back
   against the planned path);
 * on brodie, against the ground truth: the share of the truly reachable surface that is ground,
@@ -113,8 +115,7 @@ def measure(out: Path, truth=None, disc_radius_m: float = 0.0625) -> dict:
     passes = metrics.toolpath_passes(read_toolpath_csv(out / "toolpath.csv"))
     m = {"ground_main": metrics.coverage(passes, pts[up], d_w), "ground_all": metrics.coverage(passes, pts, d_w),
          "main_share": float(np.mean(up))}
-    planned = int(((report.get("excluded") or {}).get("contact_rows_planned"))
-                  or (report.get("plan") or {}).get("contact_points") or 0)
+    planned = int((report.get("plan") or {}).get("contact_points") or 0)     # before the access stage's clip
     counts = excluded_counts(out)
     m["left_out"] = {k: v / planned if planned else 0.0 for k, v in counts.items()}
     m["left_out_rows"] = counts
