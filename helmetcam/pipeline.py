@@ -55,7 +55,8 @@ REPAIR_LENGTHS = ("voxel_mm", "cluster_mm", "boundary_radius_mm", "marker_k", "r
 
 def check_arguments(args) -> None:
     """The checks that need no file: signs and order of the lengths of the stages the command runs
-    (repair, plan, feed), before the scan is read.  Raises InputError naming the option."""
+    (repair, plan, feed), ``--min-coverage`` in (0, 100], before the scan is read.  Raises
+    InputError naming the option."""
     import math
     for name in REPAIR_LENGTHS:
         v = getattr(args, name, None)
@@ -67,6 +68,9 @@ def check_arguments(args) -> None:
         check_options(plan_options(args))
         if not (math.isfinite(args.feed_mm_s) and args.feed_mm_s > 0):
             raise InputError(f"--feed-mm-s {args.feed_mm_s:g}: must be a positive speed in mm/s (e.g. 20)")
+    v = getattr(args, "min_coverage", None)
+    if v is not None and not (math.isfinite(v) and 0 < v <= 100):
+        raise InputError(f"--min-coverage {v:g}: must be a percentage in (0, 100] (e.g. 90)")
 
 
 def load_input(args, progress: Progress) -> LoadedScan:
@@ -225,7 +229,6 @@ def run_command(args, progress: Progress) -> dict:
     from postprocessors.pairing import check_force_posts, check_posts_for_robot, force_summary, pair_posts
     t0 = time.perf_counter()
     check_arguments(args)                   # signs and order of the lengths, before any file is read
-    check_min_coverage(args)
     cells = load_cells_early(args)          # bad robot/cell/post names fail before the long work
     post_sets = pair_posts(args.post, [c.robot for c in cells])
     for cell, names in zip(cells, post_sets):
@@ -321,14 +324,6 @@ def run_partial(prepared, planned, cells, args, progress: Progress, path=None):
                          lambda path, cell, name: run_robot(path, cell, progress, name, part),
                          progress, strict=getattr(args, "strict", False),
                          min_share=getattr(args, "min_coverage", 90.0) / 100.0)
-
-
-def check_min_coverage(args) -> None:
-    """``--min-coverage`` must be a percentage in (0, 100]."""
-    import math
-    v = getattr(args, "min_coverage", None)
-    if v is not None and not (math.isfinite(v) and 0 < v <= 100):
-        raise InputError(f"--min-coverage {v:g}: must be a percentage in (0, 100] (e.g. 90)")
 
 
 def _force_rows(job):
