@@ -247,15 +247,6 @@ class _Support:
         return val
 
 
-def vertex_areas(surface: Surface) -> np.ndarray:
-    """(V,) a third of the area of the faces around each vertex, m^2."""
-    V, F = surface.vertices_m, surface.faces
-    if len(F) == 0:
-        return np.zeros(len(V))
-    A = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
-    return np.bincount(F.ravel(), np.repeat(A / 3, 3), minlength=len(V))
-
-
 def body_floor_m(tool) -> float:
     """Lowest point of the grinder body above the disc face (m), from the body model's spheres."""
     from .robot.feasibility import tool_body_points
@@ -439,6 +430,7 @@ def accessibility(surface: Surface, tool, tool_angles_rad=None, tilt_min_rad: fl
     reason = np.full(V, Reason.OK, np.int8)
     reason[~ok & ~any_gouge_free] = Reason.GOUGE
     reason[~ok & any_gouge_free] = Reason.BODY
+    from .removal.model import vertex_areas
     areas = vertex_areas(surface)
     return Accessibility(ok=ok, reason=reason, tilt_rad=tilt_used, vertex_area_m2=areas,
                          regions=tuple(regions_of(surface, reason, areas)), tilt_min_rad=float(tilt_min_rad),
