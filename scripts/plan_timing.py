@@ -1,6 +1,7 @@
 """Planning time as ``bench plan`` measures it (bspline, default options, 220 x 660 meshes of the
 four bench shapes, one warm-up plan, then K timed plans per shape: summary planning_time_s).
-usage: python scripts/plan_timing.py LABEL K [gc-on]  -> prints one JSON line; gc-on: with the
+usage: python scripts/plan_timing.py LABEL K [gc-on]  -> prints one JSON line (wall "times" and
+"cpu" seconds, the worker's included, per shape); gc-on: with the
 planner's garbage-collector switch-off (where a revision has one) made a no-op.  Run two
 revisions' code in turn (PYTHONPATH) several times, interleaved, and compare the medians."""
 import json, sys, types
@@ -22,7 +23,7 @@ if gc_on:                                   # the planner's gc switch-off made a
         from helmetcam.plan import forkjoin
         forkjoin.gc = shim
 opts = PlanOptions()
-out = {"label": label + (" gc-on" if gc_on else ""), "times": {}}
+out = {"label": label + (" gc-on" if gc_on else ""), "times": {}, "cpu": {}}
 for name in ("hemisphere", "m1", "pasgt", "stahlhelm"):
     V, F = true_surface(name).mesh(220, 660)
     surf = hp.make_surface(None, (V, F), opts, None)
@@ -32,7 +33,9 @@ for name in ("hemisphere", "m1", "pasgt", "stahlhelm"):
     else:
         run = lambda o: hp.plan(surf, o)
     run(opts)
-    out["times"][name] = [run(opts).summary["planning_time_s"] for _ in range(K)]
+    sums = [run(opts).summary for _ in range(K)]
+    out["times"][name] = [s["planning_time_s"] for s in sums]
+    out["cpu"][name] = [s["planning_cpu_s"] for s in sums]
     if hasattr(hp, "prepare_planner"):
         ctx.close()
 print(json.dumps(out))

@@ -1,5 +1,5 @@
 """``plan.worker.PlanWorker``: two pieces of work at once, one in a forked worker process (a
-one-process ``ProcessPoolExecutor``); the planner's result does not depend on it."""
+``multiprocessing.Process`` with two pipes); the planner's result does not depend on it."""
 
 from __future__ import annotations
 
@@ -33,6 +33,11 @@ def _busy(context, n):
     return x
 
 
+def _started(context):
+    import time
+    return time.perf_counter()
+
+
 def _unpicklable(context):
     return lambda: 0
 
@@ -61,6 +66,40 @@ def test_an_error_in_the_worker_is_raised_here_and_the_worker_stays(worker):
     with pytest.raises((AttributeError, TypeError, pickle.PicklingError)):
         worker.pair(lambda: 1, _unpicklable, ())
     assert worker.pair(lambda: 1, _pid_and, (0,))[1][0] == pid
+
+
+@needs_fork
+def test_the_job_is_sent_before_the_local_part_runs(worker):
+    # the worker starts while this thread holds the GIL for 30 ms (a job handed to a feeder
+    # thread would wait for all of it: the switch interval is made longer than that here)
+    import statistics
+    import sys
+    import time
+
+    def hold_the_gil():
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < 0.03:
+            pass
+        return t0
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(0.1)
+    try:
+        starts = [worker.pair(hold_the_gil, _started, ()) for _ in range(5)]
+    finally:
+        sys.setswitchinterval(interval)
+    assert statistics.median(b - a for a, b in starts) < 0.015
+
+
+@needs_fork
+def test_a_local_part_that_raises_leaves_the_worker_usable(worker):
+    pid = worker.pid
+
+    def boom():
+        raise KeyError("here")
+    with pytest.raises(KeyError):
+        worker.pair(boom, _busy, (50_000,))
+    a, b = worker.pair(lambda: 1, _pid_and, (7,))          # its answer, not the dropped one
+    assert a == 1 and b[0] == pid and b[2] == 7
 
 
 def test_one_process_when_asked(monkeypatch):
@@ -96,6 +135,19 @@ def test_close_ends_the_worker_process():
     assert w.pid is None
     with pytest.raises(ProcessLookupError):                 # ended and reaped
         os.kill(pid, 0)
+
+
+@needs_fork
+def test_two_workers_end_in_either_order():
+    # a worker forked later holds no pipe of the earlier one, so closing the earlier one is quick
+    import time
+    w1 = PlanWorker(1)
+    w2 = PlanWorker(2)
+    t0 = time.perf_counter()
+    w1.close()
+    assert time.perf_counter() - t0 < 2.0
+    assert w2.pair(lambda: 0, _pid_and, (0,))[1][1] == 2
+    w2.close()
 
 
 @needs_fork

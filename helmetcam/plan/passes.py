@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, MeshQuery
-from .polyline import PolylineSet, resample_fixed
+from .polyline import PolylineData, PolylineSet, resample_fixed
 
 
 @dataclass
@@ -90,9 +90,10 @@ def finalize_flat(D_all: np.ndarray, lens: np.ndarray, step_m: float, tolerance_
         cg = np.zeros(len(lens), np.int64)
         pseg, pfirst, plast = np.zeros(0, np.int64), np.zeros(0, bool), np.zeros(0, bool)
         accept = np.ones(1, bool)
-    return roundkernels.finalize_many(mq.kernel_data, grid.kernel_data, accept, pseg, pfirst, plast,
-                                      D_all, starts, cg, float(step_m), float(tolerance_m), float(d_w), has_ref,
-                                      float(redo_tol_m), float(end_tol_m), OUTSIDE_RATIO, OUTSIDE_MIN_M)
+    job = roundkernels.FinalizeJob(D_all, starts, cg, has_ref, PolylineData(grid.kernel_data, pseg, pfirst, plast),
+                                   accept, float(step_m), float(tolerance_m), float(d_w), float(redo_tol_m),
+                                   float(end_tol_m), OUTSIDE_RATIO, OUTSIDE_MIN_M)
+    return roundkernels.finalize_many(mq.kernel_data, job)
 
 
 @functools.lru_cache(maxsize=1)

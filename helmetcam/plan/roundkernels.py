@@ -26,6 +26,7 @@ from .cellgrid import SEGMENT, cell_gap, nearest_item
 from .jit import njit
 from .kernels import clip_runs, foot_at_end, newton_move, newton_step, offset_correct, step_many
 from .meshquery import project_all, project_one
+from .polyline import tangents
 
 OffsetSources = namedtuple("OffsetSources", "points normals tangents directions guesses lens heads")
 OffsetSources.__doc__ = """``offset_sources``'s answer: the sources (S, 3) (each pass with its
@@ -36,7 +37,15 @@ OffsetCandidates = namedtuple("OffsetCandidates", "points valid rim source_point
 OffsetCandidates.__doc__ = """``offset_candidates``'s answer: points (N, 3), valid (N,) bool, rim (N, 3) (the first
 projection of a guess off the mesh, NaN elsewhere) and source_point (N,) (the first point of the
 segment of the foot, -1 at an end or where not computed)."""
-from .polyline import tangents
+FinalizeJob = namedtuple("FinalizeJob", "curves starts groups has_ref ref accept step_m tol_m d_w redo_tol_m end_tol_m "
+                                        "outside_ratio outside_min_m")
+FinalizeJob.__doc__ = """``finalize_many``'s input: the dense curves (curves[starts[i]:starts[i + 1]], (M_i, 3) m on
+the mesh) and the group of each (groups (n,) int64) in the neighbouring passes ``ref`` (used with
+``has_ref``): a ``polyline.PolylineData`` whose first / last flags mark the ends of the runs of the
+neighbours' own points (``own_segments``), accept (S,) bool its segments between own points; the
+step, its tolerance and the line width d_w (m); redo_tol_m, the chord deviation that has a pass
+resampled, end_tol_m, the distance off d_w that has an end trimmed (m); the projections' outside
+test (``meshquery.project_one``: outside_ratio, outside_min_m m)."""
 
 
 @njit
@@ -304,21 +313,22 @@ def _chord(P, j):
 
 
 @njit
-def _finalize_once(M, G, D_all, starts, cgroup, step, tol, d_w, has_ref, outside_ratio, outside_min_m):
-    """``passes.finalize_many``'s one pass over the dense curves D_all[starts[i]:starts[i + 1]]:
-    contact points at the exact step (``step_many``), then on the mesh at d_w from the polylines
-    G (one Newton step, group cgroup[i] for curve i) or, without ``has_ref``, projected; a point
-    within 0.1 um of the one before it is dropped.  Returns lists of (K_i, 3) points and normals."""
-    X, counts = step_many(D_all, starts, step, tol, 2)
-    if has_ref:
+def _finalize_once(M, job, D_all, starts, cgroup):
+    """``passes.finalize_many``'s one pass over the dense curves D_all[starts[i]:starts[i + 1]]
+    (``job``: the ``FinalizeJob``, for its neighbours and settings): contact points at the exact
+    step (``step_many``), then on the mesh at d_w from the neighbours (one Newton step, group
+    cgroup[i] for curve i) or, without ``has_ref``, projected; a point within 0.1 um of the one
+    before it is dropped.  Returns lists of (K_i, 3) points and normals."""
+    X, counts = step_many(D_all, starts, job.step_m, job.tol_m, 2)
+    if job.has_ref:
         g = np.empty(X.shape[0], np.int64)
         a = 0
         for i in range(len(counts)):
             g[a:a + counts[i]] = cgroup[i]
             a += counts[i]
-        P, N = newton_step(M, G, X, g, d_w, outside_ratio, outside_min_m)
+        P, N = newton_step(M, job.ref.grid, X, g, job.d_w, job.outside_ratio, job.outside_min_m)
     else:
-        pr = project_all(M, X, np.full(X.shape[0], -1, np.int64), outside_ratio, outside_min_m, np.inf, 0.0)
+        pr = project_all(M, X, np.full(X.shape[0], -1, np.int64), job.outside_ratio, job.outside_min_m, np.inf, 0.0)
         P, N = pr.points, pr.normals
     Ps, Ns = [], []
     a = 0
@@ -333,40 +343,41 @@ def _finalize_once(M, G, D_all, starts, cgroup, step, tol, d_w, has_ref, outside
 
 
 @njit
-def _ends_at_line_width(M, G, D_all, starts, cgroup, d_w, outside_ratio, outside_min_m):
-    """A copy of the dense curves D_all[starts[i]:starts[i + 1]] with the two end points of each
-    moved to d_w from the polylines G (two Newton steps as in ``kernels.newton_step``, each
+def _ends_at_line_width(M, job):
+    """A copy of the dense curves of ``job`` (a ``FinalizeJob``) with the two end points of each
+    moved to d_w from its neighbours (two Newton steps as in ``kernels.newton_step``, each
     projected by the exact search: the ends of a curve lie far apart, no face of one is a start for
     the other).  A run ends at a region crossing or a rim point, which is not on the mesh at d_w;
     its Newton step would move the end after the equal-chord sampling and leave the end chord
     uneven (then the whole pass is resampled)."""
-    D = D_all.copy()
+    D, starts, G = job.curves.copy(), job.starts, job.ref.grid
     for i in range(len(starts) - 1):
         if starts[i + 1] - starts[i] < 2:
             continue
         for j in (starts[i], starts[i + 1] - 1):
             x0, x1, x2 = D[j, 0], D[j, 1], D[j, 2]
             for _ in range(2):
-                x0, x1, x2 = newton_move(G, x0, x1, x2, cgroup[i], d_w)
-                p = project_one(M, x0, x1, x2, -1, outside_ratio, outside_min_m, np.inf, 0.0, True)
+                x0, x1, x2 = newton_move(G, x0, x1, x2, job.groups[i], job.d_w)
+                p = project_one(M, x0, x1, x2, -1, job.outside_ratio, job.outside_min_m, np.inf, 0.0, True)
                 x0, x1, x2 = p.x, p.y, p.z
             D[j, 0], D[j, 1], D[j, 2] = x0, x1, x2
     return D
 
 
 @njit
-def finalize_many(M, G, accept, p_seg, p_first, p_last, D_all, starts, cgroup, step, tol, d_w, has_ref,
-                  redo_tol, end_tol, outside_ratio, outside_min_m):
-    """``passes.finalize_many`` in one call: the end points of the dense curves D_all[starts[i]:
-    starts[i + 1]] brought to d_w (``has_ref``), their contact points (``_finalize_once``), the
-    uneven passes resampled again on their own contact points (twice at most), then (``has_ref``)
-    the end points off the line width trimmed (up to six times, measured against the segments of
-    G that ``accept`` (the neighbours without their extensions), whose ends are the points flagged
-    p_first / p_last; p_seg: the ``PolylineSet`` segment starts), then uneven end chords trimmed.
-    Returns (points (R, 3), normals (R, 3), K_i (n,))."""
-    if has_ref:
-        D_all = _ends_at_line_width(M, G, D_all, starts, cgroup, d_w, outside_ratio, outside_min_m)
-    Ps, Ns = _finalize_once(M, G, D_all, starts, cgroup, step, tol, d_w, has_ref, outside_ratio, outside_min_m)
+def finalize_many(M, job):
+    """``passes.finalize_many`` in one call, on the mesh M (``meshquery.MeshData``) for ``job`` (a
+    ``FinalizeJob``): the end points of the dense curves brought to d_w (``has_ref``), their
+    contact points (``_finalize_once``), the uneven passes resampled again on their own contact
+    points (twice at most), then (``has_ref``) the end points off the line width trimmed (up to
+    six times, measured against the neighbours' segments that ``accept`` (without their
+    extensions), whose ends are the points flagged first / last in ``job.ref``), then uneven end
+    chords trimmed.  Returns (points (R, 3), normals (R, 3), K_i (n,))."""
+    has_ref, cgroup, d_w, step, tol = job.has_ref, job.groups, job.d_w, job.step_m, job.tol_m
+    redo_tol, end_tol = job.redo_tol_m, job.end_tol_m
+    G, p_seg, p_first, p_last, accept = job.ref.grid, job.ref.segment_start, job.ref.first, job.ref.last, job.accept
+    D_all = _ends_at_line_width(M, job) if has_ref else job.curves
+    Ps, Ns = _finalize_once(M, job, D_all, job.starts, cgroup)
     n = len(Ps)
     for _ in range(2):                                  # uneven chords: resample on the contacts
         redo = []
@@ -398,7 +409,7 @@ def finalize_many(M, G, accept, p_seg, p_first, p_last, D_all, starts, cgroup, s
             st2[r + 1] = st2[r] + Ps[i].shape[0]
             D2[st2[r]:st2[r + 1]] = Ps[i]
             g2[r] = cgroup[i]
-        A, B = _finalize_once(M, G, D2, st2, g2, step, tol, d_w, has_ref, outside_ratio, outside_min_m)
+        A, B = _finalize_once(M, job, D2, st2, g2)
         for r in range(len(redo)):
             Ps[redo[r]], Ns[redo[r]] = A[r], B[r]
     if has_ref:

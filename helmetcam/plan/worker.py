@@ -4,17 +4,31 @@ The planner's regions (shards) grow their passes independently, round after roun
 numpy code that holds the GIL, so threads would not overlap them; a forked process does, and it
 starts with everything the parent has (the mesh, its query structures, compiled kernels).
 
-``PlanWorker(context)`` is a ``concurrent.futures.ProcessPoolExecutor`` with one process, forked
-(``multiprocessing``'s "fork" context) when the worker is made: its initializer keeps ``context``
-(the planner's MeshQuery, inherited through the fork, never pickled) for the jobs to come, so a
-plan pays neither the fork (6 ms for a 600 MB process) nor the copy-on-write faults of a new child.
-``pair(a, fn, args)`` returns (a(), fn(context, *args)): ``a`` runs here while the worker runs
-``fn`` (a module-level function; ``args`` and the result are pickled by the executor).  An
-exception in the worker is raised again here (the executor attaches the worker's traceback as its
-cause) and the worker stays; a worker that died (killed, out of memory) makes ``pair`` raise
-RuntimeError and the next ``pair`` runs both here.  ``close()`` ends the worker (the owner,
-``planner.PlanContext``, does).  The worker ignores SIGINT (a terminal's Ctrl-C reaches the parent,
-which then closes it).  Its CPU time on the jobs is added up in ``cpu_s``.
+``PlanWorker(context)`` is one ``multiprocessing.Process``, forked (``multiprocessing``'s "fork"
+context) when the worker is made, with two ``multiprocessing`` pipes (jobs in, answers out): it
+keeps ``context`` (the planner's MeshQuery, inherited through the fork, never pickled) for the
+jobs to come, so a plan pays neither the fork (6 ms for a 600 MB process) nor the copy-on-write
+faults of a new child.  ``pair(a, fn, args)`` returns (a(), fn(context, *args)): the job (``fn``, a
+module-level function, and ``args``) is pickled and written to the worker here, in the calling
+thread, before ``a`` runs; then ``a`` runs here while the worker runs ``fn``, and its pickled
+answer is read.
+
+Why not ``concurrent.futures.ProcessPoolExecutor`` (which this module used): its jobs are pickled
+and written by a feeder thread, and ``a`` holds the GIL (planner code), so the job waited for
+Python's thread switch interval (5 ms) or longer before the worker could start: measured on this
+machine, 0.4-0.5 ms from submit to the worker's start when the feeder got the GIL at once, 5-13 ms
+in about half of the calls; a plan of a bench shape is 40-80 ms of which the two groups run side
+by side, so that cost 5-10 % of the planning time.  Here the job is in the pipe before ``a``
+starts.
+
+An exception in the worker is raised again here (the worker's traceback added as a note) and the
+worker stays.  When ``a`` raises, the worker's answer is read and dropped at the start of the next
+``pair``; an interrupt while the answer is being read ends the worker.  A worker
+that died (killed, out of memory) makes ``pair`` raise RuntimeError and the next ``pair`` runs both
+here.  ``close()`` sends the worker its stop (an empty message) and reaps it (the owner,
+``planner.PlanContext``, does).  The worker ignores
+SIGINT (a terminal's Ctrl-C reaches the parent, which then closes it).  Its CPU time on the jobs is
+added up in ``cpu_s``.
 
 It runs both here, one after the other, where forking is not safe or not useful: not Linux
 (macOS's system libraries are not fork-safe; Windows has no fork), one usable core, inside a
@@ -25,11 +39,16 @@ daemonic process (multiprocessing starts no children there: a Dask worker),
 from __future__ import annotations
 
 import os
+import pickle
 import signal
 import sys
 import time
+import traceback
+import weakref
 
-_CONTEXT = None             # in the worker: the context it was forked with
+PIPE_BYTES = 1 << 20        # pipe capacity asked for (Linux's default cap for an unprivileged process)
+CLOSE_WAIT_S = 5.0          # ``close``: how long a busy worker may take to finish its job before it is killed
+_WORKERS: weakref.WeakSet = weakref.WeakSet()        # this process's PlanWorkers (for ``serve``)
 
 
 def usable() -> bool:
@@ -42,21 +61,48 @@ def usable() -> bool:
     return cores >= 2
 
 
-def _adopt(context) -> None:
-    """The worker's initializer: keep the context, leave Ctrl-C to the parent."""
-    global _CONTEXT
-    _CONTEXT = context
+def widen(conn) -> None:
+    """Give the pipe of the ``multiprocessing`` connection ``conn`` room for a whole answer
+    (``PIPE_BYTES``; Linux, else as it is): the writer then puts it in at once and the reader
+    wakes once, not once per 64 kB."""
+    try:
+        import fcntl
+        fcntl.fcntl(conn.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), PIPE_BYTES)
+    except (OSError, ImportError, ValueError):
+        pass
+
+
+def serve(context, jobs, answers, parent_ends) -> None:
+    """The worker's loop: read a job (fn, args) from the connection ``jobs``, run it on
+    ``context``, send (ok, value or exception, CPU seconds) to ``answers``; returns at an empty
+    message or the end of file.  parent_ends: its pipes' other ends, closed here first (as are
+    those of the other workers the parent had when it forked this one), so that no worker keeps
+    another's pipe open."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def _pid() -> int:
-    return os.getpid()
-
-
-def _run(fn, args):
-    """One job in the worker: (fn(context, *args), CPU seconds)."""
-    c0 = time.process_time()
-    return fn(_CONTEXT, *args), time.process_time() - c0
+    for conn in [*parent_ends, *(c for w in list(_WORKERS) for c in (w._jobs, w._answers) if c is not None)]:
+        conn.close()
+    while True:
+        try:
+            job = jobs.recv_bytes()
+        except EOFError:                                    # the parent has gone
+            return
+        if not job:                                         # ``close``
+            return
+        c0 = time.process_time()
+        try:
+            fn, args = pickle.loads(job)
+            data = pickle.dumps((True, fn(context, *args), time.process_time() - c0), pickle.HIGHEST_PROTOCOL)
+        except BaseException as exc:                       # noqa: BLE001 - sent to the parent
+            text = traceback.format_exc()
+            try:
+                exc.add_note("in the planning worker process:\n" + text)
+                data = pickle.dumps((False, exc, time.process_time() - c0), pickle.HIGHEST_PROTOCOL)
+            except Exception:                               # noqa: BLE001 - an exception that does not pickle
+                data = pickle.dumps((False, RuntimeError(text), time.process_time() - c0))
+        try:
+            answers.send_bytes(data)
+        except OSError:                                     # the parent closed its end
+            return
 
 
 class PlanWorker:
@@ -67,46 +113,80 @@ class PlanWorker:
         self.context = context
         self.cpu_s = 0.0
         self.pid: int | None = None
-        self._pool = None
+        self._process = self._jobs = self._answers = None
+        self._pending = False                               # an answer not read yet (``a`` raised)
         if not usable():
             return
         import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+        mp = multiprocessing.get_context("fork")
         try:
-            pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"), initializer=_adopt,
-                                       initargs=(context,))
-            self.pid = pool.submit(_pid).result()            # forked now, not in the first plan
-        except Exception:                                   # noqa: BLE001 - no process: plan here
+            job_r, job_w = mp.Pipe(duplex=False)
+            ans_r, ans_w = mp.Pipe(duplex=False)
+        except OSError:                                     # no descriptors left: plan here
             return
-        self._pool = pool
+        for conn in (job_r, ans_r):
+            widen(conn)
+        process = mp.Process(target=serve, args=(context, job_r, ans_w, (job_w, ans_r)), name="helmetcam-plan-worker",
+                             daemon=True)
+        try:
+            process.start()
+        except OSError:                                     # no process: plan here
+            for conn in (job_r, job_w, ans_r, ans_w):
+                conn.close()
+            return
+        job_r.close()                                       # (the worker's ends: closed here, so that a
+        ans_w.close()                                       # worker that dies is seen as the end of file)
+        self._process, self._jobs, self._answers = process, job_w, ans_r
+        self.pid = process.pid
+        _WORKERS.add(self)
 
     def pair(self, a, fn, args: tuple):
         """(a(), fn(context, *args)), fn run by the worker when there is one; fn must be importable
         by name and args picklable."""
-        if self._pool is None:
+        if self._process is None:
             return a(), fn(self.context, *args)
-        from concurrent.futures.process import BrokenProcessPool
+        job = pickle.dumps((fn, args), pickle.HIGHEST_PROTOCOL)    # (a pickling error leaves the worker as it is)
         try:
-            future = self._pool.submit(_run, fn, args)
-        except (BrokenProcessPool, RuntimeError):           # died since the last call: here
+            if self._pending:                               # the answer of a job whose ``a`` raised
+                self._answers.recv_bytes()
+                self._pending = False
+            self._jobs.send_bytes(job)
+        except (EOFError, OSError):                         # died since the last call: both here
             self.close()
             return a(), fn(self.context, *args)
+        self._pending = True
+        res_a = a()
         try:
-            res_a = a()
-        except BaseException:
-            future.cancel()
-            raise
-        try:
-            value, cpu_s = future.result()
-        except BrokenProcessPool as exc:
+            data = self._answers.recv_bytes()
+        except (EOFError, OSError) as exc:
             self.close()
             raise RuntimeError("the planning worker process ended without a result (killed, or out of memory?); "
                                "run with HELMETCAM_PLAN_PROCESSES=1 to plan in one process") from exc
+        except BaseException:                               # an interrupt while reading: the pipe may hold
+            self.close()                                    # part of an answer, so this worker is done
+            raise
+        self._pending = False
+        ok, value, cpu_s = pickle.loads(data)
         self.cpu_s += cpu_s
+        if not ok:
+            raise value
         return res_a, value
 
     def close(self) -> None:
-        """End the worker (an idle one leaves at once; a busy one after its job)."""
-        pool, self._pool, self.pid = self._pool, None, None
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
+        """End the worker (an idle one leaves at once; a busy one after its job, or it is killed
+        after ``CLOSE_WAIT_S``)."""
+        process, self._process, self.pid = self._process, None, None
+        if process is None:
+            return
+        try:
+            self._jobs.send_bytes(b"")                      # the worker's stop
+        except OSError:                                     # (it has gone)
+            pass
+        self._jobs.close()
+        self._answers.close()
+        self._jobs = self._answers = None
+        process.join(CLOSE_WAIT_S)
+        if process.exitcode is None:
+            process.kill()
+            process.join()
+        process.close()
