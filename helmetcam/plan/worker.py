@@ -14,12 +14,13 @@ thread, before ``a`` runs; then ``a`` runs here while the worker runs ``fn``, an
 answer is read.
 
 Why not ``concurrent.futures.ProcessPoolExecutor`` (which this module used): its jobs are pickled
-and written by a feeder thread, and ``a`` holds the GIL (planner code), so the job waited for
-Python's thread switch interval (5 ms) or longer before the worker could start: measured on this
-machine, 0.4-0.5 ms from submit to the worker's start when the feeder got the GIL at once, 5-13 ms
-in about half of the calls; a plan of a bench shape is 40-80 ms of which the two groups run side
-by side, so that cost 5-10 % of the planning time.  Here the job is in the pipe before ``a``
-starts.
+and written by a feeder thread, woken through the executor's manager thread, and ``a`` holds the
+GIL (planner code), so the job waited for Python's thread switch interval (5 ms) or longer before
+the worker could start.  Measured on this 2-core machine (busy: load 4-5), ``a`` a 30 ms Python
+loop: 5-21 ms from submit to the worker's start in 10 calls out of 10 (0.15-0.5 ms only when the
+feeder got the GIL at once); with the pipes here 0.15-0.25 ms.  A bench plan is 40-80 ms, of which
+the two groups run side by side, so each such millisecond is 1-2 % of it.  Here the job is in the
+pipe before ``a`` starts, and the answer is read by the calling thread (no thread hops either way).
 
 An exception in the worker is raised again here (the worker's traceback added as a note) and the
 worker stays.  When ``a`` raises, the worker's answer is read and dropped at the start of the next
