@@ -70,7 +70,7 @@ def test_an_error_in_the_worker_is_raised_here_and_the_worker_stays(worker):
 
 @needs_fork
 def test_the_job_is_sent_before_the_local_part_runs(worker):
-    # the worker starts while this thread holds the GIL for 30 ms (a job handed to a feeder
+    # the worker starts while this thread holds the GIL for 60 ms (a job handed to a feeder
     # thread would wait for all of it: the switch interval is made longer than that here)
     import statistics
     import sys
@@ -78,7 +78,7 @@ def test_the_job_is_sent_before_the_local_part_runs(worker):
 
     def hold_the_gil():
         t0 = time.perf_counter()
-        while time.perf_counter() - t0 < 0.03:
+        while time.perf_counter() - t0 < 0.06:
             pass
         return t0
     interval = sys.getswitchinterval()
@@ -87,7 +87,7 @@ def test_the_job_is_sent_before_the_local_part_runs(worker):
         starts = [worker.pair(hold_the_gil, _started, ()) for _ in range(5)]
     finally:
         sys.setswitchinterval(interval)
-    assert statistics.median(b - a for a, b in starts) < 0.015
+    assert statistics.median(b - a for a, b in starts) < 0.03
 
 
 @needs_fork
