@@ -111,11 +111,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="post-processor(s): a name, a comma list, 'all', or 'auto' (the robot's own brand)")
     p.add_argument("--html", type=Path, default=None, help="also write a self-contained preview page here")
     p.add_argument("--no-report", action="store_true", help="skip the plots and report.html")
-    p.add_argument("--min-coverage", type=float, default=90.0,
-                   help="percent of the planned contact points that must stay programmed when the robot leaves "
-                        "out points it cannot run (listed in OUT/excluded.csv); below it: exit 3")
-    p.add_argument("--strict", action="store_true",
-                   help="leave nothing out: any point the robot cannot run fails the run (exit 3)")
     _add_common(p)
 
     p = sub.add_parser("batch", help="many runs: scans or a job file, parameter sweeps, on a Dask cluster",

@@ -126,6 +126,10 @@ def test_bad_input_exit_2(tmp_path, scans, capsys):
                          ("line_width_mm=15:3:1", "below START"), ("line_width_mm=3:15:0", "step must be > 0")):
         assert main(["batch", str(scans["hemi_a"]), "-o", str(out), "--sweep", sweep, "-q"]) == 2
         assert words in _one_line_error(capsys)
+    for option, words in ((["--min-coverage", "0"], "--min-coverage 0: must be a percentage"),
+                          (["--sweep", "step_mm=-1,2"], "job hemi_a_step_mm=-1: --step-mm -1: must be a positive length")):
+        assert main(["batch", str(scans["hemi_a"]), "-o", str(out), *option, "-q"]) == 2
+        assert words in _one_line_error(capsys)
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
     assert main(["batch", str(scans["hemi_a"]), "-o", str(a_file), "-q"]) == 2

@@ -63,6 +63,7 @@ def batch_command(args, progress: Progress) -> dict:
     keys = job_keys(run_parser())
     given = {k: v for k, v in vars(args).items() if k in keys}
     specs = build_jobs(list(args.jobs), out, list(args.sweep), given)
+    check_job_arguments(specs)
     summaries: dict[str, dict] = {}
     todo = []
     for spec in specs:
@@ -88,6 +89,20 @@ def batch_command(args, progress: Progress) -> dict:
                  f"{' (exit 4)' if bad else ''} in {wall:.1f} s; wrote {csv_path} and {html_path}")
     return {"jobs": len(specs), **n, "failed": bad, "wall_s": wall, "csv": str(csv_path), "html": str(html_path),
             "rows": rows_of(specs, summaries)[1]}
+
+
+def check_job_arguments(specs) -> None:
+    """Each job's file-free checks (``pipeline.check_arguments``: signs and order of the lengths,
+    --min-coverage ...), before the cluster starts: a bad value fails the batch with exit 2 naming
+    the first job that has it, instead of every job failing on a worker."""
+    from ..cli import build_parser
+    from ..pipeline import check_arguments
+    parser = build_parser()
+    for spec in specs:
+        try:
+            check_arguments(parser.parse_args(["run", *spec.run_argv()]))
+        except InputError as exc:
+            raise InputError(f"job {spec.id}: {exc}") from None
 
 
 def _run(args, todo, summaries, out, specs, info, progress: Progress) -> None:

@@ -12,6 +12,11 @@ def add_robot_arguments(p) -> None:
     g.add_argument("--force-n", type=float, default=None,
                    help="contact force along the tool axis, N: force-controlled grinding (overrides the cell "
                         "file's [process] contact_force_n)")
+    g.add_argument("--min-coverage", type=float, default=90.0,
+                   help="percent of the planned contact points that must stay programmed when the robot leaves "
+                        "out points it cannot run (listed in OUT/excluded.csv); below it: exit 3")
+    g.add_argument("--strict", action="store_true",
+                   help="leave nothing out: any point the robot cannot run fails the run (exit 3)")
 
 
 def robot_names(spec: str | None) -> list[str] | None:
