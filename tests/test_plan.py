@@ -29,8 +29,6 @@ def hemi_plan(hemi):
     return ts, surf, opts, plan(surf, opts)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 16: the seed curve is ground twice (the -X group's shadow offsets "
-                   "lie on the seed: width 0 by the nearest near-parallel pass); the fix is held back")
 def test_steps_and_line_widths_on_hemisphere(hemi_plan):
     ts, surf, opts, r = hemi_plan
     P = metrics.toolpath_passes(r.toolpath)
@@ -125,6 +123,16 @@ def test_growing_index_matches_brute_force():
             d3 |= (np.linalg.norm(X[:, None, :] - passes[i].points[None], axis=2).min(axis=1) <= 3 * MM) \
                 & (reg == passes[i].region)
         assert np.array_equal(index.near(X, reg, 3 * MM), d3)
+    # points added besides the passes (another region's ground) answer for their region only,
+    # and stay when more passes join
+    extra = rng.uniform(0, 0.05, (30, 3))
+    grown.grow_to(passes, 20).add(extra, 1).grow_to(passes, 40)
+    d_extra = np.linalg.norm(X[:, None, :] - extra[None], axis=2).min(axis=1) <= 4 * MM
+    want = d_extra & (reg == 1)
+    for i in range(40):
+        want |= (np.linalg.norm(X[:, None, :] - passes[i].points[None], axis=2).min(axis=1) <= 4 * MM) \
+            & (reg == passes[i].region)
+    assert np.array_equal(grown.near(X, reg, 4 * MM), want)
 
 
 def test_transition_orientations_at_thirds_and_retracts_keep_pass_ends(hemi_plan):
@@ -368,8 +376,6 @@ def test_shadow_rounds_work_out_only_candidates_on_new_ground_and_lose_nothing(h
     np.testing.assert_allclose(lean.toolpath.positions_m, full.toolpath.positions_m, atol=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 16: the seed curve is ground twice (the -X group's shadow offsets "
-                   "lie on the seed: width 0 by the nearest near-parallel pass); the fix is held back")
 def test_wide_line_width_next_to_a_hole_stays_exact(holed):
     ts, surf, _ = holed
     opts = PlanOptions(line_width_m=15 * MM)

@@ -252,6 +252,12 @@ def _grow(mq, passes: list[Pass], growth: Growth, ris) -> list[Pass]:
         n_old = len(passes) if shadow else (n_after[k - 2] if k >= 2 else 0)   # (passes[:n] have p.k <= k - 2)
         older = indexes[shadow].grow_to(passes, n_old) if n_old else None
         if shadow and k == k_shadow0 + 1:
+            # the seed is ground once, as a pass of the +X side: the shadow offsets of the -X
+            # regions (back from their first passes) must see it as their own ground too
+            for ri in ris:
+                if regions[ri].side < 0:
+                    for pid in current[ri]:
+                        older.add(passes[pid].points, ri)
             fronts = _shadow_sources(passes, fronts, older, d_w)
             if not fronts:
                 break

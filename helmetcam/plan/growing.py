@@ -109,20 +109,34 @@ class GrowingIndex:
         self._count = max(self._count, n)
         if not new:
             return self
-        m = sum(len(passes[i].points) for i in new)
+        self._append(np.concatenate([passes[i].points for i in new]),
+                     np.repeat([passes[i].region for i in new], [len(passes[i].points) for i in new]))
+        return self
+
+    def add(self, P: np.ndarray, region: int) -> "GrowingIndex":
+        """Add the points P (K, 3) as contact points of ``region`` besides the passes: ground that
+        another region's pass grinds (the seed, which both sides of E1 start from, belongs to the
+        +X side).  They stay until a ``grow_to`` with a smaller n starts the index afresh."""
+        P = np.asarray(P, np.float64).reshape(-1, 3)
+        if len(P):
+            self._append(P, np.full(len(P), int(region), np.int64))
+        return self
+
+    def _append(self, P: np.ndarray, grp: np.ndarray) -> None:
+        """Chain the points P (m, 3) of the regions grp (m,) into the grid (made with the first points)."""
+        m = len(P)
         if self._n + m > len(self._P):                           # room for the points
             cap = max(2 * len(self._P), self._n + m)
             self._P = np.resize(self._P, (cap, 3))
             self._grp = np.resize(self._grp, cap)
             self._nxt = np.resize(self._nxt, cap)
         a = self._n
-        self._P[a:a + m] = np.concatenate([passes[i].points for i in new])
-        self._grp[a:a + m] = np.repeat([passes[i].region for i in new], [len(passes[i].points) for i in new])
+        self._P[a:a + m] = P
+        self._grp[a:a + m] = grp
         self._n += m
         if self._head is None:
             self._grid(self._P[a:a + m])
         _insert(self._head, self._nxt, self._P, a, self._n, self._lo, self._h, self._dims)
-        return self
 
     def near(self, X: np.ndarray, regions, within_m: float, ask: np.ndarray | None = None) -> np.ndarray:
         """(N,) bool: a contact point of the set in the region ``regions`` (N,) (or one int for
