@@ -233,6 +233,7 @@ def _grow(mq, passes: list[Pass], growth: Growth, ris) -> list[Pass]:
     k_shadow0 = -1
     indexes = {False: GrowingIndex(1.5 * d_w, mq.box_m), True: GrowingIndex(0.75 * d_w, mq.box_m)}   # by phase
     n_after = [n0]                                            # len(passes) after each round (0: the seeds)
+    apart = _Apart(passes, mq.box_m, step_m, d_w)             # (the passes so far: the seeds)
     phase_shadow = False
     while len(passes) < max_passes:
         if not fronts:
@@ -261,15 +262,64 @@ def _grow(mq, passes: list[Pass], growth: Growth, ris) -> list[Pass]:
             fronts = _shadow_sources(passes, fronts, older, d_w)
             if not fronts:
                 break
-        new = _offset_round(mq, passes, fronts, xc, yc, step_m, d_w, tolerance_m, older, shadow)
+        new = apart.round(passes, _offset_round(mq, passes, fronts, xc, yc, step_m, d_w, tolerance_m, older, shadow))
         nxt: dict[int, list[int]] = {}
         for ji, p in new:
             p.k = k
             passes.append(p)
-            nxt.setdefault(ji, []).append(len(passes) - 1)
+            if len(p.points) >= 2:                            # (a piece cut away entirely: no front)
+                nxt.setdefault(ji, []).append(len(passes) - 1)
         fronts = [(f[0], f[1], f[2], nxt[ji], f[4]) for ji, f in enumerate(fronts) if ji in nxt]
         n_after.append(len(passes))
     return passes[n0:]
+
+
+class _Apart:
+    """The group's passes kept a line width apart (``apart.Keeper``), in step with its list of
+    passes: each keeper pass is one new pass of a round, which may have become several passes of
+    the list (pieces)."""
+
+    def __init__(self, passes: list[Pass], box_m, step_m: float, d_w: float):
+        from .apart import Keeper
+        self.keeper = Keeper(d_w, box_m, 1.5 * step_m, fixed=len(passes))
+        self.pieces: list[list[tuple[int, int, int]]] = []       # keeper id -> [(list index, a, b)]
+        self.keeper.add_all([p.points for p in passes])            # the seeds, never cut
+        self.pieces = [[(i, 0, len(p.points))] for i, p in enumerate(passes)]
+
+    def round(self, passes: list[Pass], new: list) -> list:
+        """The round's new passes ``new`` (list of (front index, Pass)) cut where they come nearer
+        than the line width to a near-parallel pass (one of the group's so far, or a new one before
+        it), in list order; the passes whose ends come that near to a new one are cut back, in
+        place.  Two shards' passes meeting at a slant near the rim (the regions of E2's two halves
+        on one side of E1), or an offset folding onto older ground.  Returns the kept pieces as
+        (front index, Pass), in order; the caller appends them to ``passes`` in that order."""
+        out = []
+        n = len(passes)
+        for ji, p in new:
+            kept = self.keeper.add(p.points)
+            for j, (a, b) in kept.cut.items():
+                self._cut(passes, out, j, a, b)
+            ids = []
+            for a, b in kept.pieces:
+                q = p if (a, b) == (0, len(p.points)) else Pass(p.points[a:b], p.normals[a:b], region=p.region,
+                                                                 k=p.k, ref=p.ref, neighbours=p.neighbours)
+                ids.append((n + len(out), a, b))
+                out.append((ji, q))
+            self.pieces.append(ids)
+        return out
+
+    def _cut(self, passes: list[Pass], this_round: list, j: int, a: int, b: int) -> None:
+        """Keeper pass j keeps its points [a, b): so do its pieces (in ``passes``, or of this
+        round's ``this_round``, which follow them); a piece left with under 2 points is emptied."""
+        out = []
+        for i, pa, pb in self.pieces[j]:
+            lo, hi = max(pa, a), min(pb, b)
+            if hi - lo < 2:
+                lo = hi = pa
+            p = passes[i] if i < len(passes) else this_round[i - len(passes)][1]
+            p.points, p.normals = p.points[lo - pa:hi - pa], p.normals[lo - pa:hi - pa]
+            out.append((i, lo, hi))
+        self.pieces[j] = out
 
 
 def _shadow_sources(passes, fronts, older, d_w):
@@ -292,6 +342,34 @@ def _shadow_sources(passes, fronts, older, d_w):
         if away[a:b].any():
             keep.setdefault(fi, []).append(pid)
     return [(f[0], f[1], f[2], keep[fi], f[4]) for fi, f in enumerate(fronts) if fi in keep]
+
+
+def _across_e2(S: np.ndarray, starts: np.ndarray, plain: np.ndarray, owner: list, yc: float, reach_m: float):
+    """For the regions of a round on one side of E1 with both halves (4 shards): each region's
+    copies of the own points (``plain``) of the sources of the region across E2, so that the
+    offsets of the two halves measure d_w to both fronts where they meet and run on as one pass
+    (grown apart, each from its own front and its extension, they drift off each other round by
+    round, and meet at a slant or not at all).  S (n, 3), rows starts[j]:starts[j + 1] of source
+    j; owner: (region index, Region) per source; only the points within reach_m of E2 (y = yc)
+    are copied (a candidate on its own side, near d_w from its front, is farther from the others).
+    Returns (copied points (m, 3), their polylines' lengths, group = region index of each polyline,
+    index into S of each copied point (m,))."""
+    empty = (np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64))
+    present = {(r.side, r.half): ri for ri, r in owner}
+    # the region each source's points are copied to (-1: none)
+    to = np.array([present.get((r.side, -r.half), -1) if r.half else -1 for _, r in owner], np.int64)
+    if not np.any(to >= 0):
+        return empty
+    lens = np.diff(starts)
+    src = np.repeat(np.arange(len(owner)), lens)
+    idx = np.flatnonzero(plain & (to[src] >= 0) & (np.abs(S[:, 1] - yc) <= reach_m))
+    if not len(idx):
+        return empty
+    # each run of consecutive points of one source: a polyline
+    cut = np.r_[True, (np.diff(idx) != 1) | (src[idx[1:]] != src[idx[:-1]])]
+    first = np.flatnonzero(cut)
+    n = np.diff(np.r_[first, len(idx)])
+    return S[idx], n.astype(np.int64), to[src[idx[first]]], idx
 
 
 def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m, older=None, shadow=False):
@@ -317,7 +395,13 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     starts = np.concatenate(([0], np.cumsum(lens)))
     grp = np.array([o[0] for o in owner], np.int64)            # the region of each source
     G = np.repeat(grp, lens)
-    ref = PolylineSet.from_concatenated(S, lens, grp, cell_m=1.5 * d_w)   # the neighbouring passes (+ extensions)
+    plain = own_points(starts, heads, p_starts)   # (the end trims measure to them, not to the extensions)
+    # the neighbouring passes (+ extensions), and for a region, the own points of the sources of
+    # the region across E2 on its side (``_across_e2``)
+    R_x, lens_x, grp_x, copy_of = _across_e2(S, starts, plain, [(o[0], o[1]) for o in owner], yc, 2 * d_w)
+    n_s = len(S)
+    ref = PolylineSet.from_concatenated(np.concatenate([S, R_x]), np.r_[lens, lens_x], np.r_[grp, grp_x],
+                                        cell_m=1.5 * d_w)
     # the candidates and their validity (on the mesh, at d_w, on the offset side, foot inside its
     # polyline), the boundary points of off-mesh guesses, the foot's point on the source.  They
     # only have to fall in the distance band; the contact points resampled from them get their own
@@ -329,8 +413,12 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
         if not compute.any():
             return []
     newton = NewtonSettings(float(d_w), OFFSET_TOL_M, 3, OUTSIDE_RATIO, OUTSIDE_MIN_M, FIRST_TRUST * d_w)
-    cand = offset_candidates(mq.kernel_data, ref.kernel_data, X0, G, Nx, newton, compute)
-    X, valid, rim, src_point = cand.points, cand.valid, cand.rim, cand.source_point
+    pad = len(R_x)                      # (a candidate row per point of ref: none worked out for the copies)
+    cand = offset_candidates(mq.kernel_data, ref.kernel_data, np.r_[X0, R_x], np.r_[G, grp_x.repeat(lens_x)],
+                             np.r_[Nx, np.zeros((pad, 3))], newton, np.r_[compute, np.zeros(pad, bool)])
+    X, valid, rim, src_point = cand.points[:n_s], cand.valid[:n_s], cand.rim[:n_s], cand.source_point[:n_s]
+    if pad:                             # a foot on a copy: on its source's point
+        src_point = np.where(src_point >= n_s, copy_of[np.maximum(src_point - n_s, 0)], src_point)
     clear_of_older = ~older.near(X, G, older.lim_m, ask=valid) if older is not None else np.ones(len(X), bool)
     # (only the valid ones are looked at, and only they matter)
     # error points (order test), overlaps, the region and the rim: the runs of each source, and the
@@ -339,8 +427,8 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
         X, valid, Ny, clear_of_older, starts, grp,
         np.array([o[1].side for o in owner], np.float64), np.array([o[1].half for o in owner], np.float64),
         float(xc), float(yc), rim, src_point, float(step_m), 0.5 * d_w)
-    plain = own_points(starts, heads, p_starts)   # (the end trims measure to them, not to the extensions)
-    P, NN, K = finalize_flat(R, run_lens, step_m, tolerance_m, mq, ref, d_w, grp[run_src], plain=plain)
+    P, NN, K = finalize_flat(R, run_lens, step_m, tolerance_m, mq, ref, d_w, grp[run_src],
+                             plain=np.r_[plain, np.ones(pad, bool)])
     out = []
     e = 0
     for k, j, nb in zip(K.tolist(), run_src.tolist(), run_near.tolist()):

@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 
 from .jit import njit
 from .meshquery import MeshQuery
+from .apart import Keeper
 from .passes import Pass, finalize_many
 from .polyline import ranks, split_rows
 
@@ -80,9 +81,21 @@ def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, to
     P_all = np.concatenate([P for P, _ in final])
     N_all = np.concatenate([N for _, N in final])
     own = np.repeat(np.arange(len(final)), [len(P) for P, _ in final])
+    pieces = _on_surface_pieces(P_all, own, mq, step_m, tolerance_m)
+    # only where nothing is ground yet: each fill pass cut where it comes nearer than the line
+    # width to a near-parallel pass or to a fill pass before it
     out = []
-    for a, b in _on_surface_pieces(P_all, own, mq, step_m, tolerance_m):
-        out.append(Pass(P_all[a:b], N_all[a:b], region=region, k=len(out), ref=-1, neighbours=()))
+    if not pieces:
+        return out
+    keeper = Keeper(d_w, mq.box_m, 1.5 * step_m, cut_others=False)
+    lo = np.min([P_all[a:b].min(axis=0) for a, b in pieces], axis=0) - 2 * d_w
+    hi = np.max([P_all[a:b].max(axis=0) for a, b in pieces], axis=0) + 2 * d_w
+    keeper.add_all([p.points for p in passes if len(p.points)                 # (those near the fills)
+                    and np.all(p.points.max(axis=0) >= lo) and np.all(p.points.min(axis=0) <= hi)])
+    for a, b in pieces:
+        for r0, r1 in keeper.add(P_all[a:b]).pieces:
+            out.append(Pass(P_all[a + r0:a + r1], N_all[a + r0:a + r1], region=region, k=len(out), ref=-1,
+                            neighbours=()))
     return out
 
 

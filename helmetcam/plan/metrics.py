@@ -14,6 +14,8 @@ import numpy as np
 from ..types import ToolPath
 
 MM = 1e-3
+MAX_ANGLE_DEG = 30.0        # a neighbour's segment is near-parallel within this angle of the feed
+END_TOL_M = 0.1 * MM        # a nearest point this close to a polyline end does not count
 
 
 def step_stats(passes: list[np.ndarray], step_m: float) -> dict:
@@ -34,8 +36,8 @@ def step_stats(passes: list[np.ndarray], step_m: float) -> dict:
             "min_mm": float(s.min() / MM), "max_mm": float(s.max() / MM)}
 
 
-def nearest_line_widths(passes: list[np.ndarray], d_w: float, max_angle_deg: float = 30.0,
-                        reach_factor: float = 2.5, end_tol_m: float = 0.1 * MM):
+def nearest_line_widths(passes: list[np.ndarray], d_w: float, max_angle_deg: float = MAX_ANGLE_DEG,
+                        reach_factor: float = 2.5, end_tol_m: float = END_TOL_M):
     """The line width at every contact point: the distance (m) to the nearest near-parallel
     neighbouring pass, whatever its shard or order.
 
