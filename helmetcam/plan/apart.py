@@ -25,6 +25,7 @@ import numpy as np
 from .cellgrid import dense_cells
 from .jit import njit
 from .metrics import END_TOL_M, MAX_ANGLE_DEG
+from .widthkernel import parallel_distance
 
 APART_TOL_M = 0.02e-3       # a new pass keeps at least d_w minus this from the near-parallel passes beside it
 MAX_CELLS = 1 << 19
@@ -66,19 +67,10 @@ def _nearest_one(head, nxt, A, B, sp, first, last, active, lo, h, dims, px, py, 
                 s = head[base + iz]
                 while s >= 0:
                     if active[s] and sp[s] != own and pid_lo <= sp[s] < pid_hi:
-                        dx, dy, dz = B[s, 0] - A[s, 0], B[s, 1] - A[s, 1], B[s, 2] - A[s, 2]
-                        L2 = dx * dx + dy * dy + dz * dz
-                        if L2 > 0.0:
-                            L = math.sqrt(L2)
-                            c = (dx * tx + dy * ty + dz * tz) / L
-                            if abs(c) >= cos_min:
-                                t = ((px - A[s, 0]) * dx + (py - A[s, 1]) * dy + (pz - A[s, 2]) * dz) / L2
-                                t = min(max(t, 0.0), 1.0)
-                                fx, fy, fz = A[s, 0] + t * dx - px, A[s, 1] + t * dy - py, A[s, 2] + t * dz - pz
-                                d = math.sqrt(fx * fx + fy * fy + fz * fz)
-                                if d < best:
-                                    best = d
-                                    at_end = (first[s] and t * L < end_tol) or (last[s] and (1.0 - t) * L < end_tol)
+                        d, t, L = parallel_distance(A, B, s, px, py, pz, tx, ty, tz, cos_min)
+                        if d < best:
+                            best = d
+                            at_end = (first[s] and t * L < end_tol) or (last[s] and (1.0 - t) * L < end_tol)
                     s = nxt[s]
     if best <= reach and not at_end:
         return best
@@ -253,22 +245,6 @@ class SegmentIndex:
                          float(lim), self.reach_m, float(np.cos(np.radians(MAX_ANGLE_DEG))), END_TOL_M,
                          int(max_points))
 
-    def kept_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """(n,) int64 each pass's kept [a, b)."""
-        return self._ka[:self.n], self._kb[:self.n]
-
-    def offsets(self) -> np.ndarray:
-        """(n,) each pass's first point in the flat point store."""
-        return self._p0[:self.n]
-
-    def flat_points(self, rows: np.ndarray) -> np.ndarray:
-        """The stored points at flat rows (m,)."""
-        return self._P[rows]
-
-    def flat_tangents(self, rows: np.ndarray) -> np.ndarray:
-        """The stored unit tangents at flat rows (m,)."""
-        return self._T[rows]
-
     def keep(self, pid: int, a: int, b: int) -> None:
         """Pass pid keeps its points [a, b) only (inside what it kept; b - a < 2: nothing)."""
         a0, b0 = self.kept_of(pid)
@@ -347,15 +323,48 @@ class Keeper:
                     d = np.minimum(d, ix.nearest(P[sel], T[sel], pid, 0, self.fixed, ends_count=True))
                 close[sel] = d < lim
                 if close[sel].any():
-                    pieces = [(a + int(r0), a + int(r1)) for a, b in pieces for r0, r1 in _runs(~close[a:b]) if r1 - r0 >= 2]
+                    pieces = [(a + r0, a + r1) for a, b in pieces for r0, r1 in _runs(~close[a:b]) if r1 - r0 >= 2]
                     ix.keep(pid, 0, 0)
                     self._reinsert(pid, pieces)
                     moved = True
             if self.cut_others and pieces:
                 moved |= self._cut_ends(pid, cut, lim)
+            elif pieces:                                   # the others whole: the new pass yields
+                gone = self._seen_from_others(pid, P, pieces, lim)
+                if gone.any():
+                    pieces = [(a + r0, a + r1) for a, b in pieces for r0, r1 in _runs(~gone[a:b]) if r1 - r0 >= 2]
+                    ix.keep(pid, 0, 0)
+                    self._reinsert(pid, pieces)
+                    moved = True
             if not moved:
                 break
         return Kept(pieces, cut)
+
+    def _seen_from_others(self, pid: int, P: np.ndarray, pieces: list, lim: float) -> np.ndarray:
+        """(K,) bool: the points of the new pass P (its kept ``pieces``) within lim of a point of an
+        earlier pass from which the measure sees the new pass nearer than lim (the measure is not
+        symmetric: from there the new pass may not look like an end, or may look near-parallel)."""
+        ix = self.index
+        pad = lim + ix.seg_max_m
+        lo, hi = ix._blo[pid] - pad, ix._bhi[pid] + pad
+        gone = np.zeros(len(P), bool)
+        rows = [ix._p0[j] + np.arange(ix._ka[j], ix._kb[j]) for j in ix.near_passes(lo, hi, 0, pid).tolist()]
+        if not rows:
+            return gone
+        r = np.concatenate(rows)
+        X = ix._P[r]
+        r = r[np.all((X >= lo) & (X <= hi), axis=1)]
+        if not len(r):
+            return gone
+        d = ix.nearest(ix._P[r], ix._T[r], -1, pid, pid + 1)
+        Q = ix._P[r[d < lim]]
+        if not len(Q):
+            return gone
+        from scipy.spatial import cKDTree
+        sel = np.concatenate([np.arange(a, b) for a, b in pieces])
+        near = cKDTree(Q).query(P[sel], distance_upper_bound=lim)[0] < lim
+        gone[sel[near]] = True
+        return gone
 
     def _reinsert(self, pid: int, pieces: list) -> None:
         """Pass pid's kept pieces as active segments (its others deactivated)."""
@@ -382,9 +391,3 @@ def _runs(mask: np.ndarray):
     """(start, end) of the runs of True in mask (K,) bool."""
     edge = np.diff(np.r_[0, mask.astype(np.int8), 0])
     return zip(np.flatnonzero(edge == 1).tolist(), np.flatnonzero(edge == -1).tolist())
-
-
-def pass_segment_max(passes: list[np.ndarray]) -> float:
-    """The longest chord of the passes (each (K, 3)), m (0 without any)."""
-    return max((float(np.max(np.linalg.norm(np.diff(P, axis=0), axis=1))) for P in passes if len(P) >= 2),
-               default=0.0)

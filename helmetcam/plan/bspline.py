@@ -7,7 +7,12 @@ Improvements over the paper, each measured by ``helmetcam bench plan``:
   the candidates within OFFSET_TOL_M of d_w and every contact point at d_w (no tangent
   approximation, so large line widths stay accurate);
 * the step is made exact per chord (``passes.finalize_many``) instead of per arc length;
-* error points (eq. 21) are removed by a distance band and an order test on the new curve.
+* error points (eq. 21) are removed by a distance band and an order test on the new curve;
+* the seed is ground once (the -X regions' shadow rounds see it as their own ground);
+* with 4 shards, the offsets of E2's two halves on one side of E1 measure d_w to both fronts
+  where they meet (``_across_e2``), so that they run on as one pass; a new pass is cut where it
+  still comes nearer than d_w to a near-parallel pass (``apart``: shards meeting at a slant near
+  the rim, an offset folding onto older ground).
 
 Work frame (``pose``): E1 is the plane x = x_c, E2 the plane y = y_c through the box centre.
 """

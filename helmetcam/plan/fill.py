@@ -8,9 +8,11 @@ pass along the centre line of each group (principal axis, bin means), projected 
 split where it would leave the surface, resampled at the exact step (``passes.finalize_many``);
 each stage projects all lines in one query.
 
-A fill pass is not offset from a neighbouring pass: like a seed it has no reference pass, so
-the line-width measure leaves it out (the summary counts fill passes and their contacts).
-All arrays in metres, work frame.
+Fill passes go only where nothing is ground yet: each is cut where it comes nearer than the
+line width to a near-parallel pass or to a fill pass before it (``apart.Keeper``, every pass end
+counting), so a strip narrower than the line width beside a pass gets none.  A fill pass is not
+offset from a neighbouring pass: like a seed it has no reference pass (the summary counts fill
+passes and their contacts).  All arrays in metres, work frame.
 """
 
 from __future__ import annotations

@@ -18,6 +18,24 @@ from .jit import njit
 _MAX_CELLS = 2_000_000
 
 
+@njit(leaf=True)
+def parallel_distance(A, B, s, px, py, pz, tx, ty, tz, cos_min):
+    """The distance from the point (px, py, pz) to segment s (A[s] -> B[s]) when its direction is
+    within ``cos_min`` (|cos|) of the unit feed (tx, ty, tz), else inf; with the foot's t (0..1)
+    and the segment's length."""
+    dx, dy, dz = B[s, 0] - A[s, 0], B[s, 1] - A[s, 1], B[s, 2] - A[s, 2]
+    L2 = dx * dx + dy * dy + dz * dz
+    if L2 <= 0.0:
+        return math.inf, 0.0, 0.0
+    L = math.sqrt(L2)
+    if abs(dx * tx + dy * ty + dz * tz) / L < cos_min:
+        return math.inf, 0.0, L
+    t = ((px - A[s, 0]) * dx + (py - A[s, 1]) * dy + (pz - A[s, 2]) * dz) / L2
+    t = min(max(t, 0.0), 1.0)
+    fx, fy, fz = A[s, 0] + t * dx - px, A[s, 1] + t * dy - py, A[s, 2] + t * dz - pz
+    return math.sqrt(fx * fx + fy * fy + fz * fz), t, L
+
+
 @njit
 def _nearest(X, Tx, xp, A, B, sp, first, last, start, count, order, lo, h, dims, reach, pad, cos_min, end_tol,
              out_d, out_p):
@@ -42,18 +60,7 @@ def _nearest(X, Tx, xp, A, B, sp, first, last, start, count, order, lo, h, dims,
                         s = order[q]
                         if sp[s] == xp[i]:
                             continue
-                        dx, dy, dz = B[s, 0] - A[s, 0], B[s, 1] - A[s, 1], B[s, 2] - A[s, 2]
-                        L2 = dx * dx + dy * dy + dz * dz
-                        if L2 <= 0.0:
-                            continue
-                        L = math.sqrt(L2)
-                        c = (dx * Tx[i, 0] + dy * Tx[i, 1] + dz * Tx[i, 2]) / L
-                        if abs(c) < cos_min:
-                            continue
-                        t = ((px - A[s, 0]) * dx + (py - A[s, 1]) * dy + (pz - A[s, 2]) * dz) / L2
-                        t = min(max(t, 0.0), 1.0)
-                        fx, fy, fz = A[s, 0] + t * dx - px, A[s, 1] + t * dy - py, A[s, 2] + t * dz - pz
-                        d = math.sqrt(fx * fx + fy * fy + fz * fz)
+                        d, t, L = parallel_distance(A, B, s, px, py, pz, Tx[i, 0], Tx[i, 1], Tx[i, 2], cos_min)
                         if d < best:
                             best = d
                             who = sp[s]
