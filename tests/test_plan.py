@@ -332,8 +332,8 @@ def test_boundary_normals_at_a_jagged_hole_match_the_true_normals(holed):
 
 def test_fill_passes_cover_what_the_offsets_leave_and_keep_the_step(holed, rng):
     """Fill passes go where the offsets leave ground uncovered, and only where nothing is ground
-    yet: no fill point comes nearer than the line width to a near-parallel pass (fills are the
-    last passes of the tool path)."""
+    yet: no fill point lies on the strip of a near-parallel pass (nearer than d_w / 2; fills are
+    the last passes of the tool path)."""
     ts, surf, hole_c = holed
     samples = ts.sample(20000, rng)[0]
     cov = {}
@@ -346,7 +346,7 @@ def test_fill_passes_cover_what_the_offsets_leave_and_keep_the_step(holed, rng):
             n_fill = r.summary["fill_passes"]
             assert n_fill >= 1
             w = np.concatenate(metrics.nearest_line_widths(P, opts.line_width_m)[0][-n_fill:])
-            assert np.all(np.isnan(w) | (w > opts.line_width_m - 0.03 * MM))
+            assert np.all(np.isnan(w) | (w >= 0.5 * opts.line_width_m))
             st = metrics.step_stats(P, opts.step_m)
             assert st["max_dev_in_pass_mm"] < 0.005 and st["max_dev_mm"] < 0.05
             for Q in P:                                    # no pass bridges the hole
@@ -396,8 +396,9 @@ def test_wide_line_width_next_to_a_hole_stays_exact(holed):
 def test_shards_keep_the_line_width_where_they_meet_on_a_helmet():
     """On the m1 helmet (4 shards) the passes of E2's two halves meet near the rim at a slant
     when grown apart; grown as one (each measures d_w to both fronts) and kept apart, every
-    contact point at least d_w from the rim has its nearest near-parallel pass at d_w, and no pass
-    is ground twice anywhere."""
+    contact point of an offset pass at least d_w from the rim has its nearest near-parallel offset
+    pass at d_w (fill passes, the last ones, may overlap a pass by up to half a strip), and no
+    pass is ground twice anywhere."""
     from helmetcam.bench.plan import MESH_RES
     ts = true_surface("m1")
     V, F = ts.mesh(*MESH_RES)
@@ -405,11 +406,14 @@ def test_shards_keep_the_line_width_where_they_meet_on_a_helmet():
     opts = PlanOptions(line_width_m=10 * MM)
     r = plan(surf, opts)
     P = metrics.toolpath_passes(r.toolpath)
-    w = np.concatenate(metrics.nearest_line_widths(P, opts.line_width_m)[0])
-    away = ts.distance_to_rim(np.concatenate(P)) >= opts.line_width_m
+    W, nb = metrics.nearest_line_widths(P, opts.line_width_m)
+    n_off = len(P) - r.summary["fill_passes"]
+    w = np.concatenate(W[:n_off])
+    away = ((ts.distance_to_rim(np.concatenate(P[:n_off])) >= opts.line_width_m)
+            & (np.concatenate(nb[:n_off]) < n_off))                 # (measured to an offset pass)
     assert np.isfinite(w[away]).sum() > 0.9 * away.sum()
     assert np.nanmax(np.abs(w[away] - opts.line_width_m)) < 0.06 * MM
-    assert np.nanmin(w) > 0.5 * opts.line_width_m
+    assert np.nanmin(np.concatenate(W)) >= 0.5 * opts.line_width_m - 0.03 * MM
 
 
 def test_step_many_equal_chords_per_curve_and_batching_keeps_curves_apart():

@@ -293,8 +293,9 @@ class Keeper:
     ``max_rounds`` times)."""
 
     def __init__(self, d_w: float, box_m: tuple, seg_max_m: float, cut_others: bool = True, fixed: int = 0,
-                 tol_m: float = APART_TOL_M, max_rounds: int = 4):
+                 tol_m: float = APART_TOL_M, max_rounds: int = 4, apart_m: float | None = None):
         self.d_w, self.tol_m, self.cut_others, self.fixed, self.max_rounds = d_w, tol_m, cut_others, fixed, max_rounds
+        self.lim_m = d_w - tol_m if apart_m is None else float(apart_m)      # (apart_m: keep this far instead)
         self.index = SegmentIndex(d_w, seg_max_m, box_m)
 
     def add_whole(self, P: np.ndarray, T: np.ndarray | None = None) -> int:
@@ -305,12 +306,13 @@ class Keeper:
         """Add passes (each (K, 3)) as they are, at once."""
         self.index.add_many(passes)
 
-    def add(self, P: np.ndarray) -> Kept:
-        """Add the new pass P (K, 3) cut where it runs over ground of the passes before it."""
+    def add(self, P: np.ndarray, lim_m: np.ndarray | None = None) -> Kept:
+        """Add the new pass P (K, 3) cut where it runs over ground of the passes before it;
+        lim_m: (K,) how far each point keeps (at most d_w; None: the keeper's)."""
         ix = self.index
         T = unit_tangents(P)
         pid = ix.add(P, T)
-        lim = self.d_w - self.tol_m
+        lim = np.full(len(P), self.lim_m) if lim_m is None else np.asarray(lim_m, np.float64)
         pieces = [(0, len(P))] if len(P) >= 2 else []
         cut: dict = {}
         for _ in range(self.max_rounds):
@@ -321,14 +323,14 @@ class Keeper:
                 d = ix.nearest(P[sel], T[sel], pid, self.fixed, pid, ends_count=not self.cut_others)
                 if self.fixed:                             # (their ends count: they are never cut back)
                     d = np.minimum(d, ix.nearest(P[sel], T[sel], pid, 0, self.fixed, ends_count=True))
-                close[sel] = d < lim
+                close[sel] = d < lim[sel]
                 if close[sel].any():
                     pieces = [(a + r0, a + r1) for a, b in pieces for r0, r1 in _runs(~close[a:b]) if r1 - r0 >= 2]
                     ix.keep(pid, 0, 0)
                     self._reinsert(pid, pieces)
                     moved = True
             if self.cut_others and pieces:
-                moved |= self._cut_ends(pid, cut, lim)
+                moved |= self._cut_ends(pid, cut, float(lim.max()))
             elif pieces:                                   # the others whole: the new pass yields
                 gone = self._seen_from_others(pid, P, pieces, lim)
                 if gone.any():
@@ -341,10 +343,12 @@ class Keeper:
         return Kept(pieces, cut)
 
     def _seen_from_others(self, pid: int, P: np.ndarray, pieces: list, lim: float) -> np.ndarray:
-        """(K,) bool: the points of the new pass P (its kept ``pieces``) within lim of a point of an
-        earlier pass from which the measure sees the new pass nearer than lim (the measure is not
-        symmetric: from there the new pass may not look like an end, or may look near-parallel)."""
+        """(K,) bool: the points of the new pass P (its kept ``pieces``) within lim[i] (K,) of a
+        point of an earlier pass from which the measure sees the new pass nearer than that (the
+        measure is not symmetric: from there the new pass may not look like an end, or may look
+        near-parallel)."""
         ix = self.index
+        lim_all, lim = lim, float(lim.max())
         pad = lim + ix.seg_max_m
         lo, hi = ix._blo[pid] - pad, ix._bhi[pid] + pad
         gone = np.zeros(len(P), bool)
@@ -357,13 +361,16 @@ class Keeper:
         if not len(r):
             return gone
         d = ix.nearest(ix._P[r], ix._T[r], -1, pid, pid + 1)
-        Q = ix._P[r[d < lim]]
+        Q, dq = ix._P[r[d < lim]], d[d < lim]
         if not len(Q):
             return gone
         from scipy.spatial import cKDTree
         sel = np.concatenate([np.arange(a, b) for a, b in pieces])
-        near = cKDTree(Q).query(P[sel], distance_upper_bound=lim)[0] < lim
-        gone[sel[near]] = True
+        dist, k = cKDTree(Q).query(P[sel], distance_upper_bound=lim)
+        hit = dist < lim
+        # (from Q the new pass lies nearer than the point's own limit, and the point is that near)
+        hit[hit] &= (dq[k[hit]] < lim_all[sel[hit]]) & (dist[hit] < lim_all[sel[hit]])
+        gone[sel[hit]] = True
         return gone
 
     def _reinsert(self, pid: int, pieces: list) -> None:

@@ -8,9 +8,12 @@ pass along the centre line of each group (principal axis, bin means), projected 
 split where it would leave the surface, resampled at the exact step (``passes.finalize_many``);
 each stage projects all lines in one query.
 
-Fill passes go only where nothing is ground yet: each is cut where it comes nearer than the
-line width to a near-parallel pass or to a fill pass before it (``apart.Keeper``, every pass end
-counting), so a strip narrower than the line width beside a pass gets none.  A fill pass is not
+Fill passes go only where nothing is ground yet: each is cut where its line comes onto the strip
+of a near-parallel pass or of a fill pass before it, nearer than d_w / 2 (``apart.Keeper``, every
+pass end counting), so none lies on a pass; in a strip narrower than d_w its own strip still
+overlaps the passes beside it (keeping it d_w away would leave those strips unground: the real
+scan's coverage fell from 99.6 to 98.1%, 98.4% with d_w / 2 within d_w of the boundary only).
+A fill pass is not
 offset from a neighbouring pass: like a seed it has no reference pass (the summary counts fill
 passes and their contacts).  All arrays in metres, work frame.
 """
@@ -25,6 +28,9 @@ from .meshquery import MeshQuery
 from .apart import Keeper
 from .passes import Pass, finalize_many
 from .polyline import ranks, split_rows
+
+
+FILL_APART = 0.5        # a fill pass's line keeps this share of d_w from a near-parallel pass (off its strip)
 
 
 def covered(mq: MeshQuery, polylines: list[np.ndarray], d_w: float, margin_m: float = 0.05e-3,
@@ -84,12 +90,12 @@ def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, to
     N_all = np.concatenate([N for _, N in final])
     own = np.repeat(np.arange(len(final)), [len(P) for P, _ in final])
     pieces = _on_surface_pieces(P_all, own, mq, step_m, tolerance_m)
-    # only where nothing is ground yet: each fill pass cut where it comes nearer than the line
-    # width to a near-parallel pass or to a fill pass before it
+    # only where nothing is ground yet: each fill pass cut where its line comes onto the strip of
+    # a near-parallel pass or of a fill pass before it (nearer than FILL_APART d_w)
     out = []
     if not pieces:
         return out
-    keeper = Keeper(d_w, mq.box_m, 1.5 * step_m, cut_others=False)
+    keeper = Keeper(d_w, mq.box_m, 1.5 * step_m, cut_others=False, apart_m=FILL_APART * d_w)
     lo = np.min([P_all[a:b].min(axis=0) for a, b in pieces], axis=0) - 2 * d_w
     hi = np.max([P_all[a:b].max(axis=0) for a, b in pieces], axis=0) + 2 * d_w
     keeper.add_all([p.points for p in passes if len(p.points)                 # (those near the fills)
