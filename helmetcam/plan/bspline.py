@@ -287,9 +287,9 @@ class _Apart:
     def __init__(self, passes: list[Pass], box_m, step_m: float, d_w: float):
         from .apart import Keeper
         self.keeper = Keeper(d_w, box_m, 1.5 * step_m, fixed=len(passes))
-        self.pieces: list[list[tuple[int, int, int]]] = []       # keeper id -> [(list index, a, b)]
         self.keeper.add_all([p.points for p in passes])            # the seeds, never cut
-        self.pieces = [[(i, 0, len(p.points))] for i, p in enumerate(passes)]
+        # keeper id -> [(list index, a, b)]: its pieces in the list, as points [a, b) of it
+        self.pieces: list[list[tuple[int, int, int]]] = [[(i, 0, len(p.points))] for i, p in enumerate(passes)]
 
     def round(self, passes: list[Pass], new: list) -> list:
         """The round's new passes ``new`` (list of (front index, Pass)) cut where they come nearer
