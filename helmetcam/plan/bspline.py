@@ -9,10 +9,9 @@ Improvements over the paper, each measured by ``helmetcam bench plan``:
 * the step is made exact per chord (``passes.finalize_many``) instead of per arc length;
 * error points (eq. 21) are removed by a distance band and an order test on the new curve;
 * the seed is ground once (the -X regions' shadow rounds see it as their own ground);
-* with 4 shards, the offsets of E2's two halves on one side of E1 measure d_w to both fronts
-  where they meet (``_across_e2``), so that they run on as one pass; a new pass is cut where it
-  still comes nearer than d_w to a near-parallel pass (``apart``: shards meeting at a slant near
-  the rim, an offset folding onto older ground).
+* a new pass is cut where it comes nearer than d_w to a near-parallel pass (``apart``: the
+  passes of E2's two halves meeting at a slant near the rim, an offset folding onto older
+  ground).
 
 Work frame (``pose``): E1 is the plane x = x_c, E2 the plane y = y_c through the box centre.
 """
@@ -349,34 +348,6 @@ def _shadow_sources(passes, fronts, older, d_w):
     return [(f[0], f[1], f[2], keep[fi], f[4]) for fi, f in enumerate(fronts) if fi in keep]
 
 
-def _across_e2(S: np.ndarray, starts: np.ndarray, plain: np.ndarray, owner: list, yc: float, reach_m: float):
-    """For the regions of a round on one side of E1 with both halves (4 shards): each region's
-    copies of the own points (``plain``) of the sources of the region across E2, so that the
-    offsets of the two halves measure d_w to both fronts where they meet and run on as one pass
-    (grown apart, each from its own front and its extension, they drift off each other round by
-    round, and meet at a slant or not at all).  S (n, 3), rows starts[j]:starts[j + 1] of source
-    j; owner: (region index, Region) per source; only the points within reach_m of E2 (y = yc)
-    are copied (a candidate on its own side, near d_w from its front, is farther from the others).
-    Returns (copied points (m, 3), their polylines' lengths, group = region index of each polyline,
-    index into S of each copied point (m,))."""
-    empty = (np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64))
-    present = {(r.side, r.half): ri for ri, r in owner}
-    # the region each source's points are copied to (-1: none)
-    to = np.array([present.get((r.side, -r.half), -1) if r.half else -1 for _, r in owner], np.int64)
-    if not np.any(to >= 0):
-        return empty
-    lens = np.diff(starts)
-    src = np.repeat(np.arange(len(owner)), lens)
-    idx = np.flatnonzero(plain & (to[src] >= 0) & (np.abs(S[:, 1] - yc) <= reach_m))
-    if not len(idx):
-        return empty
-    # each run of consecutive points of one source: a polyline
-    cut = np.r_[True, (np.diff(idx) != 1) | (src[idx[1:]] != src[idx[:-1]])]
-    first = np.flatnonzero(cut)
-    n = np.diff(np.r_[first, len(idx)])
-    return S[idx], n.astype(np.int64), to[src[idx[first]]], idx
-
-
 def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m, older=None, shadow=False):
     """The passes at d_w beyond the passes of every front (paper III-C-2, 3); returns a list of
     (front index, Pass).  ``older``: a ``growing.GrowingIndex`` or None: a new point nearer to the
@@ -400,13 +371,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     starts = np.concatenate(([0], np.cumsum(lens)))
     grp = np.array([o[0] for o in owner], np.int64)            # the region of each source
     G = np.repeat(grp, lens)
-    plain = own_points(starts, heads, p_starts)   # (the end trims measure to them, not to the extensions)
-    # the neighbouring passes (+ extensions), and for a region, the own points of the sources of
-    # the region across E2 on its side (``_across_e2``)
-    R_x, lens_x, grp_x, copy_of = _across_e2(S, starts, plain, [(o[0], o[1]) for o in owner], yc, 2 * d_w)
-    n_s = len(S)
-    ref = PolylineSet.from_concatenated(np.concatenate([S, R_x]), np.r_[lens, lens_x], np.r_[grp, grp_x],
-                                        cell_m=1.5 * d_w)
+    ref = PolylineSet.from_concatenated(S, lens, grp, cell_m=1.5 * d_w)   # the neighbouring passes (+ extensions)
     # the candidates and their validity (on the mesh, at d_w, on the offset side, foot inside its
     # polyline), the boundary points of off-mesh guesses, the foot's point on the source.  They
     # only have to fall in the distance band; the contact points resampled from them get their own
@@ -418,12 +383,8 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
         if not compute.any():
             return []
     newton = NewtonSettings(float(d_w), OFFSET_TOL_M, 3, OUTSIDE_RATIO, OUTSIDE_MIN_M, FIRST_TRUST * d_w)
-    pad = len(R_x)                      # (a candidate row per point of ref: none worked out for the copies)
-    cand = offset_candidates(mq.kernel_data, ref.kernel_data, np.r_[X0, R_x], np.r_[G, grp_x.repeat(lens_x)],
-                             np.r_[Nx, np.zeros((pad, 3))], newton, np.r_[compute, np.zeros(pad, bool)])
-    X, valid, rim, src_point = cand.points[:n_s], cand.valid[:n_s], cand.rim[:n_s], cand.source_point[:n_s]
-    if pad:                             # a foot on a copy: on its source's point
-        src_point = np.where(src_point >= n_s, copy_of[np.maximum(src_point - n_s, 0)], src_point)
+    cand = offset_candidates(mq.kernel_data, ref.kernel_data, X0, G, Nx, newton, compute)
+    X, valid, rim, src_point = cand.points, cand.valid, cand.rim, cand.source_point
     clear_of_older = ~older.near(X, G, older.lim_m, ask=valid) if older is not None else np.ones(len(X), bool)
     # (only the valid ones are looked at, and only they matter)
     # error points (order test), overlaps, the region and the rim: the runs of each source, and the
@@ -432,8 +393,8 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
         X, valid, Ny, clear_of_older, starts, grp,
         np.array([o[1].side for o in owner], np.float64), np.array([o[1].half for o in owner], np.float64),
         float(xc), float(yc), rim, src_point, float(step_m), 0.5 * d_w)
-    P, NN, K = finalize_flat(R, run_lens, step_m, tolerance_m, mq, ref, d_w, grp[run_src],
-                             plain=np.r_[plain, np.ones(pad, bool)])
+    plain = own_points(starts, heads, p_starts)   # (the end trims measure to them, not to the extensions)
+    P, NN, K = finalize_flat(R, run_lens, step_m, tolerance_m, mq, ref, d_w, grp[run_src], plain=plain)
     out = []
     e = 0
     for k, j, nb in zip(K.tolist(), run_src.tolist(), run_near.tolist()):
