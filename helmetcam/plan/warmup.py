@@ -61,6 +61,13 @@ def warm(mq) -> None:
     select_runs(P, one, P, one, np.array([0, len(P)], np.int64), np.zeros(1, np.int64), np.ones(1), np.ones(1), 0.0,
                 0.0, P, np.zeros(len(P), np.int64), h, h)
     clip_runs(P, np.ones(len(P), np.bool_), np.ones(len(P)), P, True, 0.0, True)
+    from .apart import Keeper
+    box = (P.min(axis=0), P.max(axis=0))
+    for cut_others in (True, False):                            # (index, queries, end cuts)
+        keeper = Keeper(h, box, h, cut_others=cut_others, fixed=1)
+        keeper.add_all([P])
+        keeper.add(P + h)
+        keeper.add(P[::-1] + 2 * h)
 
     for name in _PLAN_MODULES:
         importlib.import_module(name, __package__)
