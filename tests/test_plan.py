@@ -29,8 +29,6 @@ def hemi_plan(hemi):
     return ts, surf, opts, plan(surf, opts)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 16: the seed curve is ground twice (the -X group's shadow offsets "
-                   "lie on the seed: width 0 by the nearest near-parallel pass); the fix is held back")
 def test_steps_and_line_widths_on_hemisphere(hemi_plan):
     ts, surf, opts, r = hemi_plan
     P = metrics.toolpath_passes(r.toolpath)
@@ -125,6 +123,16 @@ def test_growing_index_matches_brute_force():
             d3 |= (np.linalg.norm(X[:, None, :] - passes[i].points[None], axis=2).min(axis=1) <= 3 * MM) \
                 & (reg == passes[i].region)
         assert np.array_equal(index.near(X, reg, 3 * MM), d3)
+    # points added besides the passes (another region's ground) answer for their region only,
+    # and stay when more passes join
+    extra = rng.uniform(0, 0.05, (30, 3))
+    grown.grow_to(passes, 20).add(extra, 1).grow_to(passes, 40)
+    d_extra = np.linalg.norm(X[:, None, :] - extra[None], axis=2).min(axis=1) <= 4 * MM
+    want = d_extra & (reg == 1)
+    for i in range(40):
+        want |= (np.linalg.norm(X[:, None, :] - passes[i].points[None], axis=2).min(axis=1) <= 4 * MM) \
+            & (reg == passes[i].region)
+    assert np.array_equal(grown.near(X, reg, 4 * MM), want)
 
 
 def test_transition_orientations_at_thirds_and_retracts_keep_pass_ends(hemi_plan):
@@ -323,16 +331,22 @@ def test_boundary_normals_at_a_jagged_hole_match_the_true_normals(holed):
 
 
 def test_fill_passes_cover_what_the_offsets_leave_and_keep_the_step(holed, rng):
+    """Fill passes go where the offsets leave ground uncovered, and only where nothing is ground
+    yet: no fill point lies on the strip of a near-parallel pass (nearer than d_w / 2; fills are
+    the last passes of the tool path)."""
     ts, surf, hole_c = holed
     samples = ts.sample(20000, rng)[0]
     cov = {}
     for fill in (False, True):
-        opts = PlanOptions(line_width_m=8 * MM, fill=fill)
+        opts = PlanOptions(line_width_m=10 * MM, fill=fill)
         r = plan(surf, opts)
         P = metrics.toolpath_passes(r.toolpath)
         cov[fill] = metrics.coverage(P, samples, opts.line_width_m)
         if fill:
-            assert r.summary["fill_passes"] >= 1
+            n_fill = r.summary["fill_passes"]
+            assert n_fill >= 1
+            w = np.concatenate(metrics.nearest_line_widths(P, opts.line_width_m)[0][-n_fill:])
+            assert np.all(np.isnan(w) | (w >= 0.5 * opts.line_width_m))
             st = metrics.step_stats(P, opts.step_m)
             assert st["max_dev_in_pass_mm"] < 0.005 and st["max_dev_mm"] < 0.05
             for Q in P:                                    # no pass bridges the hole
@@ -368,8 +382,6 @@ def test_shadow_rounds_work_out_only_candidates_on_new_ground_and_lose_nothing(h
     np.testing.assert_allclose(lean.toolpath.positions_m, full.toolpath.positions_m, atol=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 16: the seed curve is ground twice (the -X group's shadow offsets "
-                   "lie on the seed: width 0 by the nearest near-parallel pass); the fix is held back")
 def test_wide_line_width_next_to_a_hole_stays_exact(holed):
     ts, surf, _ = holed
     opts = PlanOptions(line_width_m=15 * MM)
@@ -379,6 +391,29 @@ def test_wide_line_width_next_to_a_hole_stays_exact(holed):
     away = ts.distance_to_rim(np.concatenate(P)) >= 0.5 * opts.line_width_m     # (the hole's edge counts)
     assert np.isfinite(w[away]).sum() > 0.7 * r.summary["contact_points"]
     assert np.nanmax(np.abs(w[away] - opts.line_width_m)) < 0.06 * MM
+
+
+def test_shards_keep_the_line_width_where_they_meet_on_a_helmet():
+    """On the m1 helmet (4 shards) the passes of E2's two halves meet near the rim at a slant
+    when grown apart; grown as one (each measures d_w to both fronts) and kept apart, every
+    contact point of an offset pass at least d_w from the rim has its nearest near-parallel offset
+    pass at d_w (fill passes, the last ones, may overlap a pass by up to half a strip), and no
+    pass is ground twice anywhere."""
+    from helmetcam.bench.plan import MESH_RES
+    ts = true_surface("m1")
+    V, F = ts.mesh(*MESH_RES)
+    surf = make_surface(None, (V, F), PlanOptions(), None)
+    opts = PlanOptions(line_width_m=10 * MM)
+    r = plan(surf, opts)
+    P = metrics.toolpath_passes(r.toolpath)
+    W, nb = metrics.nearest_line_widths(P, opts.line_width_m)
+    n_off = len(P) - r.summary["fill_passes"]
+    w = np.concatenate(W[:n_off])
+    away = ((ts.distance_to_rim(np.concatenate(P[:n_off])) >= opts.line_width_m)
+            & (np.concatenate(nb[:n_off]) < n_off))                 # (measured to an offset pass)
+    assert np.isfinite(w[away]).sum() > 0.9 * away.sum()
+    assert np.nanmax(np.abs(w[away] - opts.line_width_m)) < 0.06 * MM
+    assert np.nanmin(np.concatenate(W)) >= 0.5 * opts.line_width_m - 0.03 * MM
 
 
 def test_step_many_equal_chords_per_curve_and_batching_keeps_curves_apart():

@@ -7,7 +7,11 @@ Improvements over the paper, each measured by ``helmetcam bench plan``:
   the candidates within OFFSET_TOL_M of d_w and every contact point at d_w (no tangent
   approximation, so large line widths stay accurate);
 * the step is made exact per chord (``passes.finalize_many``) instead of per arc length;
-* error points (eq. 21) are removed by a distance band and an order test on the new curve.
+* error points (eq. 21) are removed by a distance band and an order test on the new curve;
+* the seed is ground once (the -X regions' shadow rounds see it as their own ground);
+* a new pass is cut where it comes nearer than d_w to a near-parallel pass (``apart``: the
+  passes of E2's two halves meeting at a slant near the rim, an offset folding onto older
+  ground).
 
 Work frame (``pose``): E1 is the plane x = x_c, E2 the plane y = y_c through the box centre.
 """
@@ -233,6 +237,7 @@ def _grow(mq, passes: list[Pass], growth: Growth, ris) -> list[Pass]:
     k_shadow0 = -1
     indexes = {False: GrowingIndex(1.5 * d_w, mq.box_m), True: GrowingIndex(0.75 * d_w, mq.box_m)}   # by phase
     n_after = [n0]                                            # len(passes) after each round (0: the seeds)
+    apart = _Apart(passes, mq.box_m, step_m, d_w)             # (the passes so far: the seeds)
     phase_shadow = False
     while len(passes) < max_passes:
         if not fronts:
@@ -252,18 +257,73 @@ def _grow(mq, passes: list[Pass], growth: Growth, ris) -> list[Pass]:
         n_old = len(passes) if shadow else (n_after[k - 2] if k >= 2 else 0)   # (passes[:n] have p.k <= k - 2)
         older = indexes[shadow].grow_to(passes, n_old) if n_old else None
         if shadow and k == k_shadow0 + 1:
+            # the seed is ground once, as a pass of the +X side: the shadow offsets of the -X
+            # regions (back from their first passes) must see it as their own ground too
+            for ri in ris:
+                if regions[ri].side < 0:
+                    for pid in current[ri]:
+                        older.add(passes[pid].points, ri)
             fronts = _shadow_sources(passes, fronts, older, d_w)
             if not fronts:
                 break
-        new = _offset_round(mq, passes, fronts, xc, yc, step_m, d_w, tolerance_m, older, shadow)
+        new = apart.round(passes, _offset_round(mq, passes, fronts, xc, yc, step_m, d_w, tolerance_m, older, shadow))
         nxt: dict[int, list[int]] = {}
         for ji, p in new:
             p.k = k
             passes.append(p)
-            nxt.setdefault(ji, []).append(len(passes) - 1)
+            if len(p.points) >= 2:                            # (a piece cut away entirely: no front)
+                nxt.setdefault(ji, []).append(len(passes) - 1)
         fronts = [(f[0], f[1], f[2], nxt[ji], f[4]) for ji, f in enumerate(fronts) if ji in nxt]
         n_after.append(len(passes))
     return passes[n0:]
+
+
+class _Apart:
+    """The group's passes kept a line width apart (``apart.Keeper``), in step with its list of
+    passes: each keeper pass is one new pass of a round, which may have become several passes of
+    the list (pieces)."""
+
+    def __init__(self, passes: list[Pass], box_m, step_m: float, d_w: float):
+        from .apart import Keeper
+        self.keeper = Keeper(d_w, box_m, 1.5 * step_m, fixed=len(passes))
+        self.keeper.add_all([p.points for p in passes])            # the seeds, never cut
+        # keeper id -> [(list index, a, b)]: its pieces in the list, as points [a, b) of it
+        self.pieces: list[list[tuple[int, int, int]]] = [[(i, 0, len(p.points))] for i, p in enumerate(passes)]
+
+    def round(self, passes: list[Pass], new: list) -> list:
+        """The round's new passes ``new`` (list of (front index, Pass)) cut where they come nearer
+        than the line width to a near-parallel pass (one of the group's so far, or a new one before
+        it), in list order; the passes whose ends come that near to a new one are cut back, in
+        place.  Two shards' passes meeting at a slant near the rim (the regions of E2's two halves
+        on one side of E1), or an offset folding onto older ground.  Returns the kept pieces as
+        (front index, Pass), in order; the caller appends them to ``passes`` in that order."""
+        out = []
+        n = len(passes)
+        for ji, p in new:
+            kept = self.keeper.add(p.points)
+            for j, (a, b) in kept.cut.items():
+                self._cut(passes, out, j, a, b)
+            ids = []
+            for a, b in kept.pieces:
+                q = p if (a, b) == (0, len(p.points)) else Pass(p.points[a:b], p.normals[a:b], region=p.region,
+                                                                 k=p.k, ref=p.ref, neighbours=p.neighbours)
+                ids.append((n + len(out), a, b))
+                out.append((ji, q))
+            self.pieces.append(ids)
+        return out
+
+    def _cut(self, passes: list[Pass], this_round: list, j: int, a: int, b: int) -> None:
+        """Keeper pass j keeps its points [a, b): so do its pieces (in ``passes``, or of this
+        round's ``this_round``, which follow them); a piece left with under 2 points is emptied."""
+        out = []
+        for i, pa, pb in self.pieces[j]:
+            lo, hi = max(pa, a), min(pb, b)
+            if hi - lo < 2:
+                lo = hi = pa
+            p = passes[i] if i < len(passes) else this_round[i - len(passes)][1]
+            p.points, p.normals = p.points[lo - pa:hi - pa], p.normals[lo - pa:hi - pa]
+            out.append((i, lo, hi))
+        self.pieces[j] = out
 
 
 def _shadow_sources(passes, fronts, older, d_w):
