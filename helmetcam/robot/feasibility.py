@@ -397,16 +397,49 @@ def smooth_angles(cand: Candidates, choice: Choice, pass_index: np.ndarray, sigm
     return out
 
 
-def smooth_angles_raw(g: np.ndarray, pass_index: np.ndarray, sigma_rows: float) -> np.ndarray:
-    """Gaussian smoothing of continuous angles g (N,) inside each pass."""
+def row_coordinate(positions_m: np.ndarray, pass_index: np.ndarray, kind: np.ndarray) -> np.ndarray:
+    """(N,) float64 position of every row along its pass in units of the typical row step: the
+    path length from the pass's first row (m) over the median step between neighbouring contact
+    rows (the row index on evenly spaced rows).  The tool angle is spread and smoothed in it
+    (``smooth_angles_raw``), so that it turns at a steady rate per millimetre where the row
+    spacing changes (the 1.5 mm lead rows beside 2 mm contact rows, a short fill pass): a rate
+    steady per row would kink the joint path there and TOPP-RA would slow the TCP below the feed
+    at the touch-down to follow the kink within the acceleration limits."""
+    P = np.asarray(positions_m, np.float64)
+    pi = np.asarray(pass_index)
+    if len(P) == 0:
+        return np.zeros(0)
+    d = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    same = pi[1:] == pi[:-1]
+    c = np.asarray(kind) == 0
+    step = d[same & c[1:] & c[:-1]]
+    step = float(np.median(step)) if len(step) and np.median(step) > 0 else max(float(np.median(d)) if len(d) else 1.0, 1e-6)
+    inc = np.where(same, np.maximum(d / step, 1e-6), 0.0)
+    u = np.r_[0.0, np.cumsum(inc)]
+    starts = np.r_[0, np.flatnonzero(~same) + 1]
+    return u - np.repeat(u[starts], np.diff(np.r_[starts, len(P)]))
+
+
+def smooth_angles_raw(g: np.ndarray, pass_index: np.ndarray, sigma_rows: float, u: np.ndarray | None = None) -> np.ndarray:
+    """Gaussian smoothing of continuous angles g (N,) inside each pass; sigma_rows in rows, or,
+    given ``u`` (N,) (``row_coordinate``), in its units of the path length along the pass (the
+    angles resampled at unit steps of u, smoothed, and read back at the rows)."""
     from scipy.ndimage import gaussian_filter1d
     out = g.copy()
     if sigma_rows <= 0:
         return out
     starts = np.r_[0, np.flatnonzero(np.diff(pass_index)) + 1, len(g)]
     for a, b in zip(starts[:-1], starts[1:]):
-        if b - a > 2:
+        if b - a <= 2:
+            continue
+        if u is None:
             out[a:b] = gaussian_filter1d(g[a:b], sigma_rows, mode="nearest")
+        else:
+            x = u[a:b]
+            grid = np.linspace(x[0], x[-1], max(int(np.ceil(x[-1] - x[0])) + 1, b - a))
+            sm = gaussian_filter1d(np.interp(grid, x, g[a:b]), sigma_rows * (len(grid) - 1) / max(x[-1] - x[0], 1e-12),
+                                   mode="nearest")
+            out[a:b] = np.interp(x, grid, sm)
     return out
 
 

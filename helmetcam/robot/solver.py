@@ -113,8 +113,10 @@ def _decimate(toolpath, step: int) -> np.ndarray:
     return np.flatnonzero(keep)
 
 
-def _spread_angles(g_rows: np.ndarray, rows: np.ndarray, pass_index: np.ndarray, n: int, circular: bool) -> np.ndarray:
-    """Tool angles at all n rows from the angles at ``rows`` (linear in the unwrapped angle per pass)."""
+def _spread_angles(g_rows: np.ndarray, rows: np.ndarray, pass_index: np.ndarray, n: int, circular: bool,
+                   u: np.ndarray | None = None) -> np.ndarray:
+    """Tool angles at all n rows from the angles at ``rows`` (linear in the unwrapped angle per pass,
+    over the row index, or over ``u`` (n,), the path length along the pass, ``F.row_coordinate``)."""
     out = np.empty(n)
     pr = pass_index[rows]
     for p in np.unique(pass_index):
@@ -123,7 +125,7 @@ def _spread_angles(g_rows: np.ndarray, rows: np.ndarray, pass_index: np.ndarray,
         if circular:
             g = np.unwrap(g)
         idx = np.flatnonzero(pass_index == p)
-        out[idx] = np.interp(idx, r, g)
+        out[idx] = np.interp(idx, r, g) if u is None else np.interp(u[idx], u[r], g)
     return out
 
 
@@ -243,7 +245,8 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
         tilt_index, branch = branch // n_ik, branch % n_ik
         tilt = cand.tilts[tilt_index]
     g_rows = F.smooth_angles(cand, choice, pi, 0.0)
-    g = _spread_angles(g_rows, rows, pi_all, n, cand.circular)
+    u = F.row_coordinate(toolpath.positions_m, pi_all, toolpath.kind)   # steady turn per mm, not per row
+    g = _spread_angles(g_rows, rows, pi_all, n, cand.circular, u)
     # per pass: the strongest smoothing of the tool angle that keeps every row feasible
     q = reason = lj = Tf = g_s = None
     pending = np.ones(n, bool)
@@ -251,7 +254,7 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
     # bring a collision back): only the lightest smoothing there
     exact = np.isin(pi_all, np.unique(pi_all[fa.any(axis=(1, 2))])) if fa is not None else np.zeros(n, bool)
     for sig in SMOOTHING_ROWS + (0.0,):
-        g_try = F.smooth_angles_raw(g, pi_all, sig)
+        g_try = F.smooth_angles_raw(g, pi_all, sig, u)
         q_t, _, r_t, lj_t, Tf_t = F.resolve(robot, cell, toolpath, T_base_scan, R_ref, g_try, branch, tilt)
         if q is None:
             q, reason, lj, Tf, g_s = q_t, r_t, lj_t, Tf_t, g_try
