@@ -46,10 +46,16 @@ def smooth_cartesian_points(robot, T_flange_tcp, T_flange, q, branch, seg_contac
         f = np.concatenate([np.arange(1, m) / m for m in k])
         cq = c[np.repeat(np.arange(len(run)), k - 1)] + f * np.diff(c)[np.repeat(np.arange(len(run)), k - 1)]
         if len(rows) >= 3:
-            ps = CubicSpline(c, P[rows], bc_type="not-a-knot" if len(rows) >= 4 else "natural")(cq)
+            spl = CubicSpline(c, P[rows], bc_type="not-a-knot" if len(rows) >= 4 else "natural")
+            ps = spl(cq)
+            a, aq = _arc_lengths(spl, c, cq)
         else:
             ps = P[rows[0]] + (cq / c[-1])[:, None] * (P[rows[1]] - P[rows[0]])
-        rs = RotationSpline(c, Rotation.from_matrix(T_tcp[rows, :3, :3]))(cq).as_matrix()
+            a, aq = c, cq
+        # the rotations in the curve's own arc length: in the chord parameter c they would turn
+        # unevenly per millimetre where |dp/dc| varies (+-10 % on a winding pass), a wrist-joint
+        # ripple that the TCP, far from the wrist, turns into a speed ripple
+        rs = RotationSpline(a, Rotation.from_matrix(T_tcp[rows, :3, :3]))(aq).as_matrix()
         Tm = np.zeros((len(cq), 4, 4))
         Tm[:, :3, :3] = rs
         Tm[:, :3, 3] = ps
@@ -66,6 +72,24 @@ def smooth_cartesian_points(robot, T_flange_tcp, T_flange, q, branch, seg_contac
     bad = ~ok[np.arange(len(seg)), b] | (np.abs(qm - ref).max(axis=1) > 0.2)
     qm[bad] = ref[bad]
     return seg, f, qm
+
+
+def _arc_lengths(spl, c: np.ndarray, cq: np.ndarray, n: int = 8):
+    """Arc length of the spline curve spl (a scipy CubicSpline p(c), (3,) values) at its knots c
+    (R,) and at the parameters cq (M,) inside [c[0], c[-1]]: Gauss-Legendre quadrature of |p'(c)|
+    with ``n`` nodes per knot interval, and per point from the interval's start.
+    Returns (a (R,), aq (M,)) metres."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    d = spl.derivative()
+
+    def piece(lo, hi):
+        h = 0.5 * (hi - lo)
+        t = (lo + hi)[:, None] * 0.5 + h[:, None] * x[None, :]
+        return h * (np.linalg.norm(d(t.ravel()), axis=1).reshape(t.shape) @ w)
+
+    a = np.r_[0.0, np.cumsum(piece(c[:-1], c[1:]))]
+    i = np.clip(np.searchsorted(c, cq, side="right") - 1, 0, len(c) - 2)
+    return a, a[i] + piece(c[i], cq)
 
 
 def transition_points(robot, T_flange, q, branch, mask, margin_rad: float = 2 * DEG, step_m: float = 0.02,
