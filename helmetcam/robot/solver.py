@@ -610,7 +610,8 @@ def _solve_at(toolpath, cell, progress, R_ref, feed, placement_info, part=None) 
         dense = np.where(dense, np.clip(n_int, 2, N_SUB), 1).astype(int)
         coarse_row = coarse_rows(kind_all, pass_all)
         coarse_way = np.r_[coarse_row, np.zeros(n_in + n_t, bool)][order]
-        timing = TM.time_path(robot, q_way, cell.T_flange_tcp, v_way, dense=dense, is_grid=is_row, coarse=coarse_way)
+        timing = TM.time_path(robot, q_way, cell.T_flange_tcp, v_way, dense=dense, is_grid=is_row, coarse=coarse_way,
+                              track=k_way == 0)
     rows = np.arange(off, off + len(q))
     t_rows = timing.row_t[rows] - timing.row_t[rows[0]]
     speed = timing.tcp_speed_mps[off:off + len(q)]

@@ -262,6 +262,39 @@ def _between_failures(robot, path, grid, sd, sdd_seg, s_way, ranges=None) -> np.
     return np.unique(np.clip(s_chk[fail], lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo)))
 
 
+SPEED_BAND = (0.997, 1.003)   # tracked stretches: the grid is refined where the TCP speed between grid points leaves this share of the cap
+
+
+def _speed_misses(robot, T_flange_tcp, path, grid, sd, t, s_way, v_way, track, ranges=None) -> np.ndarray:
+    """Path parameters to add to the grid on the tracked stretches (waypoint segments with both
+    ends in ``track``, the grinding rows): TOPP-RA caps the TCP speed only at the grid points, and
+    between them |dp/ds| can differ from its value there (a joint spline bending through a winding
+    pass), so the speed drifts above or below the cap; it is checked at ``CHECK_FRACTIONS`` of
+    every grid interval and a point added at each miss (outside ``SPEED_BAND``), as in
+    ``_between_failures``.  ranges: optional (R, 2) path-parameter ranges, the only parts checked."""
+    seg_ok = track[:-1] & track[1:]
+    if not seg_ok.any():
+        return np.zeros(0)
+    ds_g = np.diff(grid)
+    s_chk = (grid[:-1, None] + CHECK_FRACTIONS[:-1] * ds_g[:, None]).ravel()
+    seg = np.clip(np.searchsorted(s_way, s_chk, side="right") - 1, 0, len(s_way) - 2)
+    keep = seg_ok[seg]
+    if ranges is not None:
+        r = np.asarray(ranges, np.float64).reshape(-1, 2)
+        r = r[np.argsort(r[:, 0])]
+        k = np.searchsorted(r[:, 0], s_chk, side="right") - 1
+        keep &= (k >= 0) & (s_chk <= np.maximum.accumulate(r[:, 1])[np.maximum(k, 0)])
+    s_chk, seg = s_chk[keep], seg[keep]
+    if len(s_chk) == 0:
+        return s_chk
+    sd_c, _ = _at(grid, sd, t, s_chk)
+    ratio = _tcp_rate(robot, path, s_chk, T_flange_tcp) * sd_c / np.minimum(v_way[seg], v_way[seg + 1])
+    miss = (ratio < SPEED_BAND[0]) | (ratio > SPEED_BAND[1])
+    j = np.clip(np.searchsorted(grid, s_chk[miss], side="right") - 1, 0, len(grid) - 2)
+    lo, hi = grid[j], grid[j + 1]
+    return np.unique(np.clip(s_chk[miss], lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo)))
+
+
 def _merge(grid, vg, add, v_add):
     """The grid with the points ``add`` (speed caps v_add) joined, without near-duplicates."""
     g = np.r_[grid, add]
@@ -319,7 +352,7 @@ def _local_resolve(robot, T_flange_tcp, path, grid, sd, grid2, vg2, add, joint_c
 
 def time_path(robot, q: np.ndarray, T_flange_tcp: np.ndarray, v_max_mps: np.ndarray,
               dense: np.ndarray | None = None, n_sub: int = 20, is_grid: np.ndarray | None = None,
-              coarse: np.ndarray | None = None, max_refine: int = 6) -> Timing:
+              coarse: np.ndarray | None = None, max_refine: int = 6, track: np.ndarray | None = None) -> Timing:
     """Time-optimal timing of the joint path through waypoints q (W, J) rad with TCP speed caps
     v_max_mps (W,) m/s.
 
@@ -334,7 +367,9 @@ def time_path(robot, q: np.ndarray, T_flange_tcp: np.ndarray, v_max_mps: np.ndar
     waypoints) where the sampled motion breaks a joint limit (TOPP-RA enforces the limits only at
     the grid points).  TOPP-RA then runs again only on windows around the new points, keeping the
     speeds at the windows' ends (``_local_resolve``; the whole path only if a window cannot), at
-    most ``max_refine`` times.
+    most ``max_refine`` times.  track: (W,) bool waypoints (the grinding rows and the points between
+    them) where the TCP should run at its cap: the grid is refined there also where the speed
+    between grid points leaves ``SPEED_BAND`` of the cap (``_speed_misses``).
     Raises RuntimeError when toppra finds no parametrisation.
     """
     import time
@@ -362,6 +397,9 @@ def time_path(robot, q: np.ndarray, T_flange_tcp: np.ndarray, v_max_mps: np.ndar
         t, sdd_seg = _times(grid, sd)
         sd_r, _ = _at(grid, sd, t, s_rows)
         add = _between_failures(robot, path, grid, sd, sdd_seg, s, changed)
+        if track is not None:
+            add = np.r_[add, _speed_misses(robot, T_flange_tcp, path, grid, sd, t, s, v_all,
+                                           np.asarray(track, bool), changed)]
         if cm.any():
             # left-out rows that break a limit or the TCP speed cap join the grid with their neighbours
             i = np.clip(np.searchsorted(grid, s_rows, side="right") - 1, 0, len(grid) - 2)
