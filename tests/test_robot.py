@@ -379,3 +379,53 @@ def test_approach_and_retract_moves_are_collision_checked(small_path):
     assert q is None and lift == 0.0 and fail["row"] == 0
     assert fail["reason"].startswith("approach move off the part: collision") and len(LIFT_SCALES) == 3
     assert checked_lift(robot, cell, plan, 0, 0.0, N[0], blocked) == (None, 0.0, None)   # no lift: no move
+
+
+def test_tool_angle_turns_at_a_steady_rate_per_millimetre_where_the_row_spacing_changes():
+    """Lead rows 1.5 mm apart before contact rows 2 mm apart (as ``toolpath`` makes them): the tool
+    angle, given at every fourth row, is spread and smoothed in the path length, so it turns by the
+    same angle per mm on both; per row it would turn 4/3 faster on the lead rows (a kink in the
+    joint path at the touch-down that TOPP-RA pays for with speed)."""
+    from helmetcam.robot import feasibility as F
+    from helmetcam.robot.solver import _spread_angles
+    steps = np.r_[np.full(6, 1.5e-3), np.full(30, 2e-3)]
+    x = np.r_[0.0, np.cumsum(steps)]
+    P = np.stack([x, np.zeros_like(x), np.zeros_like(x)], axis=1)
+    n = len(P)
+    pi = np.zeros(n, np.int64)
+    kind = np.r_[np.ones(6, np.int8), np.zeros(n - 6, np.int8)]
+    u = F.row_coordinate(P, pi, kind)
+    assert np.allclose(u, x / 2e-3)                        # row units of the contact step
+    rows = np.r_[np.arange(0, n, 4), n - 1]
+    rate = np.radians(2.0) / 1e-3                          # 2 deg per mm
+    g = _spread_angles(rate * x[rows], rows, pi, n, False, u)
+    assert np.allclose(np.diff(g) / steps, rate)
+    gs = F.smooth_angles_raw(g, pi, 1.0, u)                 # linear in length: kept (away from the ends)
+    assert np.allclose(np.diff(gs)[3:-3] / steps[3:-3], rate, rtol=1e-2)
+    # the row-index forms turn at a rate per row instead
+    g_row = _spread_angles(rate * x[rows], rows, pi, n, False)
+    assert not np.allclose(np.diff(g_row) / steps, rate, rtol=0.05)
+
+
+def test_contact_waypoints_turn_the_tool_evenly_along_the_curve():
+    """The waypoints inside contact segments are on the TCP curve through the rows with the tool
+    rotation splined in the curve's arc length (``waypoints._arc_lengths``, exact on a circle): on
+    a circle with rows at uneven angles and the tool turning with the tangent, the rotation at
+    every point is the one of its place on the circle."""
+    from scipy.interpolate import CubicSpline
+    from scipy.spatial.transform import Rotation
+
+    from helmetcam.robot.waypoints import _arc_lengths
+    th = np.cumsum(np.r_[0.0, np.tile([0.02, 0.035], 10)])
+    r = 0.05
+    P = np.stack([r * np.cos(th), r * np.sin(th), np.zeros_like(th)], axis=1)
+    c = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
+    spl = CubicSpline(c, P)
+    cq = np.linspace(c[0], c[-1], 101)
+    a, aq = _arc_lengths(spl, c, cq)
+    assert np.allclose(a, r * th, rtol=0, atol=2e-7)
+    assert np.allclose(aq, r * np.arctan2(spl(cq)[:, 1], spl(cq)[:, 0]) % (2 * np.pi), rtol=0, atol=2e-7)
+    from scipy.spatial.transform import RotationSpline
+    Rq = RotationSpline(a, Rotation.from_euler("z", th[:, None]))(aq)
+    ang_q = Rq.as_euler("zyx")[:, 0]
+    assert np.allclose(np.unwrap(ang_q), aq / r, atol=2e-4)

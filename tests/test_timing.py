@@ -53,3 +53,40 @@ def test_local_resolve_keeps_the_solution_outside_its_windows():
     assert far.sum() > len(s) // 2                       # the window is local
     assert np.allclose(sd2[old][far], sd[far])           # untouched outside the (grown) window
     assert np.isfinite(sd2).all() and (sd2 >= 0).all()
+
+
+def test_tcp_speed_stays_at_the_feed_between_grid_points_on_a_winding_stretch():
+    """A TCP path winding +-1 mm sideways every 4 mm (a jagged rim pass), rows every 2 mm, the
+    tool pointing down: TOPP-RA caps the speed at the rows only, and between them the joint
+    spline's |dp/ds| drifts; with the grinding stretch tracked the fine-sampled TCP speed stays
+    within 1 % of the feed there."""
+    from scipy.spatial.transform import Rotation
+    robot = load_robot("kuka_kr16_2")
+    T_ft = np.eye(4)
+    T_ft[:3, 3] = [0.06, 0.0, 0.22]
+    n = 60
+    x = np.arange(n) * 0.002
+    y = 0.001 * np.sin(2 * np.pi * x / 0.004 + 0.3) * (np.arange(n) % 3 != 1)   # uneven wiggle
+    R = Rotation.from_euler("y", 180, degrees=True).as_matrix()
+    T_tcp = np.tile(np.eye(4), (n, 1, 1))
+    T_tcp[:, :3, :3] = R
+    T_tcp[:, :3, 3] = np.stack([0.9 + x, y - 0.06, np.full(n, 0.5)], axis=1)
+    q_all, ok = robot.ik_all(T_tcp @ np.linalg.inv(T_ft))
+    b = int(np.argmax(ok.all(axis=0)))
+    assert ok[:, b].all()
+    q = np.unwrap(q_all[:, b], axis=0)
+    feed = 0.02
+    v = np.where((np.arange(n) >= 5) & (np.arange(n) < n - 5), feed, 0.5)
+    track = v == feed
+    tm = TM.time_path(robot, q, T_ft, v, track=track)
+    t, qs, _, _, s = tm.sample(0.002)
+    p = TM.tcp_positions(robot, qs, T_ft)
+    speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(t)
+    s_rows = TM.path_parameter(robot, q, T_ft)
+    inside = (s[:-1] >= s_rows[6]) & (s[1:] <= s_rows[n - 7])
+    assert inside.sum() > 100
+    dev = np.abs(speed[inside] / feed - 1)
+    assert dev.max() <= 0.01
+    _, _, qd, qdd, _ = tm.sample(0.001)
+    assert (np.abs(qd) / robot.qd_max_rad_s).max() <= 1.01
+    assert (np.abs(qdd) / robot.qdd_max_rad_s2).max() <= 1.01
