@@ -21,7 +21,7 @@ def smooth_cartesian_points(robot, T_flange_tcp, T_flange, q, branch, seg_contac
 
     Per run of consecutive contact segments (one pass), the TCP positions of the rows are
     interpolated by a C2 cubic spline p(c) in the chord length c and the tool rotations by a
-    C2 rotation spline; segment i gets ``n_seg[i]`` - 1 points at equal steps of c, solved by
+    C2 rotation spline in the curve's arc length (``_arc_lengths``); segment i gets ``n_seg[i]`` - 1 points at equal steps of c, solved by
     IK on the segment's branch (nearest the joint-space interpolation of its ends; that
     interpolation is used where the IK fails).  A polyline through the rows has a corner at
     every row, which no C2 joint spline can follow at constant TCP speed; the smooth curve can.
