@@ -262,8 +262,8 @@ def _between_failures(robot, path, grid, sd, sdd_seg, s_way, ranges=None) -> np.
     return np.unique(np.clip(s_chk[fail], lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo)))
 
 
-SPEED_BAND = (0.997, 1.003)   # tracked stretches: the grid is refined where the TCP speed between grid points leaves this share of the cap,
-TRACK_MIN_INTERVAL = 5e-5     # ... one point per grid interval, down to intervals of twice this (m of path parameter)
+SPEED_BAND = (0.997, 1.003)   # grinding stretches: grid refined where the speed between grid points leaves this share of the cap
+TRACK_MIN_INTERVAL = 5e-5     # ... in grid intervals longer than twice this (m of path parameter)
 
 
 def _speed_misses(robot, T_flange_tcp, path, grid, sd, t, s_way, v_way, track, ranges=None) -> np.ndarray:
@@ -271,8 +271,9 @@ def _speed_misses(robot, T_flange_tcp, path, grid, sd, t, s_way, v_way, track, r
     ends in ``track``, the grinding rows): TOPP-RA caps the TCP speed only at the grid points, and
     between them |dp/ds| can differ from its value there (a joint spline bending through a winding
     pass), so the speed drifts above or below the cap; it is checked at ``CHECK_FRACTIONS`` of
-    every grid interval and a point added at the worst miss (outside ``SPEED_BAND``) of each
-    interval longer than 2 ``TRACK_MIN_INTERVAL``, as in ``_between_failures``.  ranges: optional (R, 2) path-parameter ranges, the only parts checked."""
+    every grid interval longer than 2 ``TRACK_MIN_INTERVAL`` and a point added at each miss
+    (outside ``SPEED_BAND``), as in ``_between_failures``.  ranges: optional (R, 2) path-parameter
+    ranges, the only parts checked."""
     seg_ok = track[:-1] & track[1:]
     if not seg_ok.any():
         return np.zeros(0)
@@ -291,15 +292,10 @@ def _speed_misses(robot, T_flange_tcp, path, grid, sd, t, s_way, v_way, track, r
     sd_c, _ = _at(grid, sd, t, s_chk)
     ratio = _tcp_rate(robot, path, s_chk, T_flange_tcp) * sd_c / np.minimum(v_way[seg], v_way[seg + 1])
     j = np.clip(np.searchsorted(grid, s_chk, side="right") - 1, 0, len(grid) - 2)
-    off = np.abs(np.log(np.maximum(ratio, 1e-12)))
     miss = ((ratio < SPEED_BAND[0]) | (ratio > SPEED_BAND[1])) & (ds_g[j] > 2 * TRACK_MIN_INTERVAL)
     if not miss.any():
         return np.zeros(0)
-    # one point per interval, at its worst miss
-    jm, sm, om = j[miss], s_chk[miss], off[miss]
-    o = np.lexsort((-om, jm))
-    first = np.r_[True, jm[o][1:] != jm[o][:-1]]
-    jm, sm = jm[o][first], sm[o][first]
+    jm, sm = j[miss], s_chk[miss]
     lo, hi = grid[jm], grid[jm + 1]
     return np.unique(np.clip(sm, lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo)))
 
