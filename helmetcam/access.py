@@ -585,10 +585,19 @@ def access_stage(surface: Surface, planned, cell, args, progress=None, prepared=
     from dataclasses import replace
     from .plan.options import plan_options
     step = run_access(surface, planned.toolpath, cell, plan_options(args), prepared)
-    if len(step.excluded_rows) and progress is not None:
+    if len(step.excluded_rows):
         sm = step.accessibility.summary()
-        print(f"warning: {100 * (1 - sm['accessible_share']):.1f}% of the surface is not accessible for the "
-              f"{cell.tool.name} ({', '.join(f'{k} {v:.0f} mm^2' for k, v in sm['inaccessible_area_mm2'].items() if v)}"
-              f"); {len(step.excluded_rows)} planned contact rows left out (report.json accessibility)",
-              file=progress.stream)
+        areas = ', '.join(f'{k} {v:.0f} mm^2' for k, v in sm['inaccessible_area_mm2'].items() if v)
+        n = int(np.sum(np.asarray(planned.toolpath.kind) == CONTACT))
+        kept = 1.0 - len(step.excluded_rows) / n
+        least = getattr(args, "min_coverage", 90.0) / 100.0
+        if kept < least:     # --min-coverage counts the plan's contact points, these rows included
+            from .errors import InfeasibleError
+            raise InfeasibleError(f"the {cell.tool.name} reaches only {100 * kept:.1f}% of the plan's {n} contact "
+                                  f"points ({areas} not accessible), less than --min-coverage {100 * least:g}%; "
+                                  "allow a tool tilt ([process] tilt_deg), use a smaller disc or lower --min-coverage")
+        if progress is not None:
+            print(f"warning: {100 * (1 - sm['accessible_share']):.1f}% of the surface is not accessible for the "
+                  f"{cell.tool.name} ({areas}); {len(step.excluded_rows)} of the plan's {n} contact points left out "
+                  "(report.json accessibility)", file=progress.stream)
     return (planned if step.toolpath is planned.toolpath else replace(planned, toolpath=step.toolpath)), step

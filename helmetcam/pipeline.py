@@ -250,7 +250,8 @@ def run_command(args, progress: Progress) -> dict:
               "repair": rep.summary, "plan": planned.summary, "accessibility": access.summary()}
     several = len(cells) > 1
     try:
-        part = run_partial(prepared, planned, cells, args, progress, path=accessible.toolpath)
+        part = run_partial(prepared, planned, cells, args, progress, path=accessible.toolpath,
+                           left_before=access.excluded_reason)
     except StageError as exc:
         if not isinstance(exc.error, InfeasibleError):
             raise
@@ -268,7 +269,7 @@ def run_command(args, progress: Progress) -> dict:
                    "cell": first.summary.get("cell", {})})
     if force_n is not None:
         report["force"] = force_summary(first_job)
-    report["excluded"] = part.summary()
+    report["excluded"] = part.summary()         # access and robot rows, shares of the plan's contact points
     ex_rows, ex_reason = access.excluded(part.excluded_rows, part.excluded_reason)   # rows of the planned path
     if several:
         report["robots"] = {c.robot.name: {"feasibility": r.summary.get("feasibility", {}),
@@ -292,11 +293,12 @@ def run_command(args, progress: Progress) -> dict:
         atomic_write_text(tmp / "report.json", json_text(report))
     progress.say(f"wrote {args.output}/ (programs: " + "; ".join(
         f"{c.robot.name}: {', '.join(names)}" for c, names, _, _ in results) + ")")
-    if len(part.excluded_rows):
+    if part.n_left_out:
         ex = report["excluded"]
-        print(f"warning: {100 * ex['share']:.1f}% of the planned contact points left out ({ex['rows']} rows: "
-              + ", ".join(f"{k} {v}" for k, v in ex["per_reason"].items())
-              + f"); {100 * ex['ground_share']:.1f}% is ground; see {args.output}/excluded.csv", file=progress.stream)
+        print(f"warning: {100 * ex['share']:.1f}% of the plan's {ex['contact_rows_planned']} contact points left out "
+              f"({ex['rows']} rows: " + ", ".join(f"{k} {v}" for k, v in ex["per_reason"].items())
+              + f"); {100 * ex['ground_share']:.1f}% of them is ground; see {args.output}/excluded.csv",
+              file=progress.stream)
     from .preview.report import ReportInputs
     _write_pages(args, progress, ReportInputs(toolpath=tp, trajectory=first.trajectory, surface=surface,
                                               hole_fill_m=rep.filled.points_m, removal=removal,
@@ -304,12 +306,13 @@ def run_command(args, progress: Progress) -> dict:
     return report
 
 
-def run_partial(prepared, planned, cells, args, progress: Progress, path=None):
+def run_partial(prepared, planned, cells, args, progress: Progress, path=None, left_before=()):
     """The robot stage of every cell on the planned path (or on ``path``, the accessible part of it:
-    the whole planned part stays the obstacle), leaving out what a robot cannot run
-    (``helmetcam.robot.partial``; ``--strict``: nothing, ``--min-coverage``: the least ground share),
-    the pieces re-joined by ``plan.clip`` with the plan's ``prepared`` queries.  Returns
-    ``partial.Partial``."""
+    the whole planned part stays the obstacle; ``left_before``: the reasons of the planned contact
+    rows the access stage left out), leaving out what a robot cannot run
+    (``helmetcam.robot.partial``; ``--strict``: nothing, ``--min-coverage``: the least ground share
+    of the plan's contact points), the pieces re-joined by ``plan.clip`` with the plan's
+    ``prepared`` queries.  Returns ``partial.Partial``."""
     import functools
 
     from .plan.clip import MIN_PIECE_M, clip_toolpath
@@ -323,7 +326,8 @@ def run_partial(prepared, planned, cells, args, progress: Progress, path=None):
     return solve_partial(tp if path is None else path, cells, clip,
                          lambda path, cell, name: run_robot(path, cell, progress, name, part),
                          progress, strict=getattr(args, "strict", False),
-                         min_share=getattr(args, "min_coverage", 90.0) / 100.0)
+                         min_share=getattr(args, "min_coverage", 90.0) / 100.0,
+                         n_planned=int(tp.is_contact.sum()), left_before=left_before)
 
 
 def _force_rows(job):

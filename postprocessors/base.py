@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from helmetcam.errors import InputError
-from helmetcam.types import KIND_NAMES, ProgramFiles
+from helmetcam.types import CONTACT, KIND_NAMES, ProgramFiles
 
 MM = 1e-3
 DEG = np.pi / 180.0
@@ -86,6 +86,9 @@ class PostJob:
     force:         ``helmetcam.robot.force.ForceSpec`` or None (no force control).
     contact_force_n: (N,) float64 force at each point along the tool z axis into the part, N
                    (0 on transitions and without force control).
+    tilt_rad:      (N,) float64 tool tilt of each point from the surface normal, rad (a cell with a
+                   tilt range: the disc's edge on the path), or None (no tilt); written into each
+                   pass header comment.
     """
 
     T_base_tcp: np.ndarray
@@ -112,6 +115,7 @@ class PostJob:
     retract_m: float = 0.0
     force: object = None
     contact_force_n: np.ndarray | None = None
+    tilt_rad: np.ndarray | None = None
 
     def __post_init__(self):
         T = np.array(self.T_base_tcp, np.float64)
@@ -139,6 +143,8 @@ class PostJob:
         object.__setattr__(self, "tool_mass_kg", float(self.tool_mass_kg))
         f = np.zeros(n) if self.contact_force_n is None else self.contact_force_n
         object.__setattr__(self, "contact_force_n", _frozen(f, np.float64, (n,)))
+        if self.tilt_rad is not None:
+            object.__setattr__(self, "tilt_rad", _frozen(self.tilt_rad, np.float64, (n,)))
 
     def __len__(self) -> int:
         return len(self.T_base_tcp)
@@ -188,9 +194,13 @@ class PostJob:
         robot = str(cell.get("robot") or trajectory.robot)
         model = robot_model
         T_base_tcp = T_base_scan @ T_scan_tcp
+        tilt = None
         if use_fk and model is not None:
-            T_base_tcp = _with_chosen_tool_angle(model, robot, trajectory.q_rad, T_flange_tcp, T_base_tcp,
+            T_plan = T_base_tcp
+            T_base_tcp = _with_chosen_tool_angle(model, robot, trajectory.q_rad, T_flange_tcp, T_plan,
                                                  tilt_rad=np.deg2rad(cell.get("tilt_deg", (0.0, 0.0))))
+            if "tilt_deg" in cell:            # a tilted cell: the tool axis's angle from the normal
+                tilt = np.arccos(np.clip(np.sum(T_base_tcp[:, :3, 2] * T_plan[:, :3, 2], axis=1), -1.0, 1.0))
         kw = dict(T_base_tcp=T_base_tcp, kind=toolpath.kind, pass_index=toolpath.pass_index,
                   q_rad=trajectory.q_rad, config=trajectory.config, tcp_speed_mps=trajectory.tcp_speed_mps,
                   t_s=trajectory.t_s, joint_names=trajectory.joint_names, robot=robot,
@@ -198,7 +208,7 @@ class PostJob:
                   T_flange_tcp=T_flange_tcp, T_base_scan=T_base_scan,
                   tool_mass_kg=float(cell.get("tool_mass_kg", 1.0)),
                   tool_cog_m=np.asarray(cell.get("tool_cog_m", [0.0, 0.0, 0.0]), np.float64),
-                  feed_mps=float(cell.get("feed_mps", toolpath.feed_mps)))
+                  feed_mps=float(cell.get("feed_mps", toolpath.feed_mps)), tilt_rad=tilt)
         if "blend_mm" in cell:
             kw["blend_m"] = float(cell["blend_mm"]) * MM
         for key in ("approach_m", "retract_m"):
@@ -735,7 +745,8 @@ class PostProcessor(abc.ABC):
         for i in range(start, stop):
             if i == start or prep.pass_index[i] != prep.pass_index[i - 1] or prep.kind[i] != prep.kind[i - 1]:
                 at = f"point {prep.row[i]}" if prep.row[i] >= 0 else f"motion {i}"
-                part.body += self.comment(f"pass {prep.pass_index[i]} {KIND_NAMES[prep.kind[i]]} from {at}")
+                part.body += self.comment(f"pass {prep.pass_index[i]} {KIND_NAMES[prep.kind[i]]} from {at}"
+                                          + self._tilt_note(prep, i))
             why = prep.motions.reason[i]
             if why in ("lift", "jump") or (why == "chain" and prep.motions.reason[i - 1] != "chain"):
                 part.body += self.comment(REASON_TEXT[why])
@@ -748,6 +759,15 @@ class PostProcessor(abc.ABC):
             part.body += self.move(part, prep, m)
             if m.force_last or (under_force and i == stop - 1 and self.standalone_parts):
                 part.body += self.force_off(part, prep, m)
+
+    @staticmethod
+    def _tilt_note(prep: ProgramMotions, i: int) -> str:
+        """", tool tilt X deg" for the header of a contact pass of a tilted job (the tilt is
+        constant per pass: the one at the pass's first path row), else ""."""
+        tilt = prep.job.tilt_rad
+        if tilt is None or prep.kind[i] != CONTACT or prep.row[i] < 0:
+            return ""
+        return f", tool tilt {np.rad2deg(tilt[prep.row[i]]):.1f} deg"
 
     # ------------------------------------------------------------------ hooks (lists of lines)
     def program_start(self, main: Part, prep: ProgramMotions) -> list:

@@ -89,6 +89,30 @@ def test_strict_and_min_coverage_fail_with_the_planned_rows(planned):
     assert all(f["pass"] == tp.pass_index[f["row"]] for f in err.failures)
 
 
+def test_shares_count_the_plans_contact_points_with_the_rows_left_out_before(planned):
+    # the access stage left 40 of the plan's contact rows out before: they count as left out, in the
+    # share, the per-reason counts and --min-coverage (one denominator: the plan's contact points)
+    surf, opts, tp, clip = planned
+    n_tp = int(tp.is_contact.sum())
+    before = ["accessibility (gouge)"] * 40
+    res = solve_partial(tp, [_cell()], clip, _refusing(0.085), QUIET, min_share=0.5, n_planned=n_tp + 40,
+                        left_before=before)
+    kept = int(res.toolpath.is_contact.sum())
+    assert res.ground_share == pytest.approx(kept / (n_tp + 40))
+    s = res.summary()
+    assert s["rows"] == 40 + len(res.excluded_rows) == n_tp + 40 - kept and s["contact_rows_planned"] == n_tp + 40
+    assert s["rows_access"] == 40 and s["per_reason"]["accessibility"] == 40
+    assert sum(s["per_reason"].values()) == s["rows"] and s["share"] == pytest.approx(1 - res.ground_share)
+    # a robot share the path given would allow fails with the rows left out before counted
+    robot_only = kept / n_tp
+    many = ["accessibility (body)"] * int(0.3 * n_tp)
+    with pytest.raises(StageError) as e:
+        solve_partial(tp, [_cell()], clip, _refusing(0.085), QUIET, min_share=robot_only - 0.01,
+                      n_planned=n_tp + len(many), left_before=many)
+    msg = str(e.value.error)
+    assert "--min-coverage" in msg and f"of the plan's {n_tp + len(many)} contact points" in msg and "not accessible" in msg
+
+
 def test_several_robots_share_one_path(planned):
     surf, opts, tp, clip = planned
     left, right = _refusing(0.085), _refusing(-0.06, reason="joint limit (a1)", below=True)

@@ -185,6 +185,52 @@ def test_failure_reason_names_the_grinder_body_when_it_took_the_last_postures(sm
     assert f[1]["reason"] == "joint limit (joint_a2)"
 
 
+def test_every_pass_without_a_chain_is_listed_at_its_chain_end():
+    # random feasibility masks over 6 passes: the compiled per-pass check lists exactly the passes
+    # that a brute-force chain search (a set of reachable states, row by row) cannot run, each at
+    # the last row a chain reaches, and the programme fails exactly when one is listed
+    from types import SimpleNamespace
+    from helmetcam.robot import feasibility as F
+    from helmetcam.robot.solver import broken_pass_rows
+    rng = np.random.default_rng(3)
+    N, K, B = 60, 5, 2
+    pi = np.repeat(np.arange(6), 10)
+    robot = SimpleNamespace(qd_max_rad_s=np.ones(1))
+    n_broken = 0
+    for circular in (True, False):
+        for trial in range(20):
+            ok = rng.random((N, K, B)) < 0.55
+            node = np.where(ok, 0.0, np.inf)
+            cand = F.Candidates(q=np.zeros((N, K, B, 1)), node_cost=node, reason=np.zeros((N, K, B), np.int8),
+                                limit_joint=np.full((N, K, B), -1, np.int8), gammas=np.arange(K) * 0.1,
+                                circular=circular, T_flange=None)
+            expect = []
+            for p in range(6):
+                idx = np.flatnonzero(pi == p)
+                reach = {(k, b) for k in range(K) for b in range(B) if ok[idx[0], k, b]}
+                last = idx[0] if not reach else None
+                for j in idx[1:]:
+                    if last is not None:
+                        break
+                    nxt = set()
+                    for (k, b) in reach:
+                        for d in (-1, 0, 1):
+                            kk = (k + d) % K if circular else k + d
+                            if 0 <= kk < K and ok[j, kk, b]:
+                                nxt.add((kk, b))
+                    if not nxt:
+                        last = j - 1
+                    reach = nxt
+                if last is not None:
+                    expect.append(last)
+            got = broken_pass_rows(cand, pi, None)
+            assert got.tolist() == expect
+            choice, _ = F.choose(robot, cand, pi)
+            assert (choice is None) == bool(expect)
+            n_broken += len(expect)
+    assert n_broken > 10                       # the masks do break passes (and not all of them)
+
+
 def test_compiled_choice_is_the_cheapest_chain_by_brute_force():
     # a tiny programme: 5 rows in two passes, 3 tool angles (not circular), 2 branches; every chain
     # that keeps the branch inside a pass and moves the angle by at most one step is enumerated
@@ -342,6 +388,14 @@ def test_programs_of_a_tilted_run_write_the_tilted_poses(small_path):
     assert rt.ok, rt.problems
     # the tool written is the disc's edge: TCP 62.5 mm further along the flange axis than the centre
     assert "Z 282.5000" in pf.files[pf.main]
+    # every contact pass header names the tilt, the transitions' do not
+    text = "\n".join(pf.files.values())
+    heads = [ln for ln in text.splitlines() if ln.lstrip().startswith(";") and " contact from " in ln]
+    assert len(heads) >= small_path.n_passes and all(ln.endswith(", tool tilt 10.0 deg") for ln in heads)
+    assert not any("tilt" in ln for ln in text.splitlines() if " transition from " in ln)
+    flat = PostJob.from_stages(small_path, res.trajectory, {k: v for k, v in res.summary["cell"].items()
+                                                            if k != "tilt_deg"}, robot_model=cell.robot, use_fk=False)
+    assert flat.tilt_rad is None and "tool tilt" not in "\n".join(post.render(flat).files.values())
     # a trajectory whose axis leaves the tilt range is refused
     with pytest.raises(InputError, match="tool axis"):
         PostJob.from_stages(small_path, res.trajectory, dict(res.summary["cell"], tilt_deg=[0.0, 5.0]),

@@ -24,7 +24,7 @@ A cell file (all keys optional except where noted; lengths in mm and angles in d
     transition_speed_mm_s = 500           # TCP speed cap off the part
     tool_angle_range_deg = [-180, 180]    # free rotation about the tool axis (disc grinder)
     tool_angle_step_deg = 30
-    tilt_deg = [0, 15]                    # tool tilt from the normal, disc edge in contact (default
+    tilt_deg = [0, 15]                    # tool tilt from the normal, disc edge in contact (the default;
     tilt_step_deg = 5                     # [0, 0]: disc face centred on the path); grid of tilts tried
     contact_force_n = 30                  # force control along the tool axis (helmetcam.robot.force);
     force_ramp_mm = 1.5                   # absent or 0: none.  Ramp at each pass start (default 0), speed limit
@@ -65,6 +65,8 @@ from ..errors import InputError
 MM = 1e-3
 DEG = np.pi / 180
 DEFAULT_ROBOT = "kuka_kr16_2"
+DEFAULT_TILT_DEG = (0.0, 15.0)   # tool tilt range without [process] tilt_deg: flat where that fits, the disc's
+                                 # edge on the part up to 15 deg where the flat disc would gouge (README "Tool tilt")
 
 
 def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -109,7 +111,7 @@ class Cell:
     tool_angle_max_rad: float = np.pi
     tool_angle_step_rad: float = 30 * DEG
     tilt_min_rad: float = 0.0              # tool tilt range ([process] tilt_deg); 0, 0: no tilt
-    tilt_max_rad: float = 0.0
+    tilt_max_rad: float = DEFAULT_TILT_DEG[1] * DEG
     tilt_step_rad: float = 5 * DEG
     table_clearance_m: float = 0.35
     table_top_z_m: float | None = None
@@ -266,7 +268,7 @@ def parse_cell(data: dict, where: str, robot: str | None = None) -> Cell:
     if not ang[0] < ang[1] or ang[1] - ang[0] > 360:
         raise InputError(f"{where}: [process] tool_angle_range_deg = {ang.tolist()} must be [min, max] "
                          "with min < max and max - min <= 360")
-    tilt = rd.vec(pr, "process", "tilt_deg", 2, np.zeros(2))
+    tilt = rd.vec(pr, "process", "tilt_deg", 2, np.array(DEFAULT_TILT_DEG, np.float64))
     if not (0 <= tilt[0] <= tilt[1] <= 45):
         raise InputError(f"{where}: [process] tilt_deg = {tilt.tolist()} must be [lo, hi] with 0 <= lo <= hi <= 45 "
                          "(degrees of tool tilt from the normal); fix the cell file")

@@ -17,11 +17,14 @@ next).
 Several robots share one programmed path: the rows any robot leaves out are left out for all
 (each robot's trajectory is then row for row with the one toolpath.csv; the reason names the robot).
 
-The ground share is contact rows kept / contact rows planned; at the planner's uniform step and
-line width every contact row stands for the same area (step x line width), so it is the share of
-the planned area that is ground.  Below ``min_share`` (``--min-coverage``), or when the rounds run
-out, the run is infeasible (``InfeasibleError``, exit 3) with the failures on the rows of the
-planned path.  ``strict``: the first infeasible point fails the run, as without partial programs.
+The ground share is contact rows programmed / the plan's contact points (``n_planned``: the
+plan's, before the access stage left its inaccessible rows out; those rows, ``left_before``, count
+as left out too, so report.json ``excluded``, ``--min-coverage``, the warning and ``bench real``
+share one denominator); at the planner's uniform step and line width every contact row stands for
+the same area (step x line width), so it is the share of the planned area that is ground.  Below
+``min_share`` (``--min-coverage``), or when the rounds run out, the run is infeasible
+(``InfeasibleError``, exit 3) with the failures on the rows of the path given.  ``strict``: the
+first infeasible point fails the run, as without partial programs.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ NEIGHBOUR_ROWS = 3        # contact rows left out either side of a failing one (
 WIDEN = 3                 # a piece end failing again: WIDEN x as many (WIDEN^2 the next time ...)
 AGAIN_M = 0.01            # a failure this near an earlier round's: the same place failing again
 MAX_ROUNDS_PER_ROBOT = 24  # re-solves per robot before the run is given up as infeasible
-CATEGORIES = (("grinder body", "grinder body hits the part"), ("approach move", "approach/retract collision"),
+CATEGORIES = (("accessibility", "accessibility"), ("grinder body", "grinder body hits the part"), ("approach move", "approach/retract collision"),
               ("retract move", "approach/retract collision"), ("single ik branch", "no single branch per pass"),
               ("collision", "collision"),
               ("out of reach", "out of reach"), ("joint limit", "joint limit"), ("singularity", "singularity"),
@@ -46,10 +49,12 @@ CATEGORIES = (("grinder body", "grinder body hits the part"), ("approach move", 
 
 @dataclass(frozen=True, eq=False)
 class Partial:
-    """toolpath: the programmed path (the planned one when nothing is left out).
+    """toolpath: the programmed path (the given one when nothing is left out).
     results: one ``RobotResult`` per cell, each on ``toolpath``.
-    excluded_rows: (E,) int64 rows of the planned path left out; excluded_reason: (E,) str.
-    n_planned: contact rows planned; rounds: solves run (all robots)."""
+    excluded_rows: (E,) int64 rows of the path given to ``solve_partial`` left out by the robot
+    stage; excluded_reason: (E,) str.  n_planned: the plan's contact points (the denominator of the
+    shares); left_before: (E0,) str reasons of the contact rows left out before the robot stage
+    (the access stage's); rounds: solves run (all robots)."""
 
     toolpath: object
     results: list
@@ -57,23 +62,33 @@ class Partial:
     excluded_reason: np.ndarray
     n_planned: int
     rounds: int
+    left_before: tuple = ()
+
+    @property
+    def n_left_out(self) -> int:
+        """Contact rows of the plan not programmed: the access stage's and the robot stage's."""
+        return len(self.left_before) + len(self.excluded_rows)
 
     @property
     def ground_share(self) -> float:
-        """Contact rows programmed / contact rows planned (the area share; module docstring)."""
-        return 1.0 - len(self.excluded_rows) / self.n_planned if self.n_planned else 1.0
+        """Contact rows programmed / the plan's contact points (the area share; module docstring)."""
+        return 1.0 - self.n_left_out / self.n_planned if self.n_planned else 1.0
 
     def summary(self) -> dict:
-        """report.json ``excluded``: rows, share left out, ground share, rows per reason category."""
+        """report.json ``excluded``: rows left out (access and robot), their share of the plan's
+        contact points, the ground share, rows per reason category."""
         per = {}
-        for r in self.excluded_reason:
+        for r in list(self.left_before) + list(self.excluded_reason):
             c = category(str(r))
             per[c] = per.get(c, 0) + 1
-        return {"rows": int(len(self.excluded_rows)), "contact_rows_planned": int(self.n_planned),
+        return {"rows": int(self.n_left_out), "contact_rows_planned": int(self.n_planned),
+                "rows_robot": int(len(self.excluded_rows)), "rows_access": int(len(self.left_before)),
                 "share": 1.0 - self.ground_share, "ground_share": self.ground_share,
                 "per_reason": dict(sorted(per.items(), key=lambda kv: -kv[1])), "rounds": int(self.rounds),
-                "file": "excluded.csv" if len(self.excluded_rows) else None,
-                "rule": "contact rows the robot cannot run, with their neighbours; shared by all robots"}
+                "file": "excluded.csv" if self.n_left_out else None,
+                "rule": "shares of the plan's contact points (before the access stage); left out: the rows the "
+                        "tool cannot reach (accessibility) and the rows the robot cannot run, with their "
+                        "neighbours, shared by all robots"}
 
 
 def category(reason: str) -> str:
@@ -151,16 +166,21 @@ def _widen(planned, drop, reason, rows, why, label, fail_count, repeated=None):
     return int(drop.sum()) - before
 
 
-def solve_partial(planned, cells, clip, solve_one, progress, strict: bool = False, min_share: float = 0.9):
+def solve_partial(planned, cells, clip, solve_one, progress, strict: bool = False, min_share: float = 0.9,
+                  n_planned: int | None = None, left_before=()):
     """Solve ``planned`` (a ToolPath, scan frame) on every cell, leaving out what they cannot run.
 
     clip(toolpath, drop (N,) bool, reason (N,) str) -> ``plan.clip.Clipped`` (the plan's surface and
     options bound); solve_one(toolpath, cell, name) -> RobotResult (raises a StageError or an
-    InfeasibleError).  min_share: lowest ground share accepted (0..1].  Returns ``Partial``; raises
-    the InfeasibleError (failures on the planned rows) when the share falls below ``min_share``, the
-    rounds run out, or (``strict``) at the first infeasible point.  See the module docstring."""
+    InfeasibleError).  min_share: lowest ground share accepted (0..1], of ``n_planned`` (the plan's
+    contact points; default the contact rows of ``planned``); left_before: the reasons (E0,) of the
+    plan's contact rows left out before (the access stage's), which count as left out.  Returns
+    ``Partial``; raises the InfeasibleError (failures on the rows of ``planned``) when the share
+    falls below ``min_share``, the rounds run out, or (``strict``) at the first infeasible point.
+    See the module docstring."""
     n = len(planned)
-    n_planned = int(planned.is_contact.sum())
+    left_before = tuple(str(r) for r in left_before)
+    n_planned = int(planned.is_contact.sum()) + len(left_before) if n_planned is None else int(n_planned)
     drop = np.zeros(n, bool)
     reason = np.full(n, "", dtype=object)
     tp, source, clipped = planned, np.arange(n, dtype=np.int64), None
@@ -206,7 +226,7 @@ def solve_partial(planned, cells, clip, solve_one, progress, strict: bool = Fals
         share = 0.0
         if added and rounds < MAX_ROUNDS_PER_ROBOT * len(cells):
             clipped = clip(planned, drop, reason)
-            share = clipped.kept_share
+            share = len(clipped.kept_rows) / n_planned if n_planned else 1.0
             if share >= min_share and len(clipped.toolpath):
                 cats = {}
                 for w in why:
@@ -214,11 +234,13 @@ def solve_partial(planned, cells, clip, solve_one, progress, strict: bool = Fals
                 progress.say(f"{cell.robot.name}: {len(rows)} infeasible point(s) ("
                              + ", ".join(f"{k} {v}" for k, v in cats.items())
                              + f" in {len(np.unique(planned.pass_index[rows]))} planned passes): leaving out "
-                             f"{added} more contact rows, solving again ({100 * share:.1f}% of the contact rows left)")
+                             f"{added} more contact rows, solving again ({100 * share:.1f}% of the plan's contact "
+                             "points left)")
                 tp, source = clipped.toolpath, clipped.source_row
                 continue
-            why_stop = (f"the robot can run {100 * share:.1f}% of the planned contact points, less than "
-                        f"--min-coverage {100 * min_share:g}%")
+            why_stop = (f"{100 * share:.1f}% of the plan's {n_planned} contact points would be ground"
+                        + (f" ({len(left_before)} not accessible)" if left_before else "")
+                        + f", less than --min-coverage {100 * min_share:g}%")
         elif added:
             why_stop = (f"still infeasible after {rounds} solves ({MAX_ROUNDS_PER_ROBOT} per robot): the failures "
                         "keep moving; try another placement (cell [placement])")
@@ -234,7 +256,7 @@ def solve_partial(planned, cells, clip, solve_one, progress, strict: bool = Fals
         ex, er = np.zeros(0, np.int64), np.zeros(0, dtype=object)
     else:
         ex, er = clipped.excluded_rows, np.asarray(clipped.excluded_reason, dtype=object)
-    return Partial(tp, results, ex, er, n_planned, rounds)
+    return Partial(tp, results, ex, er, n_planned, rounds, left_before)
 
 
 def _on_planned(failures, tp, source, planned) -> list[dict]:

@@ -133,29 +133,19 @@ def _subpath(toolpath, rows):
                     toolpath.pass_index[rows], toolpath.kind[rows], toolpath.feed_mps)
 
 
-def chain_end(cand: F.Candidates, pass_index: np.ndarray, forbid, fail: int) -> int:
-    """The row (of the candidates' rows) where the pass the dynamic programme failed on (the pass of
-    row ``fail``, ``feasibility.choose``) loses its last chain: one branch, the tool angle moving
-    at most one step per row, through feasible (and not forbidden) candidates from the pass start.
-    That is where the pass must be split (or left out).  pass_index: (n,) of the candidates' rows;
-    forbid: (n, K, B) bool or None."""
-    p = pass_index[fail]
-    idx = np.flatnonzero(pass_index == p)
-    ok = np.isfinite(cand.node_cost[idx])
+def broken_pass_rows(cand: F.Candidates, pass_index: np.ndarray, forbid) -> np.ndarray:
+    """Every pass the dynamic programme (``feasibility.choose``) cannot run, at the row (of the
+    candidates' rows) where the pass loses its last chain: one branch, the tool angle moving at
+    most one step per row, through feasible (and not forbidden) candidates from the pass start.
+    That is where each such pass must be split (or left out); the passes are independent inside the
+    programme, so one check lists them all (``viterbi.broken_passes``).  pass_index: (n,) of the
+    candidates' rows; forbid: (n, K, B) bool or None.  Returns (F,) int64 rows, in path order."""
+    from .viterbi import broken_passes
+    ok = np.isfinite(cand.node_cost)
     if forbid is not None:
-        ok &= ~forbid[idx]
-    reach = ok[0].copy()
-    for j in range(1, len(idx)):
-        if not reach.any():
-            return int(idx[j - 1])
-        grow = reach.copy()
-        if cand.circular:
-            grow |= np.roll(reach, 1, axis=0) | np.roll(reach, -1, axis=0)
-        else:
-            grow[1:] |= reach[:-1]
-            grow[:-1] |= reach[1:]
-        reach = grow & ok[j]
-    return int(idx[-1])
+        ok &= ~forbid
+    new_pass = np.r_[True, np.diff(pass_index) != 0]
+    return broken_passes(np.ascontiguousarray(ok), new_pass, bool(cand.circular))
 
 
 def forbid_array(forbid, n: int, gammas: np.ndarray, n_branches: int) -> np.ndarray | None:
@@ -229,11 +219,14 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
     fa = forbid_array(forbid, n, cand.gammas, cand.q.shape[2])
     fb = fa[rows] if fa is not None else None
     choice, fail = F.choose(robot, cand, pi, forbid=fb)
-    if choice is None:
-        r = int(rows[chain_end(cand, pi, fb, max(fail, 0))])
-        return None, [{"pass": int(pi_all[r]), "index": int(toolpath.index_in_pass()[r]), "row": r,
+    if choice is None:                        # every pass without a chain, in one go
+        ip = toolpath.index_in_pass()
+        return None, [{"pass": int(pi_all[r]), "index": int(ip[r]), "row": int(r),
                        "reason": "no single IK branch and tool angle reach the whole pass (a flip or "
-                                 "collision-free posture is missing)"}]
+                                 "collision-free posture is missing)"}
+                      for r in rows[broken_pass_rows(cand, pi, fb)] if len(rows)] or [
+            {"pass": int(pi_all[rows[max(fail, 0)]]), "index": int(ip[rows[max(fail, 0)]]), "row": int(rows[max(fail, 0)]),
+             "reason": "no single IK branch and tool angle reach the whole pass"}]
     branch = np.empty(n, np.int64)
     for p in np.unique(pi_all):               # one branch per pass (constant by construction)
         branch[pi_all == p] = choice.b[pi == p][0]

@@ -122,3 +122,60 @@ def viterbi(q, node, new_pass, circular, inv_v, w_gamma, w_flip):
             d = back_d[i, k, b] - 1 if D == 3 else 0
             ks[i - 1], bs[i - 1] = (k - d) % K, b
     return ks, bs, total, -1
+
+
+@njit(fastmath=False)
+def broken_passes(ok, new_pass, circular):
+    """The passes without a chain, each at the row where its last chain ends.
+
+    ok (N, K, B) bool: feasible (and not forbidden) candidates; new_pass (N,) bool.  A chain keeps
+    the branch b and moves the tool angle k by at most one step per row (circularly when
+    ``circular``), through ok candidates from the pass's first row, as inside a pass of ``viterbi``:
+    the programme has no solution exactly when some pass has no chain, and the passes are
+    independent of each other there.  Returns (F,) int64 rows: for each pass without a chain, the
+    last row some chain reaches (its first row when none of its candidates is ok), in path order."""
+    N, K, B = ok.shape
+    out = np.empty(N, np.int64)
+    n_out = 0
+    reach = np.zeros((K, B), np.bool_)
+    grow = np.zeros((K, B), np.bool_)
+    broken = False
+    for i in range(N):
+        if i == 0 or new_pass[i]:
+            broken = False
+            alive = False
+            for k in range(K):
+                for b in range(B):
+                    reach[k, b] = ok[i, k, b]
+                    alive = alive or reach[k, b]
+            if not alive:
+                out[n_out] = i
+                n_out += 1
+                broken = True
+            continue
+        if broken:
+            continue
+        alive = False
+        for k in range(K):
+            km, kp = k - 1, k + 1
+            for b in range(B):
+                g = reach[k, b]
+                if not g:
+                    if km >= 0:
+                        g = reach[km, b]
+                    elif circular:
+                        g = reach[K - 1, b]
+                if not g:
+                    if kp < K:
+                        g = reach[kp, b]
+                    elif circular:
+                        g = reach[0, b]
+                grow[k, b] = g and ok[i, k, b]
+                alive = alive or grow[k, b]
+        if not alive:
+            out[n_out] = i - 1
+            n_out += 1
+            broken = True
+            continue
+        reach[:, :] = grow
+    return out[:n_out]
