@@ -180,9 +180,14 @@ def _passes_across_the_floor() -> ToolPath:
                     np.repeat(np.arange(3), len(xs)).astype(np.int32), np.zeros(n, np.int8))
 
 
+def _flat_cell():
+    """The default cell with the disc flat (tilt [0, 0]; the default allows 0-15 deg)."""
+    from helmetcam.robot.cell import parse_cell
+    return parse_cell({"process": {"tilt_deg": [0, 0]}}, "flat disc")
+
+
 def test_run_access_leaves_out_the_rows_near_the_wall(step_plate):
-    from helmetcam.robot.cell import load_cell
-    cell = load_cell(None)
+    cell = _flat_cell()
     tp = _passes_across_the_floor()
     step = A.run_access(step_plate, tp, cell)
     kept = step.toolpath.positions_m[step.toolpath.kind == CONTACT]
@@ -205,12 +210,11 @@ def test_run_access_leaves_out_the_rows_near_the_wall(step_plate):
 
 def test_nothing_accessible_is_infeasible(step_plate):
     from helmetcam.errors import InfeasibleError
-    from helmetcam.robot.cell import load_cell
     tp = _passes_across_the_floor()
     near = tp.positions_m[:, 0] > -0.03
     sub = ToolPath(tp.positions_m[near], tp.normals[near], tp.feeds[near], tp.pass_index[near], tp.kind[near])
     with pytest.raises(InfeasibleError, match="gouge 100%"):
-        A.run_access(step_plate, sub, load_cell(None))
+        A.run_access(step_plate, sub, _flat_cell())
 
 
 def test_inaccessible_ply_preview_layer_and_report(step_plate, tmp_path):

@@ -231,6 +231,25 @@ def test_every_pass_without_a_chain_is_listed_at_its_chain_end():
     assert n_broken > 10                       # the masks do break passes (and not all of them)
 
 
+def test_unwind_keeps_passes_in_range_however_far_the_unwrapped_angle_drifts():
+    # a wrist (range +-350 deg) turning 300 deg forward in each of 12 passes: unwrapped along the
+    # path it drifts 10 turns; every pass still fits its range by whole turns, and does
+    from types import SimpleNamespace
+    from helmetcam.robot import feasibility as F
+    deg = np.pi / 180
+    robot = SimpleNamespace(q_min_rad=np.array([-170.0, -350.0]) * deg, q_max_rad=np.array([170.0, 350.0]) * deg)
+    n_pass, n_row = 12, 31
+    pi = np.repeat(np.arange(n_pass), n_row)
+    a = np.concatenate([np.linspace(0, 300, n_row) + 300 * k for k in range(n_pass)]) * deg
+    q = np.stack([np.zeros_like(a), F._wrap(a)], axis=1)
+    out = F.unwind(robot, q, pi, 2 * deg)
+    assert np.all(out[:, 1] >= -348 * deg - 1e-9) and np.all(out[:, 1] <= 348 * deg + 1e-9)
+    np.testing.assert_allclose(F._wrap(out[:, 1] - q[:, 1]), 0, atol=1e-9)       # the same angles, whole turns
+    steps = np.abs(np.diff(out[:, 1]))[np.diff(pi) == 0]
+    assert steps.max() < 11 * deg                                                  # continuous inside each pass
+    np.testing.assert_array_equal(out[:, 0], q[:, 0])                              # a short-range joint as it was
+
+
 def test_compiled_choice_is_the_cheapest_chain_by_brute_force():
     # a tiny programme: 5 rows in two passes, 3 tool angles (not circular), 2 branches; every chain
     # that keeps the branch inside a pass and moves the angle by at most one step is enumerated
@@ -279,9 +298,13 @@ def test_bad_tilt_range_is_a_one_line_input_error(tilt, needle):
 
 
 def test_tilt_range_and_the_working_tcp():
-    flat = parse_cell({}, "c")
+    flat = parse_cell({"process": {"tilt_deg": [0, 0]}}, "c")
     assert not flat.tilted and flat.T_flange_tcp is flat.tool.T_flange_tcp
     np.testing.assert_array_equal(flat.tilt_angles_rad(), [0.0])
+    # the built-in default: flat where that fits, up to 15 deg in 5 deg steps where it helps
+    default = parse_cell({}, "c")
+    assert default.tilted and load_cell(None).tilted
+    np.testing.assert_allclose(np.rad2deg(default.tilt_angles_rad()), [0, 5, 10, 15])
     c = parse_cell({"process": {"tilt_deg": [0, 15], "tilt_step_deg": 4}}, "c")
     np.testing.assert_allclose(np.rad2deg(c.tilt_angles_rad()), [0, 3.75, 7.5, 11.25, 15])
     # the working TCP: the disc rim point at -R along the disc frame's x, same orientation
@@ -344,13 +367,21 @@ def test_tilted_solution_keeps_the_disc_edge_on_the_path(small_path):
     assert fixed.summary["feasibility"]["tilt_deg"]["max"] == pytest.approx(20.0)
 
 
-def test_tilt_0_0_is_todays_result(small_path):
+def test_tilt_0_0_is_the_face_contact_model(small_path):
+    # tilt [0, 0]: the disc face centred on the path point, the tool axis along -normal, no tilt
+    # reported; the same as a cell made without any tilt
+    from dataclasses import replace
     base = _placed("kuka_kr16_2", small_path)
     zero = parse_cell({"process": {"tilt_deg": [0, 0]}}, "c").with_placement(base.T_base_scan)
-    a, b = solve(small_path, base), solve(small_path, zero)
+    none = replace(base, tilt_min_rad=0.0, tilt_max_rad=0.0)
+    a, b = solve(small_path, none), solve(small_path, zero)
     np.testing.assert_array_equal(a.trajectory.q_rad, b.trajectory.q_rad)
-    np.testing.assert_array_equal(a.trajectory.t_s, b.trajectory.t_s)
-    np.testing.assert_array_equal(a.trajectory.T_flange_tcp, b.trajectory.T_flange_tcp)
+    np.testing.assert_array_equal(b.trajectory.T_flange_tcp, zero.tool.T_flange_tcp)
+    T_bs = b.trajectory.T_base_scan
+    T_tcp = zero.robot.fk(b.trajectory.q_rad) @ b.trajectory.T_flange_tcp
+    assert np.abs(T_tcp[:, :3, 3] - (small_path.positions_m @ T_bs[:3, :3].T + T_bs[:3, 3])).max() < 1e-6
+    np.testing.assert_allclose(np.sum(T_tcp[:, :3, 2] * (-small_path.normals @ T_bs[:3, :3].T), axis=1), 1.0,
+                               atol=1e-9)
     assert "tilt_deg" not in b.summary["feasibility"] and "tilt_deg" not in b.summary["cell"]
 
 

@@ -353,7 +353,8 @@ def unwind(robot, q: np.ndarray, pass_index: np.ndarray, margin_rad: float = 0.0
     Unwraps along the path, then shifts each pass by whole turns (per joint) so that the pass
     stays ``margin_rad`` inside the limits: the previous pass's turn where that fits (no unwinding
     at the transition), else the turn that puts the pass nearest the middle of the range (the
-    transition before it unwinds the joint).
+    transition before it unwinds the joint).  The turns are counted from each pass's own place
+    (the unwrapped angle of a long path can drift by many turns: a wrist turning once per pass).
     """
     lo, hi = robot.q_min_rad + margin_rad, robot.q_max_rad - margin_rad
     long_ = np.flatnonzero((robot.q_max_rad - robot.q_min_rad) >= 2 * np.pi - 1e-9)
@@ -364,14 +365,16 @@ def unwind(robot, q: np.ndarray, pass_index: np.ndarray, margin_rad: float = 0.0
     starts = np.r_[0, np.flatnonzero(np.diff(pass_index)) + 1]
     vmin, vmax = np.minimum.reduceat(v, starts, axis=0), np.maximum.reduceat(v, starts, axis=0)
     vmid = 0.5 * (vmin + vmax)
-    turns = np.arange(-3, 4) * 2 * np.pi
+    two_pi = 2 * np.pi
     shift = np.zeros_like(vmin)
     prev = np.zeros(len(long_))
     for p in range(len(starts)):
         for jj, j in enumerate(long_):
+            mid = 0.5 * (lo[j] + hi[j])
+            turns = two_pi * (np.round((mid - vmid[p, jj]) / two_pi) + np.arange(-2, 3))
             fits = (vmin[p, jj] + turns >= lo[j]) & (vmax[p, jj] + turns <= hi[j])
-            centre = np.abs(vmid[p, jj] + turns - 0.5 * (lo[j] + hi[j]))
-            if p > 0 and fits[np.argmin(np.abs(turns - prev[jj]))]:
+            centre = np.abs(vmid[p, jj] + turns - mid)
+            if p > 0 and vmin[p, jj] + prev[jj] >= lo[j] and vmax[p, jj] + prev[jj] <= hi[j]:
                 o = prev[jj]
             elif fits.any():
                 o = turns[fits][np.argmin(centre[fits])]
