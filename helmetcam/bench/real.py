@@ -13,7 +13,7 @@ placement, default cell), then measures what the programs grind:
 * the planned contact points (the plan's, before the access stage) left out, by reason:
   accessibility (gouge, body), reach or limits
   (IK, joint limits, singularities, jumps), collision, pieces too short (OUT/excluded.csv);
-  the runs use the default cell (no tilt, automatic placement);
+  the runs use the built-in default cell (tilt 0-15 deg, automatic placement);
 * the round trip of every program written (``postprocessors.roundtrip``: each target read back
   against the planned path);
 * on brodie, against the ground truth: the share of the truly reachable surface that is ground,

@@ -321,8 +321,13 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
     forbid = np.zeros((n, len(grid), robot.n_branches * len(cell.tilt_angles_rad())), bool) if forbid is None \
         else np.array(forbid, bool)
 
+    step = max(1, n // 3000)                # the rows the dynamic programme sees (``plan_joints``)
+
     def around(i, w, k):
-        """Forbid tool angle k (None: every angle) on the plan's branch (and tilt) at rows i-w..i+w of i's pass."""
+        """Forbid tool angle k (None: every angle) on the plan's branch (and tilt) at rows i-w..i+w of
+        i's pass, w at least the programme's row step (else a forbid between two of its rows would
+        not change the next plan)."""
+        w = max(w, step)
         js = np.arange(max(0, i - w), min(n, i + w + 1))
         js = js[pi[js] == pi[i]]
         forbid[js, slice(None) if k is None else k, plan.state(js)] = True
@@ -495,16 +500,19 @@ def solve(toolpath, cell, progress=None, part=None) -> RobotResult:
     if cell.T_base_scan is None:
         with progress.stage("robot.placement"):
             ranked = PL.auto_place(robot, cell, toolpath, R_ref, progress)
-        first_error = None
+        best_error = None
         for T_base_scan, info in ranked[:3]:
             try:
                 res = _solve_at(toolpath, cell.with_placement(T_base_scan), progress, R_ref, feed, info, part)
             except InfeasibleError as exc:
-                first_error = first_error or exc
+                # all infeasible: the placement with the fewest failing rows (a partial program
+                # goes on from it), the better ranked one on a tie
+                if best_error is None or len(exc.all_failures) < len(best_error.all_failures):
+                    best_error = exc
                 continue
             res.summary["timing"]["solve_s"] = time.perf_counter() - t_start
             return res
-        raise first_error
+        raise best_error
     res = _solve_at(toolpath, cell, progress, R_ref, feed, placement_info, part)
     res.summary["timing"]["solve_s"] = time.perf_counter() - t_start
     return res
