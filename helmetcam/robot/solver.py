@@ -277,12 +277,13 @@ def limit_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, 
                     part=None):
     """Joint limits after unwinding (``limit_failures``: a joint with more than one turn of range,
     e.g. KUKA A1 at +-185 deg, can be inside its range at every row and still not fit one pass
-    in one turn), re-planned around: the plan's branch is forbidden at the failing rows (every tool
-    angle; one branch per pass, so the pass takes another) and the path planned again, up to
-    ``LIMIT_TRIES`` times.  Returns (plan or None, failures, forbid (N, K, tilts x B) bool or None, for the
+    in one turn), re-planned around: the plan's branch is forbidden on the failing passes (every tool
+    angle and tilt; one branch per pass, so the pass takes another) and the path planned again, up
+    to ``LIMIT_TRIES`` times.  Returns (plan or None, failures, forbid (N, K, tilts x B) bool or None, for the
     re-plans after it)."""
     failures = limit_failures(robot, cell, plan.q, toolpath)
     forbid = None
+    pi = np.asarray(toolpath.pass_index)
     for _ in range(LIMIT_TRIES):
         if not failures:
             break
@@ -290,7 +291,13 @@ def limit_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, 
             grid, _ = cell.tool_angles_rad()
             forbid = np.zeros((len(toolpath), len(grid), robot.n_branches * len(cell.tilt_angles_rad())), bool)
         rows = np.array([f["row"] for f in failures], np.int64)
-        forbid[rows, :, plan.state(rows)] = True
+        # the pass's IK branch over the whole pass (one branch per pass: the same for the programme,
+        # and seen by it however sparse its rows) at every tilt (a tilt moves the joints a little)
+        n_ik = plan.n_ik or forbid.shape[2]
+        for p in np.unique(pi[rows]):
+            js = np.flatnonzero(pi == p)
+            for t in range(forbid.shape[2] // n_ik):
+                forbid[js, :, t * n_ik + plan.branch[js[0]]] = True
         plan2, _ = plan_joints(robot, cell, toolpath, T_base_scan, forbid=forbid, R_ref=R_ref, cache=cache, part=part)
         if plan2 is None:
             break
