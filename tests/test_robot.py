@@ -167,6 +167,36 @@ def test_replans_reuse_the_candidates_and_plan_the_same(small_path, monkeypatch)
     assert np.array_equal(again.q, fresh.q) and np.array_equal(again_f.q, fresh_f.q)
 
 
+def test_a_pass_failing_between_the_programmes_rows_is_planned_again_alone(small_path, monkeypatch):
+    # the decimated programme's plan fails at one row of pass 1 (made to, on every solve of the
+    # whole path): that pass alone is planned again on every row, as it is on its own, and the
+    # other passes keep the decimated plan
+    from helmetcam.robot import feasibility as F
+    from helmetcam.robot.solver import _subpath, plan_joints
+    cell = _placed("kuka_kr16_2", small_path)
+    T_bs, pi = cell.T_base_scan, small_path.pass_index
+    R_ref = F.reference_rotations(small_path)
+    base, _ = plan_joints(cell.robot, cell, small_path, T_bs, R_ref=R_ref, decimate=3)
+    p1 = np.flatnonzero(pi == np.unique(pi)[1])
+    alone, _ = plan_joints(cell.robot, cell, _subpath(small_path, p1), T_bs, R_ref=R_ref[p1], decimate=1)
+    real, n = F.resolve, len(small_path)
+
+    def failing(robot, cell_, tp, *a, **k):
+        out = real(robot, cell_, tp, *a, **k)
+        if len(tp) == n:
+            out[2][p1[len(p1) // 2]] = F.Failure.OUT_OF_REACH
+        return out
+    monkeypatch.setattr(F, "resolve", failing)
+    sizes, cands = [], F.candidates
+    monkeypatch.setattr(F, "candidates", lambda robot, tp, *a, **k: sizes.append(len(tp)) or cands(robot, tp, *a, **k))
+    plan, fails = plan_joints(cell.robot, cell, small_path, T_bs, R_ref=R_ref, decimate=3)
+    assert not fails and len(sizes) == 2 and sizes[0] < n and sizes[1] == len(p1)   # decimated, then pass 1 only
+    np.testing.assert_allclose(F._wrap(plan.q[p1] - alone.q), 0, atol=1e-9)
+    rest = ~np.isin(np.arange(n), p1)
+    np.testing.assert_allclose(F._wrap(plan.q[rest] - base.q[rest]), 0, atol=1e-9)
+    assert np.array_equal(plan.branch[p1], alone.branch) and np.array_equal(plan.branch[rest], base.branch[rest])
+
+
 def test_failure_reason_names_the_grinder_body_when_it_took_the_last_postures(small_path):
     # a row dead because the postures inside the limits all hit the part says so (with the
     # other postures' reason after it); a row dead for the limits alone says only that

@@ -257,8 +257,23 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
             break
     if (reason > 0).any():
         if decimate > 1:
-            return plan_joints(robot, cell, toolpath, T_base_scan, fa, sigma_rows, R_ref, decimate=1, cache=cache,
-                               part=part)
+            sub_rows = np.flatnonzero(np.isin(pi_all, np.unique(pi_all[reason > 0])))
+            if 2 * len(sub_rows) > n:
+                return plan_joints(robot, cell, toolpath, T_base_scan, fa, sigma_rows, R_ref, decimate=1, cache=cache,
+                                   part=part)
+            # the programme again on every row of the failing passes only (the passes are independent
+            # inside it; the others keep their plan)
+            sub_plan, fails = _replan_passes(robot, cell, toolpath, T_base_scan, fa, sigma_rows, R_ref, cache, part,
+                                             sub_rows)
+            if sub_plan is None:
+                return None, fails
+            q[sub_rows], g_s[sub_rows], Tf[sub_rows], branch[sub_rows] = (sub_plan.q, sub_plan.gamma, sub_plan.T_flange,
+                                                                          sub_plan.branch)
+            if tilt is not None:
+                tilt[sub_rows], tilt_index[sub_rows] = sub_plan.tilt, sub_plan.tilt_index
+            q = F.unwind(robot, q, pi_all, cell.joint_margin_rad)
+            return JointPlan(q=q, branch=branch, gamma=g_s, T_flange=Tf, cost=choice.cost + sub_plan.cost, tilt=tilt,
+                             tilt_index=tilt_index, n_ik=n_ik), []
         bad = np.flatnonzero(reason > 0)
         ip = toolpath.index_in_pass()
         return None, [{"pass": int(pi_all[i]), "index": int(ip[i]), "row": int(i),
@@ -268,6 +283,31 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
     q = F.unwind(robot, q, pi_all, cell.joint_margin_rad)
     return JointPlan(q=q, branch=branch, gamma=g_s, T_flange=Tf, cost=choice.cost, tilt=tilt,
                      tilt_index=tilt_index, n_ik=n_ik), []
+
+
+def _replan_passes(robot, cell, toolpath, T_base_scan, fa, sigma_rows, R_ref, cache, part, sub_rows):
+    """``plan_joints`` on every row (no decimation) of the sub-path ``sub_rows`` (whole passes):
+    (its plan, failures on the rows of ``toolpath``).  Its candidates are kept in ``cache`` under
+    the rows (the last two such sub-paths: collision re-plans come back to the same passes)."""
+    if part is None:                        # the grinder body against the whole path's contact rows
+        c = np.asarray(toolpath.kind) == CONTACT
+        c = c if c.any() else np.ones(len(c), bool)
+        part = F.PartProximity(toolpath.positions_m[c], toolpath.normals[c])
+    sub_cache = None
+    if cache is not None:
+        key = ("passes", sub_rows.tobytes())
+        if key not in cache:
+            for old in [k for k in cache if isinstance(k, tuple) and k[0] == "passes"][:-1]:
+                del cache[old]
+        sub_cache = cache.setdefault(key, {})
+    plan, fails = plan_joints(robot, cell, _subpath(toolpath, sub_rows), T_base_scan,
+                              None if fa is None else fa[sub_rows], sigma_rows, R_ref[sub_rows], decimate=1,
+                              cache=sub_cache, part=part)
+    ip = toolpath.index_in_pass()
+    for f in fails:
+        f["row"] = int(sub_rows[f["row"]])
+        f["pass"], f["index"] = int(toolpath.pass_index[f["row"]]), int(ip[f["row"]])
+    return plan, fails
 
 
 LIMIT_TRIES = 2             # re-plans avoiding the branches whose joints wind past their range
