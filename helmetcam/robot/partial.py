@@ -233,7 +233,8 @@ def solve_partial(planned, cells, clip, solve_one, progress, strict: bool = Fals
                     cats[category(w)] = cats.get(category(w), 0) + 1
                 progress.say(f"{cell.robot.name}: {len(rows)} infeasible point(s) ("
                              + ", ".join(f"{k} {v}" for k, v in cats.items())
-                             + f" in {len(np.unique(planned.pass_index[rows]))} planned passes): leaving out "
+                             + f" in {len(np.unique(planned.pass_index[rows]))} planned passes; first: {why[0]}): "
+                             "leaving out "
                              f"{added} more contact rows, solving again ({100 * share:.1f}% of the plan's contact "
                              "points left)")
                 tp, source = clipped.toolpath, clipped.source_row

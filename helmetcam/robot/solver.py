@@ -310,7 +310,7 @@ def _replan_passes(robot, cell, toolpath, T_base_scan, fa, sigma_rows, R_ref, ca
     return plan, fails
 
 
-LIMIT_TRIES = 2             # re-plans avoiding the branches whose joints wind past their range
+LIMIT_TRIES = 8             # re-plans avoiding the branches whose joints wind past their range (one per IK branch)
 
 
 def limit_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, cache: dict | None = None,
