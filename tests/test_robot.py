@@ -280,6 +280,25 @@ def test_unwind_keeps_passes_in_range_however_far_the_unwrapped_angle_drifts():
     np.testing.assert_array_equal(out[:, 0], q[:, 0])                              # a short-range joint as it was
 
 
+def test_limit_failures_take_the_rows_near_the_limit_of_a_pass_that_winds_past_it():
+    from types import SimpleNamespace
+    from helmetcam.robot.solver import LIMIT_SLACK_RAD, limit_failures
+    from helmetcam.types import ToolPath
+    deg = np.pi / 180
+    robot = SimpleNamespace(q_min_rad=np.array([-185.0]) * deg, q_max_rad=np.array([185.0]) * deg,
+                            joint_names=("joint_a1",))
+    cell = SimpleNamespace(joint_margin_rad=2 * deg)
+    a = np.r_[np.linspace(170.5, 190.5, 21), np.linspace(170.5, 182.5, 21)]   # pass 0 winds past, pass 1 does not
+    pi = np.repeat([0, 1], 21).astype(np.int32)
+    n = len(a)
+    tp = ToolPath(np.zeros((n, 3)), np.tile([0, 0, 1.0], (n, 1)), np.tile([1.0, 0, 0], (n, 1)), pi, np.zeros(n, np.int8))
+    rows = [f["row"] for f in limit_failures(robot, cell, a[:, None] * deg, tp)]
+    lim = 183 - np.rad2deg(LIMIT_SLACK_RAD)
+    assert rows == [int(i) for i in np.flatnonzero((pi == 0) & (a > lim))]
+    assert [f["row"] for f in limit_failures(robot, cell, a[:, None] * deg, tp, slack_rad=0.0)] == \
+        [int(i) for i in np.flatnonzero(a > 183)]
+
+
 def test_compiled_choice_is_the_cheapest_chain_by_brute_force():
     # a tiny programme: 5 rows in two passes, 3 tool angles (not circular), 2 branches; every chain
     # that keeps the branch inside a pass and moves the angle by at most one step is enumerated

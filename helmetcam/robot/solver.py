@@ -439,10 +439,23 @@ def colliding_candidates(robot, cell, toolpath, T_base_scan, R_ref, scene, every
     return out
 
 
-def limit_failures(robot, cell, q, toolpath) -> list[dict]:
-    """Rows where a joint (after unwinding) is outside its limits minus the margin."""
+LIMIT_SLACK_RAD = 2 * DEG   # rows this near the limit of a joint that winds past it in their pass fail too
+
+
+def limit_failures(robot, cell, q, toolpath, slack_rad: float = LIMIT_SLACK_RAD) -> list[dict]:
+    """Rows where a joint (after unwinding) is outside its limits minus the margin, and the rows of
+    the same pass within ``slack_rad`` more of that limit (a pass cut just at the limit winds past
+    it again in the next plan, whose tool angles differ a little: a partial program would creep)."""
     m = cell.joint_margin_rad
     bad = (q < robot.q_min_rad + m - 1e-9) | (q > robot.q_max_rad - m + 1e-9)
+    if bad.any() and slack_rad > 0:
+        pi = np.asarray(toolpath.pass_index)
+        lo_bad = q < robot.q_min_rad + m - 1e-9
+        hi_bad = q > robot.q_max_rad - m + 1e-9
+        for p in np.unique(pi[bad.any(axis=1)]):
+            js = np.flatnonzero(pi == p)
+            lo_j, hi_j = lo_bad[js].any(axis=0), hi_bad[js].any(axis=0)
+            bad[js] |= (lo_j & (q[js] < robot.q_min_rad + m + slack_rad)) | (hi_j & (q[js] > robot.q_max_rad - m - slack_rad))
     rows = np.flatnonzero(bad.any(axis=1))
     ip = toolpath.index_in_pass()
     return [{"pass": int(toolpath.pass_index[i]), "index": int(ip[i]), "row": int(i),
