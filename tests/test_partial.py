@@ -113,6 +113,31 @@ def test_shares_count_the_plans_contact_points_with_the_rows_left_out_before(pla
     assert "--min-coverage" in msg and f"of the plan's {n_tp + len(many)} contact points" in msg and "not accessible" in msg
 
 
+def test_a_pass_failing_round_after_round_is_left_out_whole(planned):
+    # a robot stage that always refuses the last contact row left of one planned pass (its end keeps
+    # failing however much is cut): after STUCK_ROUNDS rounds the rest of the pass goes, and the run ends
+    from helmetcam.robot.partial import STUCK_ROUNDS
+    surf, opts, tp, clip = planned
+    target = int(tp.pass_index[np.flatnonzero(tp.is_contact)[len(np.flatnonzero(tp.is_contact)) // 2]])
+    mine = tp.is_contact & (tp.pass_index == target)
+    key = {tuple(np.round(p, 9)) for p in tp.positions_m[mine]}
+    rounds = []
+
+    def solve_one(path, cell, name):
+        rounds.append(1)
+        ours = np.flatnonzero(path.is_contact & np.array([tuple(np.round(p, 9)) in key for p in path.positions_m]))
+        if len(ours):
+            r = int(ours[-1])
+            f = [{"pass": int(path.pass_index[r]), "index": 0, "row": r, "reason": "joint limit (a1 winds past its range)"}]
+            raise StageError(name, InfeasibleError("end", f, all_failures=f))
+        return SimpleNamespace(path=path, summary={"cell": {}})
+    res = solve_partial(tp, [_cell()], clip, solve_one, QUIET, min_share=0.5)
+    assert len(rounds) == STUCK_ROUNDS + 1
+    assert set(np.flatnonzero(mine)) <= set(res.excluded_rows.tolist())
+    gone = np.isin(np.flatnonzero(tp.is_contact), res.excluded_rows)
+    assert gone.sum() == mine.sum()                                       # nothing else went with it
+
+
 def test_several_robots_share_one_path(planned):
     surf, opts, tp, clip = planned
     left, right = _refusing(0.085), _refusing(-0.06, reason="joint limit (a1)", below=True)
