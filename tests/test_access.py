@@ -290,3 +290,16 @@ def test_the_cells_tilt_grid_is_used():
     acc = A.cell_accessibility(cylinder_inside(1.0), TiltedCell())
     used = np.unique(acc.tilt_rad[np.isfinite(acc.tilt_rad)])
     assert set(np.round(np.degrees(used), 6)) <= {0.0, 4.0, 10.0} and 4.0 in np.round(np.degrees(used), 6)
+
+
+def test_report_draws_the_rows_the_robot_left_out(tmp_path):
+    # excluded.csv holds the access stage's rows and the robot's: the figure's black points are the
+    # robot's only, at their positions (mm in the file, m here)
+    from helmetcam.io import TOOLPATH_HEADER
+    from helmetcam.preview.report import robot_left_out_m
+    assert robot_left_out_m(tmp_path).shape == (0, 3)
+    rows = [TOOLPATH_HEADER + ["reason"],
+            ["0", "1", "contact", "10", "20", "30", "0", "0", "1", "1", "0", "0", "accessibility (gouge)"],
+            ["1", "4", "contact", "-5.5", "2", "7.25", "0", "0", "1", "1", "0", "0", "collision tool_1 vs part"]]
+    (tmp_path / "excluded.csv").write_text("\n".join(",".join(r) for r in rows) + "\n")
+    np.testing.assert_allclose(robot_left_out_m(tmp_path), [[-5.5e-3, 2e-3, 7.25e-3]])

@@ -361,24 +361,43 @@ def plot_removal(removal_ply: Path | None, report: dict, path: Path, surface=Non
 MAX_PLOT_POINTS = 40_000       # surface points drawn under the left-out ones (subsampled)
 
 
+def robot_left_out_m(out: Path) -> np.ndarray:
+    """(E, 3) positions (scan frame, m) of the rows of OUT/excluded.csv the robot stage left out
+    (every reason but the access stage's ``accessibility (...)``); empty without the file."""
+    import csv
+    p = out / "excluded.csv"
+    if not p.is_file():
+        return np.zeros((0, 3))
+    with p.open(newline="") as fh:
+        P = [[float(r["x_mm"]), float(r["y_mm"]), float(r["z_mm"])] for r in csv.DictReader(fh)
+             if not str(r.get("reason", "")).startswith("accessibility")]
+    return np.array(P, np.float64).reshape(-1, 3) * MM
+
+
 def plot_accessibility(out: Path, report: dict, path: Path) -> dict:
-    """Top view (the plan's work frame) of the surface (grey) and the inaccessible vertices of
-    inaccessible.ply in their reason's colour; returns the key numbers of report.json
-    ``accessibility`` (share, area per reason, regions)."""
+    """Top view (the plan's work frame) of the surface (grey), the inaccessible vertices of
+    inaccessible.ply in their reason's colour and the rows the robot left out (excluded.csv,
+    black); returns the key numbers of report.json ``accessibility`` (share, area per reason,
+    regions)."""
     from .scene import _read_ply_colors
     acc = report.get("accessibility") or {}
     T = np.array((report.get("plan") or {}).get("T_scan_work") or np.eye(4), np.float64)
     V = read_surface_ply(out / "surface.ply").vertices_m
     if len(V) > MAX_PLOT_POINTS:
         V = V[np.random.default_rng(0).choice(len(V), MAX_PLOT_POINTS, replace=False)]
-    bad = read_cloud_ply(out / "inaccessible.ply").points_m
-    rgb = _read_ply_colors(out / "inaccessible.ply")
+    has_ply = (out / "inaccessible.ply").is_file()
+    bad = read_cloud_ply(out / "inaccessible.ply").points_m if has_ply else np.zeros((0, 3))
+    rgb = _read_ply_colors(out / "inaccessible.ply") if has_ply else None
     rgb = np.tile([230, 20, 20], (len(bad), 1)) if rgb is None or len(rgb) != len(bad) else rgb
-    W, B = ((X - T[:3, 3]) @ T[:3, :3] / MM for X in (V, bad))
+    W, B, E = ((X - T[:3, 3]) @ T[:3, :3] / MM for X in (V, bad, robot_left_out_m(out)))
     fig = figure(7.5, 6)
     ax = fig.subplots()
     ax.scatter(W[:, 0], W[:, 1], s=0.3, c=[(0.75, 0.75, 0.75)], linewidths=0, rasterized=True)
     ax.scatter(B[:, 0], B[:, 1], s=1.0, c=rgb / 255.0, linewidths=0, rasterized=True)
+    if len(E):
+        ax.scatter(E[:, 0], E[:, 1], s=1.5, c="k", linewidths=0, rasterized=True,
+                   label=f"left out by the robot: {len(E)} rows (excluded.csv)")
+        ax.legend(loc="upper right", fontsize=8, markerscale=4)
     ax.set_aspect("equal")
     ax.set_xlabel("work x [mm]")
     ax.set_ylabel("work y [mm]")
@@ -743,11 +762,12 @@ def write_report(out_dir, progress: Progress = QUIET, robot_loader=None,
     else:
         notes["removal"] = "no removal.ply (`helmetcam removal OUT` makes it)"
 
-    if (out / "inaccessible.ply").is_file() and (out / "surface.ply").is_file():
+    if ((out / "inaccessible.ply").is_file() or (out / "excluded.csv").is_file()) and (out / "surface.ply").is_file():
         with progress.stage("report.accessibility"):
             p = out / "report_accessibility.png"
             numbers["accessibility"] = plot_accessibility(out, report, p)
-            plots.append(("surface left out for the tool (red: the disc would gouge, blue: the grinder body hits)", p))
+            plots.append(("surface left out (red: the disc would gouge, blue: the grinder body hits, black: rows "
+                          "the robot cannot run, excluded.csv)", p))
     elif report.get("accessibility"):
         numbers["accessibility"] = report["accessibility"]
 
