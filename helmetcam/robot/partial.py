@@ -16,8 +16,8 @@ next).
 
 Several robots share one programmed path: the rows any robot leaves out are left out for all
 (each robot's trajectory is then row for row with the one toolpath.csv; the reason names the robot).
-A planned pass that fails in ``STUCK_ROUNDS`` rounds in a row (its re-made ends or transitions
-failing again, a few rows at a time) is left out whole.
+A planned pass that fails in ``STUCK_ROUNDS`` rounds (its re-made ends or transitions failing
+again, a few rows at a time) is left out whole.
 
 The ground share is contact rows programmed / the plan's contact points (``n_planned``: the
 plan's, before the access stage left its inaccessible rows out; those rows, ``left_before``, count
@@ -42,7 +42,7 @@ NEIGHBOUR_ROWS = 3        # contact rows left out either side of a failing one (
 WIDEN = 3                 # a piece end failing again: WIDEN x as many (WIDEN^2 the next time ...)
 AGAIN_M = 0.01            # a failure this near an earlier round's: the same place failing again
 MAX_ROUNDS_PER_ROBOT = 24  # re-solves per robot before the run is given up as infeasible
-STUCK_ROUNDS = 4          # a planned pass failing in this many rounds in a row is left out whole
+STUCK_ROUNDS = 4          # a planned pass failing in this many rounds is left out whole
 CATEGORIES = (("accessibility", "accessibility"), ("grinder body", "grinder body hits the part"), ("approach move", "approach/retract collision"),
               ("retract move", "approach/retract collision"), ("single ik branch", "no single branch per pass"),
               ("collision", "collision"),
@@ -170,16 +170,14 @@ def _widen(planned, drop, reason, rows, why, label, fail_count, repeated=None):
 
 
 def _drop_stuck(planned, drop, reason, rows, why, label, stuck) -> int:
-    """Leave out the rest of every planned pass that failed in ``STUCK_ROUNDS`` rounds in a row
-    (``stuck``: pass -> rounds, updated in place; a pass failing at its re-made ends or
-    transitions round after round, a few rows at a time).  Returns how many rows were newly marked."""
+    """Leave out the rest of every planned pass that failed in ``STUCK_ROUNDS`` rounds (``stuck``:
+    pass -> rounds, updated in place; a pass failing at its re-made ends or transitions round
+    after round, a few rows at a time, or every other round with its neighbour, whose transition
+    row's failure goes to the nearer pass).  Returns how many rows were newly marked."""
     pi = np.asarray(planned.pass_index)
     now = {}
     for r, w in zip(rows, why):
         now.setdefault(int(pi[r]), w)
-    for p in list(stuck):
-        if p not in now:
-            del stuck[p]
     added = 0
     for p, w in now.items():
         stuck[p] = stuck.get(p, 0) + 1
@@ -214,7 +212,7 @@ def solve_partial(planned, cells, clip, solve_one, progress, strict: bool = Fals
     several = len(cells) > 1
     rounds = 0
     fail_count: dict = {}
-    stuck: dict = {}                                # planned pass -> rounds in a row it failed in
+    stuck: dict = {}                                # planned pass -> rounds it failed in
     seen: list = []                                 # positions of the failures of the rounds so far
     while True:
         results, failed = [], None
