@@ -180,9 +180,14 @@ def _passes_across_the_floor() -> ToolPath:
                     np.repeat(np.arange(3), len(xs)).astype(np.int32), np.zeros(n, np.int8))
 
 
+def _flat_cell():
+    """The default cell with the disc flat (tilt [0, 0]; the default allows 0-15 deg)."""
+    from helmetcam.robot.cell import parse_cell
+    return parse_cell({"process": {"tilt_deg": [0, 0]}}, "flat disc")
+
+
 def test_run_access_leaves_out_the_rows_near_the_wall(step_plate):
-    from helmetcam.robot.cell import load_cell
-    cell = load_cell(None)
+    cell = _flat_cell()
     tp = _passes_across_the_floor()
     step = A.run_access(step_plate, tp, cell)
     kept = step.toolpath.positions_m[step.toolpath.kind == CONTACT]
@@ -205,12 +210,11 @@ def test_run_access_leaves_out_the_rows_near_the_wall(step_plate):
 
 def test_nothing_accessible_is_infeasible(step_plate):
     from helmetcam.errors import InfeasibleError
-    from helmetcam.robot.cell import load_cell
     tp = _passes_across_the_floor()
     near = tp.positions_m[:, 0] > -0.03
     sub = ToolPath(tp.positions_m[near], tp.normals[near], tp.feeds[near], tp.pass_index[near], tp.kind[near])
     with pytest.raises(InfeasibleError, match="gouge 100%"):
-        A.run_access(step_plate, sub, load_cell(None))
+        A.run_access(step_plate, sub, _flat_cell())
 
 
 def test_inaccessible_ply_preview_layer_and_report(step_plate, tmp_path):
@@ -286,3 +290,16 @@ def test_the_cells_tilt_grid_is_used():
     acc = A.cell_accessibility(cylinder_inside(1.0), TiltedCell())
     used = np.unique(acc.tilt_rad[np.isfinite(acc.tilt_rad)])
     assert set(np.round(np.degrees(used), 6)) <= {0.0, 4.0, 10.0} and 4.0 in np.round(np.degrees(used), 6)
+
+
+def test_report_draws_the_rows_the_robot_left_out(tmp_path):
+    # excluded.csv holds the access stage's rows and the robot's: the figure's black points are the
+    # robot's only, at their positions (mm in the file, m here)
+    from helmetcam.io import TOOLPATH_HEADER
+    from helmetcam.preview.report import robot_left_out_m
+    assert robot_left_out_m(tmp_path).shape == (0, 3)
+    rows = [TOOLPATH_HEADER + ["reason"],
+            ["0", "1", "contact", "10", "20", "30", "0", "0", "1", "1", "0", "0", "accessibility (gouge)"],
+            ["1", "4", "contact", "-5.5", "2", "7.25", "0", "0", "1", "1", "0", "0", "collision tool_1 vs part"]]
+    (tmp_path / "excluded.csv").write_text("\n".join(",".join(r) for r in rows) + "\n")
+    np.testing.assert_allclose(robot_left_out_m(tmp_path), [[-5.5e-3, 2e-3, 7.25e-3]])

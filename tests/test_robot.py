@@ -167,6 +167,36 @@ def test_replans_reuse_the_candidates_and_plan_the_same(small_path, monkeypatch)
     assert np.array_equal(again.q, fresh.q) and np.array_equal(again_f.q, fresh_f.q)
 
 
+def test_a_pass_failing_between_the_programmes_rows_is_planned_again_alone(small_path, monkeypatch):
+    # the decimated programme's plan fails at one row of pass 1 (made to, on every solve of the
+    # whole path): that pass alone is planned again on every row, as it is on its own, and the
+    # other passes keep the decimated plan
+    from helmetcam.robot import feasibility as F
+    from helmetcam.robot.solver import _subpath, plan_joints
+    cell = _placed("kuka_kr16_2", small_path)
+    T_bs, pi = cell.T_base_scan, small_path.pass_index
+    R_ref = F.reference_rotations(small_path)
+    base, _ = plan_joints(cell.robot, cell, small_path, T_bs, R_ref=R_ref, decimate=3)
+    p1 = np.flatnonzero(pi == np.unique(pi)[1])
+    alone, _ = plan_joints(cell.robot, cell, _subpath(small_path, p1), T_bs, R_ref=R_ref[p1], decimate=1)
+    real, n = F.resolve, len(small_path)
+
+    def failing(robot, cell_, tp, *a, **k):
+        out = real(robot, cell_, tp, *a, **k)
+        if len(tp) == n:
+            out[2][p1[len(p1) // 2]] = F.Failure.OUT_OF_REACH
+        return out
+    monkeypatch.setattr(F, "resolve", failing)
+    sizes, cands = [], F.candidates
+    monkeypatch.setattr(F, "candidates", lambda robot, tp, *a, **k: sizes.append(len(tp)) or cands(robot, tp, *a, **k))
+    plan, fails = plan_joints(cell.robot, cell, small_path, T_bs, R_ref=R_ref, decimate=3)
+    assert not fails and len(sizes) == 2 and sizes[0] < n and sizes[1] == len(p1)   # decimated, then pass 1 only
+    np.testing.assert_allclose(F._wrap(plan.q[p1] - alone.q), 0, atol=1e-9)
+    rest = ~np.isin(np.arange(n), p1)
+    np.testing.assert_allclose(F._wrap(plan.q[rest] - base.q[rest]), 0, atol=1e-9)
+    assert np.array_equal(plan.branch[p1], alone.branch) and np.array_equal(plan.branch[rest], base.branch[rest])
+
+
 def test_failure_reason_names_the_grinder_body_when_it_took_the_last_postures(small_path):
     # a row dead because the postures inside the limits all hit the part says so (with the
     # other postures' reason after it); a row dead for the limits alone says only that
@@ -183,6 +213,90 @@ def test_failure_reason_names_the_grinder_body_when_it_took_the_last_postures(sm
     f = _failures_from_candidates(robot, cand, small_path, rows=np.array([0, 1]))
     assert f[0]["reason"].startswith("the grinder body hits the part") and "joint limit (joint_a2)" in f[0]["reason"]
     assert f[1]["reason"] == "joint limit (joint_a2)"
+
+
+def test_every_pass_without_a_chain_is_listed_at_its_chain_end():
+    # random feasibility masks over 6 passes: the compiled per-pass check lists exactly the passes
+    # that a brute-force chain search (a set of reachable states, row by row) cannot run, each at
+    # the last row a chain reaches, and the programme fails exactly when one is listed
+    from types import SimpleNamespace
+    from helmetcam.robot import feasibility as F
+    from helmetcam.robot.solver import broken_pass_rows
+    rng = np.random.default_rng(3)
+    N, K, B = 60, 5, 2
+    pi = np.repeat(np.arange(6), 10)
+    robot = SimpleNamespace(qd_max_rad_s=np.ones(1))
+    n_broken = 0
+    for circular in (True, False):
+        for trial in range(20):
+            ok = rng.random((N, K, B)) < 0.55
+            node = np.where(ok, 0.0, np.inf)
+            cand = F.Candidates(q=np.zeros((N, K, B, 1)), node_cost=node, reason=np.zeros((N, K, B), np.int8),
+                                limit_joint=np.full((N, K, B), -1, np.int8), gammas=np.arange(K) * 0.1,
+                                circular=circular, T_flange=None)
+            expect = []
+            for p in range(6):
+                idx = np.flatnonzero(pi == p)
+                reach = {(k, b) for k in range(K) for b in range(B) if ok[idx[0], k, b]}
+                last = idx[0] if not reach else None
+                for j in idx[1:]:
+                    if last is not None:
+                        break
+                    nxt = set()
+                    for (k, b) in reach:
+                        for d in (-1, 0, 1):
+                            kk = (k + d) % K if circular else k + d
+                            if 0 <= kk < K and ok[j, kk, b]:
+                                nxt.add((kk, b))
+                    if not nxt:
+                        last = j - 1
+                    reach = nxt
+                if last is not None:
+                    expect.append(last)
+            got = broken_pass_rows(cand, pi, None)
+            assert got.tolist() == expect
+            choice, _ = F.choose(robot, cand, pi)
+            assert (choice is None) == bool(expect)
+            n_broken += len(expect)
+    assert n_broken > 10                       # the masks do break passes (and not all of them)
+
+
+def test_unwind_keeps_passes_in_range_however_far_the_unwrapped_angle_drifts():
+    # a wrist (range +-350 deg) turning 300 deg forward in each of 12 passes: unwrapped along the
+    # path it drifts 10 turns; every pass still fits its range by whole turns, and does
+    from types import SimpleNamespace
+    from helmetcam.robot import feasibility as F
+    deg = np.pi / 180
+    robot = SimpleNamespace(q_min_rad=np.array([-170.0, -350.0]) * deg, q_max_rad=np.array([170.0, 350.0]) * deg)
+    n_pass, n_row = 12, 31
+    pi = np.repeat(np.arange(n_pass), n_row)
+    a = np.concatenate([np.linspace(0, 300, n_row) + 300 * k for k in range(n_pass)]) * deg
+    q = np.stack([np.zeros_like(a), F._wrap(a)], axis=1)
+    out = F.unwind(robot, q, pi, 2 * deg)
+    assert np.all(out[:, 1] >= -348 * deg - 1e-9) and np.all(out[:, 1] <= 348 * deg + 1e-9)
+    np.testing.assert_allclose(F._wrap(out[:, 1] - q[:, 1]), 0, atol=1e-9)       # the same angles, whole turns
+    steps = np.abs(np.diff(out[:, 1]))[np.diff(pi) == 0]
+    assert steps.max() < 11 * deg                                                  # continuous inside each pass
+    np.testing.assert_array_equal(out[:, 0], q[:, 0])                              # a short-range joint as it was
+
+
+def test_limit_failures_take_the_rows_near_the_limit_of_a_pass_that_winds_past_it():
+    from types import SimpleNamespace
+    from helmetcam.robot.solver import LIMIT_SLACK_RAD, limit_failures
+    from helmetcam.types import ToolPath
+    deg = np.pi / 180
+    robot = SimpleNamespace(q_min_rad=np.array([-185.0]) * deg, q_max_rad=np.array([185.0]) * deg,
+                            joint_names=("joint_a1",))
+    cell = SimpleNamespace(joint_margin_rad=2 * deg)
+    a = np.r_[np.linspace(170.5, 190.5, 21), np.linspace(170.5, 182.5, 21)]   # pass 0 winds past, pass 1 does not
+    pi = np.repeat([0, 1], 21).astype(np.int32)
+    n = len(a)
+    tp = ToolPath(np.zeros((n, 3)), np.tile([0, 0, 1.0], (n, 1)), np.tile([1.0, 0, 0], (n, 1)), pi, np.zeros(n, np.int8))
+    rows = [f["row"] for f in limit_failures(robot, cell, a[:, None] * deg, tp)]
+    lim = 183 - np.rad2deg(LIMIT_SLACK_RAD)
+    assert rows == [int(i) for i in np.flatnonzero((pi == 0) & (a > lim))]
+    assert [f["row"] for f in limit_failures(robot, cell, a[:, None] * deg, tp, slack_rad=0.0)] == \
+        [int(i) for i in np.flatnonzero(a > 183)]
 
 
 def test_compiled_choice_is_the_cheapest_chain_by_brute_force():
@@ -233,9 +347,13 @@ def test_bad_tilt_range_is_a_one_line_input_error(tilt, needle):
 
 
 def test_tilt_range_and_the_working_tcp():
-    flat = parse_cell({}, "c")
+    flat = parse_cell({"process": {"tilt_deg": [0, 0]}}, "c")
     assert not flat.tilted and flat.T_flange_tcp is flat.tool.T_flange_tcp
     np.testing.assert_array_equal(flat.tilt_angles_rad(), [0.0])
+    # the built-in default: flat where that fits, up to 15 deg in 5 deg steps where it helps
+    default = parse_cell({}, "c")
+    assert default.tilted and load_cell(None).tilted
+    np.testing.assert_allclose(np.rad2deg(default.tilt_angles_rad()), [0, 5, 10, 15])
     c = parse_cell({"process": {"tilt_deg": [0, 15], "tilt_step_deg": 4}}, "c")
     np.testing.assert_allclose(np.rad2deg(c.tilt_angles_rad()), [0, 3.75, 7.5, 11.25, 15])
     # the working TCP: the disc rim point at -R along the disc frame's x, same orientation
@@ -298,13 +416,21 @@ def test_tilted_solution_keeps_the_disc_edge_on_the_path(small_path):
     assert fixed.summary["feasibility"]["tilt_deg"]["max"] == pytest.approx(20.0)
 
 
-def test_tilt_0_0_is_todays_result(small_path):
+def test_tilt_0_0_is_the_face_contact_model(small_path):
+    # tilt [0, 0]: the disc face centred on the path point, the tool axis along -normal, no tilt
+    # reported; the same as a cell made without any tilt
+    from dataclasses import replace
     base = _placed("kuka_kr16_2", small_path)
     zero = parse_cell({"process": {"tilt_deg": [0, 0]}}, "c").with_placement(base.T_base_scan)
-    a, b = solve(small_path, base), solve(small_path, zero)
+    none = replace(base, tilt_min_rad=0.0, tilt_max_rad=0.0)
+    a, b = solve(small_path, none), solve(small_path, zero)
     np.testing.assert_array_equal(a.trajectory.q_rad, b.trajectory.q_rad)
-    np.testing.assert_array_equal(a.trajectory.t_s, b.trajectory.t_s)
-    np.testing.assert_array_equal(a.trajectory.T_flange_tcp, b.trajectory.T_flange_tcp)
+    np.testing.assert_array_equal(b.trajectory.T_flange_tcp, zero.tool.T_flange_tcp)
+    T_bs = b.trajectory.T_base_scan
+    T_tcp = zero.robot.fk(b.trajectory.q_rad) @ b.trajectory.T_flange_tcp
+    assert np.abs(T_tcp[:, :3, 3] - (small_path.positions_m @ T_bs[:3, :3].T + T_bs[:3, 3])).max() < 1e-6
+    np.testing.assert_allclose(np.sum(T_tcp[:, :3, 2] * (-small_path.normals @ T_bs[:3, :3].T), axis=1), 1.0,
+                               atol=1e-9)
     assert "tilt_deg" not in b.summary["feasibility"] and "tilt_deg" not in b.summary["cell"]
 
 
@@ -342,6 +468,14 @@ def test_programs_of_a_tilted_run_write_the_tilted_poses(small_path):
     assert rt.ok, rt.problems
     # the tool written is the disc's edge: TCP 62.5 mm further along the flange axis than the centre
     assert "Z 282.5000" in pf.files[pf.main]
+    # every contact pass header names the tilt, the transitions' do not
+    text = "\n".join(pf.files.values())
+    heads = [ln for ln in text.splitlines() if ln.lstrip().startswith(";") and " contact from " in ln]
+    assert len(heads) >= small_path.n_passes and all(ln.endswith(", tool tilt 10.0 deg") for ln in heads)
+    assert not any("tilt" in ln for ln in text.splitlines() if " transition from " in ln)
+    flat = PostJob.from_stages(small_path, res.trajectory, {k: v for k, v in res.summary["cell"].items()
+                                                            if k != "tilt_deg"}, robot_model=cell.robot, use_fk=False)
+    assert flat.tilt_rad is None and "tool tilt" not in "\n".join(post.render(flat).files.values())
     # a trajectory whose axis leaves the tilt range is refused
     with pytest.raises(InputError, match="tool axis"):
         PostJob.from_stages(small_path, res.trajectory, dict(res.summary["cell"], tilt_deg=[0.0, 5.0]),

@@ -135,29 +135,19 @@ def _subpath(toolpath, rows):
                     toolpath.pass_index[rows], toolpath.kind[rows], toolpath.feed_mps)
 
 
-def chain_end(cand: F.Candidates, pass_index: np.ndarray, forbid, fail: int) -> int:
-    """The row (of the candidates' rows) where the pass the dynamic programme failed on (the pass of
-    row ``fail``, ``feasibility.choose``) loses its last chain: one branch, the tool angle moving
-    at most one step per row, through feasible (and not forbidden) candidates from the pass start.
-    That is where the pass must be split (or left out).  pass_index: (n,) of the candidates' rows;
-    forbid: (n, K, B) bool or None."""
-    p = pass_index[fail]
-    idx = np.flatnonzero(pass_index == p)
-    ok = np.isfinite(cand.node_cost[idx])
+def broken_pass_rows(cand: F.Candidates, pass_index: np.ndarray, forbid) -> np.ndarray:
+    """Every pass the dynamic programme (``feasibility.choose``) cannot run, at the row (of the
+    candidates' rows) where the pass loses its last chain: one branch, the tool angle moving at
+    most one step per row, through feasible (and not forbidden) candidates from the pass start.
+    That is where each such pass must be split (or left out); the passes are independent inside the
+    programme, so one check lists them all (``viterbi.broken_passes``).  pass_index: (n,) of the
+    candidates' rows; forbid: (n, K, B) bool or None.  Returns (F,) int64 rows, in path order."""
+    from .viterbi import broken_passes
+    ok = np.isfinite(cand.node_cost)
     if forbid is not None:
-        ok &= ~forbid[idx]
-    reach = ok[0].copy()
-    for j in range(1, len(idx)):
-        if not reach.any():
-            return int(idx[j - 1])
-        grow = reach.copy()
-        if cand.circular:
-            grow |= np.roll(reach, 1, axis=0) | np.roll(reach, -1, axis=0)
-        else:
-            grow[1:] |= reach[:-1]
-            grow[:-1] |= reach[1:]
-        reach = grow & ok[j]
-    return int(idx[-1])
+        ok &= ~forbid
+    new_pass = np.r_[True, np.diff(pass_index) != 0]
+    return broken_passes(np.ascontiguousarray(ok), new_pass, bool(cand.circular))
 
 
 def forbid_array(forbid, n: int, gammas: np.ndarray, n_branches: int) -> np.ndarray | None:
@@ -231,11 +221,14 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
     fa = forbid_array(forbid, n, cand.gammas, cand.q.shape[2])
     fb = fa[rows] if fa is not None else None
     choice, fail = F.choose(robot, cand, pi, forbid=fb)
-    if choice is None:
-        r = int(rows[chain_end(cand, pi, fb, max(fail, 0))])
-        return None, [{"pass": int(pi_all[r]), "index": int(toolpath.index_in_pass()[r]), "row": r,
+    if choice is None:                        # every pass without a chain, in one go
+        ip = toolpath.index_in_pass()
+        return None, [{"pass": int(pi_all[r]), "index": int(ip[r]), "row": int(r),
                        "reason": "no single IK branch and tool angle reach the whole pass (a flip or "
-                                 "collision-free posture is missing)"}]
+                                 "collision-free posture is missing)"}
+                      for r in rows[broken_pass_rows(cand, pi, fb)] if len(rows)] or [
+            {"pass": int(pi_all[rows[max(fail, 0)]]), "index": int(ip[rows[max(fail, 0)]]), "row": int(rows[max(fail, 0)]),
+             "reason": "no single IK branch and tool angle reach the whole pass"}]
     branch = np.empty(n, np.int64)
     for p in np.unique(pi_all):               # one branch per pass (constant by construction)
         branch[pi_all == p] = choice.b[pi == p][0]
@@ -267,8 +260,23 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
             break
     if (reason > 0).any():
         if decimate > 1:
-            return plan_joints(robot, cell, toolpath, T_base_scan, fa, sigma_rows, R_ref, decimate=1, cache=cache,
-                               part=part)
+            sub_rows = np.flatnonzero(np.isin(pi_all, np.unique(pi_all[reason > 0])))
+            if 2 * len(sub_rows) > n:
+                return plan_joints(robot, cell, toolpath, T_base_scan, fa, sigma_rows, R_ref, decimate=1, cache=cache,
+                                   part=part)
+            # the programme again on every row of the failing passes only (the passes are independent
+            # inside it; the others keep their plan)
+            sub_plan, fails = _replan_passes(robot, cell, toolpath, T_base_scan, fa, sigma_rows, R_ref, cache, part,
+                                             sub_rows)
+            if sub_plan is None:
+                return None, fails
+            q[sub_rows], g_s[sub_rows], Tf[sub_rows], branch[sub_rows] = (sub_plan.q, sub_plan.gamma, sub_plan.T_flange,
+                                                                          sub_plan.branch)
+            if tilt is not None:
+                tilt[sub_rows], tilt_index[sub_rows] = sub_plan.tilt, sub_plan.tilt_index
+            q = F.unwind(robot, q, pi_all, cell.joint_margin_rad)
+            return JointPlan(q=q, branch=branch, gamma=g_s, T_flange=Tf, cost=choice.cost + sub_plan.cost, tilt=tilt,
+                             tilt_index=tilt_index, n_ik=n_ik), []
         bad = np.flatnonzero(reason > 0)
         ip = toolpath.index_in_pass()
         return None, [{"pass": int(pi_all[i]), "index": int(ip[i]), "row": int(i),
@@ -280,19 +288,45 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
                      tilt_index=tilt_index, n_ik=n_ik), []
 
 
-LIMIT_TRIES = 2             # re-plans avoiding the branches whose joints wind past their range
+def _replan_passes(robot, cell, toolpath, T_base_scan, fa, sigma_rows, R_ref, cache, part, sub_rows):
+    """``plan_joints`` on every row (no decimation) of the sub-path ``sub_rows`` (whole passes):
+    (its plan, failures on the rows of ``toolpath``).  Its candidates are kept in ``cache`` under
+    the rows (the last two such sub-paths: collision re-plans come back to the same passes)."""
+    if part is None:                        # the grinder body against the whole path's contact rows
+        c = np.asarray(toolpath.kind) == CONTACT
+        c = c if c.any() else np.ones(len(c), bool)
+        part = F.PartProximity(toolpath.positions_m[c], toolpath.normals[c])
+    sub_cache = None
+    if cache is not None:
+        key = ("passes", sub_rows.tobytes())
+        if key not in cache:
+            for old in [k for k in cache if isinstance(k, tuple) and k[0] == "passes"][:-1]:
+                del cache[old]
+        sub_cache = cache.setdefault(key, {})
+    plan, fails = plan_joints(robot, cell, _subpath(toolpath, sub_rows), T_base_scan,
+                              None if fa is None else fa[sub_rows], sigma_rows, R_ref[sub_rows], decimate=1,
+                              cache=sub_cache, part=part)
+    ip = toolpath.index_in_pass()
+    for f in fails:
+        f["row"] = int(sub_rows[f["row"]])
+        f["pass"], f["index"] = int(toolpath.pass_index[f["row"]]), int(ip[f["row"]])
+    return plan, fails
+
+
+LIMIT_TRIES = 8             # re-plans avoiding the branches whose joints wind past their range (one per IK branch)
 
 
 def limit_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, cache: dict | None = None,
                     part=None):
     """Joint limits after unwinding (``limit_failures``: a joint with more than one turn of range,
     e.g. KUKA A1 at +-185 deg, can be inside its range at every row and still not fit one pass
-    in one turn), re-planned around: the plan's branch is forbidden at the failing rows (every tool
-    angle; one branch per pass, so the pass takes another) and the path planned again, up to
-    ``LIMIT_TRIES`` times.  Returns (plan or None, failures, forbid (N, K, tilts x B) bool or None, for the
+    in one turn), re-planned around: the plan's branch is forbidden on the failing passes (every tool
+    angle and tilt; one branch per pass, so the pass takes another) and the path planned again, up
+    to ``LIMIT_TRIES`` times.  Returns (plan or None, failures, forbid (N, K, tilts x B) bool or None, for the
     re-plans after it)."""
     failures = limit_failures(robot, cell, plan.q, toolpath)
     forbid = None
+    pi = np.asarray(toolpath.pass_index)
     for _ in range(LIMIT_TRIES):
         if not failures:
             break
@@ -300,7 +334,13 @@ def limit_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPlan, 
             grid, _ = cell.tool_angles_rad()
             forbid = np.zeros((len(toolpath), len(grid), robot.n_branches * len(cell.tilt_angles_rad())), bool)
         rows = np.array([f["row"] for f in failures], np.int64)
-        forbid[rows, :, plan.state(rows)] = True
+        # the pass's IK branch over the whole pass (one branch per pass: the same for the programme,
+        # and seen by it however sparse its rows) at every tilt (a tilt moves the joints a little)
+        n_ik = plan.n_ik or forbid.shape[2]
+        for p in np.unique(pi[rows]):
+            js = np.flatnonzero(pi == p)
+            for t in range(forbid.shape[2] // n_ik):
+                forbid[js, :, t * n_ik + plan.branch[js[0]]] = True
         plan2, _ = plan_joints(robot, cell, toolpath, T_base_scan, forbid=forbid, R_ref=R_ref, cache=cache, part=part)
         if plan2 is None:
             break
@@ -331,8 +371,13 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
     forbid = np.zeros((n, len(grid), robot.n_branches * len(cell.tilt_angles_rad())), bool) if forbid is None \
         else np.array(forbid, bool)
 
+    step = max(1, n // 3000)                # the rows the dynamic programme sees (``plan_joints``)
+
     def around(i, w, k):
-        """Forbid tool angle k (None: every angle) on the plan's branch (and tilt) at rows i-w..i+w of i's pass."""
+        """Forbid tool angle k (None: every angle) on the plan's branch (and tilt) at rows i-w..i+w of
+        i's pass, w at least the programme's row step (else a forbid between two of its rows would
+        not change the next plan)."""
+        w = max(w, step)
         js = np.arange(max(0, i - w), min(n, i + w + 1))
         js = js[pi[js] == pi[i]]
         forbid[js, slice(None) if k is None else k, plan.state(js)] = True
@@ -397,10 +442,23 @@ def colliding_candidates(robot, cell, toolpath, T_base_scan, R_ref, scene, every
     return out
 
 
-def limit_failures(robot, cell, q, toolpath) -> list[dict]:
-    """Rows where a joint (after unwinding) is outside its limits minus the margin."""
+LIMIT_SLACK_RAD = 2 * DEG   # rows this near the limit of a joint that winds past it in their pass fail too
+
+
+def limit_failures(robot, cell, q, toolpath, slack_rad: float = LIMIT_SLACK_RAD) -> list[dict]:
+    """Rows where a joint (after unwinding) is outside its limits minus the margin, and the rows of
+    the same pass within ``slack_rad`` more of that limit (a pass cut just at the limit winds past
+    it again in the next plan, whose tool angles differ a little: a partial program would creep)."""
     m = cell.joint_margin_rad
     bad = (q < robot.q_min_rad + m - 1e-9) | (q > robot.q_max_rad - m + 1e-9)
+    if bad.any() and slack_rad > 0:
+        pi = np.asarray(toolpath.pass_index)
+        lo_bad = q < robot.q_min_rad + m - 1e-9
+        hi_bad = q > robot.q_max_rad - m + 1e-9
+        for p in np.unique(pi[bad.any(axis=1)]):
+            js = np.flatnonzero(pi == p)
+            lo_j, hi_j = lo_bad[js].any(axis=0), hi_bad[js].any(axis=0)
+            bad[js] |= (lo_j & (q[js] < robot.q_min_rad + m + slack_rad)) | (hi_j & (q[js] > robot.q_max_rad - m - slack_rad))
     rows = np.flatnonzero(bad.any(axis=1))
     ip = toolpath.index_in_pass()
     return [{"pass": int(toolpath.pass_index[i]), "index": int(ip[i]), "row": int(i),
@@ -505,16 +563,19 @@ def solve(toolpath, cell, progress=None, part=None) -> RobotResult:
     if cell.T_base_scan is None:
         with progress.stage("robot.placement"):
             ranked = PL.auto_place(robot, cell, toolpath, R_ref, progress)
-        first_error = None
+        best_error = None
         for T_base_scan, info in ranked[:3]:
             try:
                 res = _solve_at(toolpath, cell.with_placement(T_base_scan), progress, R_ref, feed, info, part)
             except InfeasibleError as exc:
-                first_error = first_error or exc
+                # all infeasible: the placement with the fewest failing rows (a partial program
+                # goes on from it), the better ranked one on a tie
+                if best_error is None or len(exc.all_failures) < len(best_error.all_failures):
+                    best_error = exc
                 continue
             res.summary["timing"]["solve_s"] = time.perf_counter() - t_start
             return res
-        raise first_error
+        raise best_error
     res = _solve_at(toolpath, cell, progress, R_ref, feed, placement_info, part)
     res.summary["timing"]["solve_s"] = time.perf_counter() - t_start
     return res
