@@ -118,9 +118,11 @@ def test_a_pass_failing_round_after_round_is_left_out_whole(planned):
     # failing however much is cut): after STUCK_ROUNDS rounds the rest of the pass goes, and the run ends
     from helmetcam.robot.partial import STUCK_ROUNDS
     surf, opts, tp, clip = planned
-    target = int(tp.pass_index[np.flatnonzero(tp.is_contact)[len(np.flatnonzero(tp.is_contact)) // 2]])
+    # the longest pass: its widening cuts (NEIGHBOUR_ROWS x WIDEN^k) do not use it up before STUCK_ROUNDS
+    target = int(np.argmax(np.bincount(tp.pass_index[tp.is_contact])))
     mine = tp.is_contact & (tp.pass_index == target)
     key = {tuple(np.round(p, 9)) for p in tp.positions_m[mine]}
+    key -= {tuple(np.round(p, 9)) for p in tp.positions_m[tp.is_contact & ~mine]}   # (an end shared with a pass it meets)
     rounds = []
 
     def solve_one(path, cell, name):
