@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .cellgrid import dense_cells
+from .growing import cell_of
 from .jit import njit
 from .metrics import END_TOL_M, MAX_ANGLE_DEG
 from .widthkernel import parallel_distance
@@ -32,19 +33,13 @@ MAX_CELLS = 1 << 19
 END_POINTS = 8              # an other pass's end is cut back by at most this many points per new pass
 
 
-@njit(leaf=True)
-def _cell(v, lo, h, n):
-    """The cell (0 .. n - 1, clamped) of coordinate v along an axis of origin lo, cell h."""
-    return min(max(np.int64(np.floor((v - lo) / h)), np.int64(0)), n - 1)
-
-
 @njit
 def _insert(head, nxt, A, B, start, end, lo, h, dims):
     """Chain the segments A[start:end] -> B[start:end] into the cells of their midpoints."""
     ny, nz = dims[1], dims[2]
     for i in range(start, end):
         mx, my, mz = 0.5 * (A[i, 0] + B[i, 0]), 0.5 * (A[i, 1] + B[i, 1]), 0.5 * (A[i, 2] + B[i, 2])
-        c = (_cell(mx, lo[0], h, dims[0]) * ny + _cell(my, lo[1], h, ny)) * nz + _cell(mz, lo[2], h, nz)
+        c = (cell_of(mx, lo[0], h, dims[0]) * ny + cell_of(my, lo[1], h, ny)) * nz + cell_of(mz, lo[2], h, nz)
         nxt[i] = head[c]
         head[c] = i
 
@@ -57,7 +52,7 @@ def _nearest_one(head, nxt, A, B, sp, first, last, active, lo, h, dims, px, py, 
     parallel and within ``reach`` (<= h minus half the longest segment); inf where none is, or
     where that nearest point is within end_tol of an end of its polyline."""
     nx, ny, nz = dims[0], dims[1], dims[2]
-    cx, cy, cz = _cell(px, lo[0], h, nx), _cell(py, lo[1], h, ny), _cell(pz, lo[2], h, nz)
+    cx, cy, cz = cell_of(px, lo[0], h, nx), cell_of(py, lo[1], h, ny), cell_of(pz, lo[2], h, nz)
     best = math.inf
     at_end = False
     for ix in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):

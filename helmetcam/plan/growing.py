@@ -24,7 +24,7 @@ MAX_CELLS = 1 << 19                 # 2 MB of chain heads at most (a new index f
 
 
 @njit(leaf=True)
-def _cell(v, lo, h, n):
+def cell_of(v, lo, h, n):
     """The cell (0 .. n - 1, clamped) of coordinate v along an axis of origin lo, cell h."""
     return min(max(np.int64(np.floor((v - lo) / h)), np.int64(0)), n - 1)
 
@@ -34,8 +34,8 @@ def _insert(head, nxt, P, start, end, lo, h, dims):
     """Chain the points P[start:end] into their cells (heads ``head``, links nxt)."""
     ny, nz = dims[1], dims[2]
     for i in range(start, end):
-        c = ((_cell(P[i, 0], lo[0], h, dims[0]) * ny + _cell(P[i, 1], lo[1], h, ny)) * nz
-             + _cell(P[i, 2], lo[2], h, nz))
+        c = ((cell_of(P[i, 0], lo[0], h, dims[0]) * ny + cell_of(P[i, 1], lo[1], h, ny)) * nz
+             + cell_of(P[i, 2], lo[2], h, nz))
         nxt[i] = head[c]
         head[c] = i
 
@@ -51,7 +51,7 @@ def _within(head, nxt, P, grp, lo, h, dims, X, g, lim, ask):
         if not ask[q]:
             continue
         x, y, z = X[q, 0], X[q, 1], X[q, 2]
-        cx, cy, cz = _cell(x, lo[0], h, nx), _cell(y, lo[1], h, ny), _cell(z, lo[2], h, nz)
+        cx, cy, cz = cell_of(x, lo[0], h, nx), cell_of(y, lo[1], h, ny), cell_of(z, lo[2], h, nz)
         found = False
         for ix in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
             for iy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
