@@ -246,10 +246,7 @@ def _between_failures(robot, path, grid, sd, sdd_seg, s_way, ranges=None) -> np.
     ds_g = np.diff(grid)
     s_chk = np.r_[(grid[:-1, None] + CHECK_FRACTIONS * ds_g[:, None]).ravel(), s_way]
     if ranges is not None:
-        r = np.asarray(ranges, np.float64).reshape(-1, 2)
-        r = r[np.argsort(r[:, 0])]
-        k = np.searchsorted(r[:, 0], s_chk, side="right") - 1
-        s_chk = s_chk[(k >= 0) & (s_chk <= np.maximum.accumulate(r[:, 1])[np.maximum(k, 0)])]
+        s_chk = s_chk[_in_ranges(s_chk, ranges)]
         if len(s_chk) == 0:
             return s_chk
     j = np.clip(np.searchsorted(grid, s_chk, side="right") - 1, 0, len(grid) - 2)
@@ -258,8 +255,23 @@ def _between_failures(robot, path, grid, sd, sdd_seg, s_way, ranges=None) -> np.
     acc_c = np.abs(path(s_chk, 2) * x_chk[:, None] + qs_c * sdd_seg[j][:, None]) / robot.qdd_max_rad_s2
     vel_c = np.abs(qs_c * np.sqrt(x_chk)[:, None]) / robot.qd_max_rad_s
     fail = (acc_c.max(axis=1) > REFINE_ABOVE) | (vel_c.max(axis=1) > REFINE_ABOVE)
-    lo, hi = grid[j[fail]], grid[j[fail] + 1]
-    return np.unique(np.clip(s_chk[fail], lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo)))
+    return _off_grid_points(grid, j[fail], s_chk[fail])
+
+
+def _in_ranges(s: np.ndarray, ranges) -> np.ndarray:
+    """(K,) bool: the path parameters s (K,) inside one of the (R, 2) ``ranges``."""
+    r = np.asarray(ranges, np.float64).reshape(-1, 2)
+    r = r[np.argsort(r[:, 0])]
+    k = np.searchsorted(r[:, 0], s, side="right") - 1
+    return (k >= 0) & (s <= np.maximum.accumulate(r[:, 1])[np.maximum(k, 0)])
+
+
+def _off_grid_points(grid: np.ndarray, j: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """The new grid points for the misses s (K,) in grid intervals j (K,): each held a tenth of
+    its interval away from the interval's ends (a point next to a grid point would make a tiny,
+    ill-conditioned interval), sorted, without repeats."""
+    lo, hi = grid[j], grid[j + 1]
+    return np.unique(np.clip(s, lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo)))
 
 
 SPEED_BAND = (0.997, 1.003)   # grinding stretches: grid refined where the speed between grid points leaves this share of the cap
@@ -282,10 +294,7 @@ def _speed_misses(robot, T_flange_tcp, path, grid, sd, t, s_way, v_way, track, r
     seg = np.clip(np.searchsorted(s_way, s_chk, side="right") - 1, 0, len(s_way) - 2)
     keep = seg_ok[seg]
     if ranges is not None:
-        r = np.asarray(ranges, np.float64).reshape(-1, 2)
-        r = r[np.argsort(r[:, 0])]
-        k = np.searchsorted(r[:, 0], s_chk, side="right") - 1
-        keep &= (k >= 0) & (s_chk <= np.maximum.accumulate(r[:, 1])[np.maximum(k, 0)])
+        keep &= _in_ranges(s_chk, ranges)
     s_chk, seg = s_chk[keep], seg[keep]
     if len(s_chk) == 0:
         return s_chk
@@ -295,9 +304,7 @@ def _speed_misses(robot, T_flange_tcp, path, grid, sd, t, s_way, v_way, track, r
     miss = ((ratio < SPEED_BAND[0]) | (ratio > SPEED_BAND[1])) & (ds_g[j] > 2 * TRACK_MIN_INTERVAL)
     if not miss.any():
         return np.zeros(0)
-    jm, sm = j[miss], s_chk[miss]
-    lo, hi = grid[jm], grid[jm + 1]
-    return np.unique(np.clip(sm, lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo)))
+    return _off_grid_points(grid, j[miss], s_chk[miss])
 
 
 def _merge(grid, vg, add, v_add):
