@@ -8,6 +8,13 @@ x line widths 5 and 8 mm, --no-report: 8 jobs, about 2-3 minutes in all on a qui
 machine (all feasible on the default robot; pasgt and stahlhelm take 3-5x as long and the
 stahlhelm is infeasible there); ``--quick``: two 40k-point hemisphere scans x 5 and 8 mm.
 
+Before either, one job runs untimed as a process of its own (``_warm_up``): the numba kernels are
+then compiled into their disk cache, and the loop and the batch's workers all load them from it.
+Without it a stale cache makes the loop compile them in this process and pay for it; and a kernel
+built in the process that runs it differs in the last bits from its cached build (measured: the
+planner's offset-round kernels, tool path points 1e-15 m apart, which TOPP-RA's grid refinement
+turns into cycle times 2e-4 apart), so the two sides would not write the same cycle times.
+
 Target: batch throughput >= 1.6x the loop's on a 2-core machine.  Also checked: every job
 succeeds both ways and writes the same tool path (toolpath.csv byte for byte) and cycle time.
 The host's load average is recorded, and the cores used on average (CPU seconds of the jobs over
@@ -18,6 +25,9 @@ from __future__ import annotations
 
 import csv
 import os
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -41,6 +51,16 @@ def _scans(folder: Path, quick: bool, seed: int, progress: Progress) -> list[Pat
     return paths
 
 
+def _warm_up(scan: Path, progress: Progress) -> None:
+    """One ``helmetcam run`` of ``scan`` in a new process, untimed, its output thrown away: the
+    kernels compiled (or found) in numba's disk cache before the timed runs."""
+    progress.say(f"[bench.batch] warm-up: one run of {scan.name} in a process of its own (untimed)")
+    with tempfile.TemporaryDirectory(prefix="helmetcam-bench-warm-") as tmp:
+        cmd = [sys.executable, "-m", "helmetcam.cli", "run", str(scan), "-o", str(Path(tmp) / "out"),
+               "--line-width-mm", "8", "--no-report", "-q"]
+        subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
+
+
 def _cycle_s(job_dir: Path) -> float | None:
     """The cycle time in a job folder's report.json, None without one."""
     from ..errors import InputError
@@ -60,6 +80,7 @@ def run(args, progress: Progress) -> dict:
     scans = _scans(base / "scans", quick, int(args.seed or 0), progress)
     sweep = ["line_width_mm=5,8"]
     sources = [str(p) for p in scans]
+    _warm_up(scans[0], progress)
     load_before = os.getloadavg()
 
     seq_out = base / "sequential"
