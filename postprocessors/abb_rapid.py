@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, fmt, quat_wxyz
+from .base import CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, fmt, fmt_table, quat_wxyz
 
 EAX = "[9E9,9E9,9E9,9E9,9E9,9E9]"
 TOOL = "tHelmetcam"
@@ -39,9 +39,15 @@ def confdata(q_deg: np.ndarray, config: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Confdata:
-    """ABB confdata of every motion (``AbbRapidPost.brand_data``): (N, 4) int [cf1, cf4, cf6, cfx]."""
+    """ABB confdata of every motion (``AbbRapidPost.brand_data``): (N, 4) int [cf1, cf4, cf6, cfx]; and
+    the text of every motion's numbers, formatted once per render (``fmt_table``): ``target`` the
+    robtarget after its pose's opening bracket, ``joints`` the jointtarget axis values (joint moves
+    only, else ''), ``speed`` v_tcp (mm/s)."""
 
     conf: np.ndarray
+    target: tuple = ()
+    joints: tuple = ()
+    speed: tuple = ()
 
 
 def pose_text(p_mm, q_wxyz) -> str:
@@ -73,7 +79,16 @@ class AbbRapidPost(PostProcessor):
         return quat_wxyz(R)
 
     def brand_data(self, prep):
-        return Confdata(confdata(prep.q, prep.config))
+        cf = confdata(prep.q, prep.config)
+        p, o = prep.pos, prep.ori
+        target = fmt_table("[[%.4f,%.4f,%.4f],[%.9f,%.9f,%.9f,%.9f],[%d,%d,%d,%d]," + EAX + "]",
+                           *p.T, *o.T, *cf.T)
+        joints = [""] * len(prep)
+        jm = np.flatnonzero(prep.joint | (np.arange(len(prep)) == 0))
+        q = prep.q[jm]
+        for i, text in zip(jm.tolist(), fmt_table(",".join(["%.5f"] * q.shape[1]), *q.T)):
+            joints[i] = text
+        return Confdata(cf, tuple(target), tuple(joints), tuple(fmt_table("%.1f", prep.speed)))
 
     # ------------------------------------------------------------------ hooks
     def program_start(self, main, prep):
@@ -103,9 +118,9 @@ class AbbRapidPost(PostProcessor):
         main.decls.append(f"PERS wobjdata {WOBJ} := [FALSE,TRUE,\"\",{uframe},[[0,0,0],[1,0,0,0]]];")
         return []
 
-    def _speeddata(self, part, speed) -> str:
-        """The name of the speeddata for ``speed`` (mm/s), declared in the part at its first use."""
-        v = fmt(speed, 1)
+    def _speeddata(self, part, v: str) -> str:
+        """The name of the speeddata for the speed ``v`` (mm/s, as written), declared in the part at its
+        first use."""
         name = _num_name("vh", v)
         seen = part.state.setdefault("speeds", set())
         if name not in seen:
@@ -129,17 +144,15 @@ class AbbRapidPost(PostProcessor):
     def move(self, part, prep, m):
         """MoveAbsJ to the start (v100) and at reconfigurations (exact stop), MoveL to a robtarget with
         the confdata of the chosen joints, or under force FCPress1LStart / FCPressL / FCPressEnd."""
-        vel = "v100" if m.start else self._speeddata(part, m.speed)
+        bd, i = prep.brand, m.index
+        vel = "v100" if i == 0 else self._speeddata(part, bd.speed[i])
         if m.joint:
-            q = ",".join(fmt(a, 5) for a in m.q)
-            name = "jStart" if m.start else (f"j{m.row}" if m.row >= 0 else f"jv{m.index}")
-            part.decls.append(f"LOCAL CONST jointtarget {name} := [[{q}],{EAX}];")
+            name = "jStart" if i == 0 else (f"j{m.row}" if m.row >= 0 else f"jv{i}")
+            part.decls.append(f"LOCAL CONST jointtarget {name} := [[{bd.joints[i]}],{EAX}];")
             return [f"MoveAbsJ {name}\\NoEOffs, {vel}, fine, {TOOL}\\WObj:={WOBJ};"]
         zone = self._zonedata(part, m.blend)
-        cf = prep.brand.conf[m.index]
-        name = f"p{m.row}" if m.row >= 0 else f"pv{m.index}"
-        part.decls.append(f"LOCAL CONST robtarget {name} := {pose_text(m.pos, m.ori)[:-1]},"
-                          f"[{cf[0]},{cf[1]},{cf[2]},{cf[3]}],{EAX}];")
+        name = f"p{m.row}" if m.row >= 0 else f"pv{i}"
+        part.decls.append(f"LOCAL CONST robtarget {name} := {bd.target[i]};")
         tail = f"{TOOL}\\WObj:={WOBJ};"
         if m.force_n > 0:
             return [self._force_move(prep, m, name, vel, zone, tail)]

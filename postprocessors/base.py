@@ -35,6 +35,7 @@ import re
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -377,6 +378,40 @@ def fmt(x: float, decimals: int) -> str:
     return s[1:] if s.startswith("-") and not s.strip("-0.") else s
 
 
+_CONVERSION = re.compile(r"%(?:\.(\d+)f|d)")
+
+
+def fmt_table(template: str, *columns) -> list[str]:
+    """``template % row`` for every row of the columns, the %.Nf numbers written as ``fmt`` writes
+    them (no '-0.000'): one string per row, all rows formatted in one operation.
+
+    template: a printf-style line with one ``%.Nf`` or ``%d`` per column (no other conversions,
+    a literal % as %%, no newline); columns: (N,) numbers each.  Returns N strings.
+    """
+    specs = _CONVERSION.findall(template)
+    if len(specs) != len(columns) or "\n" in template or template.count("%") - 2 * template.count("%%") != len(specs):
+        raise ValueError(f"fmt_table: {template!r} needs one %.Nf or %d per column ({len(columns)} given)")
+    n = len(columns[0]) if columns else 0
+    table = np.empty((n, len(columns)), np.float64)
+    for k, (dec, col) in enumerate(zip(specs, columns)):
+        x = np.asarray(col, np.float64).reshape(-1)
+        if len(x) != n:
+            raise ValueError("fmt_table: the columns differ in length")
+        if dec:                      # a negative that rounds to zero is written as 0.000
+            d = int(dec)
+            x = x.copy()
+            for i in np.flatnonzero(np.signbit(x) & (x > -(10.0 ** -d))).tolist():
+                if not (f"%.{d}f" % x[i]).strip("-0."):
+                    x[i] = 0.0
+        else:
+            x = np.trunc(x)
+        table[:, k] = x
+    if n == 0:
+        return []
+    flat = table.reshape(-1).tolist()
+    return ((template + "\n") * n % tuple(flat)).split("\n")[:-1]
+
+
 # ----------------------------------------------------------------------------- name rules
 def sanitize_identifier(name: str, max_len: int, prefix: str = "P") -> str:
     """A controller identifier: ASCII letters, digits and '_', starting with a letter, <= max_len."""
@@ -407,20 +442,21 @@ class Part:
     state: dict = field(default_factory=dict)
 
 
-@dataclass(frozen=True, eq=False)
-class Motion:
-    """One motion instruction as the ``move`` hook gets it: what to move to, how, how fast.
+class Motion(NamedTuple):
+    """One motion instruction as the ``move`` hook gets it: what to move to, how, how fast
+    (an immutable record, made once per render for every motion: ``ProgramMotions.motion``).
 
     index:  the motion's number in ``ProgramMotions`` (``start``: motion 0, the program's first
             move, a joint move from wherever the robot stands, with the brand's own start speed).
     row:    the path row it goes to (-1: a motion inserted by ``plan_motions``).
     joint:  a joint move (True) or a linear move (False).
     kind:   CONTACT (0) / TRANSITION (1) of the target; pass_index: its pass.
-    pos (3,), rot (3, 3), ori (k,), q (J,): the target in controller units (see ``ProgramMotions``).
     speed:  speed arriving, controller speed unit; blend: blend radius, controller length unit
             (0: exact stop).
     force_n: the contact force along the tool z, N (0: no force control on this motion);
     force_first / force_last: the first / last motion of a pass under force.
+    motions: the ``ProgramMotions`` it belongs to; its rows give the properties
+    pos (3,), rot (3, 3), ori (k,), q (J,): the target in controller units (see ``ProgramMotions``).
     """
 
     index: int
@@ -428,19 +464,36 @@ class Motion:
     joint: bool
     kind: int
     pass_index: int
-    pos: np.ndarray
-    rot: np.ndarray
-    ori: np.ndarray
-    q: np.ndarray
     speed: float
     blend: float
-    force_n: float = 0.0
-    force_first: bool = False
-    force_last: bool = False
+    force_n: float
+    force_first: bool
+    force_last: bool
+    motions: object
 
     @property
     def start(self) -> bool:
         return self.index == 0
+
+    def __repr__(self) -> str:
+        return (f"Motion(index={self.index}, row={self.row}, joint={self.joint}, kind={self.kind}, "
+                f"pass_index={self.pass_index}, speed={self.speed:g}, blend={self.blend:g}, force_n={self.force_n:g})")
+
+    @property
+    def pos(self) -> np.ndarray:
+        return self.motions.pos[self.index]
+
+    @property
+    def rot(self) -> np.ndarray:
+        return self.motions.rot[self.index]
+
+    @property
+    def ori(self) -> np.ndarray:
+        return self.motions.ori[self.index]
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.motions.q[self.index]
 
 
 @dataclass(frozen=True, eq=False)
@@ -483,15 +536,27 @@ class ProgramMotions:
     force_first: np.ndarray
     force_last: np.ndarray
     brand: object = None
+    items: tuple = ()
 
     def __len__(self) -> int:
         return len(self.pos)
 
     def motion(self, i: int) -> Motion:
-        """Motion i as the ``move`` hook gets it."""
-        return Motion(i, self.row[i], bool(self.joint[i]), self.kind[i], self.pass_index[i], self.pos[i],
-                      self.rot[i], self.ori[i], self.q[i], self.speed[i], self.blend[i], self.force[i],
-                      bool(self.force_first[i]), bool(self.force_last[i]))
+        """Motion i as the ``move`` hook gets it (from ``items`` once ``prepare`` has made them)."""
+        if self.items:
+            return self.items[i]
+        return Motion(i, int(self.row[i]), bool(self.joint[i]), int(self.kind[i]), int(self.pass_index[i]),
+                      float(self.speed[i]), float(self.blend[i]), float(self.force[i]), bool(self.force_first[i]),
+                      bool(self.force_last[i]), self)
+
+    def with_items(self) -> "ProgramMotions":
+        """This with ``items``: the ``Motion`` of every row, made in one go (Python numbers)."""
+        n = len(self)
+        cols = zip(range(n), self.row.tolist(), self.joint.tolist(), self.kind.tolist(), self.pass_index.tolist(),
+                   self.speed.tolist(), self.blend.tolist(), self.force.tolist(), self.force_first.tolist(),
+                   self.force_last.tolist(), [self] * n)
+        new = tuple.__new__
+        return replace(self, items=tuple([new(Motion, c) for c in cols]))
 
 
 def blend_radii_m(p_m: np.ndarray, blend_m: float) -> np.ndarray:
@@ -592,7 +657,7 @@ class PostProcessor(abc.ABC):
                               self.to_angle(mp.q_rad), self.to_speed(speed_mps), blend, T, motions=mp,
                               row=mp.row, joint=mp.joint, kind=mp.kind, pass_index=mp.pass_index,
                               config=mp.config, force=force, force_first=first, force_last=last)
-        return replace(prep, brand=self.brand_data(prep))
+        return replace(prep, brand=self.brand_data(prep)).with_items()
 
     def brand_data(self, prep: ProgramMotions):
         """The brand's own per-motion data (a small frozen dataclass of (N,) arrays computed from
@@ -711,9 +776,13 @@ class PostProcessor(abc.ABC):
         parts = [Part(self.identifier(job.program_name, f"_P{k + 1:0{width}d}"), k + 1, a, b)
                  for k, (a, b) in enumerate(ranges)]
         if ranges:   # every part ends with an exact stop
+            ends = [b - 1 for _, b in ranges]
             blend = np.array(prep.blend)
-            blend[np.array([b - 1 for _, b in ranges])] = 0.0
-            prep = replace(prep, blend=blend)
+            blend[ends] = 0.0
+            items = list(prep.items)
+            for e in ends if items else ():
+                items[e] = items[e]._replace(blend=0.0)
+            prep = replace(prep, blend=blend, items=tuple(items))
         if ranges and self.standalone_parts:   # the first part is the main program itself
             main.stop = ranges[0][1]
             parts = parts[1:]
@@ -742,23 +811,29 @@ class PostProcessor(abc.ABC):
         return ProgramFiles(files, self.name, self.main_file(main)), max(sizes)
 
     def _walk(self, part: Part, prep: ProgramMotions, start: int, stop: int) -> None:
+        lo = max(start - 1, 0)                    # the columns as Python lists from the motion before start
+        pis, kinds = prep.pass_index[lo:stop].tolist(), prep.kind[lo:stop].tolist()
+        reasons = prep.motions.reason[lo:stop].tolist()
+        body, comment, move, standalone = part.body, self.comment, self.move, self.standalone_parts
+        items = prep.items
         for i in range(start, stop):
-            if i == start or prep.pass_index[i] != prep.pass_index[i - 1] or prep.kind[i] != prep.kind[i - 1]:
-                at = f"point {prep.row[i]}" if prep.row[i] >= 0 else f"motion {i}"
-                part.body += self.comment(f"pass {prep.pass_index[i]} {KIND_NAMES[prep.kind[i]]} from {at}"
-                                          + self._tilt_note(prep, i))
-            why = prep.motions.reason[i]
-            if why in ("lift", "jump") or (why == "chain" and prep.motions.reason[i - 1] != "chain"):
-                part.body += self.comment(REASON_TEXT[why])
-            m = prep.motion(i)
+            k = i - lo
+            if i == start or pis[k] != pis[k - 1] or kinds[k] != kinds[k - 1]:
+                row = int(prep.row[i])
+                at = f"point {row}" if row >= 0 else f"motion {i}"
+                body += comment(f"pass {pis[k]} {KIND_NAMES[kinds[k]]} from {at}" + self._tilt_note(prep, i))
+            why = reasons[k]
+            if why and (why in ("lift", "jump") or (why == "chain" and reasons[k - 1] != "chain")):
+                body += comment(REASON_TEXT[why])
+            m = items[i] if items else prep.motion(i)
             under_force = m.force_n > 0
             if m.force_first:
-                part.body += self.force_on(part, prep, m)
-            elif under_force and i == start and self.standalone_parts:
-                part.body += self.force_resume(part, prep, m)
-            part.body += self.move(part, prep, m)
-            if m.force_last or (under_force and i == stop - 1 and self.standalone_parts):
-                part.body += self.force_off(part, prep, m)
+                body += self.force_on(part, prep, m)
+            elif under_force and i == start and standalone:
+                body += self.force_resume(part, prep, m)
+            body += move(part, prep, m)
+            if m.force_last or (under_force and i == stop - 1 and standalone):
+                body += self.force_off(part, prep, m)
 
     @staticmethod
     def _tilt_note(prep: ProgramMotions, i: int) -> str:

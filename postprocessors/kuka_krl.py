@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, euler_zyx_deg, fmt
+from .base import CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, euler_zyx_deg, fmt, fmt_table
 
 HEADER = "&ACCESS RVP\n&REL 1\n&PARAM TEMPLATE = C:\\KRC\\Roboter\\Template\\vorgabe\n&PARAM EDITMASK = *\n"
 EXT_DECLS = """;FOLD EXTERNAL DECLARATIONS;%{PE}%MKUKATPBASIS,%CEXT,%VCOMMON,%P
@@ -53,10 +53,17 @@ def status_turn(q_deg: np.ndarray, config: np.ndarray) -> tuple[np.ndarray, np.n
 
 @dataclass(frozen=True, eq=False)
 class StatusTurn:
-    """KUKA Status and Turn of every motion (``KukaKrlPost.brand_data``): (N,) int arrays."""
+    """KUKA Status and Turn of every motion (``KukaKrlPost.brand_data``): (N,) int arrays; and the
+    text of every motion's numbers, formatted once per render (``fmt_table``): ``target`` the E6POS
+    aggregate, ``axes`` the E6AXIS values (joint moves only, else ''), ``vel`` $VEL.CP (m/s),
+    ``apo`` $APO.CDIS (mm; used only where the motion's blend is > 0)."""
 
     status: np.ndarray
     turn: np.ndarray
+    target: tuple = ()
+    axes: tuple = ()
+    vel: tuple = ()
+    apo: tuple = ()
 
 
 def frame_text(x_mm, abc_deg, d: int = 4) -> str:
@@ -95,7 +102,18 @@ class KukaKrlPost(PostProcessor):
         return euler_zyx_deg(R)
 
     def brand_data(self, prep):
-        return StatusTurn(*status_turn(prep.q, prep.config))
+        S, T = status_turn(prep.q, prep.config)
+        p, abc = prep.pos, prep.ori
+        target = fmt_table("{X %.4f,Y %.4f,Z %.4f,A %.5f,B %.5f,C %.5f,S %d,T %d," + EXT_ZERO + "}",
+                           p[:, 0], p[:, 1], p[:, 2], abc[:, 0], abc[:, 1], abc[:, 2], S, T)
+        axes = [""] * len(prep)
+        jm = np.flatnonzero(prep.joint | (np.arange(len(prep)) == 0))
+        q = prep.q[jm]
+        spec = ",".join(f"A{j + 1} %.5f" for j in range(q.shape[1]))
+        for i, text in zip(jm.tolist(), fmt_table(spec, *q.T)):
+            axes[i] = text
+        return StatusTurn(S, T, tuple(target), tuple(axes), tuple(fmt_table("%.4f", prep.speed)),
+                          tuple(fmt_table("%.2f", prep.blend)))
 
     # ------------------------------------------------------------------ hooks
     def program_start(self, main, prep):
@@ -122,25 +140,21 @@ class KukaKrlPost(PostProcessor):
         """The start: PTP to all axis values at the BAS start speed.  Else $VEL.CP (m/s) and
         $APO.CDIS (mm) when they change, then PTP (a reconfiguration, exact stop) or LIN to an
         E6POS with the S/T of the chosen joints (C_DIS when blended)."""
-        axes = ",".join(f"A{j + 1} {fmt(a, 5)}" for j, a in enumerate(m.q))
+        bd, i = prep.brand, m.index
         if m.start:
-            part.decls.append(f"DECL E6AXIS XSTART={{{axes},{EXT_ZERO}}}")
+            part.decls.append(f"DECL E6AXIS XSTART={{{bd.axes[i]},{EXT_ZERO}}}")
             return [f"BAS (#VEL_PTP,{self.ptp_velocity_pct:g} )", f"BAS (#ACC_PTP,{self.ptp_velocity_pct:g} )",
                     "PTP XSTART"]
-        v, r = fmt(m.speed, 4), fmt(m.blend, 2)
+        v = bd.vel[i]
         lines = [f"$VEL.CP = {v}"] if self.changed(part, "vel", v) else []
-        if m.blend > 0 and self.changed(part, "apo", r):
-            lines.append(f"$APO.CDIS = {r}")
+        if m.blend > 0 and self.changed(part, "apo", bd.apo[i]):
+            lines.append(f"$APO.CDIS = {bd.apo[i]}")
         if m.joint:
-            name = f"XJ{m.row}" if m.row >= 0 else f"XJV{m.index}"
-            part.decls.append(f"DECL E6AXIS {name}={{{axes},{EXT_ZERO}}}")
+            name = f"XJ{m.row}" if m.row >= 0 else f"XJV{i}"
+            part.decls.append(f"DECL E6AXIS {name}={{{bd.axes[i]},{EXT_ZERO}}}")
             return lines + [f"PTP {name}"]
-        p, abc = m.pos, m.ori
-        S, T = prep.brand.status[m.index], prep.brand.turn[m.index]
-        name = f"XP{m.row}" if m.row >= 0 else f"XV{m.index}"
-        part.decls.append(
-            f"DECL E6POS {name}={{X {fmt(p[0], 4)},Y {fmt(p[1], 4)},Z {fmt(p[2], 4)},A {fmt(abc[0], 5)},"
-            f"B {fmt(abc[1], 5)},C {fmt(abc[2], 5)},S {S},T {T},{EXT_ZERO}}}")
+        name = f"XP{m.row}" if m.row >= 0 else f"XV{i}"
+        part.decls.append(f"DECL E6POS {name}={bd.target[i]}")
         return lines + [f"LIN {name} C_DIS" if m.blend > 0 else f"LIN {name}"]
 
     def comment(self, text):

@@ -28,6 +28,7 @@ instruction per motion, and the round trip compares what it reads back with the 
 
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass
 
 import numpy as np
@@ -111,8 +112,48 @@ def _lifted_ends(model, job):
     return out[0], out[1]
 
 
+def _same_pose_rows(job, rows_ok: np.ndarray) -> np.ndarray:
+    """(N,) bool: the rows not written because they repeat the pose of the last row written (a
+    zero-length move: closer than ``SAME_POS_M``, turned less than ``SAME_ROT_RAD``, joints within
+    1e-6 rad).  rows_ok: (N,) bool, the rows that may be left out (a linear step, not the last row).
+    A row is compared with the last row written before it, which is the row before unless that one
+    was left out: the exact test runs only where a vectorised bound lets it through."""
+    T, q = job.T_base_tcp, job.q_rad
+    n = len(T)
+    skip = np.zeros(n, bool)
+    if n < 2:
+        return skip
+    near = np.r_[False, np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1) < 2 * SAME_POS_M] & rows_ok
+
+    def same(i: int, last: int) -> bool:
+        dp = np.linalg.norm(T[i, :3, 3] - T[last, :3, 3])
+        Rrel = T[last, :3, :3].T @ T[i, :3, :3]
+        ang = np.arccos(np.clip((np.trace(Rrel) - 1.0) / 2.0, -1.0, 1.0))
+        return bool(dp < SAME_POS_M and ang < SAME_ROT_RAD and np.abs(q[i] - q[last]).max() < 1e-6)
+
+    heap = np.flatnonzero(near).tolist()        # sorted: a valid heap
+    seen = set()
+    while heap:
+        i = heapq.heappop(heap)
+        if i in seen:
+            continue
+        seen.add(i)
+        last = i - 1
+        while skip[last]:
+            last -= 1
+        if rows_ok[i] and same(i, last):
+            skip[i] = True
+            if i + 1 < n:                       # the next row compares with an earlier row now
+                heapq.heappush(heap, i + 1)
+    return skip
+
+
 def plan_motions(job) -> MotionPlan:
-    """The motions of ``job`` (a ``PostJob``); see the module docstring."""
+    """The motions of ``job`` (a ``PostJob``); see the module docstring.
+
+    Built with array operations: each row contributes its own motion (none when it is a
+    zero-length move), preceded by the motions inserted before it (the approach before row 0,
+    the lift and swing or the chain of a reconfiguration), the retract comes last."""
     from helmetcam.robot import waypoints as W
     n, J = len(job), job.n_joints
     q, cfg, kind, pi = job.q_rad, np.asarray(job.config, np.int64), job.kind, job.pass_index
@@ -125,8 +166,12 @@ def plan_motions(job) -> MotionPlan:
     chains: dict = {}
     if model is not None and n > 1 and (reconfig & ~seg_contact).any():
         T_flange = np.asarray(model.fk(q)).reshape(-1, 4, 4)
-        branch = _branches(model, T_flange, q)
         mask = ~seg_contact
+        ends = np.zeros(n, bool)                # the rows of the segments off the part: only their branch is used
+        ends[:-1] |= mask
+        ends[1:] |= mask
+        branch = np.zeros(n, np.int64)
+        branch[ends] = _branches(model, T_flange[ends], q[ends])
         seg, f, qv = W.transition_points(model, T_flange, q, branch, mask)
         idx, q_up = W.reconfiguration_lifts(model, job.T_flange_tcp, T_flange, q, branch, mask, seg)
         lifts = {int(i): qu for i, qu in zip(idx, q_up)}
@@ -136,55 +181,69 @@ def plan_motions(job) -> MotionPlan:
                 chains[int(s)] = qv[k][np.argsort(f[k])]
     fk = (lambda qq: np.asarray(model.fk(qq)).reshape(-1, 4, 4) @ job.T_flange_tcp) if model is not None else None
 
-    rows, joint, Ts, qs, cs, ks, ps, vs, reasons, skipped = [], [], [], [], [], [], [], [], [], []
-
-    def add(r, jnt, Tm, qm, c, k, p, v, why):
-        rows.append(r); joint.append(jnt); Ts.append(Tm); qs.append(qm); cs.append(c)
-        ks.append(k); ps.append(p); vs.append(v); reasons.append(why)
-
+    # each row's own motion: linear, except row 0 (a joint move unless the program approaches it) and
+    # the reconfigurations (joint moves, or the linear lowering after a lift)
+    rc = np.r_[False, reconfig] if n > 1 else np.zeros(n, bool)
+    own_joint = rc.copy()
+    own_reason = np.full(n, "", dtype=object)
+    speed = np.array(job.tcp_speed_mps, np.float64)
+    inserted: dict = {}                         # row -> [(T, q, config, joint, reason)] before its own motion
     lifted = _lifted_ends(model, job) if model is not None else (None, None)
-    if lifted[0] is not None:                          # approach: joint move above point 0, then down
+    if lifted[0] is not None:                   # approach: joint move above point 0, then down
         Ta, qa = lifted[0]
-        add(-1, True, Ta, qa, model.config_bits(qa[None])[0], TRANSITION, pi[0], job.feed_mps, "approach")
-        add(0, False, T[0], q[0], cfg[0], kind[0], pi[0], job.feed_mps, "")
+        inserted[0] = [(Ta, qa, model.config_bits(qa[None])[0], True, "approach")]
+        speed[0] = job.feed_mps
     else:
-        add(0, True, T[0], q[0], cfg[0], kind[0], pi[0], job.tcp_speed_mps[0], "")
-    last = 0                                           # the last row written
-    for i in range(1, n):
+        own_joint[0] = True
+    for i in np.flatnonzero(rc).tolist():
         s = i - 1
-        v = job.tcp_speed_mps[i]
-        if not reconfig[s]:
-            dp = np.linalg.norm(T[i, :3, 3] - T[last, :3, 3])
-            Rrel = T[last, :3, :3].T @ T[i, :3, :3]
-            ang = np.arccos(np.clip((np.trace(Rrel) - 1.0) / 2.0, -1.0, 1.0))
-            if dp < SAME_POS_M and ang < SAME_ROT_RAD and np.abs(q[i] - q[last]).max() < 1e-6 and i < n - 1:
-                skipped.append(i)
-                continue
-            add(i, False, T[i], q[i], cfg[i], kind[i], pi[i], v, "")
-            last = i
-            continue
         if s in lifts:
             qa, qb = lifts[s]
             Ta, Tb = fk(np.stack([qa, qb]))
             ca, cb = model.config_bits(np.stack([qa, qb]))
-            add(-1, False, Ta, qa, ca, TRANSITION, pi[i], v, "lift")
-            add(-1, True, Tb, qb, cb, TRANSITION, pi[i], v, "swing")
-            add(i, False, T[i], q[i], cfg[i], kind[i], pi[i], v, "lower")
+            inserted[i] = [(Ta, qa, ca, False, "lift"), (Tb, qb, cb, True, "swing")]
+            own_joint[i], own_reason[i] = False, "lower"
         elif s in chains:
             qc = chains[s]
             Tc, cc = fk(qc), model.config_bits(qc)
-            for m in range(len(qc)):
-                add(-1, True, Tc[m], qc[m], cc[m], TRANSITION, pi[i], v, "chain")
-            add(i, True, T[i], q[i], cfg[i], kind[i], pi[i], v, "chain")
+            inserted[i] = [(Tc[m], qc[m], cc[m], True, "chain") for m in range(len(qc))]
+            own_reason[i] = "chain"
         else:
-            add(i, True, T[i], q[i], cfg[i], kind[i], pi[i], v, "jump")
-        last = i
-    if lifted[1] is not None:                          # retract off the last point
+            own_reason[i] = "jump"
+    rows_ok = ~rc
+    rows_ok[0] = rows_ok[-1] = False
+    skip = _same_pose_rows(job, rows_ok)
+    own = ~skip
+
+    n_before = np.zeros(n, np.int64)
+    for i, extra in inserted.items():
+        n_before[i] = len(extra)
+    count = n_before + own
+    first = np.cumsum(count) - count            # the first motion of each row's group
+    retract = lifted[1] is not None
+    M = int(count.sum()) + int(retract)
+    row = np.full(M, -1, np.int64)
+    joint = np.zeros(M, bool)
+    T_out = np.empty((M, 4, 4))
+    q_out = np.empty((M, J))
+    c_out = np.empty(M, np.int16)
+    k_out = np.full(M, TRANSITION, np.int8)
+    p_out = np.empty(M, np.int32)
+    v_out = np.empty(M, np.float64)
+    reason = np.full(M, "", dtype=object)
+    at = (first + n_before)[own]                # the rows' own motions
+    r = np.flatnonzero(own)
+    row[at], joint[at], T_out[at], q_out[at], c_out[at] = r, own_joint[r], T[r], q[r], cfg[r]
+    k_out[at], p_out[at], v_out[at], reason[at] = kind[r], pi[r], speed[r], own_reason[r]
+    for i, extra in inserted.items():           # inserted motions: transitions of the row's pass at its speed
+        for m, (Tm, qm, cm, jm, why) in enumerate(extra):
+            a = first[i] + m
+            T_out[a], q_out[a], c_out[a], joint[a], reason[a] = Tm, qm, cm, jm, why
+            p_out[a], v_out[a] = pi[i], speed[i]
+    if retract:                                 # retract off the last point
         Tr, qr = lifted[1]
-        add(-1, False, Tr, qr, model.config_bits(qr[None])[0], TRANSITION, pi[-1], job.feed_mps, "retract")
-    return MotionPlan(row=np.array(rows, np.int64), joint=np.array(joint, bool),
-                      T_base_tcp=np.array(Ts, np.float64).reshape(-1, 4, 4),
-                      q_rad=np.array(qs, np.float64).reshape(-1, J), config=np.array(cs, np.int16),
-                      kind=np.array(ks, np.int8), pass_index=np.array(ps, np.int32),
-                      tcp_speed_mps=np.array(vs, np.float64), skipped=np.array(skipped, np.int64),
-                      reason=np.array(reasons, dtype=object))
+        T_out[-1], q_out[-1], c_out[-1], reason[-1] = Tr, qr, model.config_bits(qr[None])[0], "retract"
+        p_out[-1], v_out[-1] = pi[-1], job.feed_mps
+    return MotionPlan(row=row, joint=joint, T_base_tcp=T_out, q_rad=q_out, config=c_out, kind=k_out,
+                      pass_index=p_out, tcp_speed_mps=v_out, skipped=np.flatnonzero(skip).astype(np.int64),
+                      reason=reason)

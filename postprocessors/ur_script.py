@@ -15,9 +15,11 @@ Conventions:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from .base import PostProcessor, fmt, rotvec
+from .base import PostProcessor, fmt, fmt_table, rotvec
 
 # UR controller base frame <- ROS base_link: a half turn about Z.
 T_URBASE_BASELINK = np.diag([-1.0, -1.0, 1.0, 1.0])
@@ -25,6 +27,18 @@ T_URBASE_BASELINK = np.diag([-1.0, -1.0, 1.0, 1.0])
 
 def pose_text(p_m, rv) -> str:
     return "p[" + ",".join(fmt(v, 7) for v in (*p_m, *rv)) + "]"
+
+
+@dataclass(frozen=True, eq=False)
+class UrTargets:
+    """The text of every motion's numbers (``UrScriptPost.brand_data``), formatted once per render
+    (``fmt_table``): ``pose`` the ``p[...]`` target, ``joints`` the movej values (joint moves only,
+    else ''), ``speed`` v (m/s), ``blend`` r (m; used where the motion's blend is > 0)."""
+
+    pose: tuple
+    joints: tuple
+    speed: tuple
+    blend: tuple
 
 
 class UrScriptPost(PostProcessor):
@@ -70,6 +84,16 @@ class UrScriptPost(PostProcessor):
     def orientations(self, R):
         return rotvec(R)
 
+    def brand_data(self, prep):
+        pose = fmt_table("p[" + ",".join(["%.7f"] * 6) + "]", *prep.pos.T, *prep.ori.T)
+        joints = [""] * len(prep)
+        jm = np.flatnonzero(prep.joint | (np.arange(len(prep)) == 0))
+        q = prep.q[jm]
+        for i, text in zip(jm.tolist(), fmt_table(",".join(["%.7f"] * q.shape[1]), *q.T)):
+            joints[i] = text
+        return UrTargets(tuple(pose), tuple(joints), tuple(fmt_table("%.5f", prep.speed)),
+                         tuple(fmt_table("%.5f", prep.blend)))
+
     # ------------------------------------------------------------------ hooks
     def program_start(self, main, prep):
         job = prep.job
@@ -103,13 +127,13 @@ class UrScriptPost(PostProcessor):
     def move(self, part, prep, m):
         """movej in joint space; movep to a contact point, movel to a transition point (under force
         a new force_mode first when the force ramps or the tool axis turned)."""
+        bd, i = prep.brand, m.index
         if m.joint:
-            q = ",".join(fmt(a, 7) for a in m.q)
-            return [f"movej([{q}], a={self.joint_acc_rps2:g}, v={self.joint_speed_rps:g})"]
+            return [f"movej([{bd.joints[i]}], a={self.joint_acc_rps2:g}, v={self.joint_speed_rps:g})"]
         lines = self._force_update(part, prep, m) if m.force_n > 0 else []
         cmd = "movep" if m.kind == 0 else "movel"
-        return lines + [f"{cmd}({pose_text(m.pos, m.ori)}, a={self.tool_acc_mps2:g}, "
-                        f"v={fmt(m.speed, 5)}, r={fmt(m.blend, 5)})"]
+        r = bd.blend[i] if m.blend > 0 else fmt(m.blend, 5)     # (a part's last motion: blend 0)
+        return lines + [f"{cmd}({bd.pose[i]}, a={self.tool_acc_mps2:g}, v={bd.speed[i]}, r={r})"]
 
     def comment(self, text):
         return [f"# {text}"]
@@ -122,7 +146,7 @@ class UrScriptPost(PostProcessor):
         spec = prep.job.force
         dev, v, a = fmt(spec.deviation_m, 4), fmt(spec.speed_limit_mps, 4), fmt(ANGLE_DEVIATION_RAD, 4)
         part.state["fm"] = (fmt(m.force_n, 2), m.rot[:, 2].copy())
-        return [f"force_mode({pose_text(m.pos, m.ori)}, [0,0,1,0,0,0], "
+        return [f"force_mode({prep.brand.pose[m.index]}, [0,0,1,0,0,0], "
                 f"[0.0,0.0,{fmt(m.force_n, 2)},0.0,0.0,0.0], 2, [{dev},{dev},{v},{a},{a},{a}])"]
 
     def force_on(self, part, prep, m):
