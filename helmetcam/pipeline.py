@@ -27,6 +27,7 @@ the trajectory of an earlier run from OUT, so the failing points can be looked a
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import time
 from pathlib import Path
 
@@ -235,9 +236,13 @@ def run_command(args, progress: Progress) -> dict:
         check_posts_for_robot(names, cell.robot.controller, cell.robot.name)
         check_force_posts(names, cell.force, cell.robot.name)
     check_removal_early(args)
+    plots = _start_plots(args, progress)    # the report's plot process: its imports overlap the stages
     loaded = load_input(args, progress)
     rep = run_repair(loaded, args, progress)
     surface, planned, prepared = run_plan(rep.cloud, None, args, progress)
+    from .preview.report import ReportInputs
+    pages = ReportInputs(surface=surface, hole_fill_m=rep.filled.points_m)
+    _submit_plots(plots, progress, {}, pages)            # the hole fill, drawn while the robot stage runs
     from .access import access_stage
     with stage("access", progress):         # inaccessible contact rows left out (helmetcam.access)
         accessible, access = access_stage(surface, planned, cells[0], args, progress, prepared)
@@ -258,6 +263,8 @@ def run_command(args, progress: Progress) -> dict:
         _write_infeasible(args, report, rep, surface, accessible, cells[0], exc.error, progress, t0, access)
         raise
     tp = part.toolpath                          # the programmed rows (all planned ones when none is left out)
+    pages = dataclasses.replace(pages, toolpath=tp, trajectory=part.results[0].trajectory, robot=cells[0].robot)
+    _submit_plots(plots, progress, report, pages, part.results[0])   # drawn while the posts run
     results, programs = [], {}
     for cell, names, robot in zip(cells, post_sets, part.results):
         job = PostJob.from_stages(tp, robot.trajectory, robot.summary.get("cell", {}), robot_model=cell.robot)
@@ -291,6 +298,12 @@ def run_command(args, progress: Progress) -> dict:
         report["programs"] = write_programs(tmp, programs)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
         atomic_write_text(tmp / "report.json", json_text(report))
+        pages = dataclasses.replace(pages, removal=removal)
+        if plots is not None:                   # the report goes into OUT with the rest
+            from .preview.report import write_report
+            with stage("report", progress):
+                write_report(tmp, progress, inputs=pages, worker=plots, shown_as=args.output)
+            plots.close()
     progress.say(f"wrote {args.output}/ (programs: " + "; ".join(
         f"{c.robot.name}: {', '.join(names)}" for c, names, _, _ in results) + ")")
     if part.n_left_out:
@@ -299,11 +312,28 @@ def run_command(args, progress: Progress) -> dict:
               f"({ex['rows']} rows: " + ", ".join(f"{k} {v}" for k, v in ex["per_reason"].items())
               + f"); {100 * ex['ground_share']:.1f}% of them is ground; see {args.output}/excluded.csv",
               file=progress.stream)
-    from .preview.report import ReportInputs
-    _write_pages(args, progress, ReportInputs(toolpath=tp, trajectory=first.trajectory, surface=surface,
-                                              hole_fill_m=rep.filled.points_m, removal=removal,
-                                              robot=results[0][0].robot))
+    _write_pages(args, progress, pages, report_done=plots is not None)
     return report
+
+
+def _start_plots(args, progress: Progress):
+    """The report's plot worker (``preview.report.PlotWorker``), so the plots are drawn while the
+    run goes on; None with --no-report, or where no process can be started (a daemonic batch
+    worker): the report is then drawn in this process after the files are written."""
+    if args.no_report:
+        return None
+    from .preview.report import PlotWorker
+    with stage("report.start", progress):
+        return PlotWorker.start()
+
+
+def _submit_plots(worker, progress: Progress, report: dict, pages, first=None) -> None:
+    """Hand ``worker`` the report plots the run's data in memory (``pages``) allows by now."""
+    if worker is None:
+        return
+    from .preview.report import submit_run_plots
+    with stage("report.submit", progress):
+        submit_run_plots(worker, report, pages, None if first is None else first.summary.get("cell", {}).get("robot"))
 
 
 def run_partial(prepared, planned, cells, args, progress: Progress, path=None, left_before=()):
@@ -364,11 +394,11 @@ def _stale_pages(args) -> tuple[str, ...]:
     return REPORT_PAGES if args.no_report else ()
 
 
-def _write_pages(args, progress: Progress, inputs=None) -> None:
-    """The HTML report (unless --no-report) and the static preview page (--html) of OUT.
-    inputs: the run's data in memory (``preview.report.ReportInputs``), so the report does not
-    read back what the run has just written."""
-    if not args.no_report:
+def _write_pages(args, progress: Progress, inputs=None, report_done: bool = False) -> None:
+    """The HTML report (unless --no-report or ``report_done``: written with the run's files) and the
+    static preview page (--html) of OUT.  inputs: the run's data in memory
+    (``preview.report.ReportInputs``), so the report does not read back what the run has just written."""
+    if not args.no_report and not report_done:
         from .preview.report import write_report
         with stage("report", progress):
             write_report(args.output, progress, inputs=inputs)

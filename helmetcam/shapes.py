@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 MM = 1e-3
 DEG = np.pi / 180
@@ -191,6 +190,7 @@ class TrueSurface:
             U, V = np.meshgrid(g, g, indexing="ij")
             keep = np.hypot(U, V) <= 1.0
             self._seed_uv = np.stack([U[keep], V[keep]], axis=1)
+            from scipy.spatial import cKDTree
             self._tree = cKDTree(self.eval_shape(self._seed_uv[:, 0], self._seed_uv[:, 1]))
         return self._tree
 
@@ -266,6 +266,7 @@ class TrueSurface:
 
     def distance_to_rim(self, points: np.ndarray, n: int = 1440) -> np.ndarray:
         """(N,) Euclidean distance (m) from points (frame) to the rim polyline."""
+        from scipy.spatial import cKDTree
         return cKDTree(self.rim_points(n)).query(points)[0]
 
     def mesh(self, n_rings: int = 120, n_sectors: int = 360):

@@ -41,13 +41,17 @@ def confdata(q_deg: np.ndarray, config: np.ndarray) -> np.ndarray:
 class Confdata:
     """ABB confdata of every motion (``AbbRapidPost.brand_data``): (N, 4) int [cf1, cf4, cf6, cfx]; and
     the text of every motion's numbers, formatted once per render (``fmt_table``): ``target`` the
-    robtarget after its pose's opening bracket, ``joints`` the jointtarget axis values (joint moves
-    only, else ''), ``speed`` v_tcp (mm/s)."""
+    robtarget, ``joints`` the jointtarget axis values (joint moves only, else ''), ``speed`` v_tcp
+    (mm/s) and its speeddata name, ``zone`` the blend radius (mm; used where the motion's blend is
+    > 0) and its zonedata name."""
 
     conf: np.ndarray
     target: tuple = ()
     joints: tuple = ()
     speed: tuple = ()
+    speed_name: tuple = ()
+    zone: tuple = ()
+    zone_name: tuple = ()
 
 
 def pose_text(p_mm, q_wxyz) -> str:
@@ -88,7 +92,11 @@ class AbbRapidPost(PostProcessor):
         q = prep.q[jm]
         for i, text in zip(jm.tolist(), fmt_table(",".join(["%.5f"] * q.shape[1]), *q.T)):
             joints[i] = text
-        return Confdata(cf, tuple(target), tuple(joints), tuple(fmt_table("%.1f", prep.speed)))
+        speed, zone = fmt_table("%.1f", prep.speed), fmt_table("%.2f", prep.blend)
+        names = {t: _num_name("vh", t) for t in set(speed)}
+        znames = {t: _num_name("zh", t) for t in set(zone)}
+        return Confdata(cf, tuple(target), tuple(joints), tuple(speed), tuple(names[t] for t in speed),
+                        tuple(zone), tuple(znames[t] for t in zone))
 
     # ------------------------------------------------------------------ hooks
     def program_start(self, main, prep):
@@ -118,23 +126,25 @@ class AbbRapidPost(PostProcessor):
         main.decls.append(f"PERS wobjdata {WOBJ} := [FALSE,TRUE,\"\",{uframe},[[0,0,0],[1,0,0,0]]];")
         return []
 
-    def _speeddata(self, part, v: str) -> str:
-        """The name of the speeddata for the speed ``v`` (mm/s, as written), declared in the part at its
+    def _speeddata(self, part, v: str, name: str) -> str:
+        """The speeddata ``name`` for the speed ``v`` (mm/s, as written), declared in the part at its
         first use."""
-        name = _num_name("vh", v)
-        seen = part.state.setdefault("speeds", set())
+        seen = part.state.get("speeds")
+        if seen is None:
+            seen = part.state["speeds"] = set()
         if name not in seen:
             seen.add(name)
             part.decls.append(f"LOCAL CONST speeddata {name} := [{v},500,5000,1000];")
         return name
 
-    def _zonedata(self, part, blend) -> str:
-        """The name of the zonedata for the blend radius ``blend`` (mm; "fine" at 0), declared at its first use."""
+    def _zonedata(self, part, blend, r: str, name: str) -> str:
+        """The zonedata ``name`` for the blend radius ``blend`` (mm, written ``r``; "fine" at 0),
+        declared at its first use."""
         if blend <= 0:
             return "fine"
-        r = fmt(blend, 2)
-        name = _num_name("zh", r)
-        seen = part.state.setdefault("zones", set())
+        seen = part.state.get("zones")
+        if seen is None:
+            seen = part.state["zones"] = set()
         if name not in seen:
             seen.add(name)
             part.decls.append(f"LOCAL CONST zonedata {name} := [FALSE,{r},{r},{r},{fmt(0.1 * blend, 3)},{r},"
@@ -145,12 +155,12 @@ class AbbRapidPost(PostProcessor):
         """MoveAbsJ to the start (v100) and at reconfigurations (exact stop), MoveL to a robtarget with
         the confdata of the chosen joints, or under force FCPress1LStart / FCPressL / FCPressEnd."""
         bd, i = prep.brand, m.index
-        vel = "v100" if i == 0 else self._speeddata(part, bd.speed[i])
+        vel = "v100" if i == 0 else self._speeddata(part, bd.speed[i], bd.speed_name[i])
         if m.joint:
             name = "jStart" if i == 0 else (f"j{m.row}" if m.row >= 0 else f"jv{i}")
             part.decls.append(f"LOCAL CONST jointtarget {name} := [[{bd.joints[i]}],{EAX}];")
             return [f"MoveAbsJ {name}\\NoEOffs, {vel}, fine, {TOOL}\\WObj:={WOBJ};"]
-        zone = self._zonedata(part, m.blend)
+        zone = self._zonedata(part, m.blend, bd.zone[i], bd.zone_name[i])    # (a part's last motion: blend 0)
         name = f"p{m.row}" if m.row >= 0 else f"pv{i}"
         part.decls.append(f"LOCAL CONST robtarget {name} := {bd.target[i]};")
         tail = f"{TOOL}\\WObj:={WOBJ};"

@@ -238,3 +238,23 @@ def test_bench_real_measures_of_the_demo_run(finished_run):
     assert m["left_out_rows"] == {"accessibility": 0, "collision": 0, "short": 0, "reach": 0}
     assert set(m["round_trip"]) >= {"kuka_krl", "abb_rapid", "ur_script"}
     assert all(rt["ok"] and rt["pos_mm"] < 0.01 for rt in m["round_trip"].values()), m["round_trip"]
+
+
+def test_run_writes_its_report_with_the_other_files(tmp_path):
+    # the plots come from the background worker; the page and the PNGs arrive in OUT with the rest
+    # (nothing of the staging folder is left or named), and the stage times say what the report cost
+    from helmetcam.synth import SynthOptions, simulate, write_scan
+    scan = tmp_path / "hemi.ply"
+    write_scan(simulate(SynthOptions(shape="hemisphere", seed=1, n_points=40_000)), scan)
+    out = tmp_path / "OUT"
+    code = main(["run", str(scan), "-o", str(out), "--robot", "abb_irb2400", "--post", "abb_rapid", "-q"])
+    assert code == 0
+    for name in ("report.html", "report_step_linewidth.png", "report_joints.png", "report_removal.png",
+                 "report_stages.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 1000, name
+    page = (out / "report.html").read_text()
+    assert f"helmetcam report: {out}" in page and ".tmp-" not in page
+    assert 'href="programs/abb_rapid/' in page and 'href="trajectory.csv"' in page
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".OUT.tmp-")]
+    stages = json.loads((out / "report.json").read_text())["stages"]
+    assert "report.start" in stages and "report.submit" in stages

@@ -267,3 +267,17 @@ def test_from_stages_composes_base_scan_and_tool_frames():
     assert np.allclose(job.T_base_tcp[1, :3, 2], [0, 0, -1]) and np.allclose(job.T_base_tcp[1, :3, 0], [0, 1, 0])
     assert job.tool_mass_kg == 3.0 and np.allclose(job.T_base_scan, T_bs)
     assert np.allclose(job.T_scan_tcp[:, :3, 3], tp.positions_m)
+
+
+def test_fmt_table_writes_numbers_as_fmt_does(rng):
+    from postprocessors.base import fmt, fmt_table
+    for d in (0, 1, 2, 4, 5, 7, 9):
+        x = np.r_[rng.normal(0, 100, 500), rng.normal(0, 10.0 ** -d, 500), -0.0, 0.0, -0.5 * 10.0 ** -d,
+                  0.5 * 10.0 ** -d, -(10.0 ** -d), np.nan, np.inf, -np.inf, -1e-300]
+        assert fmt_table(f"%.{d}f", x) == [fmt(v, d) for v in x]
+    rows = fmt_table("{X %.4f,S %d} 50%%", [1.23456, -0.00001], [3, 4.0])
+    assert rows == ["{X 1.2346,S 3} 50%", "{X 0.0000,S 4} 50%"]
+    with pytest.raises(ValueError, match="one %.Nf or %d per column"):
+        fmt_table("%.4f %s", [1.0], ["a"])
+    with pytest.raises(ValueError, match="one %.Nf or %d per column"):
+        fmt_table("%.4f", [1.0], [2.0])

@@ -154,3 +154,22 @@ def test_every_post_writes_only_for_robots_of_its_controller(name):
                 load(name).render(job)
     if cls.controller_keywords:      # a brand post writes for exactly one of the three controllers
         assert sum(cls.writes_for(load_robot(r).controller) for _, r in CASES) == 1
+
+
+def test_a_zero_length_move_is_measured_from_the_last_row_written():
+    # rows 4 and 5 creep 0.6 um each from row 3: row 4 is within 1 um of row 3 (left out), row 5
+    # is 0.6 um from row 4 but 1.2 um from row 3, the row last written, so it is written
+    from postprocessors.examples import example_job
+    base = example_job()
+    keep = np.r_[0, 1, 2, 3, 3, 3, 4, 5, 6]
+    T = base.T_base_tcp[keep].copy()
+    T[4, :3, 3] += [0.6e-6, 0, 0]
+    T[5, :3, 3] += [1.2e-6, 0, 0]
+    job = example_job(T_base_tcp=T, kind=base.kind[keep], pass_index=base.pass_index[keep], q_rad=base.q_rad[keep],
+                      config=base.config[keep], tcp_speed_mps=base.tcp_speed_mps[keep],
+                      t_s=np.r_[base.t_s[:4], base.t_s[3] + 0.1, base.t_s[3] + 0.2, base.t_s[4:] + 0.2])
+    plan = plan_motions(job)
+    assert plan.skipped.tolist() == [4]
+    rows = plan.row[plan.row >= 0].tolist()
+    assert rows == [0, 1, 2, 3, 5, 6, 7, 8]
+    assert np.array_equal(plan.T_base_tcp[plan.row == 5][0], T[5])

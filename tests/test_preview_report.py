@@ -179,3 +179,34 @@ def test_report_from_memory_matches_the_report_from_files(out_dir, tmp_path):
     strip = lambda p: p.replace(str(mem), "OUT").replace(str(out_dir), "OUT").replace(  # noqa: E731
         f": {mem.name}<", ": OUT<").replace(f": {out_dir.name}<", ": OUT<")
     assert strip(page_mem) == strip(page_files)
+
+
+def test_plots_drawn_by_the_worker_give_the_same_page_and_files(out_dir, tmp_path):
+    # the run's path: the step/line-width, hole-fill and joints plots submitted before the files
+    # exist, the rest by write_report into a staging folder, the page naming the final folder
+    import shutil
+    from helmetcam.io import read_cloud_ply, read_surface_ply, read_toolpath_csv, read_trajectory_csv
+    from helmetcam.preview.report import PlotWorker, ReportInputs, RobotLimits, submit_run_plots
+    report = json.loads((out_dir / "report.json").read_text())
+    robot = fixture.robot_loader(out_dir)(report["cell"]["robot"])
+    inputs = ReportInputs(toolpath=read_toolpath_csv(out_dir / "toolpath.csv"),
+                          trajectory=read_trajectory_csv(out_dir / "trajectory.csv"),
+                          surface=read_surface_ply(out_dir / "surface.ply"),
+                          hole_fill_m=read_cloud_ply(out_dir / "hole_fill.ply").points_m, robot=robot)
+    here, staged = tmp_path / "here", tmp_path / "staged"
+    shutil.copytree(out_dir, here)
+    shutil.copytree(out_dir, staged)
+    for f in list(here.glob("report*.png")) + list(staged.glob("report*.png")):
+        f.unlink()
+    files_here = write_report(here, inputs=inputs)
+    worker = PlotWorker()
+    submit_run_plots(worker, report, inputs, report["cell"]["robot"])
+    assert "report_joints.png" in worker and "report_removal.png" not in worker
+    files_staged = write_report(staged, inputs=inputs, worker=worker, shown_as=here)
+    worker.close()
+    assert [f.name for f in files_staged] == [f.name for f in files_here]
+    for a, b in zip(files_here[:-1], files_staged[:-1]):
+        assert b.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and abs(len(a.read_bytes()) - len(b.read_bytes())) < 0.02 * len(a.read_bytes())
+    assert (staged / "report.html").read_text() == (here / "report.html").read_text()
+    lim = RobotLimits.of(robot, 6)
+    assert RobotLimits.of(lim, 6) is lim and np.array_equal(lim.qd_max_rad_s, robot.qd_max_rad_s)

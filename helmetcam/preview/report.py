@@ -235,7 +235,9 @@ def plot_pass_metrics(m: PassMetrics, step_set_mm: float, width_set_mm: float | 
         if ok.any():
             who = np.repeat(np.arange(len(vals)), lens)
             x = np.arange(len(dev)) + who                       # one blank slot between passes
-            ax.scatter(x[ok], dev[ok], s=2.0, c=cols[who[ok]], marker="o", linewidths=0, rasterized=True)
+            for c in np.unique(cols, axis=0):        # one marker line per colour (Agg stamps one marker)
+                sel = ok & (cols[who] == c).all(axis=1)
+                ax.plot(x[sel], dev[sel], ls="none", marker="o", ms=1.4, mew=0, color=tuple(c))
             ids = np.unique(who[ok])
             per_max = np.zeros(len(vals))
             np.maximum.at(per_max, who[ok], np.abs(dev[ok]))
@@ -268,7 +270,9 @@ def plot_hole_fill(d_m: np.ndarray, against: str, path: Path) -> dict:
     d = d_m / MM
     fig = figure(7, 4.2)
     ax = fig.subplots()
-    ax.hist(d, bins=min(60, max(10, len(d) // 10)), color=(0.1, 0.7, 0.2), edgecolor="k", lw=0.3)
+    counts, edges = np.histogram(d, bins=min(60, max(10, len(d) // 10)))
+    ax.stairs(counts, edges, fill=True, color=(0.1, 0.7, 0.2))           # one patch, not one per bin
+    ax.stairs(counts, edges, color="k", lw=0.3)
     ax.axvline(0, color="k", lw=0.8)
     ax.set_xlabel(f"signed distance to {against} [mm] (+ outside)")
     ax.set_ylabel("hole-fill points")
@@ -341,8 +345,10 @@ def plot_removal(removal_ply: Path | None, report: dict, path: Path, surface=Non
     ax.set_title(f"removal depth (nominal {rem.get('nominal_mm', float('nan')) * 1e3:.3g} um, {rem.get('times', '?')})",
                  fontsize=10)
     r = np.clip(ratio[inside], 0, 3)
-    axh.hist(r, bins=120, range=(0, 3), weights=area[inside] / max(area[inside].sum(), 1e-30) * 100,
-             color=(0.3, 0.45, 0.8))
+    share, edges = np.histogram(r, bins=120, range=(0, 3), weights=area[inside] / max(area[inside].sum(), 1e-30) * 100)
+    pos = share[share > 0]
+    axh.stairs(share, edges, fill=True, color=(0.3, 0.45, 0.8),           # one patch, not one per bin
+               baseline=float(pos.min()) / 2 if len(pos) else 1e-3)
     for x in (0.5, 0.9, 1.1, 1.5):
         axh.axvline(x, color="k", lw=0.6, ls=":" if x in (0.9, 1.1) else "--")
     axh.set_yscale("log")
@@ -426,8 +432,33 @@ def _fmt_box(r: dict) -> str:
     return " .. ".join("(" + ", ".join(f"{v:.1f}" for v in b) + ")" for b in (lo, hi))
 
 
+@dataclass(frozen=True)
+class RobotLimits:
+    """What the joints plot needs of a robot model, small enough to hand to the plot worker:
+    joint names, (J,) limits (rad, rad/s, rad/s^2; metres for a prismatic joint) and which joints
+    are prismatic."""
+
+    joint_names: tuple
+    q_min_rad: np.ndarray
+    q_max_rad: np.ndarray
+    qd_max_rad_s: np.ndarray
+    qdd_max_rad_s2: np.ndarray
+    prismatic: tuple
+
+    @classmethod
+    def of(cls, robot, n: int) -> "RobotLimits | None":
+        """The limits of a robot model with ``n`` joints (None stays None)."""
+        if robot is None or isinstance(robot, RobotLimits):
+            return robot
+        lim = robot_limits(robot, n)
+        names = tuple(getattr(robot, "joint_names", None) or ())
+        return cls(names, lim["q_min"], lim["q_max"], lim["qd_max"], lim["qdd_max"], tuple(_joint_kinds(robot, n)))
+
+
 def _joint_kinds(robot, n: int) -> list[bool]:
     """True for a prismatic joint (metres), from the pinocchio model when there is one."""
+    if isinstance(getattr(robot, "prismatic", None), tuple) and len(robot.prismatic) == n:
+        return list(robot.prismatic)
     try:
         kinds = [robot.pin_model.joints[j + 1].shortname() for j in range(n)]
         return [k.startswith("JointModelP") and not k.startswith("JointModelPlanar") for k in kinds]
@@ -579,7 +610,11 @@ def _table(rows) -> str:
     return "<table>" + "".join(f"<tr><th>{_html.escape(k)}</th><td>{_html.escape(v)}</td></tr>" for k, v in rows) + "</table>"
 
 
-def report_html(out: Path, report: dict, numbers: dict, plots: list[tuple[str, Path]], notes: dict) -> str:
+def report_html(out: Path, report: dict, numbers: dict, plots: list[tuple[str, Path]], notes: dict,
+                files: Path | None = None) -> str:
+    """The page of the output folder ``out`` (as named to the reader); ``files``: where its files
+    are now (default ``out``; a run's staging folder)."""
+    files = out if files is None else files
     inp = report.get("input") or {}
     key = []
     if inp:
@@ -626,7 +661,7 @@ def report_html(out: Path, report: dict, numbers: dict, plots: list[tuple[str, P
     links = ['3D preview: <a href="preview.html">preview.html</a> (written by <code>--html OUT/preview.html</code>, '
              f"or <code>helmetcam preview {_html.escape(str(out))}</code> to serve it)"]
     for name in ( "report.json", "toolpath.csv", "trajectory.csv", "surface.ply", "cloud_repaired.ply"):
-        if (out / name).is_file():
+        if (files / name).is_file():
             links.append(f'<a href="{name}">{name}</a>')
     for post, info in (report.get("programs") or {}).items():
         if isinstance(info, dict) and info.get("main"):
@@ -678,15 +713,132 @@ figure {{ margin: 1em 0; }}
 """
 
 
+# ----------------------------------------------------------------------------- drawing, here or in a worker
+def _plot_passes(tp, step_mm, width_mm, path: Path) -> dict:
+    """Step and line width of ``tp`` measured and drawn (report_step_linewidth.png)."""
+    m = pass_metrics(tp, None if width_mm is None else width_mm * MM)
+    return plot_pass_metrics(m, step_mm, width_mm, path)
+
+
+def _plot_removal(removal_ply, report: dict, surface, result, path: Path) -> dict:
+    return plot_removal(removal_ply, report, path, surface, result)
+
+
+PLOTS = {"passes": _plot_passes, "hole_fill": plot_hole_fill, "joints": plot_joints, "removal": _plot_removal,
+         "accessibility": plot_accessibility, "stages": plot_stages}
+
+
+def draw_png(kind: str, args: tuple) -> tuple[bytes, dict]:
+    """Plot ``kind`` of ``PLOTS`` drawn from ``args``: ``(PNG bytes, its key numbers)``."""
+    import tempfile
+    with tempfile.TemporaryDirectory(prefix="helmetcam-plot-") as d:
+        path = Path(d) / "plot.png"
+        numbers = PLOTS[kind](*args, path)
+        return path.read_bytes(), numbers
+
+
+def _warm_up() -> None:
+    """The worker's first task: the imports the plots need, while the run still computes."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: F401
+    from matplotlib.figure import Figure  # noqa: F401
+    from scipy.spatial import cKDTree  # noqa: F401
+
+    from ..plan import metrics  # noqa: F401
+    from . import scene  # noqa: F401
+    figure(1, 1)
+
+
+class PlotWorker:
+    """One background process (spawn) that draws the report's plots while the run goes on.
+
+    ``submit(name, kind, args_of)`` hands plot ``kind`` over (``args_of()`` gives its arguments,
+    called only the first time a name is submitted, so the run can submit a plot early and
+    ``write_report`` later finds it given); ``result(name)`` waits for ``(PNG bytes, numbers)``.
+    A plot the worker could not draw is drawn in this process (a real error then raises here).
+    The process ends with ``close()`` or when the worker is dropped.
+    """
+
+    def __init__(self):
+        import multiprocessing
+        import weakref
+        from concurrent.futures import ProcessPoolExecutor
+        self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+        self._jobs: dict = {}
+        self._pool.submit(_warm_up)
+        weakref.finalize(self, self._pool.shutdown, wait=False, cancel_futures=True)
+
+    @classmethod
+    def start(cls) -> "PlotWorker | None":
+        """A worker, or None where this process may not start one (a daemonic process, e.g. a
+        batch worker) or starting it fails."""
+        import multiprocessing
+        if multiprocessing.current_process().daemon:
+            return None
+        try:
+            return cls()
+        except (OSError, RuntimeError, AssertionError):
+            return None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._jobs
+
+    def submit(self, name: str, kind: str, args_of) -> None:
+        if name not in self._jobs:
+            args = tuple(args_of())
+            self._jobs[name] = (kind, args, self._pool.submit(draw_png, kind, args))
+
+    def result(self, name: str) -> tuple[bytes, dict]:
+        kind, args, fut = self._jobs[name]
+        try:
+            return fut.result()
+        except Exception:                  # noqa: BLE001 (the worker died or failed: draw it here)
+            return draw_png(kind, args)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _passes_args(plan: dict, tp) -> tuple:
+    return (tp, _set_value(plan, ("step_mm", "step_set_mm", "d_mm")),
+            _set_value(plan, ("line_width_mm", "line_width_set_mm", "dw_mm")))
+
+
+def _joints_args(traj, robot, name) -> tuple:
+    return traj, RobotLimits.of(robot, traj.q_rad.shape[1]), name
+
+
+def _hole_fill_args(fill, surface=None, cloud_m=None) -> tuple:
+    if surface is not None:
+        return hole_fill_distances(fill, surface=surface), "fitted surface"
+    return hole_fill_distances(fill, cloud_m=cloud_m), "local plane of the repaired cloud"
+
+
+def submit_run_plots(worker: PlotWorker, report: dict, inputs: ReportInputs, robot_name: str | None) -> None:
+    """Hand the worker the plots of a run that need only its data in memory (step and line width,
+    hole fill, joints), as soon as the run has it (a plot already given is not given again);
+    ``write_report(..., worker=worker)`` then uses them.  report: the run's report so far (``plan``)."""
+    if inputs.toolpath is not None and report.get("plan") is not None:
+        worker.submit("report_step_linewidth.png", "passes", lambda: _passes_args(report["plan"], inputs.toolpath))
+    if inputs.hole_fill_m is not None and len(inputs.hole_fill_m) and inputs.surface is not None:
+        worker.submit("report_hole_fill.png", "hole_fill", lambda: _hole_fill_args(inputs.hole_fill_m, inputs.surface))
+    if inputs.trajectory is not None and inputs.robot is not None:
+        worker.submit("report_joints.png", "joints", lambda: _joints_args(inputs.trajectory, inputs.robot, robot_name))
+
+
 def write_report(out_dir, progress: Progress = QUIET, robot_loader=None,
-                 inputs: ReportInputs | None = None) -> list[Path]:
+                 inputs: ReportInputs | None = None, worker: PlotWorker | None = None,
+                 shown_as=None) -> list[Path]:
     """Write the plots and ``OUT/report.html`` for an output folder; returns the files written.
 
     Each plot is made when its inputs exist; what could not be plotted is listed in report.html.
     robot_loader: name -> robot model (default ``helmetcam.robot.models.load_robot``), for tests.
     inputs: the run's data in memory (``ReportInputs``; what it holds is not read from OUT).
+    worker: a ``PlotWorker`` that draws the plots (those the run submitted early are taken as
+    they are); without one they are drawn here.  shown_as: the folder named on the page (default
+    ``out_dir``; a run writes its report into its staging folder).
     Raises InputError when ``out_dir`` is not a folder.
     """
+    import contextlib
     inputs = inputs or ReportInputs()
     out = Path(out_dir)
     if not out.is_dir():
@@ -696,15 +848,24 @@ def write_report(out_dir, progress: Progress = QUIET, robot_loader=None,
     notes: dict = {}
     plots: list[tuple[str, Path]] = []
     plan = report.get("plan") or {}
+    pending: dict = {}
+
+    def timed(name):
+        return progress.stage(name) if worker is None else contextlib.nullcontext()
+
+    def draw(key: str, path: Path, kind: str, args_of) -> None:
+        """numbers[key] from plot ``kind`` drawn into ``path``: here, or by the worker."""
+        if worker is None:
+            numbers[key] = PLOTS[kind](*args_of(), path)
+        else:
+            worker.submit(path.name, kind, args_of)
+            pending[key] = path
 
     if (out / "toolpath.csv").is_file():
-        with progress.stage("report.passes"):
+        with timed("report.passes"):
             tp = inputs.toolpath if inputs.toolpath is not None else read_toolpath_csv(out / "toolpath.csv")
-            step = _set_value(plan, ("step_mm", "step_set_mm", "d_mm"))
-            width = _set_value(plan, ("line_width_mm", "line_width_set_mm", "dw_mm"))
-            m = pass_metrics(tp, None if width is None else width * MM)
             p = out / "report_step_linewidth.png"
-            numbers["pass_metrics"] = plot_pass_metrics(m, step, width, p)
+            draw("pass_metrics", p, "passes", lambda: _passes_args(plan, tp))
             plots.append(("step and line-width deviation along each pass", p))
     else:
         notes["step and line width"] = "no toolpath.csv"
@@ -718,15 +879,16 @@ def write_report(out_dir, progress: Progress = QUIET, robot_loader=None,
             except InputError:
                 fill = np.zeros((0, 3))
         if len(fill):
-            with progress.stage("report.hole_fill"):
+            with timed("report.hole_fill"):
                 if inputs.surface is not None or (out / "surface.ply").is_file():
-                    surf = inputs.surface if inputs.surface is not None else read_surface_ply(out / "surface.ply")
-                    d, against = hole_fill_distances(fill, surface=surf), "fitted surface"
+                    def args_of():
+                        surf = inputs.surface if inputs.surface is not None else read_surface_ply(out / "surface.ply")
+                        return _hole_fill_args(fill, surf)
                 else:
-                    cloud = read_cloud_ply(out / "cloud_repaired.ply").points_m
-                    d, against = hole_fill_distances(fill, cloud_m=cloud), "local plane of the repaired cloud"
+                    def args_of():
+                        return _hole_fill_args(fill, cloud_m=read_cloud_ply(out / "cloud_repaired.ply").points_m)
                 p = out / "report_hole_fill.png"
-                numbers["hole_fill"] = plot_hole_fill(d, against, p)
+                draw("hole_fill", p, "hole_fill", args_of)
                 plots.append(("distance of the hole-fill points to the fitted surface", p))
         else:
             notes["hole fill"] = "no holes were filled (hole_fill.ply holds no points)"
@@ -734,7 +896,7 @@ def write_report(out_dir, progress: Progress = QUIET, robot_loader=None,
         notes["hole fill"] = "no hole_fill.ply"
 
     if inputs.trajectory is not None or (out / "trajectory.csv").is_file():
-        with progress.stage("report.joints"):
+        with timed("report.joints"):
             traj = inputs.trajectory if inputs.trajectory is not None else read_trajectory_csv(out / "trajectory.csv")
             name = (report.get("cell") or {}).get("robot")
             robot = inputs.robot
@@ -749,23 +911,23 @@ def write_report(out_dir, progress: Progress = QUIET, robot_loader=None,
             elif robot is None:
                 notes["joint limits"] = "report.json names no robot; limits not drawn"
             p = out / "report_joints.png"
-            numbers["joints"] = plot_joints(traj, robot, name, p)
+            draw("joints", p, "joints", lambda: _joints_args(traj, robot, name))
             plots.append(("joint positions, velocities and accelerations against their limits", p))
     else:
         notes["joints"] = "no trajectory.csv"
 
     if (out / "removal.ply").is_file():
-        with progress.stage("report.removal"):
+        with timed("report.removal"):
             p = out / "report_removal.png"
-            numbers["removal"] = plot_removal(out / "removal.ply", report, p, inputs.surface, inputs.removal)
+            draw("removal", p, "removal", lambda: (out / "removal.ply", report, inputs.surface, inputs.removal))
             plots.append(("material removal: depth map and histogram (depth / nominal)", p))
     else:
         notes["removal"] = "no removal.ply (`helmetcam removal OUT` makes it)"
 
     if ((out / "inaccessible.ply").is_file() or (out / "excluded.csv").is_file()) and (out / "surface.ply").is_file():
-        with progress.stage("report.accessibility"):
+        with timed("report.accessibility"):
             p = out / "report_accessibility.png"
-            numbers["accessibility"] = plot_accessibility(out, report, p)
+            draw("accessibility", p, "accessibility", lambda: (out, report))
             plots.append(("surface left out (red: the disc would gouge, blue: the grinder body hits, black: rows "
                           "the robot cannot run, excluded.csv)", p))
     elif report.get("accessibility"):
@@ -774,12 +936,18 @@ def write_report(out_dir, progress: Progress = QUIET, robot_loader=None,
     stages = report.get("stages") or {}
     if any(k != "total" for k in stages):
         p = out / "report_stages.png"
-        numbers["stages"] = plot_stages(stages, p)
+        draw("stages", p, "stages", lambda: (stages,))
         plots.append(("stage times", p))
     else:
         notes["stage times"] = "report.json has no stages"
 
+    if pending:
+        with progress.stage("report.wait"):         # the worker's plots (mostly drawn while the run went on)
+            for key, path in pending.items():
+                png, numbers[key] = worker.result(path.name)
+                atomic_write_bytes(path, png)
     html_p = out / "report.html"
-    atomic_write_text(html_p, report_html(out, report, numbers, plots, notes))
-    progress.say(f"wrote {html_p} ({len(plots)} plots)")
+    atomic_write_text(html_p, report_html(Path(shown_as) if shown_as is not None else out, report, numbers, plots,
+                                          notes, files=out))
+    progress.say(f"wrote {Path(shown_as) / html_p.name if shown_as is not None else html_p} ({len(plots)} plots)")
     return [p for _, p in plots] + [html_p]
