@@ -61,6 +61,10 @@ def test_console_script_exit_code(tmp_path):
 
 
 @pytest.mark.parametrize("extra, word", [(["--step-mm", "-1"], "--step-mm"),
+                                         (["--step-mm", "0"], "--step-mm"),
+                                         (["--line-width-mm", "-5"], "--line-width-mm"),
+                                         (["--line-width-mm", "inf"], "--line-width-mm"),
+                                         (["--units", "inch"], "--units"),
                                          (["--step-mm", "6", "--line-width-mm", "5"], "larger than the line width"),
                                          (["--feed-mm-s", "0"], "--feed-mm-s"),
                                          (["--voxel-mm", "-2"], "--voxel-mm"),
@@ -75,3 +79,13 @@ def test_cheap_argument_checks_come_before_the_scan_is_read(tmp_path, capsys, ex
     err = capsys.readouterr().err
     assert rc == 2 and word in err and "missing.ply" not in err
     assert not (tmp_path / "out").exists()
+
+
+def test_an_argument_error_needs_no_heavy_import(tmp_path):
+    # `run SCAN --step-mm -1` is refused at once: no scipy, open3d, numba or pinocchio is loaded
+    code = ("import sys\nfrom helmetcam.cli import main\n"
+            f"rc = main(['run', {str(tmp_path / 'missing.ply')!r}, '-o', {str(tmp_path / 'out')!r}, '--step-mm', '-1'])\n"
+            "print(rc, sorted(m for m in ('scipy', 'open3d', 'numba', 'pinocchio', 'matplotlib') if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.stdout.split("\n")[0] == "2 []", r.stdout + r.stderr
+    assert "--step-mm -1" in r.stderr
