@@ -42,6 +42,7 @@ from ..types import ToolPath
 
 DPI = 110
 PNG_COMPRESS_LEVEL = 1        # zlib level of the plots: 6 (matplotlib's) takes 3x longer for ~15% smaller files
+TITLE_Y = 1.0                 # axes titles at a fixed height (an automatic one measures every tick label)
 ENVELOPE_BINS = 1000          # a long time series is drawn as its min/max per bin (sub-pixel at the plots' width)
 
 
@@ -255,7 +256,7 @@ def plot_pass_metrics(m: PassMetrics, step_set_mm: float, width_set_mm: float | 
             axp.legend(fontsize=8, loc="upper right")
         else:
             title = f"{what}: nothing to measure"
-        ax.set_title(title, fontsize=10)
+        ax.set_title(title, fontsize=10, y=TITLE_Y)
         axp.set_xlabel("pass (curve ID)")
         axp.set_ylabel(f"{what} deviation [mm]")
         ax.grid(alpha=0.3)
@@ -280,7 +281,7 @@ def plot_hole_fill(d_m: np.ndarray, against: str, path: Path) -> dict:
                "p95_abs_mm": float(np.percentile(np.abs(d), 95)), "max_abs_mm": float(np.max(np.abs(d))),
                "against": against}
     ax.set_title(f"{len(d)} filled points: mean |d| {numbers['mean_abs_mm']:.4f} mm, "
-                 f"95% {numbers['p95_abs_mm']:.4f} mm, max {numbers['max_abs_mm']:.4f} mm", fontsize=10)
+                 f"95% {numbers['p95_abs_mm']:.4f} mm, max {numbers['max_abs_mm']:.4f} mm", fontsize=10, y=TITLE_Y)
     ax.grid(alpha=0.3)
     fig.subplots_adjust(left=0.11, right=0.97, top=0.91, bottom=0.13)
     _save(fig, path)
@@ -343,7 +344,7 @@ def plot_removal(removal_ply: Path | None, report: dict, path: Path, surface=Non
     ax.set_xlabel("work x [mm]")
     ax.set_ylabel("work y [mm]")
     ax.set_title(f"removal depth (nominal {rem.get('nominal_mm', float('nan')) * 1e3:.3g} um, {rem.get('times', '?')})",
-                 fontsize=10)
+                 fontsize=10, y=TITLE_Y)
     r = np.clip(ratio[inside], 0, 3)
     share, edges = np.histogram(r, bins=120, range=(0, 3), weights=area[inside] / max(area[inside].sum(), 1e-30) * 100)
     pos = share[share > 0]
@@ -356,7 +357,7 @@ def plot_removal(removal_ply: Path | None, report: dict, path: Path, surface=Non
     axh.set_ylabel("share of the area [%]")
     pct = lambda k: 100 * rem[k] if isinstance(rem.get(k), (int, float)) else float("nan")  # noqa: E731
     axh.set_title(f"within +-10%: {pct('within_10pct'):.2f}%, > 1.5x: {pct('above_1_5x'):.2f}%, "
-                  f"< 0.5x: {pct('below_0_5x'):.2f}%", fontsize=10)
+                  f"< 0.5x: {pct('below_0_5x'):.2f}%", fontsize=10, y=TITLE_Y)
     axh.grid(alpha=0.3)
     fig.subplots_adjust(left=0.06, right=0.98, top=0.92, bottom=0.11, wspace=0.18)
     _save(fig, path)
@@ -411,7 +412,7 @@ def plot_accessibility(out: Path, report: dict, path: Path) -> dict:
     by = acc.get("inaccessible_area_mm2") or {}
     ax.set_title(f"left out for the tool: {100 * (1 - share) if isinstance(share, (int, float)) else float('nan'):.2f}% "
                  f"of the surface (red gouge {by.get('gouge', 0):.0f} mm^2, blue body {by.get('body', 0):.0f} mm^2)",
-                 fontsize=10)
+                 fontsize=10, y=TITLE_Y)
     fig.subplots_adjust(left=0.12, right=0.97, top=0.93, bottom=0.09)
     _save(fig, path)
     return {"accessible_share": share, "inaccessible_area_mm2": by, "regions": acc.get("regions") or [],
@@ -533,7 +534,7 @@ def plot_joints(traj, robot, robot_name: str | None, path: Path) -> dict:
             max(finite) if finite else None
         ax.set_ylim(-1.15, 1.15)
         ax.set_ylabel(f"{title.split()[0]} / limit", fontsize=9)
-        ax.set_title(title, fontsize=10, loc="left")
+        ax.set_title(title, fontsize=10, loc="left", y=TITLE_Y)
         ax.tick_params(labelsize=8)
         ax.grid(alpha=0.3)
     contact = traj.kind == 0
@@ -577,7 +578,7 @@ def plot_stages(stages: dict, path: Path) -> dict:
     for y, v in enumerate(vals):
         ax.text(v, y, f" {v:.3g} s", va="center", fontsize=8)
     ax.set_xlabel("wall time [s]")
-    ax.set_title(f"Stage times (total {total:.3g} s)" if isinstance(total, (int, float)) else "Stage times", fontsize=10)
+    ax.set_title(f"Stage times (total {total:.3g} s)" if isinstance(total, (int, float)) else "Stage times", fontsize=10, y=TITLE_Y)
     ax.set_xlim(0, max(vals) * 1.25 if vals else 1)
     ax.tick_params(labelsize=8)
     h = fig.get_figheight()
