@@ -5,7 +5,8 @@ One run::
     load_scan -> Cloud --repair--> RepairResult.cloud --surface--> Surface --plan--> ToolPath
       --robot (IK, branches, feasibility, TOPP-RA)--> JointTrajectory
       --postprocessor.render--> ProgramFiles --(atomic)--> OUT/programs/<post>/
-    preview/report read OUT.
+    preview reads OUT; the report's plots are drawn by a background process as their data comes
+    (``preview.report.PlotWorker``) and the report is written with the other files.
 
 Stage interfaces (each a plain function returning new data):
 

@@ -43,7 +43,7 @@ class Confdata:
     the text of every motion's numbers, formatted once per render (``fmt_table``): ``target`` the
     robtarget, ``joints`` the jointtarget axis values (joint moves only, else ''), ``speed`` v_tcp
     (mm/s) and its speeddata name, ``zone`` the blend radius (mm; used where the motion's blend is
-    > 0) and its zonedata name."""
+    > 0) and its zonedata name, ``force`` the contact force (N)."""
 
     conf: np.ndarray
     target: tuple = ()
@@ -52,6 +52,7 @@ class Confdata:
     speed_name: tuple = ()
     zone: tuple = ()
     zone_name: tuple = ()
+    force: tuple = ()
 
 
 def pose_text(p_mm, q_wxyz) -> str:
@@ -96,7 +97,7 @@ class AbbRapidPost(PostProcessor):
         names = {t: _num_name("vh", t) for t in set(speed)}
         znames = {t: _num_name("zh", t) for t in set(zone)}
         return Confdata(cf, tuple(target), tuple(joints), tuple(speed), tuple(names[t] for t in speed),
-                        tuple(zone), tuple(znames[t] for t in zone))
+                        tuple(zone), tuple(znames[t] for t in zone), tuple(fmt_table("%.1f", prep.force)))
 
     # ------------------------------------------------------------------ hooks
     def program_start(self, main, prep):
@@ -182,11 +183,11 @@ class AbbRapidPost(PostProcessor):
                 rate = spec.force_n * job.feed_mps / spec.ramp_m        # N/s over the ramp at the feed
                 opt = f"\\ForceChange:={fmt(rate, 1)}"
             opt += f"\\PosSupvDist:={fmt(spec.deviation_m / self.length_unit_m, 1)}"
-            return (f"FCPress1LStart {name}, {vel}, \\Fz:={fmt(m.force_n, 1)}, {self.force_threshold_pct}, "
+            return (f"FCPress1LStart {name}, {vel}, \\Fz:={prep.brand.force[m.index]}, {self.force_threshold_pct}, "
                     f"{opt}, {zone}, {tail}")
         if m.force_last:
             return f"FCPressEnd {name}, {vel}, {tail}"
-        return f"FCPressL {name}, {vel}, {fmt(m.force_n, 1)}, {zone}, {tail}"
+        return f"FCPressL {name}, {vel}, {prep.brand.force[m.index]}, {zone}, {tail}"
 
     def force_off(self, part, prep, m):
         return ["FCDeact;"]

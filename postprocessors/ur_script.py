@@ -33,12 +33,15 @@ def pose_text(p_m, rv) -> str:
 class UrTargets:
     """The text of every motion's numbers (``UrScriptPost.brand_data``), formatted once per render
     (``fmt_table``): ``pose`` the ``p[...]`` target, ``joints`` the movej values (joint moves only,
-    else ''), ``speed`` v (m/s), ``blend`` r (m; used where the motion's blend is > 0)."""
+    else ''), ``speed`` v (m/s), ``blend`` r (m; used where the motion's blend is > 0), ``force`` the
+    contact force (N); ``cos_turn``: the cosine of the tool-axis turn that starts a new force_mode."""
 
     pose: tuple
     joints: tuple
     speed: tuple
     blend: tuple
+    force: tuple = ()
+    cos_turn: float = 1.0
 
 
 class UrScriptPost(PostProcessor):
@@ -92,7 +95,8 @@ class UrScriptPost(PostProcessor):
         for i, text in zip(jm.tolist(), fmt_table(",".join(["%.7f"] * q.shape[1]), *q.T)):
             joints[i] = text
         return UrTargets(tuple(pose), tuple(joints), tuple(fmt_table("%.5f", prep.speed)),
-                         tuple(fmt_table("%.5f", prep.blend)))
+                         tuple(fmt_table("%.5f", prep.blend)), tuple(fmt_table("%.2f", prep.force)),
+                         np.cos(self.force_frame_turn_rad))
 
     # ------------------------------------------------------------------ hooks
     def program_start(self, main, prep):
@@ -145,9 +149,10 @@ class UrScriptPost(PostProcessor):
         from helmetcam.robot.force import ANGLE_DEVIATION_RAD
         spec = prep.job.force
         dev, v, a = fmt(spec.deviation_m, 4), fmt(spec.speed_limit_mps, 4), fmt(ANGLE_DEVIATION_RAD, 4)
-        part.state["fm"] = (fmt(m.force_n, 2), m.rot[:, 2].copy())
+        f = prep.brand.force[m.index]
+        part.state["fm"] = (f, prep.rot[m.index, :, 2].copy())
         return [f"force_mode({prep.brand.pose[m.index]}, [0,0,1,0,0,0], "
-                f"[0.0,0.0,{fmt(m.force_n, 2)},0.0,0.0,0.0], 2, [{dev},{dev},{v},{a},{a},{a}])"]
+                f"[0.0,0.0,{f},0.0,0.0,0.0], 2, [{dev},{dev},{v},{a},{a},{a}])"]
 
     def force_on(self, part, prep, m):
         return ["zero_ftsensor()", f"force_mode_set_damping({self.force_damping:g})"] + self._force_mode(part, prep, m)
@@ -159,7 +164,7 @@ class UrScriptPost(PostProcessor):
         """A new force_mode before contact motion ``m`` when the force ramps or the tool axis turned."""
         f, axis = part.state.get("fm", (None, None))
         if axis is not None and not m.force_first and (
-                fmt(m.force_n, 2) != f or np.dot(axis, m.rot[:, 2]) < np.cos(self.force_frame_turn_rad)):
+                prep.brand.force[m.index] != f or np.dot(axis, prep.rot[m.index, :, 2]) < prep.brand.cos_turn):
             return self._force_mode(part, prep, m)
         return []
 

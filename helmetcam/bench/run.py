@@ -48,6 +48,8 @@ def run_case(scan: Path, robot: str, out: Path) -> dict:
         feasible, why = False, str(exc.error).split(";")[0]
     wall = time.perf_counter() - t0
     st = dict(progress.times_s)
+    if "report" in st:      # the report's cost on the run's path: starting its plot process, handing it data, the wait
+        st["report"] += st.get("report.start", 0.0) + st.get("report.submit", 0.0)
     return {"scan": str(scan), "robot": robot, "feasible": feasible, "why": why, "wall_s": wall,
             "stages": st, "toppra_s": float((report.get("timing") or {}).get("compute_s", float("nan"))),
             "contacts": int((report.get("plan") or {}).get("contact_points", 0) or 0)}
