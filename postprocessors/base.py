@@ -479,21 +479,10 @@ class Motion(NamedTuple):
         return (f"Motion(index={self.index}, row={self.row}, joint={self.joint}, kind={self.kind}, "
                 f"pass_index={self.pass_index}, speed={self.speed:g}, blend={self.blend:g}, force_n={self.force_n:g})")
 
-    @property
-    def pos(self) -> np.ndarray:
-        return self.motions.pos[self.index]
-
-    @property
-    def rot(self) -> np.ndarray:
-        return self.motions.rot[self.index]
-
-    @property
-    def ori(self) -> np.ndarray:
-        return self.motions.ori[self.index]
-
-    @property
-    def q(self) -> np.ndarray:
-        return self.motions.q[self.index]
+    pos = property(lambda self: self.motions.pos[self.index], doc="(3,) target position")
+    rot = property(lambda self: self.motions.rot[self.index], doc="(3, 3) target rotation")
+    ori = property(lambda self: self.motions.ori[self.index], doc="(k,) target orientation, the brand's numbers")
+    q = property(lambda self: self.motions.q[self.index], doc="(J,) joint values")
 
 
 @dataclass(frozen=True, eq=False)
