@@ -237,13 +237,13 @@ def run_command(args, progress: Progress) -> dict:
         check_posts_for_robot(names, cell.robot.controller, cell.robot.name)
         check_force_posts(names, cell.force, cell.robot.name)
     check_removal_early(args)
-    plots = _start_plots(args, progress)    # the report's plot process: its imports overlap the stages
     loaded = load_input(args, progress)
     rep = run_repair(loaded, args, progress)
     surface, planned, prepared = run_plan(rep.cloud, None, args, progress)
     from .preview.report import ReportInputs
+    plots = _start_plots(args, progress)    # the report's plot process: its imports overlap the robot stage
     pages = ReportInputs(surface=surface, hole_fill_m=rep.filled.points_m)
-    _submit_plots(plots, progress, {}, pages)            # the hole fill, drawn while the robot stage runs
+    _submit_plots(plots, progress, {}, pages)            # the hole fill, measured and drawn meanwhile
     from .access import access_stage
     with stage("access", progress):         # inaccessible contact rows left out (helmetcam.access)
         accessible, access = access_stage(surface, planned, cells[0], args, progress, prepared)

@@ -721,11 +721,16 @@ def _plot_passes(tp, step_mm, width_mm, path: Path) -> dict:
     return plot_pass_metrics(m, step_mm, width_mm, path)
 
 
+def _plot_hole_fill_of(fill_m, surface, cloud_m, path: Path) -> dict:
+    """The hole-fill points measured (against ``surface``, else the cloud ``cloud_m``) and drawn."""
+    return plot_hole_fill(*_hole_fill_args(fill_m, surface, cloud_m), path)
+
+
 def _plot_removal(removal_ply, report: dict, surface, result, path: Path) -> dict:
     return plot_removal(removal_ply, report, path, surface, result)
 
 
-PLOTS = {"passes": _plot_passes, "hole_fill": plot_hole_fill, "joints": plot_joints, "removal": _plot_removal,
+PLOTS = {"passes": _plot_passes, "hole_fill": _plot_hole_fill_of, "joints": plot_joints, "removal": _plot_removal,
          "accessibility": plot_accessibility, "stages": plot_stages}
 
 
@@ -747,6 +752,7 @@ def _warm_up() -> None:
     from ..plan import metrics  # noqa: F401
     from . import scene  # noqa: F401
     figure(1, 1)
+    import open3d  # noqa: F401  (the hole-fill distances)
 
 
 class PlotWorker:
@@ -809,6 +815,7 @@ def _joints_args(traj, robot, name) -> tuple:
 
 
 def _hole_fill_args(fill, surface=None, cloud_m=None) -> tuple:
+    """(signed distances (K,) m, what they were measured against) of the hole-fill points."""
     if surface is not None:
         return hole_fill_distances(fill, surface=surface), "fitted surface"
     return hole_fill_distances(fill, cloud_m=cloud_m), "local plane of the repaired cloud"
@@ -821,7 +828,7 @@ def submit_run_plots(worker: PlotWorker, report: dict, inputs: ReportInputs, rob
     if inputs.toolpath is not None and report.get("plan") is not None:
         worker.submit("report_step_linewidth.png", "passes", lambda: _passes_args(report["plan"], inputs.toolpath))
     if inputs.hole_fill_m is not None and len(inputs.hole_fill_m) and inputs.surface is not None:
-        worker.submit("report_hole_fill.png", "hole_fill", lambda: _hole_fill_args(inputs.hole_fill_m, inputs.surface))
+        worker.submit("report_hole_fill.png", "hole_fill", lambda: (inputs.hole_fill_m, inputs.surface, None))
     if inputs.trajectory is not None and inputs.robot is not None:
         worker.submit("report_joints.png", "joints", lambda: _joints_args(inputs.trajectory, inputs.robot, robot_name))
 
@@ -884,10 +891,10 @@ def write_report(out_dir, progress: Progress = QUIET, robot_loader=None,
                 if inputs.surface is not None or (out / "surface.ply").is_file():
                     def args_of():
                         surf = inputs.surface if inputs.surface is not None else read_surface_ply(out / "surface.ply")
-                        return _hole_fill_args(fill, surf)
+                        return fill, surf, None
                 else:
                     def args_of():
-                        return _hole_fill_args(fill, cloud_m=read_cloud_ply(out / "cloud_repaired.ply").points_m)
+                        return fill, None, read_cloud_ply(out / "cloud_repaired.ply").points_m
                 p = out / "report_hole_fill.png"
                 draw("hole_fill", p, "hole_fill", args_of)
                 plots.append(("distance of the hole-fill points to the fitted surface", p))
