@@ -165,11 +165,12 @@ def plan_motions(job) -> MotionPlan:
     lifts: dict = {}
     chains: dict = {}
     if model is not None and n > 1 and (reconfig & ~seg_contact).any():
-        T_flange = np.asarray(model.fk(q)).reshape(-1, 4, 4)
         mask = ~seg_contact
-        ends = np.zeros(n, bool)                # the rows of the segments off the part: only their branch is used
-        ends[:-1] |= mask
+        ends = np.zeros(n, bool)                # the rows of the segments off the part: only their flange
+        ends[:-1] |= mask                       # pose and branch are used
         ends[1:] |= mask
+        T_flange = np.tile(np.eye(4), (n, 1, 1))
+        T_flange[ends] = np.asarray(model.fk(q[ends])).reshape(-1, 4, 4)
         branch = np.zeros(n, np.int64)
         branch[ends] = _branches(model, T_flange[ends], q[ends])
         seg, f, qv = W.transition_points(model, T_flange, q, branch, mask)
