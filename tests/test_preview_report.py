@@ -210,3 +210,19 @@ def test_plots_drawn_by_the_worker_give_the_same_page_and_files(out_dir, tmp_pat
     assert (staged / "report.html").read_text() == (here / "report.html").read_text()
     lim = RobotLimits.of(robot, 6)
     assert RobotLimits.of(lim, 6) is lim and np.array_equal(lim.qd_max_rad_s, robot.qd_max_rad_s)
+
+
+def _start_in_child(q):
+    from helmetcam.preview.report import PlotWorker
+    q.put(PlotWorker.start() is None)
+
+
+def test_no_plot_worker_in_a_daemonic_process():
+    # a batch job runs in a daemonic worker process, which may not start one: the report is then drawn in-process
+    import multiprocessing
+    ctx = multiprocessing.get_context("spawn")
+    q = ctx.Queue()
+    p = ctx.Process(target=_start_in_child, args=(q,), daemon=True)
+    p.start()
+    assert q.get(timeout=120) is True
+    p.join(30)
