@@ -296,10 +296,11 @@ def run_command(args, progress: Progress) -> dict:
                 atomic_write_text(tmp / "robots" / c.robot.name / "trajectory.csv",
                                   trajectory_csv_text(r.trajectory, _force_rows(j)))
         removal = run_removal(tmp, surface, tp, first.trajectory, report, args, progress)
+        pages = dataclasses.replace(pages, removal=removal)
+        _submit_plots(plots, progress, report, pages, first)        # the removal map, drawn meanwhile
         report["programs"] = write_programs(tmp, programs)
         report["stages"] = dict(progress.times_s, total=time.perf_counter() - t0)
         atomic_write_text(tmp / "report.json", json_text(report))
-        pages = dataclasses.replace(pages, removal=removal)
         if plots is not None:                   # the report goes into OUT with the rest
             from .preview.report import write_report
             with stage("report", progress):

@@ -823,7 +823,7 @@ def _hole_fill_args(fill, surface=None, cloud_m=None) -> tuple:
 
 def submit_run_plots(worker: PlotWorker, report: dict, inputs: ReportInputs, robot_name: str | None) -> None:
     """Hand the worker the plots of a run that need only its data in memory (step and line width,
-    hole fill, joints), as soon as the run has it (a plot already given is not given again);
+    hole fill, joints, removal map), as soon as the run has it (a plot already given is not given again);
     ``write_report(..., worker=worker)`` then uses them.  report: the run's report so far (``plan``)."""
     if inputs.toolpath is not None and report.get("plan") is not None:
         worker.submit("report_step_linewidth.png", "passes", lambda: _passes_args(report["plan"], inputs.toolpath))
@@ -831,6 +831,8 @@ def submit_run_plots(worker: PlotWorker, report: dict, inputs: ReportInputs, rob
         worker.submit("report_hole_fill.png", "hole_fill", lambda: (inputs.hole_fill_m, inputs.surface, None))
     if inputs.trajectory is not None and inputs.robot is not None:
         worker.submit("report_joints.png", "joints", lambda: _joints_args(inputs.trajectory, inputs.robot, robot_name))
+    if inputs.removal is not None and inputs.surface is not None and report.get("removal") is not None:
+        worker.submit("report_removal.png", "removal", lambda: (None, dict(report), inputs.surface, inputs.removal))
 
 
 def write_report(out_dir, progress: Progress = QUIET, robot_loader=None,
