@@ -226,3 +226,21 @@ def test_no_plot_worker_in_a_daemonic_process():
     p.start()
     assert q.get(timeout=120) is True
     p.join(30)
+
+
+def test_plots_are_drawn_here_when_the_worker_is_gone(out_dir, tmp_path):
+    import os
+    import shutil
+    import signal
+    from helmetcam.preview.report import PlotWorker
+    here = tmp_path / "here"
+    shutil.copytree(out_dir, here)
+    worker = PlotWorker()
+    worker.submit("report_stages.png", "stages", lambda: (json.loads((out_dir / "report.json").read_text())["stages"],))
+    worker.result("report_stages.png")
+    for pid in list(worker._pool._processes):            # the plot process dies
+        os.kill(pid, signal.SIGKILL)
+    files = write_report(here, robot_loader=fixture.robot_loader(out_dir), worker=worker)
+    worker.close()
+    assert [f.name for f in files][-1] == "report.html" and len(files) == 6
+    assert all(f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for f in files[:-1])

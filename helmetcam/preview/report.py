@@ -792,10 +792,16 @@ class PlotWorker:
     def submit(self, name: str, kind: str, args_of) -> None:
         if name not in self._jobs:
             args = tuple(args_of())
-            self._jobs[name] = (kind, args, self._pool.submit(draw_png, kind, args))
+            try:
+                fut = self._pool.submit(draw_png, kind, args)
+            except RuntimeError:           # the process is gone (BrokenProcessPool): drawn here later
+                fut = None
+            self._jobs[name] = (kind, args, fut)
 
     def result(self, name: str) -> tuple[bytes, dict]:
         kind, args, fut = self._jobs[name]
+        if fut is None:
+            return draw_png(kind, args)
         try:
             return fut.result()
         except Exception:                  # noqa: BLE001 (the worker died or failed: draw it here)
