@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, fmt, quat_wxyz
+from .base import CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, fmt, fmt_table, quat_wxyz
 
 EAX = "[9E9,9E9,9E9,9E9,9E9,9E9]"
 TOOL = "tHelmetcam"
@@ -39,9 +39,20 @@ def confdata(q_deg: np.ndarray, config: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Confdata:
-    """ABB confdata of every motion (``AbbRapidPost.brand_data``): (N, 4) int [cf1, cf4, cf6, cfx]."""
+    """ABB confdata of every motion (``AbbRapidPost.brand_data``): (N, 4) int [cf1, cf4, cf6, cfx]; and
+    the text of every motion's numbers, formatted once per render (``fmt_table``): ``target`` the
+    robtarget, ``joints`` the jointtarget axis values (joint moves only, else ''), ``speed`` v_tcp
+    (mm/s) and its speeddata name, ``zone`` the blend radius (mm; used where the motion's blend is
+    > 0) and its zonedata name, ``force`` the contact force (N)."""
 
     conf: np.ndarray
+    target: tuple = ()
+    joints: tuple = ()
+    speed: tuple = ()
+    speed_name: tuple = ()
+    zone: tuple = ()
+    zone_name: tuple = ()
+    force: tuple = ()
 
 
 def pose_text(p_mm, q_wxyz) -> str:
@@ -73,7 +84,20 @@ class AbbRapidPost(PostProcessor):
         return quat_wxyz(R)
 
     def brand_data(self, prep):
-        return Confdata(confdata(prep.q, prep.config))
+        cf = confdata(prep.q, prep.config)
+        p, o = prep.pos, prep.ori
+        target = fmt_table("[[%.4f,%.4f,%.4f],[%.9f,%.9f,%.9f,%.9f],[%d,%d,%d,%d]," + EAX + "]",
+                           *p.T, *o.T, *cf.T)
+        joints = [""] * len(prep)
+        jm = np.flatnonzero(prep.joint | (np.arange(len(prep)) == 0))
+        q = prep.q[jm]
+        for i, text in zip(jm.tolist(), fmt_table(",".join(["%.5f"] * q.shape[1]), *q.T)):
+            joints[i] = text
+        speed, zone = fmt_table("%.1f", prep.speed), fmt_table("%.2f", prep.blend)
+        names = {t: _num_name("vh", t) for t in set(speed)}
+        znames = {t: _num_name("zh", t) for t in set(zone)}
+        return Confdata(cf, tuple(target), tuple(joints), tuple(speed), tuple(names[t] for t in speed),
+                        tuple(zone), tuple(znames[t] for t in zone), tuple(fmt_table("%.1f", prep.force)))
 
     # ------------------------------------------------------------------ hooks
     def program_start(self, main, prep):
@@ -103,23 +127,25 @@ class AbbRapidPost(PostProcessor):
         main.decls.append(f"PERS wobjdata {WOBJ} := [FALSE,TRUE,\"\",{uframe},[[0,0,0],[1,0,0,0]]];")
         return []
 
-    def _speeddata(self, part, speed) -> str:
-        """The name of the speeddata for ``speed`` (mm/s), declared in the part at its first use."""
-        v = fmt(speed, 1)
-        name = _num_name("vh", v)
-        seen = part.state.setdefault("speeds", set())
+    def _speeddata(self, part, v: str, name: str) -> str:
+        """The speeddata ``name`` for the speed ``v`` (mm/s, as written), declared in the part at its
+        first use."""
+        seen = part.state.get("speeds")
+        if seen is None:
+            seen = part.state["speeds"] = set()
         if name not in seen:
             seen.add(name)
             part.decls.append(f"LOCAL CONST speeddata {name} := [{v},500,5000,1000];")
         return name
 
-    def _zonedata(self, part, blend) -> str:
-        """The name of the zonedata for the blend radius ``blend`` (mm; "fine" at 0), declared at its first use."""
+    def _zonedata(self, part, blend, r: str, name: str) -> str:
+        """The zonedata ``name`` for the blend radius ``blend`` (mm, written ``r``; "fine" at 0),
+        declared at its first use."""
         if blend <= 0:
             return "fine"
-        r = fmt(blend, 2)
-        name = _num_name("zh", r)
-        seen = part.state.setdefault("zones", set())
+        seen = part.state.get("zones")
+        if seen is None:
+            seen = part.state["zones"] = set()
         if name not in seen:
             seen.add(name)
             part.decls.append(f"LOCAL CONST zonedata {name} := [FALSE,{r},{r},{r},{fmt(0.1 * blend, 3)},{r},"
@@ -129,17 +155,15 @@ class AbbRapidPost(PostProcessor):
     def move(self, part, prep, m):
         """MoveAbsJ to the start (v100) and at reconfigurations (exact stop), MoveL to a robtarget with
         the confdata of the chosen joints, or under force FCPress1LStart / FCPressL / FCPressEnd."""
-        vel = "v100" if m.start else self._speeddata(part, m.speed)
+        bd, i = prep.brand, m.index
+        vel = "v100" if i == 0 else self._speeddata(part, bd.speed[i], bd.speed_name[i])
         if m.joint:
-            q = ",".join(fmt(a, 5) for a in m.q)
-            name = "jStart" if m.start else (f"j{m.row}" if m.row >= 0 else f"jv{m.index}")
-            part.decls.append(f"LOCAL CONST jointtarget {name} := [[{q}],{EAX}];")
+            name = "jStart" if i == 0 else (f"j{m.row}" if m.row >= 0 else f"jv{i}")
+            part.decls.append(f"LOCAL CONST jointtarget {name} := [[{bd.joints[i]}],{EAX}];")
             return [f"MoveAbsJ {name}\\NoEOffs, {vel}, fine, {TOOL}\\WObj:={WOBJ};"]
-        zone = self._zonedata(part, m.blend)
-        cf = prep.brand.conf[m.index]
-        name = f"p{m.row}" if m.row >= 0 else f"pv{m.index}"
-        part.decls.append(f"LOCAL CONST robtarget {name} := {pose_text(m.pos, m.ori)[:-1]},"
-                          f"[{cf[0]},{cf[1]},{cf[2]},{cf[3]}],{EAX}];")
+        zone = self._zonedata(part, m.blend, bd.zone[i], bd.zone_name[i])    # (a part's last motion: blend 0)
+        name = f"p{m.row}" if m.row >= 0 else f"pv{i}"
+        part.decls.append(f"LOCAL CONST robtarget {name} := {bd.target[i]};")
         tail = f"{TOOL}\\WObj:={WOBJ};"
         if m.force_n > 0:
             return [self._force_move(prep, m, name, vel, zone, tail)]
@@ -159,11 +183,11 @@ class AbbRapidPost(PostProcessor):
                 rate = spec.force_n * job.feed_mps / spec.ramp_m        # N/s over the ramp at the feed
                 opt = f"\\ForceChange:={fmt(rate, 1)}"
             opt += f"\\PosSupvDist:={fmt(spec.deviation_m / self.length_unit_m, 1)}"
-            return (f"FCPress1LStart {name}, {vel}, \\Fz:={fmt(m.force_n, 1)}, {self.force_threshold_pct}, "
+            return (f"FCPress1LStart {name}, {vel}, \\Fz:={prep.brand.force[m.index]}, {self.force_threshold_pct}, "
                     f"{opt}, {zone}, {tail}")
         if m.force_last:
             return f"FCPressEnd {name}, {vel}, {tail}"
-        return f"FCPressL {name}, {vel}, {fmt(m.force_n, 1)}, {zone}, {tail}"
+        return f"FCPressL {name}, {vel}, {prep.brand.force[m.index]}, {zone}, {tail}"
 
     def force_off(self, part, prep, m):
         return ["FCDeact;"]
