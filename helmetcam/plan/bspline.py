@@ -32,6 +32,8 @@ from .polyline import PolylineSet, arc_length, plane_section, split_rows
 OFFSET_TOL_M = 2e-5     # offset candidates: distance to the neighbouring pass within this of d_w
 FIRST_TRUST = 0.1       # a first guess (about d_w^2 / 2R off the mesh) takes a walk's answer within 0.1 d_w
 SHADOW_MARGIN = 2       # shadow rounds: candidates worked out this many points round a guess on new ground
+CROSSING_TOL_M = 1e-5   # a pass end this near E2 (y = y_c) is its crossing point into the other half
+CROSSING_APART = 0.5    # a crossing point keeps only this share of d_w from the near-parallel passes
 
 
 @dataclass(frozen=True)
@@ -237,7 +239,8 @@ def _grow(mq, passes: list[Pass], growth: Growth, ris) -> list[Pass]:
     k_shadow0 = -1
     indexes = {False: GrowingIndex(1.5 * d_w, mq.box_m), True: GrowingIndex(0.75 * d_w, mq.box_m)}   # by phase
     n_after = [n0]                                            # len(passes) after each round (0: the seeds)
-    apart = _Apart(passes, mq.box_m, step_m, d_w)             # (the passes so far: the seeds)
+    halves = {ri for ri in ris if regions[ri].half}
+    apart = _Apart(passes, mq.box_m, step_m, d_w, yc, halves)   # (the passes so far: the seeds)
     phase_shadow = False
     while len(passes) < max_passes:
         if not fronts:
@@ -281,11 +284,22 @@ def _grow(mq, passes: list[Pass], growth: Growth, ris) -> list[Pass]:
 class _Apart:
     """The group's passes kept a line width apart (``apart.Keeper``), in step with its list of
     passes: each keeper pass is one new pass of a round, which may have become several passes of
-    the list (pieces)."""
+    the list (pieces).
 
-    def __init__(self, passes: list[Pass], box_m, step_m: float, d_w: float):
+    A pass end on E2 (y = yc, within CROSSING_TOL_M) of a region of the ``halves`` (E2's halves:
+    region ids) is the point where it meets its continuation in the other half; it keeps only
+    CROSSING_APART d_w from the passes beside it.  The two halves' passes meet there at a slant on
+    an unsymmetric shell (up to ~25 degrees on a stahlhelm's flanks), so the other half's pass
+    before comes a little nearer than d_w to the crossing point; cutting that point would leave
+    both halves' passes a step short of E2 (removal about 0.6x across the gap) where keeping it
+    overlaps by d_w minus that distance."""
+
+    def __init__(self, passes: list[Pass], box_m, step_m: float, d_w: float, yc: float = 0.0,
+                 halves: set | frozenset = frozenset()):
         from .apart import Keeper
         self.keeper = Keeper(d_w, box_m, 1.5 * step_m, fixed=len(passes))
+        self.yc, self.halves, self.crossing_lim_m = float(yc), set(halves), CROSSING_APART * d_w
+        self.regions = [p.region for p in passes]                 # keeper id -> region
         self.keeper.add_all([p.points for p in passes])            # the seeds, never cut
         # keeper id -> [(list index, a, b)]: its pieces in the list, as points [a, b) of it
         self.pieces: list[list[tuple[int, int, int]]] = [[(i, 0, len(p.points))] for i, p in enumerate(passes)]
@@ -300,8 +314,10 @@ class _Apart:
         out = []
         n = len(passes)
         for ji, p in new:
-            kept = self.keeper.add(p.points)
+            kept = self.keeper.add(p.points, self._limits(p))
+            self.regions.append(p.region)
             for j, (a, b) in kept.cut.items():
+                a, b = self._crossing_kept(j, a, b)
                 self._cut(passes, out, j, a, b)
             ids = []
             for a, b in kept.pieces:
@@ -311,6 +327,42 @@ class _Apart:
                 out.append((ji, q))
             self.pieces.append(ids)
         return out
+
+    def _limits(self, p: Pass) -> np.ndarray | None:
+        """(K,) how far each point of the new pass p keeps from the passes beside it (the
+        keeper's limit, CROSSING_APART d_w at a crossing end); None: the keeper's everywhere."""
+        if p.region not in self.halves or len(p.points) < 2:
+            return None
+        cross = np.abs(p.points[[0, -1], 1] - self.yc) <= CROSSING_TOL_M
+        if not cross.any():
+            return None
+        lim = np.full(len(p.points), self.keeper.lim_m)
+        lim[[0, -1]] = np.where(cross, self.crossing_lim_m, lim[[0, -1]])
+        return lim
+
+    def _crossing_kept(self, j: int, a: int, b: int) -> tuple[int, int]:
+        """Keeper pass j, cut back to [a, b) by the pass just added (the measure sees that one
+        from j's end): a crossing end point (see the class) that this cut alone took off, farther
+        than CROSSING_APART d_w from the new pass, is given back (the keeper's limit is d_w for
+        every end it cuts back).  Returns the range j keeps."""
+        if self.regions[j] not in self.halves:
+            return a, b
+        ix = self.keeper.index
+        Q, T = ix.points[j], ix.tangents[j]
+        was = (min(q[1] for q in self.pieces[j]), max(q[2] for q in self.pieces[j]))
+        new_id = ix.n - 1
+        a1, b1 = a, b
+        if was[0] == 0 and a == 1 and abs(Q[0, 1] - self.yc) <= CROSSING_TOL_M:
+            a1 = 0
+        if was[1] == len(Q) and b == len(Q) - 1 and abs(Q[-1, 1] - self.yc) <= CROSSING_TOL_M:
+            b1 = len(Q)
+        for r, back in ((0, a1 != a), (len(Q) - 1, b1 != b)):
+            if back and ix.nearest(Q[r:r + 1], T[r:r + 1], j, new_id, new_id + 1)[0] < self.crossing_lim_m:
+                a1, b1 = (a, b1) if r == 0 else (a1, b)
+        if (a1, b1) != (a, b) and b1 - a1 >= 2:
+            ix.keep(j, a1, b1)
+            return a1, b1
+        return a, b
 
     def _cut(self, passes: list[Pass], this_round: list, j: int, a: int, b: int) -> None:
         """Keeper pass j keeps its points [a, b): so do its pieces (in ``passes``, or of this
