@@ -32,6 +32,9 @@ from .polyline import PolylineSet, arc_length, plane_section, split_rows
 OFFSET_TOL_M = 2e-5     # offset candidates: distance to the neighbouring pass within this of d_w
 FIRST_TRUST = 0.1       # a first guess (about d_w^2 / 2R off the mesh) takes a walk's answer within 0.1 d_w
 SHADOW_MARGIN = 2       # shadow rounds: candidates worked out this many points round a guess on new ground
+RIM_REACH = 2.0         # a pass end this many d_w short of the rim (straight ahead) is carried on to it
+RIM_OFF_M = 0.5e-3      # (its points: on the mesh within the paper's 0.5 mm)
+RIM_CHORD_TOL_M = 1e-6  # (and at the pass's own chord within this)
 CROSSING_TOL_M = 1e-5   # a pass end this near E2 (y = y_c) is its crossing point into the other half
 CROSSING_APART = 0.5    # a crossing point keeps only this share of d_w from the near-parallel passes
 
@@ -447,6 +450,8 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
         float(xc), float(yc), rim, src_point, float(step_m), 0.5 * d_w)
     plain = own_points(starts, heads, p_starts)   # (the end trims measure to them, not to the extensions)
     P, NN, K = finalize_flat(R, run_lens, step_m, tolerance_m, mq, ref, d_w, grp[run_src], plain=plain)
+    P, NN, K = _to_rim(mq, P, NN, K, grp[run_src], np.array([owner[j][1].side for j in run_src.tolist()]),
+                       np.array([owner[j][1].half for j in run_src.tolist()]), xc, yc, older, RIM_REACH * d_w)
     out = []
     e = 0
     for k, j, nb in zip(K.tolist(), run_src.tolist(), run_near.tolist()):
@@ -455,3 +460,88 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
             ri, ji = owner[j][0], owner[j][3]
             out.append((ji, Pass(P[e - k:e], NN[e - k:e], region=ri, ref=owner[nb][2], neighbours=tuple(jobs[ji][3]))))
     return out
+
+
+def _to_rim(mq, P, NN, K, region, side, half, xc: float, yc: float, older, reach_m: float):
+    """The new passes (contact points P, normals NN stacked, K (n,) points each; of regions
+    ``region`` (n,) with shard sides ``side`` and E2 halves ``half``) carried on to the rim where
+    an end stops short of it: an offset ends where its foot leaves the pass it is offset from,
+    and on a rim oblique to the passes that is up to d_w tan(angle) short of the rim, a strip no
+    pass grinds (the strip's end ramp leaves it under half depth; the fill does not see it, being
+    within d_w / 2 of the pass end).  From each end, points at the pass's own chord onward along
+    the surface (each chord's direction from the one before, projected onto the mesh, the chord
+    made exact by two more projections), up to ``reach_m``; kept when the next point would leave
+    the mesh (the rim is reached) and every point lies in the region (``select_runs``' test) and
+    clear of the older passes of its region (``older``: a ``growing.GrowingIndex`` or None, at its
+    lim_m).  A pass end on E2 (a crossing point) is not carried on.  Returns (P, NN, K) again."""
+    n = len(K)
+    ends_at = np.cumsum(K)
+    two = np.flatnonzero(K >= 2)
+    if not len(two):
+        return P, NN, K
+    e1 = ends_at[two] - 1                                    # tail end rows, and the head ends
+    s0 = ends_at[two] - K[two]
+    row = np.r_[e1, s0]
+    back = np.r_[e1 - 1, s0 + 1]
+    L = np.linalg.norm(P[e1] - P[e1 - 1], axis=1)             # each pass's chord (all equal in a pass)
+    c = np.r_[L, L]
+    which = np.r_[two, two]
+    g_ok = half[which] == 0
+    g_ok |= np.abs(P[row, 1] - yc) > CROSSING_TOL_M           # (a crossing point stays)
+    sel = np.flatnonzero(g_ok)
+    if not len(sel):
+        return P, NN, K
+    row, back, c, which = row[sel], back[sel], c[sel], which[sel]
+    cur = P[row].copy()
+    u = cur - P[back]
+    u /= np.maximum(np.linalg.norm(u, axis=1), 1e-15)[:, None]
+    m = int(np.ceil(reach_m / max(float(c.min()), 1e-9)))
+    alive = np.ones(len(row), bool)
+    reached = np.zeros(len(row), bool)
+    pts, nrm, step_of = [], [], []
+    for j in range(m):
+        a = np.flatnonzero(alive)
+        if not len(a):
+            break
+        x, ca = cur[a], c[a][:, None]
+        pr = mq.project(x + ca * u[a])
+        for _ in range(2):                                   # the chord exact
+            d = pr.points - x
+            pr = mq.project(x + ca * d / np.maximum(np.linalg.norm(d, axis=1), 1e-15)[:, None])
+        q = pr.points
+        off = pr.outside | (pr.residual_m > RIM_OFF_M)
+        reached[a[off]] = True
+        ok = ~off & (np.abs(np.linalg.norm(q - x, axis=1) - c[a]) <= RIM_CHORD_TOL_M)
+        ri = region[which[a]]
+        g = side[which[a]] * (q[:, 0] - xc) + 1e-9
+        g = np.where(half[which[a]] != 0, np.minimum(g, half[which[a]] * (q[:, 1] - yc)), g)
+        ok &= g >= 0
+        if older is not None and ok.any():
+            ok[ok] = ~older.near(q[ok], ri[ok], older.lim_m)
+        alive[a[~ok]] = False                                # (off the mesh: done; otherwise failed)
+        k = a[ok]
+        if len(k):
+            pts.append(q[ok])
+            nrm.append(pr.normals[ok])
+            step_of.append(np.c_[k, np.full(len(k), j + 1)])
+            nu = q[ok] - cur[k]
+            u[k] = nu / np.maximum(np.linalg.norm(nu, axis=1), 1e-15)[:, None]
+            cur[k] = q[ok]
+    if not pts:
+        return P, NN, K
+    Q, QN, sj = np.concatenate(pts), np.concatenate(nrm), np.concatenate(step_of)
+    keep = reached[sj[:, 0]]
+    if not keep.any():
+        return P, NN, K
+    Q, QN, sj = Q[keep], QN[keep], sj[keep]
+    # every row's pass and its place in it: the own points 0..K-1, the head's extension before
+    # them (-1, -2, ...), the tail's after them (K, K + 1, ...)
+    tail = sel[sj[:, 0]] < len(two)
+    owner = which[sj[:, 0]]
+    place = np.where(tail, K[owner] - 1 + sj[:, 1], -sj[:, 1])
+    own = np.repeat(np.arange(n), K)
+    own_place = np.arange(len(P)) - np.repeat(ends_at - K, K)
+    order = np.lexsort((np.r_[own_place, place], np.r_[own, owner]))
+    P2, N2 = np.r_[P, Q][order], np.r_[NN, QN][order]
+    K2 = K + np.bincount(owner, minlength=n)
+    return P2, N2, K2
