@@ -448,6 +448,7 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
         X, valid, Ny, clear_of_older, starts, grp,
         np.array([o[1].side for o in owner], np.float64), np.array([o[1].half for o in owner], np.float64),
         float(xc), float(yc), rim, src_point, float(step_m), 0.5 * d_w)
+    R, run_lens, run_src, run_near = _joined_runs(R, run_lens, run_src, run_near, step_m)
     plain = own_points(starts, heads, p_starts)   # (the end trims measure to them, not to the extensions)
     P, NN, K = finalize_flat(R, run_lens, step_m, tolerance_m, mq, ref, d_w, grp[run_src], plain=plain)
     P, NN, K = _to_rim(mq, P, NN, K, grp[run_src], np.array([owner[j][1].side for j in run_src.tolist()]),
@@ -460,6 +461,29 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
             ri, ji = owner[j][0], owner[j][3]
             out.append((ji, Pass(P[e - k:e], NN[e - k:e], region=ri, ref=owner[nb][2], neighbours=tuple(jobs[ji][3]))))
     return out
+
+
+def _joined_runs(R: np.ndarray, lens: np.ndarray, src: np.ndarray, near: np.ndarray, gap_m: float):
+    """The runs of ``select_runs`` (points R stacked, lens (n,), source and neighbouring source of
+    each) with two runs of one source joined where the second starts within ``gap_m`` of the
+    first's end: the error points (eq. 21) of an offset round a sharp bend of its pass (the
+    stahlhelm's skirt crease) split it into two runs a fraction of a step apart, whose ends are
+    then trimmed off the line width; the gap grows round by round behind them (a strip of ~0.4x
+    across the crease).  Joined, the offset turns the corner.  Returns (R, lens, src, near)."""
+    if len(lens) < 2:
+        return R, lens, src, near
+    e = np.cumsum(lens)
+    gap = np.linalg.norm(R[e[:-1]] - R[e[:-1] - 1], axis=1)
+    join = (src[1:] == src[:-1]) & (gap < gap_m)
+    if not join.any():
+        return R, lens, src, near
+    same = join & (gap < 1e-7)                                # (a start on the end before: dropped)
+    dup = np.zeros(len(R), bool)
+    dup[e[:-1][same]] = True
+    group = np.r_[0, np.cumsum(~join)]
+    first = np.r_[True, ~join]
+    L = np.bincount(group, lens - np.r_[0, same.astype(np.int64)]).astype(np.int64)
+    return R[~dup], L, src[first], near[first]
 
 
 def _to_rim(mq, P, NN, K, region, side, half, xc: float, yc: float, older, reach_m: float):
