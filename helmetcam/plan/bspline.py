@@ -24,8 +24,9 @@ import numpy as np
 from scipy.interpolate import splev, splprep
 
 from .growing import GrowingIndex
+from .jit import njit
 from .kernels import NewtonSettings
-from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, MeshQuery
+from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, MeshQuery, project_one
 from .passes import Pass, finalize_flat, finalize_many
 from .polyline import PolylineSet, arc_length, plane_section, split_rows
 
@@ -244,6 +245,7 @@ def _grow(mq, passes: list[Pass], growth: Growth, ris) -> list[Pass]:
     n_after = [n0]                                            # len(passes) after each round (0: the seeds)
     halves = {ri for ri in ris if regions[ri].half}
     apart = _Apart(passes, mq.box_m, step_m, d_w, yc, halves)   # (the passes so far: the seeds)
+    rim_tree = _rim_points(mq)
     phase_shadow = False
     while len(passes) < max_passes:
         if not fronts:
@@ -272,7 +274,8 @@ def _grow(mq, passes: list[Pass], growth: Growth, ris) -> list[Pass]:
             fronts = _shadow_sources(passes, fronts, older, d_w)
             if not fronts:
                 break
-        new = apart.round(passes, _offset_round(mq, passes, fronts, xc, yc, step_m, d_w, tolerance_m, older, shadow))
+        new = apart.round(passes, _offset_round(mq, passes, fronts, xc, yc, step_m, d_w, tolerance_m, older, shadow,
+                                                rim_tree))
         nxt: dict[int, list[int]] = {}
         for ji, p in new:
             p.k = k
@@ -403,7 +406,8 @@ def _shadow_sources(passes, fronts, older, d_w):
     return [(f[0], f[1], f[2], keep[fi], f[4]) for fi, f in enumerate(fronts) if fi in keep]
 
 
-def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m, older=None, shadow=False):
+def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m, older=None, shadow=False,
+                  rim_tree=None):
     """The passes at d_w beyond the passes of every front (paper III-C-2, 3); returns a list of
     (front index, Pass).  ``older``: a ``growing.GrowingIndex`` or None: a new point nearer to the
     passes of its region there than its ``lim_m`` would run over ground already covered (an offset
@@ -452,7 +456,8 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
     plain = own_points(starts, heads, p_starts)   # (the end trims measure to them, not to the extensions)
     P, NN, K = finalize_flat(R, run_lens, step_m, tolerance_m, mq, ref, d_w, grp[run_src], plain=plain)
     P, NN, K = _to_rim(mq, P, NN, K, grp[run_src], np.array([owner[j][1].side for j in run_src.tolist()]),
-                       np.array([owner[j][1].half for j in run_src.tolist()]), xc, yc, older, RIM_REACH * d_w)
+                       np.array([owner[j][1].half for j in run_src.tolist()]), xc, yc, older, RIM_REACH * d_w,
+                       rim_tree)
     out = []
     e = 0
     for k, j, nb in zip(K.tolist(), run_src.tolist(), run_near.tolist()):
@@ -486,18 +491,30 @@ def _joined_runs(R: np.ndarray, lens: np.ndarray, src: np.ndarray, near: np.ndar
     return R[~dup], L, src[first], near[first]
 
 
-def _to_rim(mq, P, NN, K, region, side, half, xc: float, yc: float, older, reach_m: float):
+def _rim_points(mq):
+    """A KD-tree (``scipy.spatial.cKDTree``) of the mesh's boundary vertices (the walk's
+    ``on_boundary``), or None (no walk data, or no boundary)."""
+    from scipy.spatial import cKDTree
+    walk = getattr(mq, "walk", None)
+    on = getattr(walk, "on_boundary", None)
+    if on is None or not np.any(on):
+        return None
+    return cKDTree(np.asarray(mq.vertices)[on])
+
+
+def _to_rim(mq, P, NN, K, region, side, half, xc: float, yc: float, older, reach_m: float, rim_tree=None):
     """The new passes (contact points P, normals NN stacked, K (n,) points each; of regions
     ``region`` (n,) with shard sides ``side`` and E2 halves ``half``) carried on to the rim where
     an end stops short of it: an offset ends where its foot leaves the pass it is offset from,
     and on a rim oblique to the passes that is up to d_w tan(angle) short of the rim, a strip no
     pass grinds (the strip's end ramp leaves it under half depth; the fill does not see it, being
-    within d_w / 2 of the pass end).  From each end, points at the pass's own chord onward along
-    the surface (each chord's direction from the one before, projected onto the mesh, the chord
-    made exact by two more projections), up to ``reach_m``; kept when the next point would leave
-    the mesh (the rim is reached) and every point lies in the region (``select_runs``' test) and
-    clear of the older passes of its region (``older``: a ``growing.GrowingIndex`` or None, at its
-    lim_m).  A pass end on E2 (a crossing point) is not carried on.  Returns (P, NN, K) again."""
+    within d_w / 2 of the pass end).  From each end a chord or more from the nearest boundary
+    vertex and within ``reach_m`` of it (``rim_tree``: ``_rim_points``; None: every end), points
+    at the pass's own chord onward along the surface (``rim_walk``), up to ``reach_m``; kept when
+    the walk reached the rim, up to the first point outside the region (``select_runs``' test)
+    or not clear of the older passes of its region (``older``: a ``growing.GrowingIndex`` or
+    None, at its lim_m).  A pass end on E2 (a crossing point) is not carried on.  Returns (P, NN,
+    K) again."""
     n = len(K)
     ends_at = np.cumsum(K)
     two = np.flatnonzero(K >= 2)
@@ -505,67 +522,100 @@ def _to_rim(mq, P, NN, K, region, side, half, xc: float, yc: float, older, reach
         return P, NN, K
     e1 = ends_at[two] - 1                                    # tail end rows, and the head ends
     s0 = ends_at[two] - K[two]
-    row = np.r_[e1, s0]
-    back = np.r_[e1 - 1, s0 + 1]
+    row = np.concatenate((e1, s0))
+    back = np.concatenate((e1 - 1, s0 + 1))
     L = np.linalg.norm(P[e1] - P[e1 - 1], axis=1)             # each pass's chord (all equal in a pass)
-    c = np.r_[L, L]
-    which = np.r_[two, two]
-    g_ok = half[which] == 0
-    g_ok |= np.abs(P[row, 1] - yc) > CROSSING_TOL_M           # (a crossing point stays)
-    sel = np.flatnonzero(g_ok)
+    c = np.concatenate((L, L))
+    which = np.concatenate((two, two))
+    is_tail = np.arange(len(row)) < len(two)
+    go = (half[which] == 0) | (np.abs(P[row, 1] - yc) > CROSSING_TOL_M)   # (a crossing point stays)
+    if rim_tree is not None and go.any():                    # (a chord or more from the rim, within reach)
+        dist = rim_tree.query(P[row[go]], distance_upper_bound=reach_m)[0]
+        go[go] = np.isfinite(dist) & (dist >= c[go])
+    sel = np.flatnonzero(go)
     if not len(sel):
         return P, NN, K
-    row, back, c, which = row[sel], back[sel], c[sel], which[sel]
-    cur = P[row].copy()
-    u = cur - P[back]
+    row, back, c, which, is_tail = row[sel], back[sel], c[sel], which[sel], is_tail[sel]
+    u = P[row] - P[back]
     u /= np.maximum(np.linalg.norm(u, axis=1), 1e-15)[:, None]
     m = int(np.ceil(reach_m / max(float(c.min()), 1e-9)))
-    alive = np.ones(len(row), bool)
-    reached = np.zeros(len(row), bool)
-    pts, nrm, step_of = [], [], []
-    for j in range(m):
-        a = np.flatnonzero(alive)
-        if not len(a):
-            break
-        x, ca = cur[a], c[a][:, None]
-        pr = mq.project(x + ca * u[a])
-        for _ in range(2):                                   # the chord exact
-            d = pr.points - x
-            pr = mq.project(x + ca * d / np.maximum(np.linalg.norm(d, axis=1), 1e-15)[:, None])
-        q = pr.points
-        off = pr.outside | (pr.residual_m > RIM_OFF_M)
-        reached[a[off]] = True
-        ok = ~off & (np.abs(np.linalg.norm(q - x, axis=1) - c[a]) <= RIM_CHORD_TOL_M)
-        ri = region[which[a]]
-        g = side[which[a]] * (q[:, 0] - xc) + 1e-9
-        g = np.where(half[which[a]] != 0, np.minimum(g, half[which[a]] * (q[:, 1] - yc)), g)
-        ok &= g >= 0
-        if older is not None and ok.any():
-            ok[ok] = ~older.near(q[ok], ri[ok], older.lim_m)
-        alive[a[~ok]] = False                                # (off the mesh: done; otherwise failed)
-        k = a[ok]
-        if len(k):
-            pts.append(q[ok])
-            nrm.append(pr.normals[ok])
-            step_of.append(np.c_[k, np.full(len(k), j + 1)])
-            nu = q[ok] - cur[k]
-            u[k] = nu / np.maximum(np.linalg.norm(nu, axis=1), 1e-15)[:, None]
-            cur[k] = q[ok]
-    if not pts:
+    Q, QN, cnt, reached = rim_walk(mq.kernel_data, np.ascontiguousarray(P[row]), np.ascontiguousarray(u),
+                                   np.ascontiguousarray(c), m, RIM_OFF_M, RIM_CHORD_TOL_M, OUTSIDE_RATIO,
+                                   OUTSIDE_MIN_M)
+    E = len(row)
+    ok = (np.arange(m)[None, :] < cnt[:, None]) & reached[:, None]          # (E, m): row j of end e
+    if not ok.any():
         return P, NN, K
-    Q, QN, sj = np.concatenate(pts), np.concatenate(nrm), np.concatenate(step_of)
-    keep = reached[sj[:, 0]]
+    e_of = np.repeat(np.arange(E), m)
+    r = np.flatnonzero(ok.ravel())
+    q, ri = Q[r], region[which[e_of[r]]]
+    g = side[which[e_of[r]]] * (q[:, 0] - xc) + 1e-9
+    hf = half[which[e_of[r]]]
+    g = np.where(hf != 0, np.minimum(g, hf * (q[:, 1] - yc)), g)
+    good = g >= 0
+    if older is not None and good.any():
+        good[good] = ~older.near(q[good], ri[good], older.lim_m)
+    ok2 = np.zeros(E * m, bool)
+    ok2[r] = good
+    keep = np.cumprod(ok2.reshape(E, m), axis=1).astype(bool).ravel()    # up to the first that fails
     if not keep.any():
         return P, NN, K
-    Q, QN, sj = Q[keep], QN[keep], sj[keep]
+    kr = np.flatnonzero(keep)
+    Q, QN, ke, step = Q[kr], QN[kr], e_of[kr], kr % m + 1
     # every row's pass and its place in it: the own points 0..K-1, the head's extension before
     # them (-1, -2, ...), the tail's after them (K, K + 1, ...)
-    tail = sel[sj[:, 0]] < len(two)
-    owner = which[sj[:, 0]]
-    place = np.where(tail, K[owner] - 1 + sj[:, 1], -sj[:, 1])
+    owner = which[ke]
+    place = np.where(is_tail[ke], K[owner] - 1 + step, -step)
     own = np.repeat(np.arange(n), K)
     own_place = np.arange(len(P)) - np.repeat(ends_at - K, K)
-    order = np.lexsort((np.r_[own_place, place], np.r_[own, owner]))
-    P2, N2 = np.r_[P, Q][order], np.r_[NN, QN][order]
+    order = np.lexsort((np.concatenate((own_place, place)), np.concatenate((own, owner))))
     K2 = K + np.bincount(owner, minlength=n)
-    return P2, N2, K2
+    return np.concatenate((P, Q))[order], np.concatenate((NN, QN))[order], K2
+
+
+@njit
+def rim_walk(M, X0, U0, C, m, off_m, chord_tol, outside_ratio, outside_min_m):
+    """From each point X0[e] (E, 3) on the mesh M (``meshquery.MeshData``), up to m points onward
+    along the surface at the chord C[e] (m): each the projection of the point a chord ahead (the
+    first along the unit U0[e], then along the chord before), the chord made exact by a second
+    projection along the first one's.  A walk ends where the point ahead lies beyond the mesh
+    boundary (``reached``), farther than off_m from the mesh (or no face within 1.5 chords), or
+    where the chord is off by more than chord_tol.  Returns (points (E m, 3), normals (E m, 3): end e's j-th point at row e m + j;
+    count (E,) int64; reached (E,) bool)."""
+    E = X0.shape[0]
+    Q, NQ = np.empty((E * m, 3)), np.empty((E * m, 3))
+    cnt = np.zeros(E, np.int64)
+    reached = np.zeros(E, np.bool_)
+    for e in range(E):
+        x0, x1, x2 = X0[e, 0], X0[e, 1], X0[e, 2]
+        u0, u1, u2 = U0[e, 0], U0[e, 1], U0[e, 2]
+        c = C[e]
+        reach = 1.5 * c + off_m                          # (the point ahead is a chord from one on the mesh)
+        f = -1
+        for j in range(m):
+            p = project_one(M, x0 + c * u0, x1 + c * u1, x2 + c * u2, f, outside_ratio, outside_min_m, reach,
+                            off_m, False)
+            if p.outside:
+                reached[e] = True
+                break
+            if p.distance > off_m:
+                break
+            d0, d1, d2 = p.x - x0, p.y - x1, p.z - x2
+            ln = max(np.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 1e-15)
+            p = project_one(M, x0 + c * d0 / ln, x1 + c * d1 / ln, x2 + c * d2 / ln, p.face, outside_ratio,
+                            outside_min_m, reach, off_m, False)
+            if p.outside:
+                reached[e] = True
+                break
+            d0, d1, d2 = p.x - x0, p.y - x1, p.z - x2
+            ln = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            if p.distance > off_m or abs(ln - c) > chord_tol or ln <= 0.0:
+                break
+            k = e * m + j
+            Q[k, 0], Q[k, 1], Q[k, 2] = p.x, p.y, p.z
+            NQ[k, 0], NQ[k, 1], NQ[k, 2] = p.nx, p.ny, p.nz
+            cnt[e] = j + 1
+            u0, u1, u2 = d0 / ln, d1 / ln, d2 / ln
+            x0, x1, x2 = p.x, p.y, p.z
+            f = p.face
+    return Q, NQ, cnt, reached
