@@ -482,13 +482,29 @@ def _joined_runs(R: np.ndarray, lens: np.ndarray, src: np.ndarray, near: np.ndar
     join = (src[1:] == src[:-1]) & (gap < gap_m)
     if not join.any():
         return R, lens, src, near
-    same = join & (gap < 1e-7)                                # (a start on the end before: dropped)
-    dup = np.zeros(len(R), bool)
-    dup[e[:-1][same]] = True
     group = np.r_[0, np.cumsum(~join)]
     first = np.r_[True, ~join]
-    L = np.bincount(group, lens - np.r_[0, same.astype(np.int64)]).astype(np.int64)
-    return R[~dup], L, src[first], near[first]
+    drop = np.zeros(len(R), bool)
+    # the two runs' ends cross (the swallowtail's branches): the points round the join that turn
+    # back (or coincide) are dropped, so that the joined run does not zigzag (its arc length,
+    # which sets the step, would run out before its far end)
+    for j in e[:-1][join].tolist():
+        idx = np.arange(max(j - 3, 0), min(j + 3, len(R)))
+        idx = idx[group[np.searchsorted(e, idx, side="right")] == group[np.searchsorted(e, j, side="right")]]
+        for _ in range(4):
+            if len(idx) < 3:
+                break
+            d = np.diff(R[idx], axis=0)
+            back = np.einsum("ij,ij->i", d[:-1], d[1:]) <= 0.0
+            back |= np.linalg.norm(d[1:], axis=1) < 1e-7
+            if not back.any():
+                break
+            k = idx[1:-1][np.flatnonzero(back)[0]]
+            drop[k] = True
+            idx = idx[idx != k]
+    L = np.bincount(group, lens - np.bincount(np.searchsorted(e, np.flatnonzero(drop), side="right"),
+                                              minlength=len(lens))).astype(np.int64)
+    return R[~drop], L, src[first], near[first]
 
 
 def _rim_points(mq):
