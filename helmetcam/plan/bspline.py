@@ -9,6 +9,10 @@ Improvements over the paper, each measured by ``helmetcam bench plan``:
 * the step is made exact per chord (``passes.finalize_many``) instead of per arc length;
 * error points (eq. 21) are removed by a distance band and an order test on the new curve;
 * the seed is ground once (the -X regions' shadow rounds see it as their own ground);
+* the removal map's defects (issue 16): a pass end on E2 keeps its crossing point unless it
+  lies on the other half's pass (``_Apart``); two runs of one source a fraction of a step apart
+  (error points round a sharp bend) are joined (``_joined_runs``); a pass end short of an oblique
+  rim is carried on to it along the surface (``_to_rim``, ``rim_walk``);
 * a new pass is cut where it comes nearer than d_w to a near-parallel pass (``apart``: the
   passes of E2's two halves meeting at a slant near the rim, an offset folding onto older
   ground).

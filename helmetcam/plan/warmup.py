@@ -61,6 +61,8 @@ def warm(mq) -> None:
     select_runs(P, one, P, one, np.array([0, len(P)], np.int64), np.zeros(1, np.int64), np.ones(1), np.ones(1), 0.0,
                 0.0, P, np.zeros(len(P), np.int64), h, h)
     clip_runs(P, np.ones(len(P), np.bool_), np.ones(len(P)), P, True, 0.0, True)
+    from .bspline import rim_walk
+    rim_walk(mq.kernel_data, P[:1], P[1:2] - P[:1], np.full(1, h), 1, h, h, OUTSIDE_RATIO, OUTSIDE_MIN_M)
     from .apart import Keeper
     box = (P.min(axis=0), P.max(axis=0))
     for cut_others in (True, False):                            # (index, queries, end cuts)
