@@ -507,3 +507,32 @@ def test_transition_rotations_match_scipy():
     for s in (1 / 3, 2 / 3, 1.0):
         got = turned(R0.as_matrix(), rv, np.full(len(rv), s))
         np.testing.assert_allclose(got, (R0 * Rotation.from_rotvec(s * rv)).as_matrix(), atol=1e-12)
+
+
+def test_stahlhelm_removal_shows_no_gap_at_e2_or_the_skirt_crease():
+    """On the stahlhelm (10 mm, 4 shards) E2's two halves meet at a slant on the flanks and the
+    passes bend sharply over the skirt's crease: most offset passes that reach E2 away from the
+    rim end on it (their crossing point kept; a pass a step short of E2 left a strip at 0.6x:
+    37% of them when the crossing points were cut, 21% now, on the folded flanks), and the
+    removal map at the planned feed stays above half depth on all but 0.8% of the surface (1.55%
+    when the crossing points were cut and the runs split at the crease; 0.62% now)."""
+    from helmetcam.bench.plan import MESH_RES
+    from helmetcam.removal import RemovalOptions, compute
+    ts = true_surface("stahlhelm")
+    V, F = ts.mesh(*MESH_RES)
+    surf = make_surface(None, (V, F), PlanOptions(), None)
+    opts = PlanOptions(line_width_m=10 * MM)
+    r = plan(surf, opts)
+    d_w = opts.line_width_m
+    T = np.array(r.summary["T_scan_work"])
+    yc = 0.5 * r.summary["work_extent_mm"][1] * MM
+    P = metrics.toolpath_passes(r.toolpath)
+    n_off = len(P) - r.summary["fill_passes"]
+    ends = np.array([Q[i] for Q in P[:n_off] for i in (0, -1)])
+    y = ((ends - T[:3, 3]) @ T[:3, :3])[:, 1]                      # (work frame)
+    near_e2 = (np.abs(y - yc) < d_w) & (ts.distance_to_rim(ends) >= 2 * d_w)
+    assert near_e2.sum() >= 40
+    assert np.mean(np.abs(y[near_e2] - yc) > 0.05 * MM) <= 0.25
+    s = compute(surf, r.toolpath, RemovalOptions(), d_w).summary
+    assert s["below_0_5x"] <= 0.008
+    assert s["within_10pct"] >= 0.94

@@ -37,7 +37,7 @@ from .polyline import PolylineSet, arc_length, plane_section, split_rows
 OFFSET_TOL_M = 2e-5     # offset candidates: distance to the neighbouring pass within this of d_w
 FIRST_TRUST = 0.1       # a first guess (about d_w^2 / 2R off the mesh) takes a walk's answer within 0.1 d_w
 SHADOW_MARGIN = 2       # shadow rounds: candidates worked out this many points round a guess on new ground
-RIM_REACH = 2.0         # a pass end this many d_w short of the rim (straight ahead) is carried on to it
+RIM_REACH = 2.0         # a pass end up to this many d_w short of the rim (ahead, along the surface) is carried on to it
 RIM_OFF_M = 0.5e-3      # (its points: on the mesh within the paper's 0.5 mm)
 RIM_CHORD_TOL_M = 1e-6  # (and at the pass's own chord within this)
 CROSSING_TOL_M = 1e-5   # a pass end this near E2 (y = y_c) is its crossing point into the other half
