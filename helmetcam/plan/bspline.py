@@ -343,11 +343,15 @@ class _Apart:
         keeper's limit, CROSSING_APART d_w at a crossing end); None: the keeper's everywhere."""
         if p.region not in self.halves or len(p.points) < 2:
             return None
-        cross = np.abs(p.points[[0, -1], 1] - self.yc) <= CROSSING_TOL_M
-        if not cross.any():
+        y0, y1 = float(p.points[0, 1]), float(p.points[-1, 1])
+        c0, c1 = abs(y0 - self.yc) <= CROSSING_TOL_M, abs(y1 - self.yc) <= CROSSING_TOL_M
+        if not (c0 or c1):
             return None
         lim = np.full(len(p.points), self.keeper.lim_m)
-        lim[[0, -1]] = np.where(cross, self.crossing_lim_m, lim[[0, -1]])
+        if c0:
+            lim[0] = self.crossing_lim_m
+        if c1:
+            lim[-1] = self.crossing_lim_m
         return lim
 
     def _crossing_kept(self, j: int, a: int, b: int) -> tuple[int, int]:
