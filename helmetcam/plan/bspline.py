@@ -9,6 +9,10 @@ Improvements over the paper, each measured by ``helmetcam bench plan``:
 * the step is made exact per chord (``passes.finalize_many``) instead of per arc length;
 * error points (eq. 21) are removed by a distance band and an order test on the new curve;
 * the seed is ground once (the -X regions' shadow rounds see it as their own ground);
+* the removal map's defects (issue 16): a pass end on E2 keeps its crossing point unless it
+  lies on the other half's pass (``_Apart``); two runs of one source a fraction of a step apart
+  (error points round a sharp bend) are joined (``_joined_runs``); a pass end short of an oblique
+  rim is carried on to it along the surface (``_to_rim``, ``rim_walk``);
 * a new pass is cut where it comes nearer than d_w to a near-parallel pass (``apart``: the
   passes of E2's two halves meeting at a slant near the rim, an offset folding onto older
   ground).
@@ -24,14 +28,20 @@ import numpy as np
 from scipy.interpolate import splev, splprep
 
 from .growing import GrowingIndex
+from .jit import njit
 from .kernels import NewtonSettings
-from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, MeshQuery
+from .meshquery import OUTSIDE_MIN_M, OUTSIDE_RATIO, MeshQuery, project_one
 from .passes import Pass, finalize_flat, finalize_many
 from .polyline import PolylineSet, arc_length, plane_section, split_rows
 
 OFFSET_TOL_M = 2e-5     # offset candidates: distance to the neighbouring pass within this of d_w
 FIRST_TRUST = 0.1       # a first guess (about d_w^2 / 2R off the mesh) takes a walk's answer within 0.1 d_w
 SHADOW_MARGIN = 2       # shadow rounds: candidates worked out this many points round a guess on new ground
+RIM_REACH = 2.0         # a pass end up to this many d_w short of the rim (ahead, along the surface) is carried on to it
+RIM_OFF_M = 0.5e-3      # (its points: on the mesh within the paper's 0.5 mm)
+RIM_CHORD_TOL_M = 1e-6  # (and at the pass's own chord within this)
+CROSSING_TOL_M = 1e-5   # a pass end this near E2 (y = y_c) is its crossing point into the other half
+CROSSING_APART = 0.5    # a crossing point keeps only this share of d_w from the near-parallel passes
 
 
 @dataclass(frozen=True)
@@ -237,7 +247,9 @@ def _grow(mq, passes: list[Pass], growth: Growth, ris) -> list[Pass]:
     k_shadow0 = -1
     indexes = {False: GrowingIndex(1.5 * d_w, mq.box_m), True: GrowingIndex(0.75 * d_w, mq.box_m)}   # by phase
     n_after = [n0]                                            # len(passes) after each round (0: the seeds)
-    apart = _Apart(passes, mq.box_m, step_m, d_w)             # (the passes so far: the seeds)
+    halves = {ri for ri in ris if regions[ri].half}
+    apart = _Apart(passes, mq.box_m, step_m, d_w, yc, halves)   # (the passes so far: the seeds)
+    rim_tree = _rim_points(mq)
     phase_shadow = False
     while len(passes) < max_passes:
         if not fronts:
@@ -266,7 +278,8 @@ def _grow(mq, passes: list[Pass], growth: Growth, ris) -> list[Pass]:
             fronts = _shadow_sources(passes, fronts, older, d_w)
             if not fronts:
                 break
-        new = apart.round(passes, _offset_round(mq, passes, fronts, xc, yc, step_m, d_w, tolerance_m, older, shadow))
+        new = apart.round(passes, _offset_round(mq, passes, fronts, xc, yc, step_m, d_w, tolerance_m, older, shadow,
+                                                rim_tree))
         nxt: dict[int, list[int]] = {}
         for ji, p in new:
             p.k = k
@@ -281,11 +294,22 @@ def _grow(mq, passes: list[Pass], growth: Growth, ris) -> list[Pass]:
 class _Apart:
     """The group's passes kept a line width apart (``apart.Keeper``), in step with its list of
     passes: each keeper pass is one new pass of a round, which may have become several passes of
-    the list (pieces)."""
+    the list (pieces).
 
-    def __init__(self, passes: list[Pass], box_m, step_m: float, d_w: float):
+    A pass end on E2 (y = yc, within CROSSING_TOL_M) of a region of the ``halves`` (E2's halves:
+    region ids) is the point where it meets its continuation in the other half; it keeps only
+    CROSSING_APART d_w from the passes beside it.  The two halves' passes meet there at a slant on
+    an unsymmetric shell (up to ~25 degrees on a stahlhelm's flanks), so the other half's pass
+    before comes a little nearer than d_w to the crossing point; cutting that point would leave
+    both halves' passes a step short of E2 (removal about 0.6x across the gap) where keeping it
+    overlaps by d_w minus that distance."""
+
+    def __init__(self, passes: list[Pass], box_m, step_m: float, d_w: float, yc: float = 0.0,
+                 halves: set | frozenset = frozenset()):
         from .apart import Keeper
         self.keeper = Keeper(d_w, box_m, 1.5 * step_m, fixed=len(passes))
+        self.yc, self.halves, self.crossing_lim_m = float(yc), set(halves), CROSSING_APART * d_w
+        self.regions = [p.region for p in passes]                 # keeper id -> region
         self.keeper.add_all([p.points for p in passes])            # the seeds, never cut
         # keeper id -> [(list index, a, b)]: its pieces in the list, as points [a, b) of it
         self.pieces: list[list[tuple[int, int, int]]] = [[(i, 0, len(p.points))] for i, p in enumerate(passes)]
@@ -300,8 +324,10 @@ class _Apart:
         out = []
         n = len(passes)
         for ji, p in new:
-            kept = self.keeper.add(p.points)
+            kept = self.keeper.add(p.points, self._limits(p))
+            self.regions.append(p.region)
             for j, (a, b) in kept.cut.items():
+                a, b = self._crossing_kept(j, a, b)
                 self._cut(passes, out, j, a, b)
             ids = []
             for a, b in kept.pieces:
@@ -311,6 +337,46 @@ class _Apart:
                 out.append((ji, q))
             self.pieces.append(ids)
         return out
+
+    def _limits(self, p: Pass) -> np.ndarray | None:
+        """(K,) how far each point of the new pass p keeps from the passes beside it (the
+        keeper's limit, CROSSING_APART d_w at a crossing end); None: the keeper's everywhere."""
+        if p.region not in self.halves or len(p.points) < 2:
+            return None
+        y0, y1 = float(p.points[0, 1]), float(p.points[-1, 1])
+        c0, c1 = abs(y0 - self.yc) <= CROSSING_TOL_M, abs(y1 - self.yc) <= CROSSING_TOL_M
+        if not (c0 or c1):
+            return None
+        lim = np.full(len(p.points), self.keeper.lim_m)
+        if c0:
+            lim[0] = self.crossing_lim_m
+        if c1:
+            lim[-1] = self.crossing_lim_m
+        return lim
+
+    def _crossing_kept(self, j: int, a: int, b: int) -> tuple[int, int]:
+        """Keeper pass j, cut back to [a, b) by the pass just added (the measure sees that one
+        from j's end): a crossing end point (see the class) that this cut alone took off, farther
+        than CROSSING_APART d_w from the new pass, is given back (the keeper's limit is d_w for
+        every end it cuts back).  Returns the range j keeps."""
+        if self.regions[j] not in self.halves:
+            return a, b
+        ix = self.keeper.index
+        Q, T = ix.points[j], ix.tangents[j]
+        was = (min(q[1] for q in self.pieces[j]), max(q[2] for q in self.pieces[j]))
+        new_id = ix.n - 1
+        a1, b1 = a, b
+        if was[0] == 0 and a == 1 and abs(Q[0, 1] - self.yc) <= CROSSING_TOL_M:
+            a1 = 0
+        if was[1] == len(Q) and b == len(Q) - 1 and abs(Q[-1, 1] - self.yc) <= CROSSING_TOL_M:
+            b1 = len(Q)
+        for r, back in ((0, a1 != a), (len(Q) - 1, b1 != b)):
+            if back and ix.nearest(Q[r:r + 1], T[r:r + 1], j, new_id, new_id + 1)[0] < self.crossing_lim_m:
+                a1, b1 = (a, b1) if r == 0 else (a1, b)
+        if (a1, b1) != (a, b) and b1 - a1 >= 2:
+            ix.keep(j, a1, b1)
+            return a1, b1
+        return a, b
 
     def _cut(self, passes: list[Pass], this_round: list, j: int, a: int, b: int) -> None:
         """Keeper pass j keeps its points [a, b): so do its pieces (in ``passes``, or of this
@@ -348,7 +414,8 @@ def _shadow_sources(passes, fronts, older, d_w):
     return [(f[0], f[1], f[2], keep[fi], f[4]) for fi, f in enumerate(fronts) if fi in keep]
 
 
-def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m, older=None, shadow=False):
+def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m, older=None, shadow=False,
+                  rim_tree=None):
     """The passes at d_w beyond the passes of every front (paper III-C-2, 3); returns a list of
     (front index, Pass).  ``older``: a ``growing.GrowingIndex`` or None: a new point nearer to the
     passes of its region there than its ``lim_m`` would run over ground already covered (an offset
@@ -393,8 +460,12 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
         X, valid, Ny, clear_of_older, starts, grp,
         np.array([o[1].side for o in owner], np.float64), np.array([o[1].half for o in owner], np.float64),
         float(xc), float(yc), rim, src_point, float(step_m), 0.5 * d_w)
+    R, run_lens, run_src, run_near = _joined_runs(R, run_lens, run_src, run_near, step_m)
     plain = own_points(starts, heads, p_starts)   # (the end trims measure to them, not to the extensions)
     P, NN, K = finalize_flat(R, run_lens, step_m, tolerance_m, mq, ref, d_w, grp[run_src], plain=plain)
+    P, NN, K = _to_rim(mq, P, NN, K, grp[run_src], np.array([owner[j][1].side for j in run_src.tolist()]),
+                       np.array([owner[j][1].half for j in run_src.tolist()]), xc, yc, older, RIM_REACH * d_w,
+                       rim_tree)
     out = []
     e = 0
     for k, j, nb in zip(K.tolist(), run_src.tolist(), run_near.tolist()):
@@ -403,3 +474,172 @@ def _offset_round(mq, passes: list[Pass], jobs, xc, yc, step_m, d_w, tolerance_m
             ri, ji = owner[j][0], owner[j][3]
             out.append((ji, Pass(P[e - k:e], NN[e - k:e], region=ri, ref=owner[nb][2], neighbours=tuple(jobs[ji][3]))))
     return out
+
+
+def _joined_runs(R: np.ndarray, lens: np.ndarray, src: np.ndarray, near: np.ndarray, gap_m: float):
+    """The runs of ``select_runs`` (points R stacked, lens (n,), source and neighbouring source of
+    each) with two runs of one source joined where the second starts within ``gap_m`` of the
+    first's end: the error points (eq. 21) of an offset round a sharp bend of its pass (the
+    stahlhelm's skirt crease) split it into two runs a fraction of a step apart, whose ends are
+    then trimmed off the line width; the gap grows round by round behind them (a strip of ~0.4x
+    across the crease).  Joined, the offset turns the corner.  Returns (R, lens, src, near)."""
+    if len(lens) < 2:
+        return R, lens, src, near
+    e = np.cumsum(lens)
+    gap = np.linalg.norm(R[e[:-1]] - R[e[:-1] - 1], axis=1)
+    join = (src[1:] == src[:-1]) & (gap < gap_m)
+    if not join.any():
+        return R, lens, src, near
+    group = np.r_[0, np.cumsum(~join)]
+    first = np.r_[True, ~join]
+    drop = np.zeros(len(R), bool)
+    # the two runs' ends cross (the swallowtail's branches): the points round the join that turn
+    # back (or coincide) are dropped, so that the joined run does not zigzag (its arc length,
+    # which sets the step, would run out before its far end)
+    for j in e[:-1][join].tolist():
+        idx = np.arange(max(j - 3, 0), min(j + 3, len(R)))
+        idx = idx[group[np.searchsorted(e, idx, side="right")] == group[np.searchsorted(e, j, side="right")]]
+        for _ in range(4):
+            if len(idx) < 3:
+                break
+            d = np.diff(R[idx], axis=0)
+            back = np.einsum("ij,ij->i", d[:-1], d[1:]) <= 0.0
+            back |= np.linalg.norm(d[1:], axis=1) < 1e-7
+            if not back.any():
+                break
+            k = idx[1:-1][np.flatnonzero(back)[0]]
+            drop[k] = True
+            idx = idx[idx != k]
+    L = np.bincount(group, lens - np.bincount(np.searchsorted(e, np.flatnonzero(drop), side="right"),
+                                              minlength=len(lens))).astype(np.int64)
+    return R[~drop], L, src[first], near[first]
+
+
+def _rim_points(mq):
+    """A KD-tree (``scipy.spatial.cKDTree``) of the mesh's boundary vertices (the walk's
+    ``on_boundary``), or None (no walk data, or no boundary)."""
+    from scipy.spatial import cKDTree
+    walk = getattr(mq, "walk", None)
+    on = getattr(walk, "on_boundary", None)
+    if on is None or not np.any(on):
+        return None
+    return cKDTree(np.asarray(mq.vertices)[on])
+
+
+def _to_rim(mq, P, NN, K, region, side, half, xc: float, yc: float, older, reach_m: float, rim_tree=None):
+    """The new passes (contact points P, normals NN stacked, K (n,) points each; of regions
+    ``region`` (n,) with shard sides ``side`` and E2 halves ``half``) carried on to the rim where
+    an end stops short of it: an offset ends where its foot leaves the pass it is offset from,
+    and on a rim oblique to the passes that is up to d_w tan(angle) short of the rim, a strip no
+    pass grinds (the strip's end ramp leaves it under half depth; the fill does not see it, being
+    within d_w / 2 of the pass end).  From each end a chord or more from the nearest boundary
+    vertex and within ``reach_m`` of it (``rim_tree``: ``_rim_points``; None: every end), points
+    at the pass's own chord onward along the surface (``rim_walk``), up to ``reach_m``; kept when
+    the walk reached the rim, up to the first point outside the region (``select_runs``' test)
+    or not clear of the older passes of its region (``older``: a ``growing.GrowingIndex`` or
+    None, at its lim_m).  A pass end on E2 (a crossing point) is not carried on.  Returns (P, NN,
+    K) again."""
+    n = len(K)
+    ends_at = np.cumsum(K)
+    two = np.flatnonzero(K >= 2)
+    if not len(two):
+        return P, NN, K
+    e1 = ends_at[two] - 1                                    # tail end rows, and the head ends
+    s0 = ends_at[two] - K[two]
+    row = np.concatenate((e1, s0))
+    back = np.concatenate((e1 - 1, s0 + 1))
+    L = np.linalg.norm(P[e1] - P[e1 - 1], axis=1)             # each pass's chord (all equal in a pass)
+    c = np.concatenate((L, L))
+    which = np.concatenate((two, two))
+    is_tail = np.arange(len(row)) < len(two)
+    go = (half[which] == 0) | (np.abs(P[row, 1] - yc) > CROSSING_TOL_M)   # (a crossing point stays)
+    if rim_tree is not None and go.any():                    # (a chord or more from the rim, within reach)
+        dist = rim_tree.query(P[row[go]], distance_upper_bound=reach_m)[0]
+        go[go] = np.isfinite(dist) & (dist >= c[go])
+    sel = np.flatnonzero(go)
+    if not len(sel):
+        return P, NN, K
+    row, back, c, which, is_tail = row[sel], back[sel], c[sel], which[sel], is_tail[sel]
+    u = P[row] - P[back]
+    u /= np.maximum(np.linalg.norm(u, axis=1), 1e-15)[:, None]
+    m = int(np.ceil(reach_m / max(float(c.min()), 1e-9)))
+    Q, QN, cnt, reached = rim_walk(mq.kernel_data, np.ascontiguousarray(P[row]), np.ascontiguousarray(u),
+                                   np.ascontiguousarray(c), m, RIM_OFF_M, RIM_CHORD_TOL_M, OUTSIDE_RATIO,
+                                   OUTSIDE_MIN_M)
+    E = len(row)
+    ok = (np.arange(m)[None, :] < cnt[:, None]) & reached[:, None]          # (E, m): row j of end e
+    if not ok.any():
+        return P, NN, K
+    e_of = np.repeat(np.arange(E), m)
+    r = np.flatnonzero(ok.ravel())
+    q, ri = Q[r], region[which[e_of[r]]]
+    g = side[which[e_of[r]]] * (q[:, 0] - xc) + 1e-9
+    hf = half[which[e_of[r]]]
+    g = np.where(hf != 0, np.minimum(g, hf * (q[:, 1] - yc)), g)
+    good = g >= 0
+    if older is not None and good.any():
+        good[good] = ~older.near(q[good], ri[good], older.lim_m)
+    ok2 = np.zeros(E * m, bool)
+    ok2[r] = good
+    keep = np.cumprod(ok2.reshape(E, m), axis=1).astype(bool).ravel()    # up to the first that fails
+    if not keep.any():
+        return P, NN, K
+    kr = np.flatnonzero(keep)
+    Q, QN, ke, step = Q[kr], QN[kr], e_of[kr], kr % m + 1
+    # every row's pass and its place in it: the own points 0..K-1, the head's extension before
+    # them (-1, -2, ...), the tail's after them (K, K + 1, ...)
+    owner = which[ke]
+    place = np.where(is_tail[ke], K[owner] - 1 + step, -step)
+    own = np.repeat(np.arange(n), K)
+    own_place = np.arange(len(P)) - np.repeat(ends_at - K, K)
+    order = np.lexsort((np.concatenate((own_place, place)), np.concatenate((own, owner))))
+    K2 = K + np.bincount(owner, minlength=n)
+    return np.concatenate((P, Q))[order], np.concatenate((NN, QN))[order], K2
+
+
+@njit
+def rim_walk(M, X0, U0, C, m, off_m, chord_tol, outside_ratio, outside_min_m):
+    """From each point X0[e] (E, 3) on the mesh M (``meshquery.MeshData``), up to m points onward
+    along the surface at the chord C[e] (m): each the projection of the point a chord ahead (the
+    first along the unit U0[e], then along the chord before), the chord made exact by a second
+    projection along the first one's.  A walk ends where the point ahead lies beyond the mesh
+    boundary (``reached``), farther than off_m from the mesh (or no face within 1.5 chords), or
+    where the chord is off by more than chord_tol.  Returns (points (E m, 3), normals (E m, 3): end e's j-th point at row e m + j;
+    count (E,) int64; reached (E,) bool)."""
+    E = X0.shape[0]
+    Q, NQ = np.empty((E * m, 3)), np.empty((E * m, 3))
+    cnt = np.zeros(E, np.int64)
+    reached = np.zeros(E, np.bool_)
+    for e in range(E):
+        x0, x1, x2 = X0[e, 0], X0[e, 1], X0[e, 2]
+        u0, u1, u2 = U0[e, 0], U0[e, 1], U0[e, 2]
+        c = C[e]
+        reach = 1.5 * c + off_m                          # (the point ahead is a chord from one on the mesh)
+        f = -1
+        for j in range(m):
+            p = project_one(M, x0 + c * u0, x1 + c * u1, x2 + c * u2, f, outside_ratio, outside_min_m, reach,
+                            off_m, False)
+            if p.outside:
+                reached[e] = True
+                break
+            if p.distance > off_m:
+                break
+            d0, d1, d2 = p.x - x0, p.y - x1, p.z - x2
+            ln = max(np.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 1e-15)
+            p = project_one(M, x0 + c * d0 / ln, x1 + c * d1 / ln, x2 + c * d2 / ln, p.face, outside_ratio,
+                            outside_min_m, reach, off_m, False)
+            if p.outside:
+                reached[e] = True
+                break
+            d0, d1, d2 = p.x - x0, p.y - x1, p.z - x2
+            ln = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            if p.distance > off_m or abs(ln - c) > chord_tol or ln <= 0.0:
+                break
+            k = e * m + j
+            Q[k, 0], Q[k, 1], Q[k, 2] = p.x, p.y, p.z
+            NQ[k, 0], NQ[k, 1], NQ[k, 2] = p.nx, p.ny, p.nz
+            cnt[e] = j + 1
+            u0, u1, u2 = d0 / ln, d1 / ln, d2 / ln
+            x0, x1, x2 = p.x, p.y, p.z
+            f = p.face
+    return Q, NQ, cnt, reached
