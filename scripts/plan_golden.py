@@ -1,6 +1,8 @@
 """Plan the demo helmet and the bench shapes; save (make) or compare (check) the ToolPath arrays.
 
-usage: python scripts/plan_golden.py make OUT.npz | check OUT.npz
+usage: python scripts/plan_golden.py make OUT.npz | check OUT.npz [WIDTHS_MM]
+(WIDTHS_MM: line widths to plan the bench shapes at, comma-separated, e.g. 5,10,15; default the
+default line width; the demo is planned at the default; keys of other widths end in @<mm>)
 (make with one revision's code, e.g. PYTHONPATH=<an export of main>, check with another's; passes
 when every position agrees within 1e-9 m)
 The demo helmet's repaired cloud is stored by 'make' and re-used by 'check', so that only the
@@ -21,14 +23,16 @@ def planned(surface, opts):
     return hp.plan(surface, opts)
 
 
-def main(mode, path):
+def main(mode, path, widths_mm=None):
     import helmetcam
     print("helmetcam from", helmetcam.__file__)
     from helmetcam.plan import make_surface
     from helmetcam.plan.options import PlanOptions
     from helmetcam.shapes import true_surface
     from helmetcam.types import Cloud
+    from dataclasses import replace
     opts = PlanOptions()
+    widths = [float(w) for w in widths_mm.split(",")] if widths_mm else [opts.line_width_m * 1e3]
     out = {}
     old = dict(np.load(path)) if mode == "check" else None
     if mode == "make":
@@ -45,16 +49,18 @@ def main(mode, path):
         cloud = rep
     else:
         cloud = Cloud(old["demo_cloud_points"], old["demo_cloud_normals"])
-    cases = [("demo", lambda: make_surface(cloud, None, opts, None))]
+    cases = [("demo", lambda: make_surface(cloud, None, opts, None), opts)]
     for name in ("hemisphere", "m1", "pasgt", "stahlhelm"):
         def mk(name=name):
             V, F = true_surface(name).mesh(220, 660)
             return make_surface(None, (V, F), opts, None)
-        cases.append((name, mk))
+        for w in widths:
+            o = replace(opts, line_width_m=w * 1e-3)
+            cases.append((name if o == opts else f"{name}@{w:g}", mk, o))
     worst = 0.0
-    for name, mk in cases:
+    for name, mk, o in cases:
         t0 = time.perf_counter()
-        r = planned(mk(), opts)
+        r = planned(mk(), o)
         tp = r.toolpath
         for f in FIELDS:
             out[f"{name}.{f}"] = np.asarray(getattr(tp, f))
@@ -79,4 +85,4 @@ def main(mode, path):
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1], sys.argv[2]))
+    sys.exit(main(*sys.argv[1:4]))

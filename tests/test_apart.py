@@ -33,7 +33,7 @@ def test_segment_index_answers_as_the_line_width_measure(rng):
     ix.add_many(passes)
     w, _ = metrics.nearest_line_widths(passes, D_W, reach_factor=1.0)
     for i, P in enumerate(passes):
-        d = ix.nearest(P, ix.tangents[i], i)
+        d = ix.nearest(P, ix.tangents_of(i), i)
         np.testing.assert_allclose(np.where(np.isfinite(d), d, np.nan), w[i], atol=1e-12, equal_nan=True)
 
 

@@ -11,13 +11,16 @@ another across a region boundary keeps its end), and cut.
 ``SegmentIndex`` holds the contact segments of a set of passes that grows round by round (the
 planner's passes; cut passes lose segments, and their new ends count as ends): a dense grid over
 a box, cells of d_w plus the longest chord, a chain of segments per cell (by midpoint), as
-``growing.GrowingIndex`` does for points.  ``Keeper`` keeps the passes of a round apart from all
-before them, one new pass after the other.  Lengths in metres.
+``growing.GrowingIndex`` does for points.  ``Keeper`` keeps new passes apart from all before
+them, one new pass after the other; ``Keeper.add_each`` does it for all the new passes of a
+planner round in one compiled call (``keep_passes``), the index's arrays (``SegmentData``)
+updated in place.  Lengths in metres.
 """
 
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +34,30 @@ from .widthkernel import parallel_distance
 APART_TOL_M = 0.02e-3       # a new pass keeps at least d_w minus this from the near-parallel passes beside it
 MAX_CELLS = 1 << 19
 END_POINTS = 8              # an other pass's end is cut back by at most this many points per new pass
+
+SegmentData = namedtuple("SegmentData", "head nxt A B sp first last active lo h dims P T p0 ka kb blo bhi seg0 "
+                                        "counts")
+SegmentData.__doc__ = """``SegmentIndex``'s arrays, as the kernels take them (updated in place): the
+grid (chain heads ``head`` (cells,) int32, origin lo (3,) m, cell h m, dims (3,) int64); per
+segment (capacity S): links nxt (S,) int32, ends A -> B (S, 3) m, pass sp (S,) int64, flags
+first / last (S,) bool (the segment opens / closes a kept run of its pass), active (S,) bool; per
+point (capacity N, all passes' points stacked): P (N, 3) m, unit tangents T (N, 3); per pass
+(capacity M): first point p0 (M,) int64 in P, kept points [ka, kb) (M,) int64 (of its own
+points), box corners blo, bhi (M, 3) m (as added), first segment seg0 (M,) int64; counts (3,)
+int64: segments, points and passes in use."""
+KeepSettings = namedtuple("KeepSettings", "lim_m pad_m fixed cut_others max_rounds end_points reach_m cos_min "
+                                          "end_tol_m")
+KeepSettings.__doc__ = """How ``keep_passes`` keeps passes apart (see ``Keeper``): the distance lim_m
+(m) a new pass keeps; pad_m = lim_m + the longest segment (m, the reach of a pass's box); the
+first ``fixed`` passes are never cut back, and their ends count; cut_others (bool): the earlier
+passes' ends are cut back (else the new pass yields where they see it too near); at most
+max_rounds rounds of cuts per new pass, at most end_points points per end and round; the
+measure's reach_m (m), |cos| of its largest angle ``cos_min`` and its end tolerance end_tol_m (m)."""
+KeptPasses = namedtuple("KeptPasses", "piece_starts piece_a piece_b cut")
+KeptPasses.__doc__ = """``keep_passes``'s answer for its n new passes: new pass i keeps the pieces
+piece_starts[i] .. piece_starts[i + 1] - 1 ((n + 1,) int64), each its points [piece_a, piece_b)
+(int64; 2 points or more); cut (m,) int64: the earlier passes cut back from their ends, in the
+order of their first cut (what they keep: the index's ka, kb)."""
 
 
 @njit
@@ -72,70 +99,292 @@ def _nearest_one(head, nxt, A, B, sp, first, last, active, lo, h, dims, px, py, 
     return math.inf
 
 
+@njit(leaf=True)
+def _near(ix, r, own, pid_lo, pid_hi, reach, cos_min, end_tol):
+    """``_nearest_one`` of the stored point r (``SegmentData`` ix) of pass ``own``."""
+    P, T = ix.P, ix.T
+    return _nearest_one(ix.head, ix.nxt, ix.A, ix.B, ix.sp, ix.first, ix.last, ix.active, ix.lo, ix.h, ix.dims,
+                        P[r, 0], P[r, 1], P[r, 2], T[r, 0], T[r, 1], T[r, 2], own, pid_lo, pid_hi, reach, cos_min,
+                        end_tol)
+
+
 @njit
-def _nearest(head, nxt, A, B, sp, first, last, active, lo, h, dims, X, T, xp, pid_lo, pid_hi, reach, cos_min,
-             end_tol):
-    """(N,) ``_nearest_one`` of the points X (N, 3), unit feeds T, of the passes xp (N,)."""
+def nearest_points(ix, X, T, xp, pid_lo, pid_hi, reach, cos_min, end_tol):
+    """(N,) ``_nearest_one`` in the index ix (``SegmentData``) of the points X (N, 3) m, unit feeds
+    T (N, 3), of the passes xp (N,) int64, to the passes with ids in [pid_lo, pid_hi)."""
     out = np.empty(X.shape[0])
     for i in range(X.shape[0]):
-        out[i] = _nearest_one(head, nxt, A, B, sp, first, last, active, lo, h, dims, X[i, 0], X[i, 1], X[i, 2],
-                              T[i, 0], T[i, 1], T[i, 2], xp[i], pid_lo, pid_hi, reach, cos_min, end_tol)
+        out[i] = _nearest_one(ix.head, ix.nxt, ix.A, ix.B, ix.sp, ix.first, ix.last, ix.active, ix.lo, ix.h,
+                              ix.dims, X[i, 0], X[i, 1], X[i, 2], T[i, 0], T[i, 1], T[i, 2], xp[i], pid_lo, pid_hi,
+                              reach, cos_min, end_tol)
     return out
 
 
 @njit
-def _end_cuts(head, nxt, A, B, sp, first, last, active, lo, h, dims, P, T, p0, ka, kb, blo, bhi, j0, pid, qlo,
-              qhi, lim, reach, cos_min, end_tol, max_points):
-    """For the passes j0 .. pid - 1 (points P[p0[j] + i], unit tangents T, kept [ka[j], kb[j]),
-    box blo[j]..bhi[j]) whose box meets [qlo, qhi]: how far their ends are cut back, each end
-    while its point lies nearer than lim to pass pid (``_nearest_one``; at most max_points per
-    end).  Returns (ids (m,), new a (m,), new b (m,)) of the passes cut."""
-    ids = np.empty(pid - j0, np.int64)
-    na = np.empty(pid - j0, np.int64)
-    nb = np.empty(pid - j0, np.int64)
-    m = 0
-    for j in range(j0, pid):
-        a, b = ka[j], kb[j]
+def append_passes(ix, P, T, starts):
+    """Add the passes P[starts[i]:starts[i + 1]] (K_i, 3) m, unit tangents T, to the index ix (a
+    ``SegmentData`` with room for them), their segments chained into the grid; returns the id of
+    the first."""
+    pid0 = ix.counts[2]
+    for i in range(starts.shape[0] - 1):
+        _append(ix, P, T, starts[i], starts[i + 1])
+    return pid0
+
+
+@njit
+def _append(ix, P, T, a, b):
+    """Add the pass P[a:b] (unit tangents T[a:b]) to ix (room for it made); returns its id."""
+    n, q, pid = ix.counts[0], ix.counts[1], ix.counts[2]
+    k = b - a
+    m = max(k - 1, 0)
+    for i in range(m):
+        for c in range(3):
+            ix.A[n + i, c] = P[a + i, c]
+            ix.B[n + i, c] = P[a + i + 1, c]
+        ix.sp[n + i] = pid
+        ix.first[n + i] = False
+        ix.last[n + i] = False
+        ix.active[n + i] = True
+    if m:
+        ix.first[n] = True
+        ix.last[n + m - 1] = True
+        _insert(ix.head, ix.nxt, ix.A, ix.B, n, n + m, ix.lo, ix.h, ix.dims)
+    for c in range(3):
+        lo, hi = math.inf, -math.inf
+        for i in range(k):
+            ix.P[q + i, c] = P[a + i, c]
+            ix.T[q + i, c] = T[a + i, c]
+            lo, hi = min(lo, P[a + i, c]), max(hi, P[a + i, c])
+        ix.blo[pid, c], ix.bhi[pid, c] = lo, hi
+    ix.p0[pid], ix.ka[pid], ix.kb[pid], ix.seg0[pid] = q, 0, k, n
+    ix.counts[0], ix.counts[1], ix.counts[2] = n + m, q + k, pid + 1
+    return pid
+
+
+@njit
+def keep_range(ix, pid, a, b):
+    """Pass pid keeps its points [a, b) only (inside what it kept; b - a < 2: nothing): its
+    segments there active, their first and last flagged (``SegmentIndex.keep``)."""
+    a0, b0 = ix.ka[pid], ix.kb[pid]
+    if b - a < 2:
+        a, b = a0, a0
+    s0 = ix.seg0[pid]
+    for s in range(s0 + a0, s0 + max(b0 - 1, a0)):
+        ix.active[s] = False
+    if b - a >= 2:
+        for s in range(s0 + a, s0 + b - 1):
+            ix.active[s] = True
+        ix.first[s0 + a] = True
+        ix.last[s0 + b - 2] = True
+    ix.ka[pid], ix.kb[pid] = a, b
+
+
+@njit
+def _set_pieces(ix, pid, pa, pb, m):
+    """Pass pid keeps its m pieces [pa[i], pb[i]) only (as active segments)."""
+    keep_range(ix, pid, 0, 0)
+    s0 = ix.seg0[pid]
+    for i in range(m):
+        for s in range(s0 + pa[i], s0 + pb[i] - 1):
+            ix.active[s] = True
+        ix.first[s0 + pa[i]] = True
+        ix.last[s0 + pb[i] - 2] = True
+    if m:
+        ix.ka[pid], ix.kb[pid] = pa[0], pb[m - 1]
+    else:
+        ix.ka[pid], ix.kb[pid] = 0, 0
+
+
+@njit
+def _split(pa, pb, m, drop):
+    """The runs of 2 points or more of the pieces [pa[i], pb[i]) (i < m) without the points where
+    ``drop`` (K,) bool; written to pa, pb, returns their count."""
+    na, nb = np.empty(drop.shape[0], np.int64), np.empty(drop.shape[0], np.int64)
+    c = 0
+    for i in range(m):
+        r = pa[i]
+        while r < pb[i]:
+            if drop[r]:
+                r += 1
+                continue
+            r0 = r
+            while r < pb[i] and not drop[r]:
+                r += 1
+            if r - r0 >= 2:
+                na[c], nb[c] = r0, r
+                c += 1
+    pa[:c], pb[:c] = na[:c], nb[:c]
+    return c
+
+
+@njit
+def _cut_ends(ix, pid, s, cut, n_cut, seen):
+    """Cut the ends of the passes s.fixed .. pid - 1 back while they lie nearer than s.lim_m to
+    pass pid (at most s.end_points points per end; only passes whose box meets pid's, grown by
+    s.pad_m); their ids go to cut[n_cut:] (first time only, ``seen``).  Returns (cut any, n_cut)."""
+    moved = False
+    for j in range(s.fixed, pid):
+        a, b = ix.ka[j], ix.kb[j]
         if b - a < 2:
             continue
         meet = True
         for k in range(3):
-            if bhi[j, k] < qlo[k] or blo[j, k] > qhi[k]:
+            if ix.bhi[j, k] < ix.blo[pid, k] - s.pad_m or ix.blo[j, k] > ix.bhi[pid, k] + s.pad_m:
                 meet = False
         if not meet:
             continue
         a1, b1 = a, b
-        for _ in range(max_points):
+        for _ in range(s.end_points):
             if a1 >= b1:
                 break
-            r = p0[j] + a1
-            if _nearest_one(head, nxt, A, B, sp, first, last, active, lo, h, dims, P[r, 0], P[r, 1], P[r, 2],
-                            T[r, 0], T[r, 1], T[r, 2], j, pid, pid + 1, reach, cos_min, end_tol) < lim:
+            if _near(ix, ix.p0[j] + a1, j, pid, pid + 1, s.reach_m, s.cos_min, s.end_tol_m) < s.lim_m:
                 a1 += 1
             else:
                 break
-        for _ in range(max_points):
+        for _ in range(s.end_points):
             if b1 <= a1:
                 break
-            r = p0[j] + b1 - 1
-            if _nearest_one(head, nxt, A, B, sp, first, last, active, lo, h, dims, P[r, 0], P[r, 1], P[r, 2],
-                            T[r, 0], T[r, 1], T[r, 2], j, pid, pid + 1, reach, cos_min, end_tol) < lim:
+            if _near(ix, ix.p0[j] + b1 - 1, j, pid, pid + 1, s.reach_m, s.cos_min, s.end_tol_m) < s.lim_m:
                 b1 -= 1
             else:
                 break
         if a1 != a or b1 != b:
-            ids[m], na[m], nb[m] = j, a1, b1
-            m += 1
-    return ids[:m], na[:m], nb[:m]
+            keep_range(ix, j, a1, b1)
+            if not seen[j]:
+                seen[j] = True
+                cut[n_cut] = j
+                n_cut += 1
+            moved = True
+    return moved, n_cut
 
 
-def unit_tangents(P: np.ndarray) -> np.ndarray:
-    """(K, 3) unit tangents of the polyline P (K, 3) (``np.gradient``, as the line-width measure)."""
+@njit
+def _seen_from_others(ix, pid, k, pa, pb, m, s):
+    """(k,) bool: the points of the new pass pid (k points; its m kept pieces [pa, pb)) within s.lim_m of a
+    kept point of an earlier pass (in pid's box grown by s.pad_m) from which the measure sees
+    pass pid nearer than s.lim_m (the measure is not symmetric: from there the new pass may not
+    look like an end, or may look near-parallel)."""
+    q0 = ix.p0[pid]
+    gone = np.zeros(k, np.bool_)
+    lo, hi = np.empty(3), np.empty(3)
+    for c in range(3):
+        lo[c], hi[c] = ix.blo[pid, c] - s.pad_m, ix.bhi[pid, c] + s.pad_m
+    Q = np.empty((0, 3))
+    nq = 0
+    for j in range(pid):
+        if ix.kb[j] - ix.ka[j] < 2:
+            continue
+        meet = True
+        for c in range(3):
+            if not (ix.bhi[j, c] >= lo[c] and ix.blo[j, c] <= hi[c]):
+                meet = False
+        if not meet:
+            continue
+        for r in range(ix.p0[j] + ix.ka[j], ix.p0[j] + ix.kb[j]):
+            inside = True
+            for c in range(3):
+                if not (ix.P[r, c] >= lo[c] and ix.P[r, c] <= hi[c]):
+                    inside = False
+            if inside and _near(ix, r, -1, pid, pid + 1, s.reach_m, s.cos_min, s.end_tol_m) < s.lim_m:
+                if nq == Q.shape[0]:
+                    grown = np.empty((max(16, 2 * nq), 3))
+                    grown[:nq] = Q[:nq]
+                    Q = grown
+                Q[nq] = ix.P[r]
+                nq += 1
+    if nq == 0:
+        return gone
+    lim2 = s.lim_m * s.lim_m
+    for i in range(m):
+        for r in range(pa[i], pb[i]):
+            x, y, z = ix.P[q0 + r, 0], ix.P[q0 + r, 1], ix.P[q0 + r, 2]
+            for e in range(nq):
+                dx, dy, dz = x - Q[e, 0], y - Q[e, 1], z - Q[e, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 < lim2 and math.sqrt(d2) < s.lim_m:
+                    gone[r] = True
+                    break
+    return gone
+
+
+@njit
+def keep_passes(ix, P, T, starts, s):
+    """Add the new passes P[starts[i]:starts[i + 1]] (K_i, 3) m (unit tangents T) to the index ix
+    (a ``SegmentData`` with room for them), one after the other, each cut where it comes nearer
+    than s.lim_m to a near-parallel pass before it (``Keeper``; s: ``KeepSettings``), the earlier
+    passes' ends cut back (s.cut_others) or the new pass yielding where they see it too near;
+    cut again until nothing is (s.max_rounds times at most).  Returns ``KeptPasses``."""
+    n = starts.shape[0] - 1
+    cap = 0
+    for i in range(n):
+        cap += (starts[i + 1] - starts[i]) // 2 + 1
+    out_s = np.zeros(n + 1, np.int64)
+    out_a, out_b = np.empty(cap, np.int64), np.empty(cap, np.int64)
+    seen = np.zeros(ix.counts[2] + n, np.bool_)
+    cut = np.empty(ix.counts[2] + n, np.int64)
+    n_cut = 0
+    c = 0
+    for i in range(n):
+        a0 = starts[i]
+        k = starts[i + 1] - a0
+        pid = _append(ix, P, T, a0, starts[i + 1])
+        pa, pb = np.empty(k // 2 + 1, np.int64), np.empty(k // 2 + 1, np.int64)
+        m = 0
+        if k >= 2:
+            pa[0], pb[0] = 0, k
+            m = 1
+        q0 = ix.p0[pid]
+        close = np.zeros(k, np.bool_)
+        for _ in range(s.max_rounds):
+            moved = False
+            if m:
+                hit = False
+                for j in range(m):
+                    for r in range(pa[j], pb[j]):
+                        d = _near(ix, q0 + r, pid, s.fixed, pid, s.reach_m, s.cos_min,
+                                  s.end_tol_m if s.cut_others else 0.0)
+                        if s.fixed:                # (their ends count: they are never cut back)
+                            d = min(d, _near(ix, q0 + r, pid, 0, s.fixed, s.reach_m, s.cos_min, 0.0))
+                        close[r] = d < s.lim_m
+                        hit |= close[r]
+                if hit:
+                    m = _split(pa, pb, m, close)
+                    _set_pieces(ix, pid, pa, pb, m)
+                    moved = True
+            if s.cut_others and m:
+                cut_any, n_cut = _cut_ends(ix, pid, s, cut, n_cut, seen)
+                moved |= cut_any
+            elif m:                                # the others whole: the new pass yields
+                gone = _seen_from_others(ix, pid, k, pa, pb, m, s)
+                if gone.any():
+                    m = _split(pa, pb, m, gone)
+                    _set_pieces(ix, pid, pa, pb, m)
+                    moved = True
+            if not moved:
+                break
+        out_a[c:c + m], out_b[c:c + m] = pa[:m], pb[:m]
+        c += m
+        out_s[i + 1] = c
+    return KeptPasses(out_s, out_a[:c], out_b[:c], cut[:n_cut])
+
+
+def unit_tangents(P: np.ndarray, starts: np.ndarray | None = None) -> np.ndarray:
+    """(K, 3) unit tangents of the polyline P (K, 3) (``np.gradient``, as the line-width measure),
+    or of the polylines stacked in P, polyline i rows starts[i]:starts[i + 1] (zero for one of
+    under 2 points)."""
+    P = np.asarray(P, np.float64)
+    starts = np.array([0, len(P)], np.int64) if starts is None else np.asarray(starts, np.int64)
+    T = np.zeros_like(P)                                      # (np.gradient's directions, cheaper)
     if len(P) < 2:
-        return np.zeros((len(P), 3))
-    T = np.empty_like(P)                                      # (np.gradient's directions, cheaper)
+        return T
     T[1:-1] = P[2:] - P[:-2]
-    T[0], T[-1] = P[1] - P[0], P[-1] - P[-2]
+    a, b = starts[:-1], starts[1:]
+    two = b - a >= 2
+    a, b = a[two], b[two]
+    T[a], T[b - 1] = P[a + 1] - P[a], P[b - 1] - P[b - 2]
+    short = np.flatnonzero(~two)
+    for i in short.tolist():                                  # (a one-point polyline: zero)
+        T[starts[i]:starts[i + 1]] = 0.0
     return T / np.maximum(np.sqrt(np.einsum("ij,ij->i", T, T)), 1e-30)[:, None]
 
 
@@ -143,115 +392,82 @@ class SegmentIndex:
     """The contact segments of passes that join one by one (``add``: pass id = order of adding) and
     lose points only (``keep``), for ``nearest`` queries within ``reach_m``.  box_m: (lo (3,),
     hi (3,)) where the passes lie (grown by 2 cells; a segment outside goes into a border cell);
-    seg_max_m: the longest segment there will be."""
+    seg_max_m: the longest segment there will be.  Its arrays: ``data`` (``SegmentData``)."""
 
     def __init__(self, reach_m: float, seg_max_m: float, box_m: tuple):
         self.reach_m = float(reach_m)
+        self.seg_max_m = float(seg_max_m)
+        self.cos_min = float(np.cos(np.radians(MAX_ANGLE_DEG)))
         lo, hi = (np.asarray(b, np.float64) for b in box_m)
         h, dims = dense_cells(hi - lo + 4 * (reach_m + seg_max_m), reach_m + seg_max_m, MAX_CELLS)
-        self._lo, self._h, self._dims = lo - 2 * (reach_m + seg_max_m), float(h), dims
-        self._head = np.full(int(np.prod(dims)), -1, np.int32)
-        cap = 1024
-        self._A, self._B = np.empty((cap, 3)), np.empty((cap, 3))
-        self._sp = np.empty(cap, np.int64)
-        self._first, self._last = np.empty(cap, np.bool_), np.empty(cap, np.bool_)
-        self._active = np.empty(cap, np.bool_)
-        self._nxt = np.empty(cap, np.int32)
-        self._n = 0
-        self.seg_max_m = float(seg_max_m)
-        self._P, self._T = np.empty((cap, 3)), np.empty((cap, 3))       # all passes' points, flat
-        self._np = 0
-        self.points: list[np.ndarray] = []             # each pass's points as added
-        self.tangents: list[np.ndarray] = []           # and their unit tangents (as the measure)
-        self._seg0: list[int] = []                     # each pass's first segment
-        # per pass: first point in the flat store, kept points [a, b), box corners
-        self._p0, self._ka, self._kb = (np.zeros(64, np.int64) for _ in range(3))
-        self._blo, self._bhi = np.zeros((64, 3)), np.zeros((64, 3))
+        cap, pcap = 1024, 64
+        self.data = SegmentData(
+            np.full(int(np.prod(dims)), -1, np.int32), np.empty(cap, np.int32), np.empty((cap, 3)),
+            np.empty((cap, 3)), np.empty(cap, np.int64), np.empty(cap, np.bool_), np.empty(cap, np.bool_),
+            np.empty(cap, np.bool_), lo - 2 * (reach_m + seg_max_m), float(h), dims, np.empty((cap, 3)),
+            np.empty((cap, 3)), *(np.zeros(pcap, np.int64) for _ in range(3)), np.zeros((pcap, 3)),
+            np.zeros((pcap, 3)), np.zeros(pcap, np.int64), np.zeros(3, np.int64))
 
-    def add(self, P: np.ndarray, T: np.ndarray | None = None, _chain: bool = True) -> int:
+    def reserve(self, segments: int, points: int, passes: int) -> None:
+        """Room for this many more segments, points and passes (the arrays grown, doubling)."""
+        ix = self.data
+        n, q, p = (int(v) for v in ix.counts)
+        grown = {}
+        if n + segments > len(ix.A):
+            cap = max(2 * len(ix.A), n + segments)
+            grown.update({f: np.resize(getattr(ix, f), (cap, 3)) for f in ("A", "B")})
+            grown.update({f: np.resize(getattr(ix, f), cap) for f in ("nxt", "sp", "first", "last", "active")})
+        if q + points > len(ix.P):
+            cap = max(2 * len(ix.P), q + points)
+            grown.update({f: np.resize(getattr(ix, f), (cap, 3)) for f in ("P", "T")})
+        if p + passes > len(ix.p0):
+            cap = max(2 * len(ix.p0), p + passes)
+            grown.update({f: np.resize(getattr(ix, f), cap) for f in ("p0", "ka", "kb", "seg0")})
+            grown.update({f: np.resize(getattr(ix, f), (cap, 3)) for f in ("blo", "bhi")})
+        if grown:
+            self.data = ix._replace(**grown)
+
+    def add(self, P: np.ndarray, T: np.ndarray | None = None) -> int:
         """Add the pass P (K, 3) (unit tangents T, or computed); returns its id."""
         P = np.ascontiguousarray(P, np.float64).reshape(-1, 3)
-        m = max(len(P) - 1, 0)
-        if self._n + m > len(self._A):
-            cap = max(2 * len(self._A), self._n + m)
-            for name in ("_A", "_B"):
-                setattr(self, name, np.resize(getattr(self, name), (cap, 3)))
-            for name in ("_sp", "_first", "_last", "_active", "_nxt"):
-                setattr(self, name, np.resize(getattr(self, name), cap))
-        a = self._n
-        pid = len(self.points)
-        if m:
-            self._A[a:a + m], self._B[a:a + m] = P[:-1], P[1:]
-            self._sp[a:a + m] = pid
-            self._first[a:a + m] = False
-            self._last[a:a + m] = False
-            self._first[a], self._last[a + m - 1] = True, True
-            self._active[a:a + m] = True
-            self._n += m
-            if _chain:
-                _insert(self._head, self._nxt, self._A, self._B, a, self._n, self._lo, self._h, self._dims)
-        T = unit_tangents(P) if T is None else T
-        if self._np + len(P) > len(self._P):
-            cap = max(2 * len(self._P), self._np + len(P))
-            self._P, self._T = np.resize(self._P, (cap, 3)), np.resize(self._T, (cap, 3))
-        self._P[self._np:self._np + len(P)], self._T[self._np:self._np + len(P)] = P, T
-        if pid >= len(self._p0):
-            cap = 2 * len(self._p0)
-            self._p0, self._ka, self._kb = (np.resize(x, cap) for x in (self._p0, self._ka, self._kb))
-            self._blo, self._bhi = np.resize(self._blo, (cap, 3)), np.resize(self._bhi, (cap, 3))
-        self._p0[pid], self._ka[pid], self._kb[pid] = self._np, 0, len(P)
-        self._blo[pid], self._bhi[pid] = (P.min(axis=0), P.max(axis=0)) if len(P) else (np.inf, -np.inf)
-        self._np += len(P)
-        self.points.append(P)
-        self.tangents.append(T)
-        self._seg0.append(a)
-        return pid
+        T = unit_tangents(P) if T is None else np.ascontiguousarray(T, np.float64)
+        return self.add_stacked(P, T, np.array([0, len(P)], np.int64))
 
     def add_many(self, passes: list[np.ndarray]) -> None:
-        """``add`` each of the passes (each (K, 3)), their segments chained into the grid at once."""
-        if not passes:
-            return
-        a = self._n
-        for P in passes:
-            self.add(P, _chain=False)
-        _insert(self._head, self._nxt, self._A, self._B, a, self._n, self._lo, self._h, self._dims)
+        """``add`` each of the passes (each (K, 3)), in one call."""
+        if passes:
+            P, starts = stacked(passes)
+            self.add_stacked(P, unit_tangents(P, starts), starts)
+
+    def add_stacked(self, P: np.ndarray, T: np.ndarray, starts: np.ndarray) -> int:
+        """Add the passes P[starts[i]:starts[i + 1]] (unit tangents T (sum K_i, 3)); returns the
+        first one's id."""
+        self.reserve(len(P), len(P), len(starts) - 1)
+        return int(append_passes(self.data, P, T, starts))
 
     @property
     def n(self) -> int:
         """Passes added."""
-        return len(self.points)
+        return int(self.data.counts[2])
+
+    def points_of(self, pid: int) -> np.ndarray:
+        """(K, 3) pass pid's points as added."""
+        a = int(self.data.p0[pid])
+        b = int(self.data.p0[pid + 1]) if pid + 1 < self.n else int(self.data.counts[1])
+        return self.data.P[a:b]
+
+    def tangents_of(self, pid: int) -> np.ndarray:
+        """(K, 3) pass pid's unit tangents (as the measure's)."""
+        a = int(self.data.p0[pid])
+        return self.data.T[a:a + len(self.points_of(pid))]
 
     def kept_of(self, pid: int) -> tuple[int, int]:
         """Pass pid's kept points [a, b)."""
-        return int(self._ka[pid]), int(self._kb[pid])
-
-    def near_passes(self, lo: np.ndarray, hi: np.ndarray, first: int, end: int) -> np.ndarray:
-        """The ids in [first, end) of the passes with 2 kept points or more whose box meets [lo, hi]."""
-        j = np.arange(first, end)
-        ok = ((self._kb[first:end] - self._ka[first:end] >= 2)
-              & np.all((self._bhi[first:end] >= lo) & (self._blo[first:end] <= hi), axis=1))
-        return j[ok]
-
-    def end_cuts(self, j0: int, pid: int, qlo: np.ndarray, qhi: np.ndarray, lim: float, max_points: int):
-        """``_end_cuts`` of the passes j0 .. pid - 1 against pass pid (ends counted as the measure does)."""
-        return _end_cuts(self._head, self._nxt, self._A, self._B, self._sp, self._first, self._last, self._active,
-                         self._lo, self._h, self._dims, self._P, self._T, self._p0, self._ka, self._kb, self._blo,
-                         self._bhi, int(j0), int(pid), np.asarray(qlo, np.float64), np.asarray(qhi, np.float64),
-                         float(lim), self.reach_m, float(np.cos(np.radians(MAX_ANGLE_DEG))), END_TOL_M,
-                         int(max_points))
+        return int(self.data.ka[pid]), int(self.data.kb[pid])
 
     def keep(self, pid: int, a: int, b: int) -> None:
         """Pass pid keeps its points [a, b) only (inside what it kept; b - a < 2: nothing)."""
-        a0, b0 = self.kept_of(pid)
-        if b - a < 2:
-            a, b = a0, a0
-        s0 = self._seg0[pid]
-        self._active[s0 + a0:s0 + max(b0 - 1, a0)] = False
-        if b - a >= 2:
-            self._active[s0 + a:s0 + b - 1] = True
-            self._first[s0 + a] = True
-            self._last[s0 + b - 2] = True
-        self._ka[pid], self._kb[pid] = a, b
+        keep_range(self.data, int(pid), int(a), int(b))
 
     def nearest(self, X: np.ndarray, T: np.ndarray, xp, pid_lo: int = 0, pid_hi: int | None = None,
                 ends_count: bool = False) -> np.ndarray:
@@ -259,14 +475,19 @@ class SegmentIndex:
         at an end, unless ``ends_count``) from the points X (N, 3), unit feeds T, of the pass
         xp (N,) or one id, to the passes with ids in [pid_lo, pid_hi)."""
         X = np.ascontiguousarray(X, np.float64).reshape(-1, 3)
-        if not len(X) or not self._n:
+        if not len(X) or not self.data.counts[0]:
             return np.full(len(X), np.inf)
         xp = np.full(len(X), xp, np.int64) if np.ndim(xp) == 0 else np.ascontiguousarray(xp, np.int64)
-        hi = len(self.points) if pid_hi is None else pid_hi
-        return _nearest(self._head, self._nxt, self._A, self._B, self._sp, self._first, self._last, self._active,
-                        self._lo, self._h, self._dims, X, np.ascontiguousarray(T, np.float64), xp, int(pid_lo),
-                        int(hi), self.reach_m, float(np.cos(np.radians(MAX_ANGLE_DEG))),
-                        0.0 if ends_count else END_TOL_M)
+        hi = self.n if pid_hi is None else pid_hi
+        return nearest_points(self.data, X, np.ascontiguousarray(T, np.float64), xp, int(pid_lo), int(hi),
+                              self.reach_m, self.cos_min, 0.0 if ends_count else END_TOL_M)
+
+
+def stacked(passes: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The polylines (each (K_i, 3)) stacked: (points (sum K_i, 3) float64, starts (n + 1,) int64)."""
+    lens = [len(P) for P in passes]
+    P = np.concatenate([np.asarray(P, np.float64).reshape(-1, 3) for P in passes]) if passes else np.zeros((0, 3))
+    return np.ascontiguousarray(P), np.concatenate(([0], np.cumsum(lens))).astype(np.int64)
 
 
 @dataclass(frozen=True)
@@ -278,20 +499,34 @@ class Kept:
     cut: dict
 
 
+@dataclass(frozen=True)
+class KeptEach:
+    """``Keeper.add_each``'s answer: per new pass, its pieces (list of index ranges [a, b), 2
+    points or more); the earlier passes cut back from their ends, with what they keep at the end:
+    {pass id: (a, b)}."""
+
+    pieces: list
+    cut: dict
+
+
 class Keeper:
     """Passes kept apart (see the module docstring): ``add`` a new pass, cut where it comes nearer
     than d_w - tol_m to a near-parallel pass added before it; with ``cut_others`` the earlier
     passes (not the first ``fixed``) are cut back from their ends where those come that near to
     the new one (the measure does not see their end from the new pass, but sees the new pass from
     their end); without (fill passes, which continue no pass), the earlier passes stay whole and
-    their ends count.  Cut again until nothing is (a cut end can uncover a nearer point; at most
-    ``max_rounds`` times)."""
+    their ends count, and the new pass yields where they see it that near.  Cut again until
+    nothing is (a cut end can uncover a nearer point; at most ``max_rounds`` times)."""
 
     def __init__(self, d_w: float, box_m: tuple, seg_max_m: float, cut_others: bool = True, fixed: int = 0,
                  tol_m: float = APART_TOL_M, max_rounds: int = 4, apart_m: float | None = None):
         self.d_w, self.tol_m, self.cut_others, self.fixed, self.max_rounds = d_w, tol_m, cut_others, fixed, max_rounds
         self.lim_m = d_w - tol_m if apart_m is None else float(apart_m)      # (apart_m: keep this far instead)
         self.index = SegmentIndex(d_w, seg_max_m, box_m)
+        ix = self.index
+        self.settings = KeepSettings(float(self.lim_m), float(self.lim_m + ix.seg_max_m), int(fixed),
+                                     bool(cut_others), int(max_rounds), int(END_POINTS), ix.reach_m, ix.cos_min,
+                                     float(END_TOL_M))
 
     def add_whole(self, P: np.ndarray, T: np.ndarray | None = None) -> int:
         """Add a pass as it is (the seeds, the passes before); returns its id."""
@@ -301,95 +536,19 @@ class Keeper:
         """Add passes (each (K, 3)) as they are, at once."""
         self.index.add_many(passes)
 
-    def add(self, P: np.ndarray, lim_m: np.ndarray | None = None) -> Kept:
-        """Add the new pass P (K, 3) cut where it runs over ground of the passes before it;
-        lim_m: (K,) how far each point keeps (at most d_w; None: the keeper's)."""
+    def add(self, P: np.ndarray) -> Kept:
+        """Add the new pass P (K, 3) cut where it runs over ground of the passes before it."""
+        each = self.add_each([P])
+        return Kept(each.pieces[0], each.cut)
+
+    def add_each(self, passes: list[np.ndarray]) -> KeptEach:
+        """``add`` the new passes (each (K_i, 3)) one after the other, in one compiled call
+        (``keep_passes``): a pass is kept apart from those before it, the new ones before it
+        included."""
+        P, starts = stacked(passes)
         ix = self.index
-        T = unit_tangents(P)
-        pid = ix.add(P, T)
-        lim = np.full(len(P), self.lim_m) if lim_m is None else np.asarray(lim_m, np.float64)
-        pieces = [(0, len(P))] if len(P) >= 2 else []
-        cut: dict = {}
-        for _ in range(self.max_rounds):
-            moved = False
-            if pieces:
-                sel = np.concatenate([np.arange(a, b) for a, b in pieces])
-                close = np.zeros(len(P), bool)
-                d = ix.nearest(P[sel], T[sel], pid, self.fixed, pid, ends_count=not self.cut_others)
-                if self.fixed:                             # (their ends count: they are never cut back)
-                    d = np.minimum(d, ix.nearest(P[sel], T[sel], pid, 0, self.fixed, ends_count=True))
-                close[sel] = d < lim[sel]
-                if close[sel].any():
-                    pieces = [(a + r0, a + r1) for a, b in pieces for r0, r1 in _runs(~close[a:b]) if r1 - r0 >= 2]
-                    ix.keep(pid, 0, 0)
-                    self._reinsert(pid, pieces)
-                    moved = True
-            if self.cut_others and pieces:
-                moved |= self._cut_ends(pid, cut, float(lim.max()))
-            elif pieces:                                   # the others whole: the new pass yields
-                gone = self._seen_from_others(pid, P, pieces, lim)
-                if gone.any():
-                    pieces = [(a + r0, a + r1) for a, b in pieces for r0, r1 in _runs(~gone[a:b]) if r1 - r0 >= 2]
-                    ix.keep(pid, 0, 0)
-                    self._reinsert(pid, pieces)
-                    moved = True
-            if not moved:
-                break
-        return Kept(pieces, cut)
-
-    def _seen_from_others(self, pid: int, P: np.ndarray, pieces: list, lim: float) -> np.ndarray:
-        """(K,) bool: the points of the new pass P (its kept ``pieces``) within lim[i] (K,) of a
-        point of an earlier pass from which the measure sees the new pass nearer than that (the
-        measure is not symmetric: from there the new pass may not look like an end, or may look
-        near-parallel)."""
-        ix = self.index
-        lim_all, lim = lim, float(lim.max())
-        pad = lim + ix.seg_max_m
-        lo, hi = ix._blo[pid] - pad, ix._bhi[pid] + pad
-        gone = np.zeros(len(P), bool)
-        rows = [ix._p0[j] + np.arange(ix._ka[j], ix._kb[j]) for j in ix.near_passes(lo, hi, 0, pid).tolist()]
-        if not rows:
-            return gone
-        r = np.concatenate(rows)
-        X = ix._P[r]
-        r = r[np.all((X >= lo) & (X <= hi), axis=1)]
-        if not len(r):
-            return gone
-        d = ix.nearest(ix._P[r], ix._T[r], -1, pid, pid + 1)
-        Q, dq = ix._P[r[d < lim]], d[d < lim]
-        if not len(Q):
-            return gone
-        from scipy.spatial import cKDTree
-        sel = np.concatenate([np.arange(a, b) for a, b in pieces])
-        dist, k = cKDTree(Q).query(P[sel], distance_upper_bound=lim)
-        hit = dist < lim
-        # (from Q the new pass lies nearer than the point's own limit, and the point is that near)
-        hit[hit] &= (dq[k[hit]] < lim_all[sel[hit]]) & (dist[hit] < lim_all[sel[hit]])
-        gone[sel[hit]] = True
-        return gone
-
-    def _reinsert(self, pid: int, pieces: list) -> None:
-        """Pass pid's kept pieces as active segments (its others deactivated)."""
-        ix = self.index
-        s0 = ix._seg0[pid]
-        for a, b in pieces:
-            ix._active[s0 + a:s0 + b - 1] = True
-            ix._first[s0 + a] = True
-            ix._last[s0 + b - 2] = True
-        ix._ka[pid], ix._kb[pid] = (pieces[0][0], pieces[-1][1]) if pieces else (0, 0)
-
-    def _cut_ends(self, pid: int, cut: dict, lim: float) -> bool:
-        """Cut the earlier passes' ends back where they come nearer than lim to pass pid."""
-        ix = self.index
-        pad = lim + ix.seg_max_m                           # (the box of the pass as added: it only shrinks)
-        ids, na, nb = ix.end_cuts(self.fixed, pid, ix._blo[pid] - pad, ix._bhi[pid] + pad, lim, END_POINTS)
-        for j, a1, b1 in zip(ids.tolist(), na.tolist(), nb.tolist()):
-            ix.keep(j, a1, b1)
-            cut[j] = ix.kept_of(j)
-        return bool(len(ids))
-
-
-def _runs(mask: np.ndarray):
-    """(start, end) of the runs of True in mask (K,) bool."""
-    edge = np.diff(np.r_[0, mask.astype(np.int8), 0])
-    return zip(np.flatnonzero(edge == 1).tolist(), np.flatnonzero(edge == -1).tolist())
+        ix.reserve(len(P), len(P), len(passes))
+        kept = keep_passes(ix.data, P, unit_tangents(P, starts), starts, self.settings)
+        s, a, b = kept.piece_starts.tolist(), kept.piece_a.tolist(), kept.piece_b.tolist()
+        pieces = [list(zip(a[s[i]:s[i + 1]], b[s[i]:s[i + 1]])) for i in range(len(passes))]
+        return KeptEach(pieces, {j: ix.kept_of(j) for j in kept.cut.tolist()})

@@ -297,19 +297,21 @@ class _Apart:
         place.  Two shards' passes meeting at a slant near the rim (the regions of E2's two halves
         on one side of E1), or an offset folding onto older ground.  Returns the kept pieces as
         (front index, Pass), in order; the caller appends them to ``passes`` in that order."""
+        if not new:
+            return []
+        kept = self.keeper.add_each([p.points for _, p in new])       # (one compiled call for the round)
         out = []
         n = len(passes)
-        for ji, p in new:
-            kept = self.keeper.add(p.points)
-            for j, (a, b) in kept.cut.items():
-                self._cut(passes, out, j, a, b)
+        for (ji, p), pieces in zip(new, kept.pieces):
             ids = []
-            for a, b in kept.pieces:
+            for a, b in pieces:
                 q = p if (a, b) == (0, len(p.points)) else Pass(p.points[a:b], p.normals[a:b], region=p.region,
                                                                  k=p.k, ref=p.ref, neighbours=p.neighbours)
                 ids.append((n + len(out), a, b))
                 out.append((ji, q))
             self.pieces.append(ids)
+        for j, (a, b) in kept.cut.items():           # (what they keep at the end of the round: the cuts nest)
+            self._cut(passes, out, j, a, b)
         return out
 
     def _cut(self, passes: list[Pass], this_round: list, j: int, a: int, b: int) -> None:

@@ -100,8 +100,9 @@ def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, to
     hi = np.max([P_all[a:b].max(axis=0) for a, b in pieces], axis=0) + 2 * d_w
     keeper.add_all([p.points for p in passes if len(p.points)                 # (those near the fills)
                     and np.all(p.points.max(axis=0) >= lo) and np.all(p.points.min(axis=0) <= hi)])
-    for a, b in pieces:
-        for r0, r1 in keeper.add(P_all[a:b]).pieces:
+    kept = keeper.add_each([P_all[a:b] for a, b in pieces])
+    for (a, b), kept_ab in zip(pieces, kept.pieces):
+        for r0, r1 in kept_ab:
             out.append(Pass(P_all[a + r0:a + r1], N_all[a + r0:a + r1], region=region, k=len(out), ref=-1,
                             neighbours=()))
     return out
