@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from helmetcam.plan import metrics
-from helmetcam.plan.apart import APART_TOL_M, Keeper, SegmentIndex
+from helmetcam.plan.apart import APART_TOL_M, Keeper, SegmentIndex, stacked, stacked_tangents
 
 MM = 1e-3
 D_W = 5 * MM
@@ -35,6 +35,18 @@ def test_segment_index_answers_as_the_line_width_measure(rng):
     for i, P in enumerate(passes):
         d = ix.nearest(P, ix.tangents_of(i), i)
         np.testing.assert_allclose(np.where(np.isfinite(d), d, np.nan), w[i], atol=1e-12, equal_nan=True)
+
+
+def test_stacked_tangents_are_the_unit_gradients_of_each_polyline(rng):
+    polys = [rng.normal(size=(int(n), 3)) * 0.01 for n in rng.integers(0, 40, 30)] + [np.zeros((1, 3))]
+    P, starts = stacked(polys)
+    T = stacked_tangents(P, starts)
+    for Q, a, b in zip(polys, starts[:-1], starts[1:]):
+        if len(Q) < 2:
+            assert np.all(T[a:b] == 0.0)
+            continue
+        G = np.gradient(Q, axis=0)
+        np.testing.assert_allclose(T[a:b], G / np.linalg.norm(G, axis=1)[:, None], rtol=0, atol=1e-15)
 
 
 def test_two_passes_meeting_at_a_slant_keep_the_line_width_and_a_continuation_keeps_its_end():

@@ -34,9 +34,10 @@ from .widthkernel import parallel_distance
 APART_TOL_M = 0.02e-3       # a new pass keeps at least d_w minus this from the near-parallel passes beside it
 MAX_CELLS = 1 << 19
 END_POINTS = 8              # an other pass's end is cut back by at most this many points per new pass
+BOX_SLACK_M = 1e-9          # a point farther than the limit plus this from a pass's box is not near it (no query)
 
 SegmentData = namedtuple("SegmentData", "head nxt A B sp first last active lo h dims P T p0 ka kb blo bhi seg0 "
-                                        "counts")
+                                        "counts longest")
 SegmentData.__doc__ = """``SegmentIndex``'s arrays, as the kernels take them (updated in place): the
 grid (chain heads ``head`` (cells,) int32, origin lo (3,) m, cell h m, dims (3,) int64); per
 segment (capacity S): links nxt (S,) int32, ends A -> B (S, 3) m, pass sp (S,) int64, flags
@@ -44,7 +45,7 @@ first / last (S,) bool (the segment opens / closes a kept run of its pass), acti
 point (capacity N, all passes' points stacked): P (N, 3) m, unit tangents T (N, 3); per pass
 (capacity M): first point p0 (M,) int64 in P, kept points [ka, kb) (M,) int64 (of its own
 points), box corners blo, bhi (M, 3) m (as added), first segment seg0 (M,) int64; counts (3,)
-int64: segments, points and passes in use."""
+int64: segments, points and passes in use; longest (1,) m: the longest segment added."""
 KeepSettings = namedtuple("KeepSettings", "lim_m pad_m fixed cut_others max_rounds end_points reach_m cos_min "
                                           "end_tol_m")
 KeepSettings.__doc__ = """How ``keep_passes`` keeps passes apart (see ``Keeper``): the distance lim_m
@@ -72,79 +73,115 @@ def _insert(head, nxt, A, B, start, end, lo, h, dims):
 
 
 @njit(leaf=True)
-def _nearest_one(head, nxt, A, B, sp, first, last, active, lo, h, dims, px, py, pz, tx, ty, tz, own, pid_lo,
-                 pid_hi, reach, cos_min, end_tol):
+def _nearest_one(ix, px, py, pz, tx, ty, tz, own, lo1, hi1, tol1, lo2, hi2, tol2, reach, cos_min):
     """The distance from the point (px, py, pz) (unit feed (tx, ty, tz)) of pass ``own`` to the
-    nearest active segment of another pass with id in [pid_lo, pid_hi), within ``cos_min`` of
-    parallel and within ``reach`` (<= h minus half the longest segment); inf where none is, or
-    where that nearest point is within end_tol of an end of its polyline."""
+    nearest active segment in the index ix (``SegmentData``) of another pass with id in
+    [lo1, hi1), within ``cos_min`` of parallel and within ``reach`` (<= h minus half the longest
+    segment); inf where none is, or where that nearest point is within tol1 of an end of its
+    polyline.  The same for the ids in [lo2, hi2) (an empty range: none) with tol2, in the same
+    walk over the cells; the smaller of the two.  A segment whose midpoint lies farther than
+    reach plus half the longest segment (plus BOX_SLACK_M) is not measured: it cannot be within
+    reach, nor nearer than one that is."""
+    head, nxt, A, B, sp, first, last, active, lo, h, dims = (ix.head, ix.nxt, ix.A, ix.B, ix.sp, ix.first, ix.last,
+                                                             ix.active, ix.lo, ix.h, ix.dims)
+    far = reach + 0.5 * ix.longest[0] + BOX_SLACK_M
+    far2 = far * far
     nx, ny, nz = dims[0], dims[1], dims[2]
     cx, cy, cz = cell_of(px, lo[0], h, nx), cell_of(py, lo[1], h, ny), cell_of(pz, lo[2], h, nz)
-    best = math.inf
-    at_end = False
-    for ix in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
+    best1, best2 = math.inf, math.inf
+    end1, end2 = False, False
+    for gx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
         for iy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
-            base = (ix * ny + iy) * nz
+            base = (gx * ny + iy) * nz
             for iz in range(max(cz - 1, 0), min(cz + 1, nz - 1) + 1):
                 s = head[base + iz]
                 while s >= 0:
-                    if active[s] and sp[s] != own and pid_lo <= sp[s] < pid_hi:
-                        d, t, L = parallel_distance(A, B, s, px, py, pz, tx, ty, tz, cos_min)
-                        if d < best:
-                            best = d
-                            at_end = (first[s] and t * L < end_tol) or (last[s] and (1.0 - t) * L < end_tol)
+                    q = sp[s]
+                    one = lo1 <= q < hi1
+                    if active[s] and q != own and (one or lo2 <= q < hi2):
+                        mx = 0.5 * (A[s, 0] + B[s, 0]) - px
+                        my = 0.5 * (A[s, 1] + B[s, 1]) - py
+                        mz = 0.5 * (A[s, 2] + B[s, 2]) - pz
+                        if mx * mx + my * my + mz * mz <= far2:
+                            d, t, L = parallel_distance(A, B, s, px, py, pz, tx, ty, tz, cos_min)
+                            if one:
+                                if d < best1:
+                                    best1 = d
+                                    end1 = (first[s] and t * L < tol1) or (last[s] and (1.0 - t) * L < tol1)
+                            elif d < best2:
+                                best2 = d
+                                end2 = (first[s] and t * L < tol2) or (last[s] and (1.0 - t) * L < tol2)
                     s = nxt[s]
-    if best <= reach and not at_end:
-        return best
-    return math.inf
+    d1 = best1 if best1 <= reach and not end1 else math.inf
+    d2 = best2 if best2 <= reach and not end2 else math.inf
+    return min(d1, d2)
 
 
 @njit(leaf=True)
-def _near(ix, r, own, pid_lo, pid_hi, reach, cos_min, end_tol):
+def _near(ix, r, own, lo1, hi1, tol1, lo2, hi2, tol2, reach, cos_min):
     """``_nearest_one`` of the stored point r (``SegmentData`` ix) of pass ``own``."""
     P, T = ix.P, ix.T
-    return _nearest_one(ix.head, ix.nxt, ix.A, ix.B, ix.sp, ix.first, ix.last, ix.active, ix.lo, ix.h, ix.dims,
-                        P[r, 0], P[r, 1], P[r, 2], T[r, 0], T[r, 1], T[r, 2], own, pid_lo, pid_hi, reach, cos_min,
-                        end_tol)
+    return _nearest_one(ix, P[r, 0], P[r, 1], P[r, 2], T[r, 0], T[r, 1], T[r, 2], own, lo1, hi1, tol1, lo2, hi2,
+                        tol2, reach, cos_min)
+
+
+@njit(leaf=True)
+def _near_pass(ix, r, own, pid, s):
+    """Whether the stored point r (of pass ``own``) lies nearer than s.lim_m to pass pid, as the
+    measure sees it (``_nearest_one``, pid's ends counting as ends); not asked where r lies
+    farther than that (plus BOX_SLACK_M) from pid's box on an axis (no segment of pid is that
+    near)."""
+    far = s.lim_m + BOX_SLACK_M
+    for c in range(3):
+        if ix.P[r, c] < ix.blo[pid, c] - far or ix.P[r, c] > ix.bhi[pid, c] + far:
+            return False
+    return _near(ix, r, own, pid, pid + 1, s.end_tol_m, 0, 0, 0.0, s.reach_m, s.cos_min) < s.lim_m
 
 
 @njit
-def nearest_points(ix, X, T, xp, pid_lo, pid_hi, reach, cos_min, end_tol):
-    """(N,) ``_nearest_one`` in the index ix (``SegmentData``) of the points X (N, 3) m, unit feeds
-    T (N, 3), of the passes xp (N,) int64, to the passes with ids in [pid_lo, pid_hi)."""
+def nearest_points(fields, X, T, xp, pid_lo, pid_hi, reach, cos_min, end_tol):
+    """(N,) ``_nearest_one`` in the index of ``fields`` (a ``SegmentData``'s, as a plain tuple) of
+    the points X (N, 3) m, unit feeds T (N, 3), of the passes xp (N,) int64, to the passes with
+    ids in [pid_lo, pid_hi)."""
+    ix = SegmentData(*fields)
     out = np.empty(X.shape[0])
     for i in range(X.shape[0]):
-        out[i] = _nearest_one(ix.head, ix.nxt, ix.A, ix.B, ix.sp, ix.first, ix.last, ix.active, ix.lo, ix.h,
-                              ix.dims, X[i, 0], X[i, 1], X[i, 2], T[i, 0], T[i, 1], T[i, 2], xp[i], pid_lo, pid_hi,
-                              reach, cos_min, end_tol)
+        out[i] = _nearest_one(ix, X[i, 0], X[i, 1], X[i, 2], T[i, 0], T[i, 1], T[i, 2], xp[i], pid_lo, pid_hi,
+                              end_tol, 0, 0, 0.0, reach, cos_min)
     return out
 
 
 @njit
-def append_passes(ix, P, T, starts):
-    """Add the passes P[starts[i]:starts[i + 1]] (K_i, 3) m, unit tangents T, to the index ix (a
-    ``SegmentData`` with room for them), their segments chained into the grid; returns the id of
-    the first."""
+def append_passes(fields, P, starts):
+    """Add the passes P[starts[i]:starts[i + 1]] (K_i, 3) m to the index of ``fields`` (a
+    ``SegmentData``'s, as a plain tuple: see ``SegmentIndex.fields``; room made for them), their
+    segments chained into the grid; returns the id of the first."""
+    ix = SegmentData(*fields)
     pid0 = ix.counts[2]
     for i in range(starts.shape[0] - 1):
-        _append(ix, P, T, starts[i], starts[i + 1])
+        _append(ix, P, starts[i], starts[i + 1])
     return pid0
 
 
 @njit
-def _append(ix, P, T, a, b):
-    """Add the pass P[a:b] (unit tangents T[a:b]) to ix (room for it made); returns its id."""
+def _append(ix, P, a, b):
+    """Add the pass P[a:b] to ix (room for it made), its unit tangents with it; returns its id."""
     n, q, pid = ix.counts[0], ix.counts[1], ix.counts[2]
     k = b - a
     m = max(k - 1, 0)
+    longest2 = 0.0
     for i in range(m):
+        L2 = 0.0
         for c in range(3):
             ix.A[n + i, c] = P[a + i, c]
             ix.B[n + i, c] = P[a + i + 1, c]
+            L2 += (P[a + i + 1, c] - P[a + i, c]) ** 2
+        longest2 = max(longest2, L2)
         ix.sp[n + i] = pid
         ix.first[n + i] = False
         ix.last[n + i] = False
         ix.active[n + i] = True
+    ix.longest[0] = max(ix.longest[0], math.sqrt(longest2) * (1.0 + 1e-12))
     if m:
         ix.first[n] = True
         ix.last[n + m - 1] = True
@@ -153,16 +190,22 @@ def _append(ix, P, T, a, b):
         lo, hi = math.inf, -math.inf
         for i in range(k):
             ix.P[q + i, c] = P[a + i, c]
-            ix.T[q + i, c] = T[a + i, c]
             lo, hi = min(lo, P[a + i, c]), max(hi, P[a + i, c])
         ix.blo[pid, c], ix.bhi[pid, c] = lo, hi
+    _tangents_into(P, a, b, ix.T, q)
     ix.p0[pid], ix.ka[pid], ix.kb[pid], ix.seg0[pid] = q, 0, k, n
     ix.counts[0], ix.counts[1], ix.counts[2] = n + m, q + k, pid + 1
     return pid
 
 
 @njit
-def keep_range(ix, pid, a, b):
+def keep_points(fields, pid, a, b):
+    """``_keep_range`` in the index of ``fields`` (a ``SegmentData``'s, as a plain tuple)."""
+    _keep_range(SegmentData(*fields), pid, a, b)
+
+
+@njit
+def _keep_range(ix, pid, a, b):
     """Pass pid keeps its points [a, b) only (inside what it kept; b - a < 2: nothing): its
     segments there active, their first and last flagged (``SegmentIndex.keep``)."""
     a0, b0 = ix.ka[pid], ix.kb[pid]
@@ -182,7 +225,7 @@ def keep_range(ix, pid, a, b):
 @njit
 def _set_pieces(ix, pid, pa, pb, m):
     """Pass pid keeps its m pieces [pa[i], pb[i]) only (as active segments)."""
-    keep_range(ix, pid, 0, 0)
+    _keep_range(ix, pid, 0, 0)
     s0 = ix.seg0[pid]
     for i in range(m):
         for s in range(s0 + pa[i], s0 + pb[i] - 1):
@@ -237,19 +280,19 @@ def _cut_ends(ix, pid, s, cut, n_cut, seen):
         for _ in range(s.end_points):
             if a1 >= b1:
                 break
-            if _near(ix, ix.p0[j] + a1, j, pid, pid + 1, s.reach_m, s.cos_min, s.end_tol_m) < s.lim_m:
+            if _near_pass(ix, ix.p0[j] + a1, j, pid, s):
                 a1 += 1
             else:
                 break
         for _ in range(s.end_points):
             if b1 <= a1:
                 break
-            if _near(ix, ix.p0[j] + b1 - 1, j, pid, pid + 1, s.reach_m, s.cos_min, s.end_tol_m) < s.lim_m:
+            if _near_pass(ix, ix.p0[j] + b1 - 1, j, pid, s):
                 b1 -= 1
             else:
                 break
         if a1 != a or b1 != b:
-            keep_range(ix, j, a1, b1)
+            _keep_range(ix, j, a1, b1)
             if not seen[j]:
                 seen[j] = True
                 cut[n_cut] = j
@@ -285,7 +328,7 @@ def _seen_from_others(ix, pid, k, pa, pb, m, s):
             for c in range(3):
                 if not (ix.P[r, c] >= lo[c] and ix.P[r, c] <= hi[c]):
                     inside = False
-            if inside and _near(ix, r, -1, pid, pid + 1, s.reach_m, s.cos_min, s.end_tol_m) < s.lim_m:
+            if inside and _near_pass(ix, r, -1, pid, s):
                 if nq == Q.shape[0]:
                     grown = np.empty((max(16, 2 * nq), 3))
                     grown[:nq] = Q[:nq]
@@ -308,12 +351,14 @@ def _seen_from_others(ix, pid, k, pa, pb, m, s):
 
 
 @njit
-def keep_passes(ix, P, T, starts, s):
-    """Add the new passes P[starts[i]:starts[i + 1]] (K_i, 3) m (unit tangents T) to the index ix
-    (a ``SegmentData`` with room for them), one after the other, each cut where it comes nearer
-    than s.lim_m to a near-parallel pass before it (``Keeper``; s: ``KeepSettings``), the earlier
-    passes' ends cut back (s.cut_others) or the new pass yielding where they see it too near;
-    cut again until nothing is (s.max_rounds times at most).  Returns ``KeptPasses``."""
+def keep_passes(fields, P, starts, settings):
+    """Add the new passes P[starts[i]:starts[i + 1]] (K_i, 3) m to the index of ``fields`` (a
+    ``SegmentData``'s, as a plain tuple; room made for them), one after the other, each cut where
+    it comes nearer than s.lim_m to a near-parallel pass before it (``Keeper``; s: the
+    ``KeepSettings`` of the plain tuple ``settings``), the earlier passes' ends cut back
+    (s.cut_others) or the new pass yielding where they see it too near; cut again until nothing
+    is (s.max_rounds times at most).  Returns ``KeptPasses``."""
+    ix, s = SegmentData(*fields), KeepSettings(*settings)
     n = starts.shape[0] - 1
     cap = 0
     for i in range(n):
@@ -327,7 +372,7 @@ def keep_passes(ix, P, T, starts, s):
     for i in range(n):
         a0 = starts[i]
         k = starts[i + 1] - a0
-        pid = _append(ix, P, T, a0, starts[i + 1])
+        pid = _append(ix, P, a0, starts[i + 1])
         pa, pb = np.empty(k // 2 + 1, np.int64), np.empty(k // 2 + 1, np.int64)
         m = 0
         if k >= 2:
@@ -335,17 +380,16 @@ def keep_passes(ix, P, T, starts, s):
             m = 1
         q0 = ix.p0[pid]
         close = np.zeros(k, np.bool_)
+        tol = s.end_tol_m if s.cut_others else 0.0
         for _ in range(s.max_rounds):
             moved = False
             if m:
                 hit = False
                 for j in range(m):
                     for r in range(pa[j], pb[j]):
-                        d = _near(ix, q0 + r, pid, s.fixed, pid, s.reach_m, s.cos_min,
-                                  s.end_tol_m if s.cut_others else 0.0)
-                        if s.fixed:                # (their ends count: they are never cut back)
-                            d = min(d, _near(ix, q0 + r, pid, 0, s.fixed, s.reach_m, s.cos_min, 0.0))
-                        close[r] = d < s.lim_m
+                        # (the first ``fixed`` passes' ends count: they are never cut back)
+                        close[r] = _near(ix, q0 + r, pid, s.fixed, pid, tol, 0, s.fixed, 0.0, s.reach_m,
+                                         s.cos_min) < s.lim_m
                         hit |= close[r]
                 if hit:
                     m = _split(pa, pb, m, close)
@@ -368,31 +412,39 @@ def keep_passes(ix, P, T, starts, s):
     return KeptPasses(out_s, out_a[:c], out_b[:c], cut[:n_cut])
 
 
-def unit_tangents(P: np.ndarray, starts: np.ndarray | None = None) -> np.ndarray:
-    """(K, 3) unit tangents of the polyline P (K, 3) (``np.gradient``, as the line-width measure),
-    or of the polylines stacked in P, polyline i rows starts[i]:starts[i + 1] (zero for one of
-    under 2 points)."""
-    P = np.asarray(P, np.float64)
-    starts = np.array([0, len(P)], np.int64) if starts is None else np.asarray(starts, np.int64)
-    T = np.zeros_like(P)                                      # (np.gradient's directions, cheaper)
-    if len(P) < 2:
-        return T
-    T[1:-1] = P[2:] - P[:-2]
-    a, b = starts[:-1], starts[1:]
-    two = b - a >= 2
-    a, b = a[two], b[two]
-    T[a], T[b - 1] = P[a + 1] - P[a], P[b - 1] - P[b - 2]
-    short = np.flatnonzero(~two)
-    for i in short.tolist():                                  # (a one-point polyline: zero)
-        T[starts[i]:starts[i + 1]] = 0.0
-    return T / np.maximum(np.sqrt(np.einsum("ij,ij->i", T, T)), 1e-30)[:, None]
+@njit(fastmath=False)
+def _tangents_into(P, a, b, T, q):
+    """The unit tangents of the polyline P[a:b] written to T[q:q + b - a] (``np.gradient``'s
+    directions, as the line-width measure; zero for under 2 points).  Without fast-math, the
+    squared length summed as numpy's einsum sums it ((x^2 + z^2) + y^2): the tangents of
+    ``apart`` before it was compiled, to the bit."""
+    for r in range(a, b):
+        if b - a < 2:
+            T[q + r - a, 0], T[q + r - a, 1], T[q + r - a, 2] = 0.0, 0.0, 0.0
+            continue
+        lo, hi = max(r - 1, a), min(r + 1, b - 1)
+        x, y, z = P[hi, 0] - P[lo, 0], P[hi, 1] - P[lo, 1], P[hi, 2] - P[lo, 2]
+        n = max(np.sqrt((x * x + z * z) + y * y), 1e-30)
+        T[q + r - a, 0], T[q + r - a, 1], T[q + r - a, 2] = x / n, y / n, z / n
+
+
+@njit
+def stacked_tangents(P, starts):
+    """(sum K_i, 3) unit tangents of the polylines stacked in P (m), polyline i rows
+    starts[i]:starts[i + 1] (as the index stores them: ``_tangents_into``)."""
+    T = np.empty_like(P)
+    for i in range(starts.shape[0] - 1):
+        _tangents_into(P, starts[i], starts[i + 1], T, starts[i])
+    return T
 
 
 class SegmentIndex:
     """The contact segments of passes that join one by one (``add``: pass id = order of adding) and
     lose points only (``keep``), for ``nearest`` queries within ``reach_m``.  box_m: (lo (3,),
     hi (3,)) where the passes lie (grown by 2 cells; a segment outside goes into a border cell);
-    seg_max_m: the longest segment there will be.  Its arrays: ``data`` (``SegmentData``)."""
+    seg_max_m: the longest segment there will be.  Its arrays: ``data`` (a ``SegmentData``),
+    handed to the kernels as ``fields``, the same as a plain tuple (numba types a plain tuple of
+    arrays in its C dispatcher, a named one in Python: about 5 against 11 us a call)."""
 
     def __init__(self, reach_m: float, seg_max_m: float, box_m: tuple):
         self.reach_m = float(reach_m)
@@ -401,17 +453,20 @@ class SegmentIndex:
         lo, hi = (np.asarray(b, np.float64) for b in box_m)
         h, dims = dense_cells(hi - lo + 4 * (reach_m + seg_max_m), reach_m + seg_max_m, MAX_CELLS)
         cap, pcap = 1024, 64
-        self.data = SegmentData(
+        self._set(SegmentData(
             np.full(int(np.prod(dims)), -1, np.int32), np.empty(cap, np.int32), np.empty((cap, 3)),
             np.empty((cap, 3)), np.empty(cap, np.int64), np.empty(cap, np.bool_), np.empty(cap, np.bool_),
             np.empty(cap, np.bool_), lo - 2 * (reach_m + seg_max_m), float(h), dims, np.empty((cap, 3)),
             np.empty((cap, 3)), *(np.zeros(pcap, np.int64) for _ in range(3)), np.zeros((pcap, 3)),
-            np.zeros((pcap, 3)), np.zeros(pcap, np.int64), np.zeros(3, np.int64))
+            np.zeros((pcap, 3)), np.zeros(pcap, np.int64), np.zeros(3, np.int64), np.zeros(1)))
+
+    def _set(self, data: SegmentData) -> None:
+        self.data, self.fields = data, tuple(data)
 
     def reserve(self, segments: int, points: int, passes: int) -> None:
         """Room for this many more segments, points and passes (the arrays grown, doubling)."""
         ix = self.data
-        n, q, p = (int(v) for v in ix.counts)
+        n, q, p = ix.counts.tolist()
         grown = {}
         if n + segments > len(ix.A):
             cap = max(2 * len(ix.A), n + segments)
@@ -425,25 +480,21 @@ class SegmentIndex:
             grown.update({f: np.resize(getattr(ix, f), cap) for f in ("p0", "ka", "kb", "seg0")})
             grown.update({f: np.resize(getattr(ix, f), (cap, 3)) for f in ("blo", "bhi")})
         if grown:
-            self.data = ix._replace(**grown)
+            self._set(ix._replace(**grown))
 
-    def add(self, P: np.ndarray, T: np.ndarray | None = None) -> int:
-        """Add the pass P (K, 3) (unit tangents T, or computed); returns its id."""
-        P = np.ascontiguousarray(P, np.float64).reshape(-1, 3)
-        T = unit_tangents(P) if T is None else np.ascontiguousarray(T, np.float64)
-        return self.add_stacked(P, T, np.array([0, len(P)], np.int64))
+    def add(self, P: np.ndarray) -> int:
+        """Add the pass P (K, 3); returns its id."""
+        return self.add_stacked(*stacked([P]))
 
     def add_many(self, passes: list[np.ndarray]) -> None:
         """``add`` each of the passes (each (K, 3)), in one call."""
         if passes:
-            P, starts = stacked(passes)
-            self.add_stacked(P, unit_tangents(P, starts), starts)
+            self.add_stacked(*stacked(passes))
 
-    def add_stacked(self, P: np.ndarray, T: np.ndarray, starts: np.ndarray) -> int:
-        """Add the passes P[starts[i]:starts[i + 1]] (unit tangents T (sum K_i, 3)); returns the
-        first one's id."""
+    def add_stacked(self, P: np.ndarray, starts: np.ndarray) -> int:
+        """Add the passes P[starts[i]:starts[i + 1]] (``stacked``); returns the first one's id."""
         self.reserve(len(P), len(P), len(starts) - 1)
-        return int(append_passes(self.data, P, T, starts))
+        return int(append_passes(self.fields, P, starts))
 
     @property
     def n(self) -> int:
@@ -467,7 +518,7 @@ class SegmentIndex:
 
     def keep(self, pid: int, a: int, b: int) -> None:
         """Pass pid keeps its points [a, b) only (inside what it kept; b - a < 2: nothing)."""
-        keep_range(self.data, int(pid), int(a), int(b))
+        keep_points(self.fields, int(pid), int(a), int(b))
 
     def nearest(self, X: np.ndarray, T: np.ndarray, xp, pid_lo: int = 0, pid_hi: int | None = None,
                 ends_count: bool = False) -> np.ndarray:
@@ -479,15 +530,17 @@ class SegmentIndex:
             return np.full(len(X), np.inf)
         xp = np.full(len(X), xp, np.int64) if np.ndim(xp) == 0 else np.ascontiguousarray(xp, np.int64)
         hi = self.n if pid_hi is None else pid_hi
-        return nearest_points(self.data, X, np.ascontiguousarray(T, np.float64), xp, int(pid_lo), int(hi),
+        return nearest_points(self.fields, X, np.ascontiguousarray(T, np.float64), xp, int(pid_lo), int(hi),
                               self.reach_m, self.cos_min, 0.0 if ends_count else END_TOL_M)
 
 
 def stacked(passes: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """The polylines (each (K_i, 3)) stacked: (points (sum K_i, 3) float64, starts (n + 1,) int64)."""
-    lens = [len(P) for P in passes]
-    P = np.concatenate([np.asarray(P, np.float64).reshape(-1, 3) for P in passes]) if passes else np.zeros((0, 3))
-    return np.ascontiguousarray(P), np.concatenate(([0], np.cumsum(lens))).astype(np.int64)
+    """The polylines (each (K_i, 3) m) stacked: (points (sum K_i, 3) float64, starts (n + 1,) int64)."""
+    starts = np.zeros(len(passes) + 1, np.int64)
+    if not passes:
+        return np.zeros((0, 3)), starts
+    np.cumsum([len(P) for P in passes], out=starts[1:])
+    return np.ascontiguousarray(np.concatenate(passes, dtype=np.float64).reshape(-1, 3)), starts
 
 
 @dataclass(frozen=True)
@@ -501,9 +554,8 @@ class Kept:
 
 @dataclass(frozen=True)
 class KeptEach:
-    """``Keeper.add_each``'s answer: per new pass, its pieces (list of index ranges [a, b), 2
-    points or more); the earlier passes cut back from their ends, with what they keep at the end:
-    {pass id: (a, b)}."""
+    """``Keeper.add_each``'s answer: per new pass, the list of its pieces (as ``Kept.pieces``); the
+    earlier passes cut back from their ends, with what they keep after the last new pass."""
 
     pieces: list
     cut: dict
@@ -522,15 +574,14 @@ class Keeper:
                  tol_m: float = APART_TOL_M, max_rounds: int = 4, apart_m: float | None = None):
         self.d_w, self.tol_m, self.cut_others, self.fixed, self.max_rounds = d_w, tol_m, cut_others, fixed, max_rounds
         self.lim_m = d_w - tol_m if apart_m is None else float(apart_m)      # (apart_m: keep this far instead)
-        self.index = SegmentIndex(d_w, seg_max_m, box_m)
-        ix = self.index
+        self.index = ix = SegmentIndex(d_w, seg_max_m, box_m)
         self.settings = KeepSettings(float(self.lim_m), float(self.lim_m + ix.seg_max_m), int(fixed),
                                      bool(cut_others), int(max_rounds), int(END_POINTS), ix.reach_m, ix.cos_min,
                                      float(END_TOL_M))
 
-    def add_whole(self, P: np.ndarray, T: np.ndarray | None = None) -> int:
+    def add_whole(self, P: np.ndarray) -> int:
         """Add a pass as it is (the seeds, the passes before); returns its id."""
-        return self.index.add(P, T)
+        return self.index.add(P)
 
     def add_all(self, passes: list[np.ndarray]) -> None:
         """Add passes (each (K, 3)) as they are, at once."""
@@ -545,10 +596,12 @@ class Keeper:
         """``add`` the new passes (each (K_i, 3)) one after the other, in one compiled call
         (``keep_passes``): a pass is kept apart from those before it, the new ones before it
         included."""
+        if not passes:
+            return KeptEach([], {})
         P, starts = stacked(passes)
         ix = self.index
         ix.reserve(len(P), len(P), len(passes))
-        kept = keep_passes(ix.data, P, unit_tangents(P, starts), starts, self.settings)
+        kept = keep_passes(ix.fields, P, starts, tuple(self.settings))
         s, a, b = kept.piece_starts.tolist(), kept.piece_a.tolist(), kept.piece_b.tolist()
         pieces = [list(zip(a[s[i]:s[i + 1]], b[s[i]:s[i + 1]])) for i in range(len(passes))]
         return KeptEach(pieces, {j: ix.kept_of(j) for j in kept.cut.tolist()})
