@@ -104,3 +104,15 @@ def test_fill_mode_counts_ends_and_leaves_the_others_whole():
     assert a > 0 and b == len(F)
     assert np.min(np.linalg.norm(F[a:, None, :] - A[None], axis=2)) >= D_W - APART_TOL_M
     assert k.add(line(0.0, 0.001, 0.02, 0.001)).pieces == []     # lying on A: nothing is kept
+
+
+def test_add_all_within_a_box_adds_only_the_passes_whose_box_meets_it():
+    k = Keeper(D_W, BOX, 1.5 * STEP, cut_others=False)
+    near, far = line(0.0, 0.0, 0.02, 0.0), line(0.0, 0.05, 0.02, 0.05)
+    k.add_all([far, np.zeros((0, 3)), near], within_m=(np.array([-0.01, -0.01, -0.01]), np.array([0.03, 0.01, 0.01])))
+    assert k.index.n == 1
+    np.testing.assert_array_equal(k.index.points_of(0), near)
+    F = line(0.0, 0.001, 0.02, 0.001)                            # on the pass added: nothing is kept
+    assert k.add(F).pieces == []
+    G = line(0.0, 0.051, 0.02, 0.051)                            # on the one left out: kept whole
+    assert k.add(G).pieces == [(0, len(G))]

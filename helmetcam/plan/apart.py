@@ -96,13 +96,13 @@ def _nearest_one(ix, px, py, pz, tx, ty, tz, own, lo1, hi1, tol1, lo2, hi2, tol2
             for iz in range(max(cz - 1, 0), min(cz + 1, nz - 1) + 1):
                 s = head[base + iz]
                 while s >= 0:
-                    q = sp[s]
-                    one = lo1 <= q < hi1
-                    if active[s] and q != own and (one or lo2 <= q < hi2):
-                        mx = 0.5 * (A[s, 0] + B[s, 0]) - px
-                        my = 0.5 * (A[s, 1] + B[s, 1]) - py
-                        mz = 0.5 * (A[s, 2] + B[s, 2]) - pz
-                        if mx * mx + my * my + mz * mz <= far2:
+                    mx = 0.5 * (A[s, 0] + B[s, 0]) - px
+                    my = 0.5 * (A[s, 1] + B[s, 1]) - py
+                    mz = 0.5 * (A[s, 2] + B[s, 2]) - pz
+                    if mx * mx + my * my + mz * mz <= far2:
+                        q = sp[s]
+                        one = lo1 <= q < hi1
+                        if q != own and active[s] and (one or lo2 <= q < hi2):
                             d, t, L = parallel_distance(A, B, s, px, py, pz, tx, ty, tz, cos_min)
                             if one:
                                 if d < best1:
@@ -152,14 +152,26 @@ def nearest_points(fields, X, T, xp, pid_lo, pid_hi, reach, cos_min, end_tol):
 
 
 @njit
-def append_passes(fields, P, starts):
+def append_passes(fields, P, starts, lo, hi, only_within):
     """Add the passes P[starts[i]:starts[i + 1]] (K_i, 3) m to the index of ``fields`` (a
     ``SegmentData``'s, as a plain tuple: see ``SegmentIndex.fields``; room made for them), their
-    segments chained into the grid; returns the id of the first."""
+    segments chained into the grid; with ``only_within``, only those of 1 point or more whose box
+    meets the box lo, hi (3,) m.  Returns the id of the first."""
     ix = SegmentData(*fields)
     pid0 = ix.counts[2]
     for i in range(starts.shape[0] - 1):
-        _append(ix, P, starts[i], starts[i + 1])
+        a, b = starts[i], starts[i + 1]
+        if only_within:
+            meet = b > a
+            for c in range(3):
+                if meet:
+                    plo, phi = P[a, c], P[a, c]
+                    for r in range(a + 1, b):
+                        plo, phi = min(plo, P[r, c]), max(phi, P[r, c])
+                    meet = phi >= lo[c] and plo <= hi[c]
+            if not meet:
+                continue
+        _append(ix, P, a, b)
     return pid0
 
 
@@ -451,7 +463,8 @@ class SegmentIndex:
         self.seg_max_m = float(seg_max_m)
         self.cos_min = float(np.cos(np.radians(MAX_ANGLE_DEG)))
         lo, hi = (np.asarray(b, np.float64) for b in box_m)
-        h, dims = dense_cells(hi - lo + 4 * (reach_m + seg_max_m), reach_m + seg_max_m, MAX_CELLS)
+        cell = reach_m + 0.5 * seg_max_m      # (a segment within reach of a point: its midpoint within one cell)
+        h, dims = dense_cells(hi - lo + 4 * (reach_m + seg_max_m), cell, MAX_CELLS)
         cap, pcap = 1024, 64
         self._set(SegmentData(
             np.full(int(np.prod(dims)), -1, np.int32), np.empty(cap, np.int32), np.empty((cap, 3)),
@@ -486,15 +499,19 @@ class SegmentIndex:
         """Add the pass P (K, 3); returns its id."""
         return self.add_stacked(*stacked([P]))
 
-    def add_many(self, passes: list[np.ndarray]) -> None:
-        """``add`` each of the passes (each (K, 3)), in one call."""
+    def add_many(self, passes: list[np.ndarray], within_m: tuple | None = None) -> None:
+        """``add`` each of the passes (each (K, 3)), in one call; within_m: (lo (3,), hi (3,)) m,
+        only the passes of 1 point or more whose box meets that box (None: all)."""
         if passes:
-            self.add_stacked(*stacked(passes))
+            self.add_stacked(*stacked(passes), within_m)
 
-    def add_stacked(self, P: np.ndarray, starts: np.ndarray) -> int:
-        """Add the passes P[starts[i]:starts[i + 1]] (``stacked``); returns the first one's id."""
+    def add_stacked(self, P: np.ndarray, starts: np.ndarray, within_m: tuple | None = None) -> int:
+        """Add the passes P[starts[i]:starts[i + 1]] (``stacked``; within_m as ``add_many``);
+        returns the first one's id."""
         self.reserve(len(P), len(P), len(starts) - 1)
-        return int(append_passes(self.fields, P, starts))
+        lo, hi = (np.full(3, -np.inf), np.full(3, np.inf)) if within_m is None else within_m
+        return int(append_passes(self.fields, P, starts, np.asarray(lo, np.float64), np.asarray(hi, np.float64),
+                                 within_m is not None))
 
     @property
     def n(self) -> int:
@@ -583,9 +600,10 @@ class Keeper:
         """Add a pass as it is (the seeds, the passes before); returns its id."""
         return self.index.add(P)
 
-    def add_all(self, passes: list[np.ndarray]) -> None:
-        """Add passes (each (K, 3)) as they are, at once."""
-        self.index.add_many(passes)
+    def add_all(self, passes: list[np.ndarray], within_m: tuple | None = None) -> None:
+        """Add passes (each (K, 3)) as they are, at once (within_m: only those whose box meets
+        this one, as ``SegmentIndex.add_many``)."""
+        self.index.add_many(passes, within_m)
 
     def add(self, P: np.ndarray) -> Kept:
         """Add the new pass P (K, 3) cut where it runs over ground of the passes before it."""

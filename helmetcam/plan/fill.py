@@ -98,8 +98,7 @@ def fill_passes(mq: MeshQuery, passes: list[Pass], step_m: float, d_w: float, to
     keeper = Keeper(d_w, mq.box_m, 1.5 * step_m, cut_others=False, apart_m=FILL_APART * d_w)
     lo = np.min([P_all[a:b].min(axis=0) for a, b in pieces], axis=0) - 2 * d_w
     hi = np.max([P_all[a:b].max(axis=0) for a, b in pieces], axis=0) + 2 * d_w
-    keeper.add_all([p.points for p in passes if len(p.points)                 # (those near the fills)
-                    and np.all(p.points.max(axis=0) >= lo) and np.all(p.points.min(axis=0) <= hi)])
+    keeper.add_all([p.points for p in passes], within_m=(lo, hi))             # (those near the fills)
     kept = keeper.add_each([P_all[a:b] for a, b in pieces])
     for (a, b), kept_ab in zip(pieces, kept.pieces):
         for r0, r1 in kept_ab:
