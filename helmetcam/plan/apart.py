@@ -393,9 +393,12 @@ def keep_passes(fields, P, starts, settings):
         q0 = ix.p0[pid]
         close = np.zeros(k, np.bool_)
         tol = s.end_tol_m if s.cut_others else 0.0
+        # a round asks the new pass's points again only after other passes were cut (its own cuts
+        # leave their answers as they were: a pass is never measured against itself)
+        others_cut = True
         for _ in range(s.max_rounds):
             moved = False
-            if m:
+            if m and others_cut:
                 hit = False
                 for j in range(m):
                     for r in range(pa[j], pb[j]):
@@ -407,9 +410,10 @@ def keep_passes(fields, P, starts, settings):
                     m = _split(pa, pb, m, close)
                     _set_pieces(ix, pid, pa, pb, m)
                     moved = True
+            others_cut = False
             if s.cut_others and m:
-                cut_any, n_cut = _cut_ends(ix, pid, s, cut, n_cut, seen)
-                moved |= cut_any
+                others_cut, n_cut = _cut_ends(ix, pid, s, cut, n_cut, seen)
+                moved |= others_cut
             elif m:                                # the others whole: the new pass yields
                 gone = _seen_from_others(ix, pid, k, pa, pb, m, s)
                 if gone.any():
