@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections import namedtuple
 from dataclasses import dataclass
+from itertools import accumulate
 
 import numpy as np
 
@@ -557,10 +558,9 @@ class SegmentIndex:
 
 def stacked(passes: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """The polylines (each (K_i, 3) m) stacked: (points (sum K_i, 3) float64, starts (n + 1,) int64)."""
-    starts = np.zeros(len(passes) + 1, np.int64)
+    starts = np.array(list(accumulate((len(P) for P in passes), initial=0)), np.int64)   # (np.cumsum: 3x slower)
     if not passes:
         return np.zeros((0, 3)), starts
-    np.cumsum([len(P) for P in passes], out=starts[1:])
     return np.ascontiguousarray(np.concatenate(passes, dtype=np.float64).reshape(-1, 3)), starts
 
 
@@ -599,6 +599,7 @@ class Keeper:
         self.settings = KeepSettings(float(self.lim_m), float(self.lim_m + ix.seg_max_m), int(fixed),
                                      bool(cut_others), int(max_rounds), int(END_POINTS), ix.reach_m, ix.cos_min,
                                      float(END_TOL_M))
+        self.settings_fields = tuple(self.settings)          # (as the kernel takes them: a plain tuple)
 
     def add_whole(self, P: np.ndarray) -> int:
         """Add a pass as it is (the seeds, the passes before); returns its id."""
@@ -623,7 +624,7 @@ class Keeper:
         P, starts = stacked(passes)
         ix = self.index
         ix.reserve(len(P), len(P), len(passes))
-        kept = keep_passes(ix.fields, P, starts, tuple(self.settings))
+        kept = keep_passes(ix.fields, P, starts, self.settings_fields)
         s, a, b = kept.piece_starts.tolist(), kept.piece_a.tolist(), kept.piece_b.tolist()
         pieces = [list(zip(a[s[i]:s[i + 1]], b[s[i]:s[i + 1]])) for i in range(len(passes))]
-        return KeptEach(pieces, {j: ix.kept_of(j) for j in kept.cut.tolist()})
+        return KeptEach(pieces, {j: ix.kept_of(j) for j in kept.cut.tolist()} if len(kept.cut) else {})
