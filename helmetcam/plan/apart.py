@@ -10,7 +10,7 @@ another across a region boundary keeps its end), and cut.
 
 ``SegmentIndex`` holds the contact segments of a set of passes that grows round by round (the
 planner's passes; cut passes lose segments, and their new ends count as ends): a dense grid over
-a box, cells of d_w plus the longest chord, a chain of segments per cell (by midpoint), as
+a box, cells of d_w plus half the longest chord, a chain of segments per cell (by midpoint), as
 ``growing.GrowingIndex`` does for points.  ``Keeper`` keeps new passes apart from all before
 them, one new pass after the other; ``Keeper.add_each`` does it for all the new passes of a
 planner round in one compiled call (``keep_passes``), the index's arrays (``SegmentData``)
@@ -35,7 +35,7 @@ from .widthkernel import parallel_distance
 APART_TOL_M = 0.02e-3       # a new pass keeps at least d_w minus this from the near-parallel passes beside it
 MAX_CELLS = 1 << 19
 END_POINTS = 8              # an other pass's end is cut back by at most this many points per new pass
-BOX_SLACK_M = 1e-9          # a point farther than the limit plus this from a pass's box is not near it (no query)
+BOX_SLACK_M = 1e-9          # rounding margin of the tests that skip work (a point this much beyond a box or a reach)
 
 SegmentData = namedtuple("SegmentData", "head nxt A B sp first last active lo h dims P T p0 ka kb blo bhi seg0 "
                                         "counts longest")
