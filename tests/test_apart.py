@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from helmetcam.plan import metrics
-from helmetcam.plan.apart import APART_TOL_M, Keeper, SegmentIndex
+from helmetcam.plan.apart import APART_TOL_M, Keeper, SegmentIndex, stacked, stacked_tangents
 
 MM = 1e-3
 D_W = 5 * MM
@@ -33,8 +33,20 @@ def test_segment_index_answers_as_the_line_width_measure(rng):
     ix.add_many(passes)
     w, _ = metrics.nearest_line_widths(passes, D_W, reach_factor=1.0)
     for i, P in enumerate(passes):
-        d = ix.nearest(P, ix.tangents[i], i)
+        d = ix.nearest(P, ix.tangents_of(i), i)
         np.testing.assert_allclose(np.where(np.isfinite(d), d, np.nan), w[i], atol=1e-12, equal_nan=True)
+
+
+def test_stacked_tangents_are_the_unit_gradients_of_each_polyline(rng):
+    polys = [rng.normal(size=(int(n), 3)) * 0.01 for n in rng.integers(0, 40, 30)] + [np.zeros((1, 3))]
+    P, starts = stacked(polys)
+    T = stacked_tangents(P, starts)
+    for Q, a, b in zip(polys, starts[:-1], starts[1:]):
+        if len(Q) < 2:
+            assert np.all(T[a:b] == 0.0)
+            continue
+        G = np.gradient(Q, axis=0)
+        np.testing.assert_allclose(T[a:b], G / np.linalg.norm(G, axis=1)[:, None], rtol=0, atol=1e-15)
 
 
 def test_two_passes_meeting_at_a_slant_keep_the_line_width_and_a_continuation_keeps_its_end():
@@ -92,3 +104,15 @@ def test_fill_mode_counts_ends_and_leaves_the_others_whole():
     assert a > 0 and b == len(F)
     assert np.min(np.linalg.norm(F[a:, None, :] - A[None], axis=2)) >= D_W - APART_TOL_M
     assert k.add(line(0.0, 0.001, 0.02, 0.001)).pieces == []     # lying on A: nothing is kept
+
+
+def test_add_all_within_a_box_adds_only_the_passes_whose_box_meets_it():
+    k = Keeper(D_W, BOX, 1.5 * STEP, cut_others=False)
+    near, far = line(0.0, 0.0, 0.02, 0.0), line(0.0, 0.05, 0.02, 0.05)
+    k.add_all([far, np.zeros((0, 3)), near], within_m=(np.array([-0.01, -0.01, -0.01]), np.array([0.03, 0.01, 0.01])))
+    assert k.index.n == 1
+    np.testing.assert_array_equal(k.index.points_of(0), near)
+    F = line(0.0, 0.001, 0.02, 0.001)                            # on the pass added: nothing is kept
+    assert k.add(F).pieces == []
+    G = line(0.0, 0.051, 0.02, 0.051)                            # on the one left out: kept whole
+    assert k.add(G).pieces == [(0, len(G))]

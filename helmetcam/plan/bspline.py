@@ -302,14 +302,15 @@ class _Apart:
     an unsymmetric shell (up to ~25 degrees on a stahlhelm's flanks), so the other half's pass
     before comes a little nearer than d_w to the crossing point; cutting that point would leave
     both halves' passes a step short of E2 (removal about 0.6x across the gap) where keeping it
-    overlaps by d_w minus that distance."""
+    overlaps by d_w minus that distance.  The keeper takes that limit per point
+    (``apart.Keeper.add_each``): it keeps the crossing point of a new pass, and of an earlier pass
+    whose end a new pass would cut back by that one point only."""
 
     def __init__(self, passes: list[Pass], box_m, step_m: float, d_w: float, yc: float = 0.0,
                  halves: set | frozenset = frozenset()):
         from .apart import Keeper
         self.keeper = Keeper(d_w, box_m, 1.5 * step_m, fixed=len(passes))
         self.yc, self.halves, self.crossing_lim_m = float(yc), set(halves), CROSSING_APART * d_w
-        self.regions = [p.region for p in passes]                 # keeper id -> region
         self.keeper.add_all([p.points for p in passes])            # the seeds, never cut
         # keeper id -> [(list index, a, b)]: its pieces in the list, as points [a, b) of it
         self.pieces: list[list[tuple[int, int, int]]] = [[(i, 0, len(p.points))] for i, p in enumerate(passes)]
@@ -321,21 +322,21 @@ class _Apart:
         place.  Two shards' passes meeting at a slant near the rim (the regions of E2's two halves
         on one side of E1), or an offset folding onto older ground.  Returns the kept pieces as
         (front index, Pass), in order; the caller appends them to ``passes`` in that order."""
+        if not new:
+            return []
+        kept = self.keeper.add_each([p.points for _, p in new], [self._limits(p) for _, p in new])   # (one call)
         out = []
         n = len(passes)
-        for ji, p in new:
-            kept = self.keeper.add(p.points, self._limits(p))
-            self.regions.append(p.region)
-            for j, (a, b) in kept.cut.items():
-                a, b = self._crossing_kept(j, a, b)
-                self._cut(passes, out, j, a, b)
+        for (ji, p), pieces in zip(new, kept.pieces):
             ids = []
-            for a, b in kept.pieces:
+            for a, b in pieces:
                 q = p if (a, b) == (0, len(p.points)) else Pass(p.points[a:b], p.normals[a:b], region=p.region,
                                                                  k=p.k, ref=p.ref, neighbours=p.neighbours)
                 ids.append((n + len(out), a, b))
                 out.append((ji, q))
             self.pieces.append(ids)
+        for j, (a, b) in kept.cut.items():           # (what they keep at the end of the round: the cuts nest)
+            self._cut(passes, out, j, a, b)
         return out
 
     def _limits(self, p: Pass) -> np.ndarray | None:
@@ -353,30 +354,6 @@ class _Apart:
         if c1:
             lim[-1] = self.crossing_lim_m
         return lim
-
-    def _crossing_kept(self, j: int, a: int, b: int) -> tuple[int, int]:
-        """Keeper pass j, cut back to [a, b) by the pass just added (the measure sees that one
-        from j's end): a crossing end point (see the class) that this cut alone took off, farther
-        than CROSSING_APART d_w from the new pass, is given back (the keeper's limit is d_w for
-        every end it cuts back).  Returns the range j keeps."""
-        if self.regions[j] not in self.halves:
-            return a, b
-        ix = self.keeper.index
-        Q, T = ix.points[j], ix.tangents[j]
-        was = (min(q[1] for q in self.pieces[j]), max(q[2] for q in self.pieces[j]))
-        new_id = ix.n - 1
-        a1, b1 = a, b
-        if was[0] == 0 and a == 1 and abs(Q[0, 1] - self.yc) <= CROSSING_TOL_M:
-            a1 = 0
-        if was[1] == len(Q) and b == len(Q) - 1 and abs(Q[-1, 1] - self.yc) <= CROSSING_TOL_M:
-            b1 = len(Q)
-        for r, back in ((0, a1 != a), (len(Q) - 1, b1 != b)):
-            if back and ix.nearest(Q[r:r + 1], T[r:r + 1], j, new_id, new_id + 1)[0] < self.crossing_lim_m:
-                a1, b1 = (a, b1) if r == 0 else (a1, b)
-        if (a1, b1) != (a, b) and b1 - a1 >= 2:
-            ix.keep(j, a1, b1)
-            return a1, b1
-        return a, b
 
     def _cut(self, passes: list[Pass], this_round: list, j: int, a: int, b: int) -> None:
         """Keeper pass j keeps its points [a, b): so do its pieces (in ``passes``, or of this
