@@ -20,7 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, fmt, fmt_table, quat_wxyz
+from .base import (CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, distinct, fmt, fmt_table,
+                   quat_wxyz, text_codes)
 
 EAX = "[9E9,9E9,9E9,9E9,9E9,9E9]"
 TOOL = "tHelmetcam"
@@ -98,6 +99,26 @@ class AbbRapidPost(PostProcessor):
         znames = {t: _num_name("zh", t) for t in set(zone)}
         return Confdata(cf, tuple(target), tuple(joints), tuple(speed), tuple(names[t] for t in speed),
                         tuple(zone), tuple(znames[t] for t in zone), tuple(fmt_table("%.1f", prep.force)))
+
+    def _walk_size(self, prep, start, stop, end_exact, cache):
+        """Lines and declarations of motions start..stop-1 (see ``PostProcessor._walk_size``): one
+        instruction and one target each, FCCalib / FCDeact around the passes under force, and the
+        speeddata and zonedata the part declares at their first use."""
+        c = cache.get("rapid")
+        if c is None:
+            bd = prep.brand
+            zoned = ~prep.joint & (prep.blend > 0)
+            c = cache["rapid"] = (text_codes(bd.speed_name), text_codes(bd.zone_name), zoned,
+                                  np.r_[0, np.cumsum(prep.force_first)], np.r_[0, np.cumsum(prep.force_last)])
+        speed, zone, zoned, first, last = c
+        if stop <= start:
+            return 0, 0
+        z = zoned[start:stop].copy()
+        if end_exact:
+            z[-1] = False
+        n, forces = stop - start, int(first[stop] - first[start] + last[stop] - last[start])
+        body = self._walk_comments(prep, start, stop, cache) + n + forces
+        return body, n + distinct(speed[start:stop]) + distinct(zone[start:stop][z])
 
     # ------------------------------------------------------------------ hooks
     def program_start(self, main, prep):

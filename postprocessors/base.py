@@ -408,8 +408,24 @@ def fmt_table(template: str, *columns) -> list[str]:
         table[:, k] = x
     if n == 0:
         return []
+    if len(columns) == 1 and n > 64:       # one column (a speed, a blend radius): its distinct values once
+        values, inverse = np.unique(table[:, 0], return_inverse=True)
+        if 4 * len(values) < n:
+            texts = ((template + "\n") * len(values) % tuple(values.tolist())).split("\n")[:-1]
+            return [texts[j] for j in inverse.reshape(-1).tolist()]
     flat = table.reshape(-1).tolist()
     return ((template + "\n") * n % tuple(flat)).split("\n")[:-1]
+
+
+def text_codes(texts) -> np.ndarray:
+    """(N,) int64 codes of N texts: equal codes for equal texts."""
+    index: dict = {}
+    return np.fromiter((index.setdefault(t, len(index)) for t in texts), np.int64, len(texts))
+
+
+def distinct(codes: np.ndarray) -> int:
+    """How many different values the (K,) non-negative int codes hold."""
+    return int(np.count_nonzero(np.bincount(codes))) if len(codes) else 0
 
 
 # ----------------------------------------------------------------------------- name rules
@@ -735,35 +751,130 @@ class PostProcessor(abc.ABC):
         """Render the programs of ``job``; returns the file texts, writes nothing.
 
         Parts hold at most the target limit; when a file comes out longer than the line limit, the
-        target limit is lowered in proportion and the job rendered again.
+        target limit is lowered in proportion and the job rendered again.  A brand that can count
+        the lines of its files (``_walk_size``) goes through those steps by counting and renders once.
         """
         self.check(job)
         prep = self.prepare(job)
         lim, max_lines = self.limits_for(job)
+        lim = self._counted_limit(prep, lim, max_lines)
         for _ in range(12):
             pf, most = self._render(prep, lim)
             longest = max(t.count("\n") for t in pf.files.values())
             if max_lines is None or longest <= max_lines:
                 return pf
-            new = int((max_lines - 40) * most / longest)      # lines grow with the targets of a file
-            if not self.can_split or (lim is not None and new >= lim) or new < 2:
-                new = (lim or len(prep)) // 2
-            if not self.can_split or new < 2:
+            lim = self._lower_limit(prep, lim, most, longest, max_lines)
+            if lim is None:
                 break
-            lim = new
         raise InputError(f"{self.name}: a program file has {longest} lines but robot {job.robot} takes at most "
                          f"{max_lines} per file; raise [program] max_lines_per_file in its robot.toml")
+
+    def _lower_limit(self, prep: ProgramMotions, lim: int | None, most: int, longest: int,
+                     max_lines: int) -> int | None:
+        """The target limit to try after a render at ``lim`` whose longest file has ``longest`` lines
+        (its largest part ``most`` motions), or None (no lower limit helps)."""
+        new = int((max_lines - 40) * most / longest)      # lines grow with the targets of a file
+        if not self.can_split or (lim is not None and new >= lim) or new < 2:
+            new = (lim or len(prep)) // 2
+        if not self.can_split or new < 2:
+            return None
+        return new
+
+    def _counted_limit(self, prep: ProgramMotions, lim: int | None, max_lines: int | None) -> int | None:
+        """The target limit ``render``'s retries end with, found by counting the lines of each try's
+        files (``_file_lines``) instead of rendering them; ``lim`` when the brand cannot count."""
+        if max_lines is None or not self.can_split:
+            return lim
+        cache: dict = {}
+        for _ in range(12):
+            counted = self._file_lines(prep, self.part_ranges(prep, lim), cache)
+            if counted is None:
+                return lim
+            longest, most = counted
+            if longest <= max_lines:
+                return lim
+            new = self._lower_limit(prep, lim, most, longest, max_lines)
+            if new is None:
+                return lim
+            lim = new
+        return lim
+
+    def _parts(self, prep: ProgramMotions, ranges: list) -> tuple[Part, list]:
+        """(main, the parts it calls or that follow it) of a render with these part ranges, empty."""
+        job = prep.job
+        main = Part(self.identifier(job.program_name), 0, 0, len(prep) if not ranges else 1)
+        width = max(2, len(str(len(ranges))))
+        parts = [Part(self.identifier(job.program_name, f"_P{k + 1:0{width}d}"), k + 1, a, b)
+                 for k, (a, b) in enumerate(ranges)]
+        if ranges and self.standalone_parts:   # the first part is the main program itself
+            main.stop = ranges[0][1]
+            parts = parts[1:]
+        return main, parts
+
+    def _head(self, part: Part, prep: ProgramMotions) -> list:
+        """The lines a part starts with, before its motions (main: up to its first move)."""
+        lines = []
+        if part.index == 0 or self.standalone_parts:
+            lines += self.program_start(part, prep)
+            lines += self.tool(part, prep)
+            lines += self.frame(part, prep)
+        if part.index == 0:
+            lines += self.comment(f"start: joint move to point 0 of {len(prep.job)}")
+            lines += self.move(part, prep, prep.motion(0))
+        else:
+            lines += self.comment(f"motions {part.start}..{part.stop - 1}")
+        return lines
+
+    def _file_lines(self, prep: ProgramMotions, ranges: list, cache: dict) -> tuple[int, int] | None:
+        """(lines of the longest file, motions of the largest part) that ``_render`` writes with these
+        part ranges, counted without rendering the motions (``_walk_size``), or None when the brand
+        cannot count them.  cache: a dict kept over the tries of one render."""
+        main, parts = self._parts(prep, ranges)
+        longest = 0
+        for part in [main] + parts:
+            part.body = self._head(part, prep)
+            size = self._walk_size(prep, part.start + (part.index == 0), part.stop, bool(ranges), cache)
+            if size is None:
+                return None
+            if part.index == 0 and not self.standalone_parts:
+                for p in parts:
+                    part.body += self.call(part, p)
+            if part.index == 0 or self.standalone_parts:
+                part.body += self.program_end(part, prep)
+            part.body += ["x"] * size[0]          # one-line stand-ins for the counted lines
+            part.decls += ["x"] * size[1]
+            texts = self.files(part, prep, is_main=part.index == 0).values()
+            longest = max([longest] + [t.count("\n") for t in texts])
+        return longest, max(p.stop - p.start for p in [main] + parts)
+
+    def _walk_size(self, prep: ProgramMotions, start: int, stop: int, end_exact: bool,
+                   cache: dict) -> tuple[int, int] | None:
+        """(body lines, declarations) that ``_walk(part, prep, start, stop)`` adds to a part the head
+        lines (``_head``) were written into, or None: the brand cannot count them (``render`` then
+        renders each try).  end_exact: motion stop - 1 is written as an exact stop (the end of a part
+        of a split program).  cache: a dict kept over the tries of one render."""
+        return None
+
+    def _walk_comments(self, prep: ProgramMotions, start: int, stop: int, cache: dict) -> int:
+        """The comment lines ``_walk(part, prep, start, stop)`` writes (pass headers and the reasons
+        of inserted motions; ``comment`` writing one line), start >= 1."""
+        c = cache.get("comments")
+        if c is None:
+            pis, kinds, why = prep.pass_index, prep.kind, prep.motions.reason
+            header = np.r_[True, (pis[1:] != pis[:-1]) | (kinds[1:] != kinds[:-1])]
+            chain = why == "chain"
+            note = (why == "lift") | (why == "jump") | (chain & ~np.r_[False, chain[:-1]])
+            c = cache["comments"] = (np.r_[0, np.cumsum(header)], np.r_[0, np.cumsum(note)])
+        if stop <= start:
+            return 0
+        header, note = c
+        return 1 + int(header[stop] - header[start + 1]) + int(note[stop] - note[start])
 
     def _render(self, prep: ProgramMotions, lim: int | None) -> tuple[ProgramFiles, int]:
         """The files with parts of at most ``lim`` motions, and the most motions a file holds."""
         job = prep.job
-        n = len(prep)
         ranges = self.part_ranges(prep, lim)
-        main_name = self.identifier(job.program_name)
-        main = Part(main_name, 0, 0, n if not ranges else 1)
-        width = max(2, len(str(len(ranges))))
-        parts = [Part(self.identifier(job.program_name, f"_P{k + 1:0{width}d}"), k + 1, a, b)
-                 for k, (a, b) in enumerate(ranges)]
+        main, parts = self._parts(prep, ranges)
         if ranges:   # every part ends with an exact stop
             ends = [b - 1 for _, b in ranges]
             blend = np.array(prep.blend)
@@ -772,23 +883,12 @@ class PostProcessor(abc.ABC):
             for e in ends if items else ():
                 items[e] = items[e]._replace(blend=0.0)
             prep = replace(prep, blend=blend, items=tuple(items))
-        if ranges and self.standalone_parts:   # the first part is the main program itself
-            main.stop = ranges[0][1]
-            parts = parts[1:]
-        main.body += self.program_start(main, prep)
-        main.body += self.tool(main, prep)
-        main.body += self.frame(main, prep)
-        main.body += self.comment(f"start: joint move to point 0 of {len(job)}")
-        main.body += self.move(main, prep, prep.motion(0))
+        main.body += self._head(main, prep)
         self._walk(main, prep, 1, main.stop)
         for part in parts:
-            if self.standalone_parts:
-                part.body += self.program_start(part, prep)
-                part.body += self.tool(part, prep)
-                part.body += self.frame(part, prep)
-            else:
+            if not self.standalone_parts:
                 main.body += self.call(main, part)
-            part.body += self.comment(f"motions {part.start}..{part.stop - 1}")
+            part.body += self._head(part, prep)
             self._walk(part, prep, part.start, part.stop)
             if self.standalone_parts:
                 part.body += self.program_end(part, prep)

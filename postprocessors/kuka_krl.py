@@ -23,7 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, euler_zyx_deg, fmt, fmt_table
+from .base import (CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, euler_zyx_deg, fmt,
+                   fmt_table, text_codes)
 
 HEADER = "&ACCESS RVP\n&REL 1\n&PARAM TEMPLATE = C:\\KRC\\Roboter\\Template\\vorgabe\n&PARAM EDITMASK = *\n"
 EXT_DECLS = """;FOLD EXTERNAL DECLARATIONS;%{PE}%MKUKATPBASIS,%CEXT,%VCOMMON,%P
@@ -114,6 +115,30 @@ class KukaKrlPost(PostProcessor):
             axes[i] = text
         return StatusTurn(S, T, tuple(target), tuple(axes), tuple(fmt_table("%.4f", prep.speed)),
                           tuple(fmt_table("%.2f", prep.blend)))
+
+    def _walk_size(self, prep, start, stop, end_exact, cache):
+        """Lines and declarations of motions start..stop-1 (see ``PostProcessor._walk_size``): one
+        instruction and one E6POS/E6AXIS each, $VEL.CP where it changes ($APO.CDIS where it changes
+        between blended motions), the integrator's force routines around the passes under force
+        (declared once per part)."""
+        c = cache.get("krl")
+        if c is None:
+            bd = prep.brand
+            vel = text_codes(bd.vel)
+            c = cache["krl"] = (np.r_[0, np.cumsum(np.r_[False, vel[1:] != vel[:-1]])], text_codes(bd.apo),
+                                prep.blend > 0, np.r_[0, np.cumsum(prep.force_first)],
+                                np.r_[0, np.cumsum(prep.force_last)])
+        vel_change, apo, blended, first, last = c
+        if stop <= start:
+            return 0, 0
+        b = blended[start:stop].copy()
+        if end_exact:
+            b[-1] = False
+        a = apo[start:stop][b]
+        n, forces = stop - start, int(first[stop] - first[start] + last[stop] - last[start])
+        modal = 1 + int(vel_change[stop] - vel_change[start + 1]) + (len(a) > 0) + int(np.count_nonzero(a[1:] != a[:-1]))
+        body = self._walk_comments(prep, start, stop, cache) + n + modal + forces
+        return body, n + 2 * (forces > 0)
 
     # ------------------------------------------------------------------ hooks
     def program_start(self, main, prep):

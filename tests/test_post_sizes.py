@@ -87,3 +87,28 @@ def test_bad_limit_in_the_robot_file_is_named():
     bad = type(job)(**{**job.__dict__, "program_limits": {"max_lines_per_file": 0}})
     with pytest.raises(InputError, match=r"\[program\] max_lines_per_file = 0"):
         load("abb_rapid").render(bad)
+
+
+@pytest.mark.parametrize("post_name,robot_name", CASES[:2])
+def test_counted_lines_are_the_rendered_lines(post_name, robot_name):
+    """KRL and RAPID count their files' lines without rendering (one render instead of a retry per
+    too-long try): for several target limits, with and without force control, the count is the
+    longest rendered file, and a render equals the retry loop of rendering every try."""
+    from test_post_force import with_force
+    _, job, _ = _big(post_name, robot_name, 3000)
+    for j in (job, with_force(job)):
+        post = load(post_name)
+        prep = post.prepare(j)
+        for lim in (None, 2500, 600, 301, 97, 12, 2):
+            pf, most = post._render(prep, lim)
+            assert post._file_lines(prep, post.part_ranges(prep, lim), {}) == \
+                (max(t.count("\n") for t in pf.files.values()), most)
+        post.max_lines_per_file = 400
+        lim, tries = post.limits_for(j)[0], 0
+        while True:                                   # the tries, each rendered
+            pf, most = post._render(prep, lim)
+            longest, tries = max(t.count("\n") for t in pf.files.values()), tries + 1
+            if longest <= 400:
+                break
+            lim = post._lower_limit(prep, lim, most, longest, 400)
+        assert tries > 1 and post.render(j).files == pf.files
