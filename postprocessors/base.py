@@ -31,6 +31,7 @@ passes the model (``PostJob.from_stages(..., robot_model=...)``), the posts neve
 from __future__ import annotations
 
 import abc
+import gc
 import re
 import warnings
 from dataclasses import dataclass, field, replace
@@ -755,6 +756,15 @@ class PostProcessor(abc.ABC):
         the lines of its files (``_walk_size``) goes through those steps by counting and renders once.
         """
         self.check(job)
+        enabled = gc.isenabled()
+        gc.disable()          # ~10^5 small objects made and kept (texts, motions), no cycles to collect
+        try:
+            return self._render_all(job)
+        finally:
+            if enabled:
+                gc.enable()
+
+    def _render_all(self, job: PostJob) -> ProgramFiles:
         prep = self.prepare(job)
         lim, max_lines = self.limits_for(job)
         lim = self._counted_limit(prep, lim, max_lines)

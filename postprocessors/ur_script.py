@@ -34,7 +34,8 @@ class UrTargets:
     """The text of every motion's numbers (``UrScriptPost.brand_data``), formatted once per render
     (``fmt_table``): ``pose`` the ``p[...]`` target, ``joints`` the movej values (joint moves only,
     else ''), ``speed`` v (m/s), ``blend`` r (m; used where the motion's blend is > 0), ``force`` the
-    contact force (N); ``cos_turn``: the cosine of the tool-axis turn that starts a new force_mode."""
+    contact force (N); ``cos_turn``: the cosine of the tool-axis turn that starts a new force_mode;
+    ``force_limits``: force_mode's limits from the cell (a job under force control)."""
 
     pose: tuple
     joints: tuple
@@ -42,6 +43,7 @@ class UrTargets:
     blend: tuple
     force: tuple = ()
     cos_turn: float = 1.0
+    force_limits: str = ""
 
 
 class UrScriptPost(PostProcessor):
@@ -94,9 +96,15 @@ class UrScriptPost(PostProcessor):
         q = prep.q[jm]
         for i, text in zip(jm.tolist(), fmt_table(",".join(["%.7f"] * q.shape[1]), *q.T)):
             joints[i] = text
+        limits = ""
+        if prep.job.has_force:
+            from helmetcam.robot.force import ANGLE_DEVIATION_RAD
+            spec = prep.job.force
+            dev, v, a = fmt(spec.deviation_m, 4), fmt(spec.speed_limit_mps, 4), fmt(ANGLE_DEVIATION_RAD, 4)
+            limits = f"[{dev},{dev},{v},{a},{a},{a}]"
         return UrTargets(tuple(pose), tuple(joints), tuple(fmt_table("%.5f", prep.speed)),
                          tuple(fmt_table("%.5f", prep.blend)), tuple(fmt_table("%.2f", prep.force)),
-                         np.cos(self.force_frame_turn_rad))
+                         np.cos(self.force_frame_turn_rad), limits)
 
     # ------------------------------------------------------------------ hooks
     def program_start(self, main, prep):
@@ -146,13 +154,10 @@ class UrScriptPost(PostProcessor):
     def _force_mode(self, part, prep, m):
         """force_mode with the target's tool frame as task frame, compliant along its z only (type 2:
         the frame as given), the force in the wrench's z, limits from the cell."""
-        from helmetcam.robot.force import ANGLE_DEVIATION_RAD
-        spec = prep.job.force
-        dev, v, a = fmt(spec.deviation_m, 4), fmt(spec.speed_limit_mps, 4), fmt(ANGLE_DEVIATION_RAD, 4)
-        f = prep.brand.force[m.index]
+        bd = prep.brand
+        f = bd.force[m.index]
         part.state["fm"] = (f, prep.rot[m.index, :, 2].copy())
-        return [f"force_mode({prep.brand.pose[m.index]}, [0,0,1,0,0,0], "
-                f"[0.0,0.0,{f},0.0,0.0,0.0], 2, [{dev},{dev},{v},{a},{a},{a}])"]
+        return [f"force_mode({bd.pose[m.index]}, [0,0,1,0,0,0], [0.0,0.0,{f},0.0,0.0,0.0], 2, {bd.force_limits})"]
 
     def force_on(self, part, prep, m):
         return ["zero_ftsensor()", f"force_mode_set_damping({self.force_damping:g})"] + self._force_mode(part, prep, m)
@@ -162,9 +167,11 @@ class UrScriptPost(PostProcessor):
 
     def _force_update(self, part, prep, m):
         """A new force_mode before contact motion ``m`` when the force ramps or the tool axis turned."""
-        f, axis = part.state.get("fm", (None, None))
-        if axis is not None and not m.force_first and (
-                prep.brand.force[m.index] != f or np.dot(axis, prep.rot[m.index, :, 2]) < prep.brand.cos_turn):
+        fm = part.state.get("fm")
+        if fm is None or m.force_first:
+            return []
+        i, bd = m.index, prep.brand
+        if bd.force[i] != fm[0] or np.dot(fm[1], prep.rot[i, :, 2]) < bd.cos_turn:
             return self._force_mode(part, prep, m)
         return []
 
