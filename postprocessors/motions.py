@@ -196,21 +196,24 @@ def plan_motions(job) -> MotionPlan:
         speed[0] = job.feed_mps
     else:
         own_joint[0] = True
+    vias = []                                   # (row, joints (K, J), joint moves (K,), reasons) inserted
     for i in np.flatnonzero(rc).tolist():
         s = i - 1
         if s in lifts:
-            qa, qb = lifts[s]
-            Ta, Tb = fk(np.stack([qa, qb]))
-            ca, cb = model.config_bits(np.stack([qa, qb]))
-            inserted[i] = [(Ta, qa, ca, False, "lift"), (Tb, qb, cb, True, "swing")]
+            vias.append((i, np.stack(lifts[s]), (False, True), ("lift", "swing")))
             own_joint[i], own_reason[i] = False, "lower"
         elif s in chains:
-            qc = chains[s]
-            Tc, cc = fk(qc), model.config_bits(qc)
-            inserted[i] = [(Tc[m], qc[m], cc[m], True, "chain") for m in range(len(qc))]
+            vias.append((i, chains[s], (True,) * len(chains[s]), ("chain",) * len(chains[s])))
             own_reason[i] = "chain"
         else:
             own_reason[i] = "jump"
+    if vias:                                    # their poses and configurations in one go
+        q_via = np.vstack([v[1] for v in vias])
+        T_via, c_via = fk(q_via), model.config_bits(q_via)
+        k = 0
+        for i, qv, joints, why in vias:
+            inserted[i] = [(T_via[k + m], qv[m], c_via[k + m], joints[m], why[m]) for m in range(len(qv))]
+            k += len(qv)
     rows_ok = ~rc
     rows_ok[0] = rows_ok[-1] = False
     skip = _same_pose_rows(job, rows_ok)
