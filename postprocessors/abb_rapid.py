@@ -107,18 +107,12 @@ class AbbRapidPost(PostProcessor):
         c = cache.get("rapid")
         if c is None:
             bd = prep.brand
-            zoned = ~prep.joint & (prep.blend > 0)
-            c = cache["rapid"] = (text_codes(bd.speed_name), text_codes(bd.zone_name), zoned,
-                                  np.r_[0, np.cumsum(prep.force_first)], np.r_[0, np.cumsum(prep.force_last)])
-        speed, zone, zoned, first, last = c
-        if stop <= start:
-            return 0, 0
-        z = zoned[start:stop].copy()
-        if end_exact:
-            z[-1] = False
-        n, forces = stop - start, int(first[stop] - first[start] + last[stop] - last[start])
-        body = self._walk_comments(prep, start, stop, cache) + n + forces
-        return body, n + distinct(speed[start:stop]) + distinct(zone[start:stop][z])
+            c = cache["rapid"] = (text_codes(bd.speed_name), text_codes(bd.zone_name), ~prep.joint & (prep.blend > 0))
+        speed, zone, zoned = c
+        comments, forces = self._walk_common(prep, start, stop, cache)
+        n = stop - start
+        z = self._blended(zoned, start, stop, end_exact)
+        return comments + n + forces, n + distinct(speed[start:stop]) + distinct(zone[start:stop][z])
 
     # ------------------------------------------------------------------ hooks
     def program_start(self, main, prep):

@@ -865,20 +865,30 @@ class PostProcessor(abc.ABC):
         of a split program).  cache: a dict kept over the tries of one render."""
         return None
 
-    def _walk_comments(self, prep: ProgramMotions, start: int, stop: int, cache: dict) -> int:
-        """The comment lines ``_walk(part, prep, start, stop)`` writes (pass headers and the reasons
-        of inserted motions; ``comment`` writing one line), start >= 1."""
-        c = cache.get("comments")
+    def _walk_common(self, prep: ProgramMotions, start: int, stop: int, cache: dict) -> tuple[int, int]:
+        """(comment lines, calls of ``force_on`` and ``force_off``) of ``_walk(part, prep, start, stop)``,
+        start >= 1: pass headers and the reasons of inserted motions (``comment`` writing one line
+        each); a call at the first and at the last motion of each pass under force (not standalone)."""
+        c = cache.get("walk")
         if c is None:
             pis, kinds, why = prep.pass_index, prep.kind, prep.motions.reason
             header = np.r_[True, (pis[1:] != pis[:-1]) | (kinds[1:] != kinds[:-1])]
             chain = why == "chain"
             note = (why == "lift") | (why == "jump") | (chain & ~np.r_[False, chain[:-1]])
-            c = cache["comments"] = (np.r_[0, np.cumsum(header)], np.r_[0, np.cumsum(note)])
+            c = cache["walk"] = tuple(np.r_[0, np.cumsum(x)] for x in (header, note, prep.force_first.astype(np.int64) + prep.force_last))
         if stop <= start:
-            return 0
-        header, note = c
-        return 1 + int(header[stop] - header[start + 1]) + int(note[stop] - note[start])
+            return 0, 0
+        header, note, force = c
+        return (1 + int(header[stop] - header[start + 1]) + int(note[stop] - note[start]),
+                int(force[stop] - force[start]))
+
+    @staticmethod
+    def _blended(blended: np.ndarray, start: int, stop: int, end_exact: bool) -> np.ndarray:
+        """(stop - start,) bool: ``blended[start:stop]`` with the last motion an exact stop when ``end_exact``."""
+        b = blended[start:stop].copy()
+        if end_exact and len(b):
+            b[-1] = False
+        return b
 
     def _render(self, prep: ProgramMotions, lim: int | None) -> tuple[ProgramFiles, int]:
         """The files with parts of at most ``lim`` motions, and the most motions a file holds."""

@@ -125,20 +125,15 @@ class KukaKrlPost(PostProcessor):
         if c is None:
             bd = prep.brand
             vel = text_codes(bd.vel)
-            c = cache["krl"] = (np.r_[0, np.cumsum(np.r_[False, vel[1:] != vel[:-1]])], text_codes(bd.apo),
-                                prep.blend > 0, np.r_[0, np.cumsum(prep.force_first)],
-                                np.r_[0, np.cumsum(prep.force_last)])
-        vel_change, apo, blended, first, last = c
+            c = cache["krl"] = (np.r_[0, np.cumsum(np.r_[False, vel[1:] != vel[:-1]])], text_codes(bd.apo))
+        vel_change, apo = c
+        comments, forces = self._walk_common(prep, start, stop, cache)
         if stop <= start:
             return 0, 0
-        b = blended[start:stop].copy()
-        if end_exact:
-            b[-1] = False
-        a = apo[start:stop][b]
-        n, forces = stop - start, int(first[stop] - first[start] + last[stop] - last[start])
+        a = apo[start:stop][self._blended(prep.blend > 0, start, stop, end_exact)]
+        n = stop - start
         modal = 1 + int(vel_change[stop] - vel_change[start + 1]) + (len(a) > 0) + int(np.count_nonzero(a[1:] != a[:-1]))
-        body = self._walk_comments(prep, start, stop, cache) + n + modal + forces
-        return body, n + 2 * (forces > 0)
+        return comments + n + modal + forces, n + 2 * (forces > 0)
 
     # ------------------------------------------------------------------ hooks
     def program_start(self, main, prep):
