@@ -420,8 +420,8 @@ def fmt_table(template: str, *columns) -> list[str]:
 
 def text_codes(texts) -> np.ndarray:
     """(N,) int64 codes of N texts: equal codes for equal texts."""
-    index: dict = {}
-    return np.fromiter((index.setdefault(t, len(index)) for t in texts), np.int64, len(texts))
+    index = {t: k for k, t in enumerate(dict.fromkeys(texts))}
+    return np.fromiter(map(index.__getitem__, texts), np.int64, len(texts))
 
 
 def distinct(codes: np.ndarray) -> int:
@@ -851,10 +851,18 @@ class PostProcessor(abc.ABC):
                     part.body += self.call(part, p)
             if part.index == 0 or self.standalone_parts:
                 part.body += self.program_end(part, prep)
-            part.body += ["x"] * size[0]          # one-line stand-ins for the counted lines
-            part.decls += ["x"] * size[1]
-            texts = self.files(part, prep, is_main=part.index == 0).values()
-            longest = max([longest] + [t.count("\n") for t in texts])
+            body, decls = part.body, part.decls
+
+            def lines(n_body, n_decls):             # with one-line stand-ins for the counted lines
+                part.body, part.decls = body + ["x"] * n_body, decls + ["x"] * n_decls
+                return np.array([t.count("\n") for t in self.files(part, prep, is_main=part.index == 0).values()])
+            nb, nd = size
+            if nb < 2 or nd < 2:
+                counts = lines(nb, nd)
+            else:                                   # each line is one line of one file
+                one = lines(1, 1)
+                counts = one + (nb - 1) * (lines(2, 1) - one) + (nd - 1) * (lines(1, 2) - one)
+            longest = max(longest, int(counts.max()))
         return longest, max(p.stop - p.start for p in [main] + parts)
 
     def _walk_size(self, prep: ProgramMotions, start: int, stop: int, end_exact: bool,
