@@ -17,6 +17,7 @@ import json
 import os
 import shutil
 import tempfile
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -335,6 +336,29 @@ def _toolpath_row(path: ToolPath, idx: np.ndarray, i: int) -> str:
     fx, fy, fz = path.feeds[i]
     return (f"{path.pass_index[i]},{idx[i]},{KIND_NAMES[path.kind[i]]},"
             f"{x:.6f},{y:.6f},{z:.6f},{nx:.9f},{ny:.9f},{nz:.9f},{fx:.9f},{fy:.9f},{fz:.9f}")
+
+
+def _as_text(values: np.ndarray, decimals: int, scale: float = 1.0) -> np.ndarray:
+    """values / scale as the CSV files print them (``decimals`` places) and read back, times scale."""
+    v = np.asarray(values, np.float64)
+    if v.size == 0:
+        return v.copy()
+    return np.char.mod(f"%.{decimals}f", v / scale).astype(np.float64) * scale
+
+
+def as_written_toolpath(path: ToolPath) -> ToolPath:
+    """``path`` as ``toolpath.csv`` holds it (positions to 1e-6 mm, unit vectors to 1e-9): what
+    ``read_toolpath_csv`` gives back, so that programs rendered in the run and from OUT later
+    (``helmetcam post``) come from the same numbers."""
+    return dataclasses.replace(path, positions_m=_as_text(path.positions_m, 6, MM),
+                               normals=_as_text(path.normals, 9), feeds=_as_text(path.feeds, 9))
+
+
+def as_written_trajectory(traj: JointTrajectory) -> JointTrajectory:
+    """``traj`` with its times and joint values as ``trajectory.csv`` holds them (1e-6 s, 1e-9
+    rad): a post's discrete choices (a reconfiguration's via points, a zero-length move) are then
+    the same in the run and from OUT."""
+    return dataclasses.replace(traj, t_s=_as_text(traj.t_s, 6), q_rad=_as_text(traj.q_rad, 9))
 
 
 def excluded_csv_text(planned: ToolPath, rows, reasons) -> str:

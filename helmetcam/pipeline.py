@@ -267,8 +267,12 @@ def run_command(args, progress: Progress) -> dict:
     pages = dataclasses.replace(pages, toolpath=tp, trajectory=part.results[0].trajectory, robot=cells[0].robot)
     _submit_plots(plots, progress, report, pages, part.results[0])   # drawn while the posts run
     results, programs = [], {}
+    from .io import as_written_toolpath, as_written_trajectory
+    tp_written = as_written_toolpath(tp)
     for cell, names, robot in zip(cells, post_sets, part.results):
-        job = PostJob.from_stages(tp, robot.trajectory, robot.summary.get("cell", {}), robot_model=cell.robot)
+        # (from the numbers as OUT's files hold them: `helmetcam post OUT` renders the same programs)
+        job = PostJob.from_stages(tp_written, as_written_trajectory(robot.trajectory), robot.summary.get("cell", {}),
+                                  robot_model=cell.robot)
         programs.update(render_posts(names, job, progress))
         results.append((cell, names, robot, job))
     first, first_job = results[0][2], results[0][3]    # (the first robot's are the top-level results)
