@@ -309,3 +309,21 @@ def test_e57_points_flagged_invalid_are_dropped(tmp_path, rng):
     w.close()
     s = load_scan(path)
     np.testing.assert_allclose(s.cloud.points_m, p[invalid == 0], atol=2e-6)
+
+
+def test_as_written_is_what_the_csv_files_read_back(tmp_path, rng):
+    # the run renders its programs from these; `helmetcam post OUT` from the files: bit for bit the same numbers
+    from helmetcam.io import as_written_toolpath, as_written_trajectory
+    tp = _toolpath()
+    n = len(tp)
+    tp = ToolPath(tp.positions_m + rng.normal(0, 1e-3, (n, 3)), tp.normals, tp.feeds, tp.pass_index, tp.kind)
+    traj = JointTrajectory(np.sort(rng.uniform(0, 30, n)), rng.uniform(-3, 3, (n, 6)), tp.pass_index, tp.kind,
+                           tuple(f"a{i}" for i in range(1, 7)), "kuka_kr16_2", np.full(n, 0.02), np.zeros(n))
+    (tmp_path / "toolpath.csv").write_text(toolpath_csv_text(tp))
+    (tmp_path / "trajectory.csv").write_text(trajectory_csv_text(traj))
+    back_tp, back_tr = read_toolpath_csv(tmp_path / "toolpath.csv"), read_trajectory_csv(tmp_path / "trajectory.csv")
+    w_tp, w_tr = as_written_toolpath(tp), as_written_trajectory(traj)
+    for a, b in ((w_tp.positions_m, back_tp.positions_m), (w_tp.normals, back_tp.normals),
+                 (w_tp.feeds, back_tp.feeds), (w_tr.q_rad, back_tr.q_rad), (w_tr.t_s, back_tr.t_s)):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(w_tr.q_rad, traj.q_rad)          # (the digits the files drop are gone)
