@@ -197,6 +197,39 @@ def test_a_pass_failing_between_the_programmes_rows_is_planned_again_alone(small
     assert np.array_equal(plan.branch[p1], alone.branch) and np.array_equal(plan.branch[rest], base.branch[rest])
 
 
+def test_a_stretch_without_collision_free_postures_is_what_fails_not_the_avoidable_collisions(small_path,
+                                                                                                 monkeypatch):
+    # the first plan collides in passes 0 and 1; every posture of rows r0..r1 of pass 1 collides
+    # (made to), those of pass 0 do not: the re-plan fails exactly at r0..r1 (the rows no chain from
+    # either end of pass 1 reaches), naming pass 1's collision; pass 0's collision is avoided
+    from helmetcam.robot import collision as CO
+    from helmetcam.robot import feasibility as F
+    from helmetcam.robot import solver as S
+    cell = _placed("kuka_kr16_2", small_path)
+    T_bs, pi = cell.T_base_scan, small_path.pass_index
+    R_ref = F.reference_rotations(small_path)
+    plan, _ = S.plan_joints(cell.robot, cell, small_path, T_bs, R_ref=R_ref)
+    p0 = np.flatnonzero((pi == np.unique(pi)[0]) & small_path.is_contact)
+    p1 = np.flatnonzero((pi == np.unique(pi)[1]) & small_path.is_contact)
+    r0, r1 = int(p1[len(p1) // 2]), int(p1[len(p1) // 2 + 6])
+    shape = (len(small_path), len(cell.tool_angles_rad()[0]), cell.robot.n_branches * len(cell.tilt_angles_rad()))
+
+    def colliding(*a, **k):
+        out = np.zeros(shape, bool)
+        out[r0:r1 + 1] = True
+        return out
+    monkeypatch.setattr(S, "colliding_candidates", colliding)
+    hit_rows = {int(p0[len(p0) // 2]): "collision link_6 vs part", r0 + 2: "collision tool_1 vs part"}
+    # the configurations checked: the rows themselves (no points between them), each its own row
+    monkeypatch.setattr(CO, "rows_to_check", lambda q, *a, **k: (q, np.arange(len(q))))
+    monkeypatch.setattr(S, "off_part_points", lambda *a, **k: (np.zeros(0, int), np.zeros(0), np.zeros((0, 6))))
+    monkeypatch.setattr(CO, "check", lambda scene, q, max_hits=300: [(r, w) for r, w in sorted(hit_rows.items())])
+    out, fails = S.collision_free_plan(cell.robot, cell, small_path, T_bs, R_ref, plan, scene=None)
+    assert out is None
+    assert [f["row"] for f in fails] == list(range(r0, r1 + 1))
+    assert all("tool_1 vs part" in f["reason"] and f["pass"] == pi[r0] for f in fails)
+
+
 def test_failure_reason_names_the_grinder_body_when_it_took_the_last_postures(small_path):
     # a row dead because the postures inside the limits all hit the part says so (with the
     # other postures' reason after it); a row dead for the limits alone says only that
@@ -334,6 +367,93 @@ def test_compiled_choice_is_the_cheapest_chain_by_brute_force():
     best = min(itertools.product(itertools.product(range(K), range(B)), repeat=N), key=cost)
     assert [tuple(s) for s in zip(choice.k, choice.b)] == list(best)
     assert choice.cost == pytest.approx(cost(best), rel=1e-6)
+
+
+def test_the_tool_angle_turns_freely_only_on_the_off_part_moves():
+    # the same brute force with row 2 -> 3 an off-part move (any tool angle step, same branch) and
+    # row 1 -> 2 a plain one; the off-part row is the one whose programme rows are far apart
+    import itertools
+    from types import SimpleNamespace
+    from helmetcam.robot import feasibility as F
+    rng = np.random.default_rng(11)
+    N, K, B, J = 5, 4, 2, 2
+    robot = SimpleNamespace(qd_max_rad_s=np.array([1.0, 2.0]))
+    q = rng.uniform(-1, 1, (N, K, B, J))
+    node = rng.uniform(0, 0.1, (N, K, B))
+    node[2, 1:, :] = np.inf                  # row 2 only at angle 0, row 3 only at angle 3 (circular: 1 step)
+    node[3, :3, :] = np.inf
+    node[3, 3, 1] = np.inf
+    pi = np.zeros(N, int)
+    P = np.array([[0, 0, 0], [0.002, 0, 0], [0.004, 0, 0], [0.004, 0, 0.2], [0.006, 0, 0.2]])
+    kind = np.array([0, 0, 1, 1, 1], np.int8)
+    free = F.free_turn_rows(P, kind, pi)
+    assert free.tolist() == [False, False, False, True, False]
+    for circular in (False, True):
+        cand = F.Candidates(q=q, node_cost=node, reason=np.zeros((N, K, B), np.int8),
+                            limit_joint=np.full((N, K, B), -1, np.int8), gammas=np.linspace(-1, 1, K),
+                            circular=circular, T_flange=None)
+        assert F.choose(robot, cand, pi)[0] is None or circular     # angle 0 -> 3 is three steps, or one round
+        choice, fail = F.choose(robot, cand, pi, free=free)
+        assert fail == -1
+
+        def dk(a, b):
+            d = abs(a - b)
+            return min(d, K - d) if circular else d
+
+        def cost(states):
+            c = node[0][states[0]]
+            for i in range(1, N):
+                (ka, ba), (kb, bb) = states[i - 1], states[i]
+                if ba != bb or (not free[i] and dk(ka, kb) > 1):
+                    return np.inf
+                step = np.max(np.abs(q[i, kb, bb] - q[i - 1, ka, ba]) / robot.qd_max_rad_s)
+                c += step + F.W_GAMMA * dk(ka, kb) + node[i][kb, bb]
+            return c
+        best = min(itertools.product(itertools.product(range(K), range(B)), repeat=N), key=cost)
+        assert np.isfinite(cost(best))
+        assert choice.cost == pytest.approx(cost(best), rel=1e-6)
+        assert [tuple(s) for s in zip(choice.k, choice.b)] == list(best)
+
+
+def test_leaving_out_a_broken_passs_gap_leaves_two_runnable_pieces():
+    # random masks: for every pass without a chain, the pieces before and after the gap
+    # (broken_pass_gaps, cut as gap_rows says) each have a chain of their own, and the gap is
+    # never wider than the rows no chain from either end reaches
+    from types import SimpleNamespace
+    from helmetcam.robot import feasibility as F
+    from helmetcam.robot.solver import broken_pass_gaps, broken_pass_rows, gap_rows
+    rng = np.random.default_rng(5)
+    N, K, B = 80, 5, 2
+    pi = np.repeat(np.arange(4), 20)
+    robot = SimpleNamespace(qd_max_rad_s=np.ones(1))
+
+    def runnable(ok, rows, circular, free):
+        if len(rows) == 0:
+            return True
+        c = F.Candidates(q=np.zeros((len(rows), K, B, 1)), node_cost=np.where(ok[rows], 0.0, np.inf),
+                         reason=np.zeros((len(rows), K, B), np.int8), limit_joint=np.full((len(rows), K, B), -1, np.int8),
+                         gammas=np.arange(K) * 0.1, circular=circular, T_flange=None)
+        return F.choose(robot, c, np.zeros(len(rows), int), free=free[rows] & np.r_[False, np.diff(rows) == 1])[0] \
+            is not None
+    n_gaps = n_wide = 0
+    for circular in (True, False):
+        for trial in range(30):
+            ok = rng.random((N, K, B)) < 0.6
+            free = rng.random(N) < 0.1
+            cand = F.Candidates(q=np.zeros((N, K, B, 1)), node_cost=np.where(ok, 0.0, np.inf),
+                                reason=np.zeros((N, K, B), np.int8), limit_joint=np.full((N, K, B), -1, np.int8),
+                                gammas=np.arange(K) * 0.1, circular=circular, T_flange=None)
+            gaps = broken_pass_gaps(cand, pi, None, free)
+            assert gaps[:, 0].tolist() == broken_pass_rows(cand, pi, None, free).tolist()
+            for a, b in gaps:
+                p = pi[a]
+                idx = np.flatnonzero(pi == p)
+                cut = gap_rows(np.arange(N), np.array([[a, b]]))
+                assert runnable(ok, idx[idx < cut.min()], circular, free)
+                assert runnable(ok, idx[idx > cut.max()], circular, free)
+                n_gaps += 1
+                n_wide += b > a + 1
+    assert n_gaps > 20 and n_wide > 0
 
 
 # ----------------------------------------------------------------------------- tool tilt

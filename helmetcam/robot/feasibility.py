@@ -7,7 +7,9 @@ elbow and shoulder singularities) and scored; then a dynamic programme (Viterbi)
 picks one candidate per point so that
 
 * the branch b is constant inside a pass (no elbow/wrist/shoulder flip while grinding),
-* gamma changes by at most one step between neighbouring points,
+* gamma changes by at most one step between neighbouring points, except on the long off-part
+  moves of a transition (``free_turn_rows``: a retract over the part turns the tool from the
+  normal to straight down and back, and the tool may turn about its axis there as it likes),
 * the sum of node costs (closeness to limits and singularities) and step costs (the least time
   a joint step needs at the velocity limits, max_j |dq_j| / qd_max_j) is minimal.
 
@@ -42,6 +44,8 @@ W_DIR = 0.02        # preference for the tool body (flange) pointing back toward
 SOFT_LIMIT_RAD = 20 * np.pi / 180
 SOFT_SING = np.sin(20 * np.pi / 180)
 SOFT_SHOULDER_M = 0.15
+FREE_TURN_STEP_M = 0.01   # a move between two transition rows longer than this is off the part (the
+                          # lead rows are 1.5 mm apart, the lift 5 mm): the tool angle turns freely there
 
 
 def _wrap(a):
@@ -327,20 +331,39 @@ class Choice:
     cost: float
 
 
-def choose(robot, cand: Candidates, pass_index: np.ndarray, forbid=None) -> tuple[Choice | None, int]:
+def free_turn_rows(positions_m: np.ndarray, kind: np.ndarray, pass_index: np.ndarray,
+                   min_step_m: float = FREE_TURN_STEP_M) -> np.ndarray:
+    """(N,) bool: row i and the row before it are transition rows of the same pass more than
+    ``min_step_m`` apart (an off-part move: a retract over the part, a long transition), so the
+    tool angle may turn freely from row i - 1 to row i (``choose``).  positions_m (N, 3), kind,
+    pass_index (N,)."""
+    P = np.asarray(positions_m, np.float64)
+    k = np.asarray(kind)
+    pi = np.asarray(pass_index)
+    out = np.zeros(len(P), bool)
+    if len(P) > 1:
+        out[1:] = (k[1:] != 0) & (k[:-1] != 0) & (pi[1:] == pi[:-1]) & \
+            (np.linalg.norm(np.diff(P, axis=0), axis=1) > min_step_m)
+    return out
+
+
+def choose(robot, cand: Candidates, pass_index: np.ndarray, forbid=None, free=None) -> tuple[Choice | None, int]:
     """Viterbi over (k, b) states.  Returns (choice, -1) or (None, i) with the first row i where no
-    feasible chain exists.  ``forbid``: optional (N, K, B) bool of candidates to exclude.
+    feasible chain exists.  ``forbid``: optional (N, K, B) bool of candidates to exclude; ``free``:
+    optional (N,) bool, the rows onto which the tool angle may turn freely (``free_turn_rows``).
 
     Inside a pass a state (k, b) follows (k - d, b), d in {-1, 0, 1} (no wrap-around of a
-    non-circular angle range), at the cost of the joint step time (float32) plus W_GAMMA |d|; at a
-    pass start any state follows any, with W_GAMMA per angle step and W_FLIP for a branch change.
+    non-circular angle range), at the cost of the joint step time (float32) plus W_GAMMA |d|, or on
+    a ``free`` row any (k', b) at the joint step time plus W_GAMMA per angle step; at a pass start
+    any state follows any, with W_GAMMA per angle step and W_FLIP for a branch change.
     The recursion runs compiled (``viterbi``)."""
     from .viterbi import viterbi
     node = np.array(cand.node_cost, np.float64)
     if forbid is not None:
         node[forbid] = np.inf
     new_pass = np.r_[False, np.diff(pass_index) != 0]
-    ks, bs, total, fail = viterbi(np.ascontiguousarray(cand.q, np.float64), node, new_pass, bool(cand.circular),
+    free = np.zeros(len(node), bool) if free is None else np.asarray(free, bool)
+    ks, bs, total, fail = viterbi(np.ascontiguousarray(cand.q, np.float64), node, new_pass, free, bool(cand.circular),
                                   np.ascontiguousarray(1.0 / robot.qd_max_rad_s, np.float64), W_GAMMA, W_FLIP)
     if fail >= 0:
         return None, int(fail)

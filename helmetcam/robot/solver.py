@@ -135,19 +135,68 @@ def _subpath(toolpath, rows):
                     toolpath.pass_index[rows], toolpath.kind[rows], toolpath.feed_mps)
 
 
-def broken_pass_rows(cand: F.Candidates, pass_index: np.ndarray, forbid) -> np.ndarray:
+def broken_pass_rows(cand: F.Candidates, pass_index: np.ndarray, forbid, free=None) -> np.ndarray:
     """Every pass the dynamic programme (``feasibility.choose``) cannot run, at the row (of the
     candidates' rows) where the pass loses its last chain: one branch, the tool angle moving at
-    most one step per row, through feasible (and not forbidden) candidates from the pass start.
-    That is where each such pass must be split (or left out); the passes are independent inside the
-    programme, so one check lists them all (``viterbi.broken_passes``).  pass_index: (n,) of the
-    candidates' rows; forbid: (n, K, B) bool or None.  Returns (F,) int64 rows, in path order."""
+    most one step per row (any step onto a ``free`` row), through feasible (and not forbidden)
+    candidates from the pass start.  The passes are independent inside the programme, so one
+    check lists them all (``viterbi.broken_passes``).  pass_index: (n,) of the candidates' rows;
+    forbid: (n, K, B) bool or None; free: (n,) bool or None.  Returns (F,) int64 rows, in path order."""
     from .viterbi import broken_passes
+    ok = _ok_candidates(cand, forbid)
+    new_pass = np.r_[True, np.diff(pass_index) != 0]
+    free = np.zeros(len(ok), bool) if free is None else np.asarray(free, bool)
+    return broken_passes(ok, new_pass, free, bool(cand.circular))
+
+
+def _ok_candidates(cand: F.Candidates, forbid) -> np.ndarray:
     ok = np.isfinite(cand.node_cost)
     if forbid is not None:
         ok &= ~forbid
-    new_pass = np.r_[True, np.diff(pass_index) != 0]
-    return broken_passes(np.ascontiguousarray(ok), new_pass, bool(cand.circular))
+    return np.ascontiguousarray(ok)
+
+
+def broken_pass_gaps(cand: F.Candidates, pass_index: np.ndarray, forbid, free=None) -> np.ndarray:
+    """The stretch of every pass without a chain (``broken_pass_rows``) that no chain crosses:
+    (F, 2) int64 rows [a, b] of the candidates' rows, in path order.
+
+    a: the last row a chain from the pass start reaches; b: the first row a chain from the pass
+    end reaches (the same check run backwards).  When b > a, no chain reaches the rows between
+    them from either side: leaving out a..b (the rows strictly between, or, when a and b are
+    neighbours, the step between them) leaves two runnable pieces.  When b <= a both sides reach
+    every row of a..b but never in a common state: a cut at any one of them splits the pass into
+    two runnable pieces, and the gap is [a, a]."""
+    from .viterbi import broken_passes
+    ok = _ok_candidates(cand, forbid)
+    n = len(ok)
+    pi = np.asarray(pass_index)
+    free = np.zeros(n, bool) if free is None else np.asarray(free, bool)
+    new_pass = np.r_[True, np.diff(pi) != 0]
+    fwd = broken_passes(ok, new_pass, free, bool(cand.circular))
+    if len(fwd) == 0:
+        return np.zeros((0, 2), np.int64)
+    last = np.r_[np.diff(pi) != 0, True]            # a pass's last row starts it backwards
+    free_rev = np.r_[False, free[:0:-1]]            # step j-1 -> j backwards is i+1 -> i forwards
+    bwd = (n - 1 - broken_passes(np.ascontiguousarray(ok[::-1]), np.ascontiguousarray(last[::-1]),
+                                 np.ascontiguousarray(free_rev), bool(cand.circular)))[::-1]
+    b_of = dict(zip(pi[bwd].tolist(), bwd.tolist()))
+    out = np.empty((len(fwd), 2), np.int64)
+    for j, a in enumerate(fwd):
+        b = b_of.get(int(pi[a]), int(a))
+        out[j] = (a, b) if b > a else (a, a)
+    return out
+
+
+def gap_rows(rows: np.ndarray, gaps: np.ndarray) -> np.ndarray:
+    """Rows of the full path to leave out for the gaps (``broken_pass_gaps``, (F, 2) indices into
+    ``rows``, the programme's rows of the full path): for a gap [a, b] with b > a the rows
+    strictly between rows[a] and rows[b] (the programme did not see those between its rows), or
+    both when there are none; for [a, a] the row rows[a].  (M,) int64, ascending."""
+    out = []
+    for a, b in gaps:
+        ra, rb = int(rows[a]), int(rows[b])
+        out.append(np.arange(ra + 1, rb) if rb - ra > 1 else np.unique([ra, rb]))
+    return np.unique(np.concatenate(out)).astype(np.int64) if out else np.zeros(0, np.int64)
 
 
 def forbid_array(forbid, n: int, gammas: np.ndarray, n_branches: int) -> np.ndarray | None:
@@ -220,13 +269,15 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
         return None, fails
     fa = forbid_array(forbid, n, cand.gammas, cand.q.shape[2])
     fb = fa[rows] if fa is not None else None
-    choice, fail = F.choose(robot, cand, pi, forbid=fb)
+    free_all = F.free_turn_rows(toolpath.positions_m, toolpath.kind, pi_all)
+    free = free_all[rows] & np.r_[False, np.diff(rows) == 1]     # off-part moves between neighbouring rows
+    choice, fail = F.choose(robot, cand, pi, forbid=fb, free=free)
     if choice is None:                        # every pass without a chain, in one go
         ip = toolpath.index_in_pass()
-        return None, [{"pass": int(pi_all[r]), "index": int(ip[r]), "row": int(r),
-                       "reason": "no single IK branch and tool angle reach the whole pass (a flip or "
-                                 "collision-free posture is missing)"}
-                      for r in rows[broken_pass_rows(cand, pi, fb)] if len(rows)] or [
+        why = ("no single IK branch and tool angle reach the whole pass (a flip or collision-free posture is "
+               "missing)")
+        return None, [{"pass": int(pi_all[r]), "index": int(ip[r]), "row": int(r), "reason": why}
+                      for r in gap_rows(rows, broken_pass_gaps(cand, pi, fb, free))] or [
             {"pass": int(pi_all[rows[max(fail, 0)]]), "index": int(ip[rows[max(fail, 0)]]), "row": int(rows[max(fail, 0)]),
              "reason": "no single IK branch and tool angle reach the whole pass"}]
     branch = np.empty(n, np.int64)
@@ -408,11 +459,30 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
             around(int(i), 2, int(np.argmin(np.abs(F._wrap(grid - plan.gamma[i])))))
             if attempt == COLLISION_TRIES - 2:
                 around(int(i), 6, None)
-        plan2, _ = plan_joints(robot, cell, toolpath, T_base_scan, forbid=forbid, R_ref=R_ref, cache=cache, part=part)
+        plan2, dp_failures = plan_joints(robot, cell, toolpath, T_base_scan, forbid=forbid, R_ref=R_ref, cache=cache,
+                                         part=part)
         if plan2 is None:
-            break
+            # some passes have no chain left through the postures that do not collide: those
+            # stretches are what fails (the collisions elsewhere have collision-free postures)
+            return None, _collision_gaps(dp_failures, failures, pi)
         plan = plan2
     return None, failures
+
+
+def _collision_gaps(dp_failures: list[dict], hits: list[dict], pass_index: np.ndarray) -> list[dict]:
+    """The programme's failures after the colliding postures were forbidden (the rows of the
+    passes without a chain, ``plan_joints``), each reason naming the collision of the last plan
+    nearest it in its pass (or the programme's reason when its pass had none)."""
+    out = []
+    for f in dp_failures:
+        same = [h for h in hits if pass_index[h["row"]] == pass_index[f["row"]]]
+        if same:
+            h = min(same, key=lambda h: abs(h["row"] - f["row"]))
+            why = f"no collision-free posture carries the pass through here ({h['reason']})"
+        else:
+            why = f["reason"]
+        out.append(dict(f, reason=why))
+    return out
 
 
 def colliding_candidates(robot, cell, toolpath, T_base_scan, R_ref, scene, every: int = 2) -> np.ndarray:

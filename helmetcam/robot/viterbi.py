@@ -1,7 +1,10 @@
 """Compiled dynamic programme of ``feasibility.choose`` (numba): the same recursion, costs and tie
 rules as the numpy version it replaces (step costs inside a pass rounded to float32 as there,
 numpy's argmin rule: the first NaN, else the first minimum), without the (N, K, B, 3) arrays.
-Exact arithmetic flags (no fast-math), so the choice is the same."""
+Exact arithmetic flags (no fast-math), so the choice is the same.
+
+``free`` rows (off-part moves, ``feasibility.free_turn_rows``): inside a pass the tool angle may
+take any value there (the branch stays), at ``w_gamma`` per angle step, as at a pass start."""
 
 from __future__ import annotations
 
@@ -32,8 +35,9 @@ def _any_finite(C):
 
 
 @njit(fastmath=False)
-def viterbi(q, node, new_pass, circular, inv_v, w_gamma, w_flip):
-    """q (N, K, B, J), node (N, K, B) float64 (inf: infeasible), new_pass (N,) bool.
+def viterbi(q, node, new_pass, free, circular, inv_v, w_gamma, w_flip):
+    """q (N, K, B, J), node (N, K, B) float64 (inf: infeasible), new_pass (N,) bool, free (N,) bool
+    (row i may turn the tool angle freely from row i - 1, on the same branch).
     Returns (ks (N,), bs (N,), total, fail): fail = -1 on success, else the row where no chain
     goes on (ks, bs then undefined)."""
     N, K, B, J = q.shape
@@ -74,6 +78,22 @@ def viterbi(q, node, new_pass, circular, inv_v, w_gamma, w_flip):
                             break
                     Cn[kc, bc] = best + node[i, kc, bc]
                     back_full[i, kc, bc] = arg
+        elif free[i]:
+            for kc in range(K):
+                for b in range(B):
+                    best = 0.0
+                    arg = -1
+                    for ka in range(K):
+                        dk = abs(kc - ka)
+                        if circular:
+                            dk = min(dk, K - dk)
+                        v = C[ka, b] + _step(q[i - 1, ka, b], q[i, kc, b], inv_v) + w_gamma * dk
+                        if arg < 0 or np.isnan(v) or v < best:
+                            best, arg = v, ka * B + b
+                            if np.isnan(v):
+                                break
+                    Cn[kc, b] = best + node[i, kc, b]
+                    back_full[i, kc, b] = arg
         else:
             for k in range(K):
                 for b in range(B):
@@ -125,12 +145,13 @@ def viterbi(q, node, new_pass, circular, inv_v, w_gamma, w_flip):
 
 
 @njit(fastmath=False)
-def broken_passes(ok, new_pass, circular):
+def broken_passes(ok, new_pass, free, circular):
     """The passes without a chain, each at the row where its last chain ends.
 
-    ok (N, K, B) bool: feasible (and not forbidden) candidates; new_pass (N,) bool.  A chain keeps
-    the branch b and moves the tool angle k by at most one step per row (circularly when
-    ``circular``), through ok candidates from the pass's first row, as inside a pass of ``viterbi``:
+    ok (N, K, B) bool: feasible (and not forbidden) candidates; new_pass, free (N,) bool.  A chain
+    keeps the branch b and moves the tool angle k by at most one step per row (circularly when
+    ``circular``; any step onto a ``free`` row), through ok candidates from the pass's first row,
+    as inside a pass of ``viterbi``:
     the programme has no solution exactly when some pass has no chain, and the passes are
     independent of each other there.  Returns (F,) int64 rows: for each pass without a chain, the
     last row some chain reaches (its first row when none of its candidates is ok), in path order."""
@@ -156,6 +177,21 @@ def broken_passes(ok, new_pass, circular):
         if broken:
             continue
         alive = False
+        if free[i]:
+            for b in range(B):
+                any_b = False
+                for k in range(K):
+                    any_b = any_b or reach[k, b]
+                for k in range(K):
+                    grow[k, b] = any_b and ok[i, k, b]
+                    alive = alive or grow[k, b]
+            if not alive:
+                out[n_out] = i - 1
+                n_out += 1
+                broken = True
+                continue
+            reach[:, :] = grow
+            continue
         for k in range(K):
             km, kp = k - 1, k + 1
             for b in range(B):
