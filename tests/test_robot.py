@@ -223,7 +223,7 @@ def test_a_stretch_without_collision_free_postures_is_what_fails_not_the_avoidab
     # the configurations checked: the rows themselves (no points between them), each its own row
     monkeypatch.setattr(CO, "rows_to_check", lambda q, *a, **k: (q, np.arange(len(q))))
     monkeypatch.setattr(S, "off_part_points", lambda *a, **k: (np.zeros(0, int), np.zeros(0), np.zeros((0, 6))))
-    monkeypatch.setattr(CO, "check", lambda scene, q, max_hits=300: [(r, w) for r, w in sorted(hit_rows.items())])
+    monkeypatch.setattr(S, "_row_hits", lambda scene, qc, rows: [(r, w) for r, w in sorted(hit_rows.items())])
     out, fails = S.collision_free_plan(cell.robot, cell, small_path, T_bs, R_ref, plan, scene=None)
     assert out is None
     assert [f["row"] for f in fails] == list(range(r0, r1 + 1))
@@ -633,6 +633,37 @@ def test_approach_and_retract_moves_are_collision_checked(small_path):
     assert q is None and lift == 0.0 and fail["row"] == 0
     assert fail["reason"].startswith("approach move off the part: collision") and len(LIFT_SCALES) == 3
     assert checked_lift(robot, cell, plan, 0, 0.0, N[0], blocked) == (None, 0.0, None)   # no lift: no move
+
+
+def test_every_colliding_row_is_named_once_however_many_configurations_collide(small_path):
+    # 400 rows of three configurations each, the first row's posture (the grinder body through a
+    # plate over the first point) at every second configuration: each of the 400 rows is named once,
+    # at its first colliding configuration (a check that stops after a few hundred hits would name
+    # only the first rows, and the partial program would learn the rest round by round)
+    from helmetcam.robot import collision as CO
+    from helmetcam.robot.solver import _row_hits, plan_joints
+    cell = _placed("kuka_kr16_2", small_path)
+    robot, T = cell.robot, cell.T_base_scan
+    plan, _ = plan_joints(robot, cell, small_path, T)
+    P = small_path.positions_m @ T[:3, :3].T + T[:3, 3]
+    N = small_path.normals @ T[:3, :3].T
+    u = np.cross(N[0], [1.0, 0, 0] if abs(N[0][0]) < 0.9 else [0, 1.0, 0])
+    u /= np.linalg.norm(u)
+    v = np.cross(N[0], u)
+    g = np.linspace(-0.12, 0.12, 25)
+    r2 = g[:, None] ** 2 + g[None, :] ** 2                   # a shallow cap over the first point
+    plate = (P[0] + (0.06 - r2 / 0.6)[:, :, None] * N[0] + g[:, None, None] * u + g[None, :, None] * v).reshape(-1, 3)
+    scene = CO.build_scene(robot, cell, plate, np.tile(N[0], (len(plate), 1)), float(P[:, 2].min()) - 0.35)
+    q_hit = plan.q[0]
+    q_free = q_hit + np.r_[np.pi / 2, np.zeros(len(q_hit) - 1)]     # the arm swung away from the part
+    assert len(CO.colliding(scene, q_hit[None])) == 1 and len(CO.colliding(scene, q_free[None])) == 0
+    M = 1200
+    qc = np.where((np.arange(M) % 2 == 1)[:, None], q_hit, q_free)
+    rows = np.arange(M) // 3
+    hits = _row_hits(scene, qc, rows)
+    assert [rows[i] for i, _ in hits] == list(range(400))
+    assert [i for i, _ in hits] == [r * 3 + (1 if r % 2 == 0 else 0) for r in range(400)]
+    assert all(w.startswith("collision ") and w.endswith(" vs part") for _, w in hits)
 
 
 def test_tool_angle_turns_at_a_steady_rate_per_millimetre_where_the_row_spacing_changes():

@@ -440,7 +440,7 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
         order = np.argsort(np.r_[np.arange(len(plan.q), dtype=float), seg_t + f_t], kind="stable")
         qc, k = CO.rows_to_check(np.vstack([plan.q, q_t])[order])
         rows = np.r_[np.arange(len(plan.q)), seg_t + 1][order][k]
-        hits = CO.check(scene, qc)
+        hits = _row_hits(scene, qc, rows)
         jumps = jump_failures(plan.q, toolpath)     # re-planning around collisions can force these
         if not hits and not jumps:
             return plan, []
@@ -467,6 +467,20 @@ def collision_free_plan(robot, cell, toolpath, T_base_scan, R_ref, plan: JointPl
             return None, _collision_gaps(dp_failures, failures, pi)
         plan = plan2
     return None, failures
+
+
+def _row_hits(scene, qc: np.ndarray, rows: np.ndarray) -> list[tuple[int, str]]:
+    """Collisions of the checked configurations qc (M, J) (``rows`` (M,): the row each belongs
+    to), one per colliding row: [(index into qc of the row's first colliding configuration,
+    "link vs part|table")], every colliding row of the path (not only the first few hundred
+    configurations, so that a failing plan names all its collisions at once)."""
+    from . import collision as CO
+    idx = CO.colliding(scene, qc)
+    if len(idx) == 0:
+        return []
+    _, first = np.unique(rows[idx], return_index=True)
+    sel = idx[first]
+    return [(int(sel[j]), why) for j, why in CO.check(scene, qc[sel], max_hits=len(sel))]
 
 
 def _collision_gaps(dp_failures: list[dict], hits: list[dict], pass_index: np.ndarray) -> list[dict]:
