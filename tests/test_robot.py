@@ -332,17 +332,21 @@ def test_limit_failures_take_the_rows_near_the_limit_of_a_pass_that_winds_past_i
         [int(i) for i in np.flatnonzero(a > 183)]
 
 
+def _tiny_programme(seed, N, K, B, J):
+    """A robot with two joint speeds, random candidate joints q (N, K, B, J) and node costs (N, K, B)."""
+    from types import SimpleNamespace
+    rng = np.random.default_rng(seed)
+    robot = SimpleNamespace(qd_max_rad_s=np.array([1.0, 2.0]))
+    return robot, rng.uniform(-1, 1, (N, K, B, J)), rng.uniform(0, 0.1, (N, K, B))
+
+
 def test_compiled_choice_is_the_cheapest_chain_by_brute_force():
     # a tiny programme: 5 rows in two passes, 3 tool angles (not circular), 2 branches; every chain
     # that keeps the branch inside a pass and moves the angle by at most one step is enumerated
     import itertools
-    from types import SimpleNamespace
     from helmetcam.robot import feasibility as F
-    rng = np.random.default_rng(8)
     N, K, B, J = 5, 3, 2, 2
-    robot = SimpleNamespace(qd_max_rad_s=np.array([1.0, 2.0]))
-    q = rng.uniform(-1, 1, (N, K, B, J))
-    node = rng.uniform(0, 0.1, (N, K, B))
+    robot, q, node = _tiny_programme(8, N, K, B, J)
     node[2, 1, 0] = np.inf
     cand = F.Candidates(q=q, node_cost=node, reason=np.zeros((N, K, B), np.int8),
                         limit_joint=np.full((N, K, B), -1, np.int8), gammas=np.linspace(-1, 1, K), circular=False,
@@ -373,13 +377,9 @@ def test_the_tool_angle_turns_freely_only_on_the_off_part_moves():
     # the same brute force with row 2 -> 3 an off-part move (any tool angle step, same branch) and
     # row 1 -> 2 a plain one; the off-part row is the one whose programme rows are far apart
     import itertools
-    from types import SimpleNamespace
     from helmetcam.robot import feasibility as F
-    rng = np.random.default_rng(11)
     N, K, B, J = 5, 4, 2, 2
-    robot = SimpleNamespace(qd_max_rad_s=np.array([1.0, 2.0]))
-    q = rng.uniform(-1, 1, (N, K, B, J))
-    node = rng.uniform(0, 0.1, (N, K, B))
+    robot, q, node = _tiny_programme(11, N, K, B, J)
     node[2, 1:, :] = np.inf                  # row 2 only at angle 0, row 3 only at angle 3 (circular: 1 step)
     node[3, :3, :] = np.inf
     node[3, 3, 1] = np.inf

@@ -51,9 +51,10 @@ def viterbi(q, node, new_pass, free, circular, inv_v, w_gamma, w_flip):
     opts = np.empty(3)
     wg32 = np.float32(w_gamma)
     for i in range(1, N):
-        if new_pass[i]:
-            if not _any_finite(C):
+        if new_pass[i] or free[i]:
+            if new_pass[i] and not _any_finite(C):
                 return ks, bs, np.inf, i - 1
+            only_b = not new_pass[i]            # a free row keeps the branch
             for kc in range(K):
                 for bc in range(B):
                     best = 0.0
@@ -63,6 +64,8 @@ def viterbi(q, node, new_pass, free, circular, inv_v, w_gamma, w_flip):
                         if circular:
                             dk = min(dk, K - dk)
                         for ba in range(B):
+                            if only_b and ba != bc:
+                                continue
                             pen = w_gamma * dk + w_flip * (1.0 if ba != bc else 0.0)
                             v = C[ka, ba] + _step(q[i - 1, ka, ba], q[i, kc, bc], inv_v) + pen
                             if arg < 0:
@@ -78,22 +81,6 @@ def viterbi(q, node, new_pass, free, circular, inv_v, w_gamma, w_flip):
                             break
                     Cn[kc, bc] = best + node[i, kc, bc]
                     back_full[i, kc, bc] = arg
-        elif free[i]:
-            for kc in range(K):
-                for b in range(B):
-                    best = 0.0
-                    arg = -1
-                    for ka in range(K):
-                        dk = abs(kc - ka)
-                        if circular:
-                            dk = min(dk, K - dk)
-                        v = C[ka, b] + _step(q[i - 1, ka, b], q[i, kc, b], inv_v) + w_gamma * dk
-                        if arg < 0 or np.isnan(v) or v < best:
-                            best, arg = v, ka * B + b
-                            if np.isnan(v):
-                                break
-                    Cn[kc, b] = best + node[i, kc, b]
-                    back_full[i, kc, b] = arg
         else:
             for k in range(K):
                 for b in range(B):
@@ -177,25 +164,13 @@ def broken_passes(ok, new_pass, free, circular):
         if broken:
             continue
         alive = False
-        if free[i]:
-            for b in range(B):
-                any_b = False
-                for k in range(K):
-                    any_b = any_b or reach[k, b]
-                for k in range(K):
-                    grow[k, b] = any_b and ok[i, k, b]
-                    alive = alive or grow[k, b]
-            if not alive:
-                out[n_out] = i - 1
-                n_out += 1
-                broken = True
-                continue
-            reach[:, :] = grow
-            continue
         for k in range(K):
             km, kp = k - 1, k + 1
             for b in range(B):
                 g = reach[k, b]
+                if free[i]:                     # any angle of the branch reached before
+                    for kk in range(K):
+                        g = g or reach[kk, b]
                 if not g:
                     if km >= 0:
                         g = reach[km, b]
