@@ -7,9 +7,9 @@ elbow and shoulder singularities) and scored; then a dynamic programme (Viterbi)
 picks one candidate per point so that
 
 * the branch b is constant inside a pass (no elbow/wrist/shoulder flip while grinding),
-* gamma changes by at most one step between neighbouring points, except on the long off-part
-  moves of a transition (``free_turn_rows``: a retract over the part turns the tool from the
-  normal to straight down and back, and the tool may turn about its axis there as it likes),
+* gamma changes by at most one step between neighbouring points (a pass without such a chain
+  may turn it freely on the long off-part moves of its transition, ``free_turn_rows``: a retract
+  over the part turns the tool from the normal to straight down and back),
 * the sum of node costs (closeness to limits and singularities) and step costs (the least time
   a joint step needs at the velocity limits, max_j |dq_j| / qd_max_j) is minimal.
 

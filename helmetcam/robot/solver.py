@@ -269,9 +269,15 @@ def plan_joints(robot, cell, toolpath, T_base_scan, forbid=None, sigma_rows: flo
         return None, fails
     fa = forbid_array(forbid, n, cand.gammas, cand.q.shape[2])
     fb = fa[rows] if fa is not None else None
-    free_all = F.free_turn_rows(toolpath.positions_m, toolpath.kind, pi_all)
-    free = free_all[rows] & np.r_[False, np.diff(rows) == 1]     # off-part moves between neighbouring rows
-    choice, fail = F.choose(robot, cand, pi, forbid=fb, free=free)
+    choice, fail = F.choose(robot, cand, pi, forbid=fb)
+    free = None
+    if choice is None:
+        # the passes without a chain may turn the tool freely on their long off-part moves (a
+        # retract over the part turning it from the normal to straight down and back)
+        free = F.free_turn_rows(toolpath.positions_m, toolpath.kind, pi_all)[rows] & np.r_[False, np.diff(rows) == 1]
+        free &= np.isin(pi, pi[broken_pass_rows(cand, pi, fb)])
+        if free.any():
+            choice, fail = F.choose(robot, cand, pi, forbid=fb, free=free)
     if choice is None:                        # every pass without a chain, in one go
         ip = toolpath.index_in_pass()
         why = ("no single IK branch and tool angle reach the whole pass (a flip or collision-free posture is "
