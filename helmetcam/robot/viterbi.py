@@ -1,7 +1,10 @@
 """Compiled dynamic programme of ``feasibility.choose`` (numba): the same recursion, costs and tie
 rules as the numpy version it replaces (step costs inside a pass rounded to float32 as there,
 numpy's argmin rule: the first NaN, else the first minimum), without the (N, K, B, 3) arrays.
-Exact arithmetic flags (no fast-math), so the choice is the same."""
+Exact arithmetic flags (no fast-math), so the choice is the same.
+
+``free`` rows (off-part moves, ``feasibility.free_turn_rows``): inside a pass the tool angle may
+take any value there (the branch stays), at ``w_gamma`` per angle step, as at a pass start."""
 
 from __future__ import annotations
 
@@ -32,8 +35,9 @@ def _any_finite(C):
 
 
 @njit(fastmath=False)
-def viterbi(q, node, new_pass, circular, inv_v, w_gamma, w_flip):
-    """q (N, K, B, J), node (N, K, B) float64 (inf: infeasible), new_pass (N,) bool.
+def viterbi(q, node, new_pass, free, circular, inv_v, w_gamma, w_flip):
+    """q (N, K, B, J), node (N, K, B) float64 (inf: infeasible), new_pass (N,) bool, free (N,) bool
+    (row i may turn the tool angle freely from row i - 1, on the same branch).
     Returns (ks (N,), bs (N,), total, fail): fail = -1 on success, else the row where no chain
     goes on (ks, bs then undefined)."""
     N, K, B, J = q.shape
@@ -47,9 +51,10 @@ def viterbi(q, node, new_pass, circular, inv_v, w_gamma, w_flip):
     opts = np.empty(3)
     wg32 = np.float32(w_gamma)
     for i in range(1, N):
-        if new_pass[i]:
-            if not _any_finite(C):
+        if new_pass[i] or free[i]:
+            if new_pass[i] and not _any_finite(C):
                 return ks, bs, np.inf, i - 1
+            only_b = not new_pass[i]            # a free row keeps the branch
             for kc in range(K):
                 for bc in range(B):
                     best = 0.0
@@ -59,6 +64,8 @@ def viterbi(q, node, new_pass, circular, inv_v, w_gamma, w_flip):
                         if circular:
                             dk = min(dk, K - dk)
                         for ba in range(B):
+                            if only_b and ba != bc:
+                                continue
                             pen = w_gamma * dk + w_flip * (1.0 if ba != bc else 0.0)
                             v = C[ka, ba] + _step(q[i - 1, ka, ba], q[i, kc, bc], inv_v) + pen
                             if arg < 0:
@@ -125,12 +132,13 @@ def viterbi(q, node, new_pass, circular, inv_v, w_gamma, w_flip):
 
 
 @njit(fastmath=False)
-def broken_passes(ok, new_pass, circular):
+def broken_passes(ok, new_pass, free, circular):
     """The passes without a chain, each at the row where its last chain ends.
 
-    ok (N, K, B) bool: feasible (and not forbidden) candidates; new_pass (N,) bool.  A chain keeps
-    the branch b and moves the tool angle k by at most one step per row (circularly when
-    ``circular``), through ok candidates from the pass's first row, as inside a pass of ``viterbi``:
+    ok (N, K, B) bool: feasible (and not forbidden) candidates; new_pass, free (N,) bool.  A chain
+    keeps the branch b and moves the tool angle k by at most one step per row (circularly when
+    ``circular``; any step onto a ``free`` row), through ok candidates from the pass's first row,
+    as inside a pass of ``viterbi``:
     the programme has no solution exactly when some pass has no chain, and the passes are
     independent of each other there.  Returns (F,) int64 rows: for each pass without a chain, the
     last row some chain reaches (its first row when none of its candidates is ok), in path order."""
@@ -160,6 +168,9 @@ def broken_passes(ok, new_pass, circular):
             km, kp = k - 1, k + 1
             for b in range(B):
                 g = reach[k, b]
+                if free[i]:                     # any angle of the branch reached before
+                    for kk in range(K):
+                        g = g or reach[kk, b]
                 if not g:
                     if km >= 0:
                         g = reach[km, b]
