@@ -223,15 +223,9 @@ def _append(ix, P, a, b):
 
 
 @njit
-def keep_points(fields, pid, a, b):
-    """``_keep_range`` in the index of ``fields`` (a ``SegmentData``'s, as a plain tuple)."""
-    _keep_range(SegmentData(*fields), pid, a, b)
-
-
-@njit
 def _keep_range(ix, pid, a, b):
     """Pass pid keeps its points [a, b) only (inside what it kept; b - a < 2: nothing): its
-    segments there active, their first and last flagged (``SegmentIndex.keep``)."""
+    segments there active, their first and last flagged."""
     a0, b0 = ix.ka[pid], ix.kb[pid]
     if b - a < 2:
         a, b = a0, a0
@@ -477,7 +471,7 @@ def stacked_tangents(P, starts):
 
 class SegmentIndex:
     """The contact segments of passes that join one by one (``add``: pass id = order of adding) and
-    lose points only (``keep``), for ``nearest`` queries within ``reach_m``.  box_m: (lo (3,),
+    lose points only (``keep_passes``' cuts), for ``nearest`` queries within ``reach_m``.  box_m: (lo (3,),
     hi (3,)) where the passes lie (grown by 2 cells; a segment outside goes into a border cell);
     seg_max_m: the longest segment there will be.  Its arrays: ``data`` (a ``SegmentData``),
     handed to the kernels as ``fields``, the same as a plain tuple (numba types a plain tuple of
@@ -559,10 +553,6 @@ class SegmentIndex:
         """Pass pid's kept points [a, b)."""
         return int(self.data.ka[pid]), int(self.data.kb[pid])
 
-    def keep(self, pid: int, a: int, b: int) -> None:
-        """Pass pid keeps its points [a, b) only (inside what it kept; b - a < 2: nothing)."""
-        keep_points(self.fields, int(pid), int(a), int(b))
-
     def nearest(self, X: np.ndarray, T: np.ndarray, xp, pid_lo: int = 0, pid_hi: int | None = None,
                 ends_count: bool = False) -> np.ndarray:
         """(N,) the line-width measure's distance (inf: none within reach, or the nearest point
@@ -631,10 +621,9 @@ class Keeper:
         this one, as ``SegmentIndex.add_many``)."""
         self.index.add_many(passes, within_m)
 
-    def add(self, P: np.ndarray, lim_m: np.ndarray | None = None) -> Kept:
-        """Add the new pass P (K, 3) cut where it runs over ground of the passes before it;
-        lim_m: (K,) m how far each point keeps (at most the keeper's; None: the keeper's)."""
-        each = self.add_each([P], None if lim_m is None else [lim_m])
+    def add(self, P: np.ndarray) -> Kept:
+        """Add the new pass P (K, 3) cut where it runs over ground of the passes before it."""
+        each = self.add_each([P])
         return Kept(each.pieces[0], each.cut)
 
     def add_each(self, passes: list[np.ndarray], lims_m: list | None = None) -> KeptEach:
