@@ -339,11 +339,19 @@ def _toolpath_row(path: ToolPath, idx: np.ndarray, i: int) -> str:
 
 
 def _as_text(values: np.ndarray, decimals: int, scale: float = 1.0) -> np.ndarray:
-    """values / scale as the CSV files print them (``decimals`` places) and read back, times scale."""
-    v = np.asarray(values, np.float64)
-    if v.size == 0:
-        return v.copy()
-    return np.char.mod(f"%.{decimals}f", v / scale).astype(np.float64) * scale
+    """values / scale as the CSV files print them (``decimals`` places) and read back, times scale.
+    Without formatting: the printed integer k = round(x 10^d) is exact in float64 here (|x| 10^d
+    < 2^53) and k / 10^d is the double nearest the printed decimal, as the parse gives; only where
+    x 10^d lies within 1e-4 of a tie (its product's rounding could pick the other integer) is the
+    value printed and parsed (about 1 in 5000 values)."""
+    x = np.asarray(values, np.float64) / scale
+    s = 10.0 ** decimals
+    y = x * s
+    out = np.rint(y) / s
+    tie = np.abs(y - np.floor(y) - 0.5) < 1e-4
+    if tie.any():
+        out[tie] = np.char.mod(f"%.{decimals}f", x[tie]).astype(np.float64)
+    return out * scale
 
 
 def as_written_toolpath(path: ToolPath) -> ToolPath:
