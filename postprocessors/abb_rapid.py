@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import (CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, distinct, fmt, fmt_table,
-                   quat_wxyz, text_codes)
+                   joint_move_texts, quat_wxyz, text_codes)
 
 EAX = "[9E9,9E9,9E9,9E9,9E9,9E9]"
 TOOL = "tHelmetcam"
@@ -89,11 +89,7 @@ class AbbRapidPost(PostProcessor):
         p, o = prep.pos, prep.ori
         target = fmt_table("[[%.4f,%.4f,%.4f],[%.9f,%.9f,%.9f,%.9f],[%d,%d,%d,%d]," + EAX + "]",
                            *p.T, *o.T, *cf.T)
-        joints = [""] * len(prep)
-        jm = np.flatnonzero(prep.joint | (np.arange(len(prep)) == 0))
-        q = prep.q[jm]
-        for i, text in zip(jm.tolist(), fmt_table(",".join(["%.5f"] * q.shape[1]), *q.T)):
-            joints[i] = text
+        joints = joint_move_texts(prep, "%.5f")
         speed, zone = fmt_table("%.1f", prep.speed), fmt_table("%.2f", prep.blend)
         names = {t: _num_name("vh", t) for t in set(speed)}
         znames = {t: _num_name("zh", t) for t in set(zone)}

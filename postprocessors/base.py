@@ -418,6 +418,19 @@ def fmt_table(template: str, *columns) -> list[str]:
     return ((template + "\n") * n % tuple(flat)).split("\n")[:-1]
 
 
+def joint_move_texts(prep, spec: str) -> tuple:
+    """(N,) the joint values of the joint moves (and of motion 0, where a program starts) as
+    ``fmt_table(",".join([spec] * J))`` writes them, one string per motion, '' for the other motions.
+    spec: one joint's printf-style conversion with its text, e.g. "%.5f" or "A{j} %.5f" (j: 1-based axis)."""
+    texts = [""] * len(prep)
+    jm = np.flatnonzero(prep.joint | (np.arange(len(prep)) == 0))
+    q = prep.q[jm]
+    template = ",".join(spec.replace("{j}", str(j + 1)) for j in range(q.shape[1]))
+    for i, text in zip(jm.tolist(), fmt_table(template, *q.T)):
+        texts[i] = text
+    return tuple(texts)
+
+
 def text_codes(texts) -> np.ndarray:
     """(N,) int64 codes of N texts: equal codes for equal texts."""
     index = {t: k for k, t in enumerate(dict.fromkeys(texts))}

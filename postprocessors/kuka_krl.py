@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import (CFG_ELBOW_DOWN, CFG_SHOULDER_BACK, CFG_WRIST_FLIP, PostProcessor, euler_zyx_deg, fmt,
-                   fmt_table, text_codes)
+                   fmt_table, joint_move_texts, text_codes)
 
 HEADER = "&ACCESS RVP\n&REL 1\n&PARAM TEMPLATE = C:\\KRC\\Roboter\\Template\\vorgabe\n&PARAM EDITMASK = *\n"
 EXT_DECLS = """;FOLD EXTERNAL DECLARATIONS;%{PE}%MKUKATPBASIS,%CEXT,%VCOMMON,%P
@@ -107,12 +107,7 @@ class KukaKrlPost(PostProcessor):
         p, abc = prep.pos, prep.ori
         target = fmt_table("{X %.4f,Y %.4f,Z %.4f,A %.5f,B %.5f,C %.5f,S %d,T %d," + EXT_ZERO + "}",
                            p[:, 0], p[:, 1], p[:, 2], abc[:, 0], abc[:, 1], abc[:, 2], S, T)
-        axes = [""] * len(prep)
-        jm = np.flatnonzero(prep.joint | (np.arange(len(prep)) == 0))
-        q = prep.q[jm]
-        spec = ",".join(f"A{j + 1} %.5f" for j in range(q.shape[1]))
-        for i, text in zip(jm.tolist(), fmt_table(spec, *q.T)):
-            axes[i] = text
+        axes = joint_move_texts(prep, "A{j} %.5f")
         return StatusTurn(S, T, tuple(target), tuple(axes), tuple(fmt_table("%.4f", prep.speed)),
                           tuple(fmt_table("%.2f", prep.blend)))
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import PostProcessor, fmt, fmt_table, rotvec
+from .base import PostProcessor, fmt, fmt_table, joint_move_texts, rotvec
 
 # UR controller base frame <- ROS base_link: a half turn about Z.
 T_URBASE_BASELINK = np.diag([-1.0, -1.0, 1.0, 1.0])
@@ -91,11 +91,7 @@ class UrScriptPost(PostProcessor):
 
     def brand_data(self, prep):
         pose = fmt_table("p[" + ",".join(["%.7f"] * 6) + "]", *prep.pos.T, *prep.ori.T)
-        joints = [""] * len(prep)
-        jm = np.flatnonzero(prep.joint | (np.arange(len(prep)) == 0))
-        q = prep.q[jm]
-        for i, text in zip(jm.tolist(), fmt_table(",".join(["%.7f"] * q.shape[1]), *q.T)):
-            joints[i] = text
+        joints = joint_move_texts(prep, "%.7f")
         limits = ""
         if prep.job.has_force:
             from helmetcam.robot.force import ANGLE_DEVIATION_RAD
